@@ -1,0 +1,77 @@
+"""The ``flowplan`` command. Handlers are thin: they parse arguments, call
+library functions and print. A :class:`~flowplan.errors.FlowplanError` (bad
+input, bad configuration) becomes one line on stderr and exit code 2."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from flowplan import __version__
+from flowplan.errors import FlowplanError
+
+
+def _add_inspect(sub) -> None:
+    p = sub.add_parser("inspect", help="summarise WOMD Scenario files (ids, tracks, map, signals)",
+                       description="Per scenario: id, duration, tracks by type, map features by kind, SDC "
+                                   "index and validity, traffic-light presence; then a total.")
+    p.add_argument("paths", nargs="+", help="TFRecord files, globs or directories")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
+    p.set_defaults(func=_cmd_inspect)
+
+
+def _cmd_inspect(args) -> int:
+    from flowplan.cli.inspect import run_inspect
+
+    return run_inspect(args.paths, as_json=args.json, skip_bad=args.skip_bad)
+
+
+def _add_render(sub) -> None:
+    p = sub.add_parser("render", help="draw one scenario to a PNG",
+                       description="Map, all tracks (past solid, future dashed), SDC highlighted in red.")
+    p.add_argument("path", help="TFRecord file, glob or directory")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--index", type=int, default=None, help="0-based scenario index across the inputs (default 0)")
+    g.add_argument("--id", dest="scenario_id", default=None, help="scenario id")
+    p.add_argument("--out", required=True, help="output PNG")
+    p.add_argument("--radius", type=float, default=60.0, help="view half-width around the SDC in m (0: all)")
+    p.set_defaults(func=_cmd_render)
+
+
+def _cmd_render(args) -> int:
+    from flowplan.cli.render import run_render
+
+    return run_render(args.path, out=args.out, index=args.index, scenario_id=args.scenario_id,
+                      radius=args.radius or None)
+
+
+_COMMANDS = [_add_inspect, _add_render]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="flowplan", description=__doc__.split("\n")[0])
+    parser.add_argument("--version", action="version", version=f"flowplan {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in _COMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FlowplanError as e:
+        print(f"flowplan {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"flowplan {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,248 @@
+"""Decode one WOMD Scenario record (protobuf bytes) into a typed :class:`Scenario`.
+
+Parsing uses the wire-compatible ``ScenarioView`` message, whose object states
+and map points are raw bytes decoded in bulk by :mod:`fastdecode`; the result
+is identical to decoding through the full ``Scenario`` message (a test checks
+it field by field). Map feature kinds this schema does not know (added by a
+future WOMD version) are skipped and counted, never a crash.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from google.protobuf.message import DecodeError
+
+from flowplan.data.types import (
+    Lanes,
+    MapFeatures,
+    Polylines,
+    Ragged,
+    Scenario,
+    SignalStates,
+    StopSigns,
+    Tracks,
+)
+from flowplan.data.womd import schema
+from flowplan.data.womd.fastdecode import FieldSpec, decode_messages
+from flowplan.errors import FlowplanError
+
+STATE_FIELDS = (
+    FieldSpec(2, "center_x", "f64"),
+    FieldSpec(3, "center_y", "f64"),
+    FieldSpec(4, "center_z", "f64"),
+    FieldSpec(5, "length", "f32"),
+    FieldSpec(6, "width", "f32"),
+    FieldSpec(7, "height", "f32"),
+    FieldSpec(8, "heading", "f32"),
+    FieldSpec(9, "velocity_x", "f32"),
+    FieldSpec(10, "velocity_y", "f32"),
+    FieldSpec(11, "valid", "bool"),
+)
+POINT_FIELDS = (FieldSpec(1, "x", "f64"), FieldSpec(2, "y", "f64"), FieldSpec(3, "z", "f64"))
+
+
+class NotAScenarioError(FlowplanError):
+    """The payload is not a WOMD Scenario (``kind`` says what it looks like)."""
+
+    def __init__(self, kind: str, reason: str):
+        self.kind = kind
+        super().__init__(reason)
+
+
+@dataclass(frozen=True)
+class DecodeInfo:
+    """What decoding noticed without failing: unknown map kinds skipped."""
+
+    unknown_map_features: int = 0
+
+
+def _slow(cls, fields):
+    names = [f.name for f in fields]
+
+    def decode(row: bytes) -> dict:
+        msg = cls.FromString(row)
+        return {n: getattr(msg, n) for n in names}
+
+    return decode
+
+
+_slow_state = _slow(schema.ObjectState, STATE_FIELDS)
+_slow_point = _slow(schema.MapPoint, POINT_FIELDS)
+
+
+def _points(rows) -> np.ndarray:
+    d = decode_messages(rows, POINT_FIELDS, _slow_point)
+    return np.stack([d["x"], d["y"], d["z"]], axis=1) if len(rows) else np.zeros((0, 3))
+
+
+def looks_like_tf_example(data: bytes) -> bool:
+    """True for a WOMD ``tf.Example`` record (features such as ``state/x``)."""
+    return data[:1] == b"\x0a" and (b"state/" in data[:200_000] or b"roadgraph_samples/" in data[:200_000])
+
+
+def decode_scenario(data: bytes) -> tuple[Scenario, DecodeInfo]:
+    """Decode and return ``(scenario, info)``; the scenario is *not* validated.
+
+    Raises :class:`NotAScenarioError` when the bytes are not a Scenario.
+    """
+    if looks_like_tf_example(data):
+        raise NotAScenarioError("tf_example", "tf.Example format (WOMD tf_example files), not Scenario; "
+                                "use the scenario/ files of the dataset")
+    try:
+        v = schema.ScenarioView.FromString(data)
+    except DecodeError as e:
+        raise NotAScenarioError("not_scenario", f"not a Scenario protobuf ({e})") from None
+    except RecursionError:
+        raise NotAScenarioError("not_scenario", "not a Scenario protobuf (nesting too deep)") from None
+    num_steps = len(v.timestamps_seconds)
+    if num_steps == 0 and len(v.tracks) == 0 and not v.HasField("scenario_id"):
+        raise NotAScenarioError("not_scenario", "not a Scenario protobuf (no id, timestamps or tracks)")
+
+    tracks = _decode_tracks(v, num_steps)
+    map_features, unknown = _decode_map(v)
+    scenario = Scenario(
+        scenario_id=v.scenario_id,
+        timestamps=np.asarray(v.timestamps_seconds, np.float64),
+        current_time_index=int(v.current_time_index),
+        tracks=tracks,
+        map=map_features,
+        signals=_decode_signals(v),
+        sdc_index=int(v.sdc_track_index),
+        tracks_to_predict=np.array([r.track_index for r in v.tracks_to_predict], np.int64),
+        tracks_to_predict_difficulty=np.array([r.difficulty for r in v.tracks_to_predict], np.int8),
+        objects_of_interest=np.asarray(v.objects_of_interest, np.int64),
+    )
+    return scenario, DecodeInfo(unknown_map_features=unknown)
+
+
+def _decode_tracks(v, num_steps: int) -> Tracks:
+    a = len(v.tracks)
+    counts = [len(t.states) for t in v.tracks]
+    for i, c in enumerate(counts):
+        if c != num_steps:
+            raise NotAScenarioError("invalid", f"track index {i} has {c} states but the scenario has "
+                                    f"{num_steps} timestamps")
+    rows = list(itertools.chain.from_iterable(t.states for t in v.tracks))
+    d = decode_messages(rows, STATE_FIELDS, _slow_state)
+    shape = (a, num_steps)
+
+    def cols(*names, dtype):
+        return np.stack([d[n].reshape(shape) for n in names], axis=-1).astype(dtype, copy=False)
+
+    return Tracks(
+        id=np.array([t.id for t in v.tracks], np.int64),
+        object_type=np.array([t.object_type for t in v.tracks], np.int8),
+        xyz=cols("center_x", "center_y", "center_z", dtype=np.float64),
+        size=cols("length", "width", "height", dtype=np.float32),
+        heading=d["heading"].reshape(shape),
+        velocity=cols("velocity_x", "velocity_y", dtype=np.float32),
+        valid=d["valid"].reshape(shape),
+    )
+
+
+_POLY_KINDS = {"lane": "polyline", "road_line": "polyline", "road_edge": "polyline",
+               "crosswalk": "polygon", "speed_bump": "polygon", "driveway": "polygon"}
+
+
+def _decode_map(v, points=_points) -> tuple[MapFeatures, int]:
+    groups: dict[str, list] = {k: [] for k in (*_POLY_KINDS, "stop_sign")}
+    unknown = 0
+    for feat in v.map_features:
+        kind = feat.WhichOneof("feature_data")
+        if kind is None:
+            unknown += 1
+            continue
+        groups[kind].append((feat.id, getattr(feat, kind)))
+
+    # All map points of all kinds are decoded in one bulk call, then split.
+    containers = {k: [getattr(m, attr) for _, m in groups[k]] for k, attr in _POLY_KINDS.items()}
+    all_points = points(list(itertools.chain.from_iterable(itertools.chain.from_iterable(containers.values()))))
+    cursor = 0
+
+    def polylines(kind: str, with_type: bool) -> Polylines:
+        nonlocal cursor
+        items = groups[kind]
+        offsets = np.zeros(len(items) + 1, np.int64)
+        np.cumsum(np.fromiter(map(len, containers[kind]), np.int64, count=len(items)), out=offsets[1:])
+        pts = all_points[cursor : cursor + offsets[-1]]
+        cursor += int(offsets[-1])
+        typ = np.array([m.type for _, m in items] if with_type else [0] * len(items), np.int16)
+        ids = np.array([i for i, _ in items], np.int64)
+        return Polylines(ids, typ, pts, offsets)
+
+    lane_base = polylines("lane", True)  # order must follow _POLY_KINDS
+    lane_items = groups["lane"]
+    lanes = Lanes(
+        lane_base.feature_id, lane_base.type, lane_base.points, lane_base.offsets,
+        speed_limit_mph=np.array([m.speed_limit_mph for _, m in lane_items], np.float32),
+        interpolating=np.array([m.interpolating for _, m in lane_items], np.bool_),
+        entry_lanes=Ragged.from_lists([m.entry_lanes for _, m in lane_items]),
+        exit_lanes=Ragged.from_lists([m.exit_lanes for _, m in lane_items]),
+    )
+    road_lines = polylines("road_line", True)
+    road_edges = polylines("road_edge", True)
+    crosswalks = polylines("crosswalk", False)
+    speed_bumps = polylines("speed_bump", False)
+    driveways = polylines("driveway", False)
+    stops = groups["stop_sign"]
+    stop_signs = StopSigns(
+        feature_id=np.array([i for i, _ in stops], np.int64),
+        position=np.array([[m.position.x, m.position.y, m.position.z] for _, m in stops], np.float64).reshape(-1, 3),
+        lanes=Ragged.from_lists([m.lane for _, m in stops]),
+    )
+    return MapFeatures(lanes, road_lines, road_edges, crosswalks, speed_bumps, driveways, stop_signs), unknown
+
+
+def _decode_signals(v, points=_points) -> SignalStates:
+    per_step = [dms.lane_states for dms in v.dynamic_map_states]
+    counts = np.fromiter(map(len, per_step), np.int64, count=len(per_step))
+    records = list(itertools.chain.from_iterable(per_step))
+    return SignalStates(
+        step=np.repeat(np.arange(len(per_step), dtype=np.int32), counts),
+        lane_id=np.array([r.lane for r in records], np.int64),
+        state=np.array([r.state for r in records], np.int8),
+        stop_point=points([r.stop_point for r in records]),
+    )
+
+
+def _points_reference(rows) -> np.ndarray:
+    msgs = [schema.MapPoint.FromString(r) for r in rows]
+    return np.array([(p.x, p.y, p.z) for p in msgs], np.float64).reshape(-1, 3)
+
+
+def decode_scenario_reference(data: bytes) -> Scenario:
+    """Exact but slow decoding through the full ``Scenario`` message, one
+    Python attribute access per field. Used by tests to check the fast path."""
+    s = schema.Scenario.FromString(data)
+    t = len(s.timestamps_seconds)
+    st = [[x for x in tr.states] for tr in s.tracks]
+
+    def arr(fn, dtype, *shape):
+        return np.array([[fn(x) for x in row] for row in st], dtype).reshape(len(st), t, *shape)
+
+    tracks = Tracks(
+        id=np.array([tr.id for tr in s.tracks], np.int64),
+        object_type=np.array([tr.object_type for tr in s.tracks], np.int8),
+        xyz=arr(lambda x: (x.center_x, x.center_y, x.center_z), np.float64, 3),
+        size=arr(lambda x: (x.length, x.width, x.height), np.float32, 3),
+        heading=arr(lambda x: x.heading, np.float32),
+        velocity=arr(lambda x: (x.velocity_x, x.velocity_y), np.float32, 2),
+        valid=arr(lambda x: x.valid, np.bool_),
+    )
+    view = schema.ScenarioView.FromString(data)
+    map_features, _ = _decode_map(view, points=_points_reference)
+    return Scenario(
+        scenario_id=s.scenario_id,
+        timestamps=np.array(s.timestamps_seconds, np.float64),
+        current_time_index=s.current_time_index,
+        tracks=tracks,
+        map=map_features,
+        signals=_decode_signals(view, points=_points_reference),
+        sdc_index=s.sdc_track_index,
+        tracks_to_predict=np.array([r.track_index for r in s.tracks_to_predict], np.int64),
+        tracks_to_predict_difficulty=np.array([r.difficulty for r in s.tracks_to_predict], np.int8),
+        objects_of_interest=np.array(s.objects_of_interest, np.int64),
+    )

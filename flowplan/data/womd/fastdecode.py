@@ -1,0 +1,207 @@
+"""Bulk, vectorised decoding of many small protobuf messages of one type.
+
+WOMD records hold thousands of tiny messages (an ``ObjectState`` per agent per
+step, a ``MapPoint`` per map point). Touching each through the protobuf Python
+API costs about a microsecond per field, several times the parse itself. But
+such messages are almost always serialised with the same fields in the same
+order, so all messages of one byte length share one *layout*: the same tags at
+the same offsets. This module
+
+1. concatenates the raw messages (given as ``bytes``, from the ``*View``
+   messages of ``womd.proto``) into one numpy buffer,
+2. groups them by length, derives the layout of each group from its first
+   message, and verifies in numpy that every message of the group has the same
+   tag bytes and varint widths at the same offsets,
+3. gathers each field's bytes as a column and reinterprets them as
+   little-endian doubles / floats or decodes varints, all in numpy.
+
+Messages that do not fit their group's layout (a repeated or unknown
+length-delimited field, a different field order) are decoded one by one with
+the real protobuf class, so the result is always exactly what protobuf gives;
+only the speed differs. Fields absent from a message take the proto2 default
+(zero / False).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+#: field kind -> protobuf wire type
+_WIRE = {"f64": 1, "f32": 5, "varint": 0, "bool": 0}
+_DTYPE = {"f64": np.float64, "f32": np.float32, "varint": np.int64, "bool": np.bool_}
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    number: int
+    name: str
+    kind: str  # "f64", "f32", "varint" (int64 / enum), "bool"
+
+
+def _read_varint(b: bytes, pos: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        if pos >= len(b) or shift > 63:
+            raise ValueError("bad varint")
+        byte = b[pos]
+        value |= (byte & 0x7F) << shift
+        pos += 1
+        if byte < 0x80:
+            return value, pos
+        shift += 7
+
+
+def _layout(row: bytes, specs: dict[int, FieldSpec]):
+    """[(spec, tag_offset, tag_width, value_offset, value_width)] or None if irregular."""
+    out, seen, pos = [], set(), 0
+    while pos < len(row):
+        start = pos
+        key, pos = _read_varint(row, pos)
+        number, wire = key >> 3, key & 7
+        spec = specs.get(number)
+        if spec is None or wire != _WIRE[spec.kind] or number in seen:
+            return None  # unknown, repeated or wrongly-typed field: slow path
+        seen.add(number)
+        if wire == 1:
+            width = 8
+        elif wire == 5:
+            width = 4
+        else:
+            _, end = _read_varint(row, pos)
+            width = end - pos
+        if pos + width > len(row):
+            return None
+        out.append((spec, start, pos - start, pos, width))
+        pos += width
+    return out
+
+
+def decode_messages(
+    rows: Sequence[bytes],
+    fields: Sequence[FieldSpec],
+    slow_decode: Callable[[bytes], dict],
+) -> dict[str, np.ndarray]:
+    """Decode ``rows`` (serialised messages) into one array per field.
+
+    ``slow_decode(row)`` returns ``{name: value}`` for one message via the
+    real protobuf class; it is used only for rows that break their layout.
+    Returns ``{name: (N,) array}`` with dtypes float64 / float32 / int64 / bool.
+    """
+    n = len(rows)
+    out = {f.name: np.zeros(n, _DTYPE[f.kind]) for f in fields}
+    if n == 0:
+        return out
+    specs = {f.number: f for f in fields}
+    lengths = np.fromiter(map(len, rows), np.int64, count=n)
+    buf = np.frombuffer(b"".join(rows), np.uint8)
+    uniq = np.flatnonzero(np.bincount(lengths))  # distinct lengths, cheaper than np.unique
+    if len(uniq) == 1:  # the common case: one layout, no gather needed
+        groups = [(np.arange(n), buf.reshape(n, int(uniq[0])))]
+    else:
+        groups = []
+        for length in uniq:
+            sel = lengths == length
+            # the bytes of this group's rows, in order, without an index gather
+            groups.append((np.nonzero(sel)[0], buf[np.repeat(sel, lengths)].reshape(-1, int(length))))
+    slow: list[int] = []
+    for idx, mat in groups:
+        length = mat.shape[1]
+        if length == 0:
+            continue  # an empty message: all defaults
+        first = rows[int(idx[0])]
+        layout = _layout(first, specs)
+        if layout is None:
+            slow.extend(idx.tolist())
+            continue
+        ok = _check_layout(mat, np.frombuffer(first, np.uint8), layout)
+        if not ok.all():
+            slow.extend(idx[~ok].tolist())
+            idx, mat = idx[ok], mat[ok]
+        _extract(mat, layout, idx, out)
+    for i in slow:
+        for name, value in slow_decode(rows[i]).items():
+            out[name][i] = value
+    return out
+
+
+def _check_layout(mat: np.ndarray, ref: np.ndarray, layout) -> np.ndarray:
+    """(N,) bool: rows with the reference row's tag bytes and varint widths."""
+    tag_cols = np.concatenate([np.arange(t0, t0 + tw) for _s, t0, tw, _v0, _vw in layout])
+    ok = (mat[:, tag_cols] == ref[tag_cols]).all(axis=1)
+    var = [(v0, vw) for s, _t0, _tw, v0, vw in layout if s.kind in ("varint", "bool")]
+    if var:
+        last = np.array([v0 + vw - 1 for v0, vw in var])
+        ok &= (mat[:, last] < 0x80).all(axis=1)
+        more = [c for v0, vw in var for c in range(v0, v0 + vw - 1)]
+        if more:
+            ok &= (mat[:, more] >= 0x80).all(axis=1)
+    return ok
+
+
+def _extract(mat: np.ndarray, layout, idx: np.ndarray, out: dict[str, np.ndarray]) -> None:
+    """Read every field of a verified (N, L) group through one structured view."""
+    mat = np.ascontiguousarray(mat)
+    names, formats, offsets, multi = [], [], [], []
+    for spec, _t0, _tw, v0, vw in layout:
+        if spec.kind == "f64":
+            fmt = "<f8"
+        elif spec.kind == "f32":
+            fmt = "<f4"
+        elif vw == 1:
+            fmt = "u1"
+        else:
+            multi.append((spec, v0, vw))
+            continue
+        names.append(spec.name), formats.append(fmt), offsets.append(v0)
+    rec = mat.reshape(-1).view(np.dtype({"names": names, "formats": formats, "offsets": offsets,
+                                         "itemsize": mat.shape[1]}))
+    whole = len(idx) == len(next(iter(out.values())))
+    for name in names:
+        if whole:
+            out[name][...] = rec[name]
+        else:
+            out[name][idx] = rec[name]
+    for spec, v0, vw in multi:
+        col = mat[:, v0 : v0 + vw].astype(np.uint64)
+        acc = np.zeros(len(col), np.uint64)
+        for k in range(vw):
+            acc |= (col[:, k] & np.uint64(0x7F)) << np.uint64(7 * k)
+        out[spec.name][idx] = acc.view(np.int64) if spec.kind == "varint" else acc != 0
+
+
+def encode_fixed(values: dict[str, np.ndarray], fields: Sequence[FieldSpec], outer_tag: int) -> np.ndarray:
+    """Serialise N messages with *all* ``fields`` present, each wrapped as a
+    length-delimited field ``outer_tag`` of a parent message.
+
+    Returns an (N, W) uint8 matrix: row i is the tag, the length byte and the
+    message bytes. Vectorised counterpart of ``decode_messages``; the message
+    must be shorter than 128 bytes and varints single-byte (bools, small enums).
+    """
+    parts: list[tuple[str, object]] = []
+    size = 0
+    for f in fields:
+        if f.kind == "f64":
+            parts.append(("tag", (f.number << 3) | 1)); parts.append((f.name, "<f8")); size += 9
+        elif f.kind == "f32":
+            parts.append(("tag", (f.number << 3) | 5)); parts.append((f.name, "<f4")); size += 5
+        else:
+            parts.append(("tag", (f.number << 3) | 0)); parts.append((f.name, "u1")); size += 2
+    if size >= 128 or outer_tag >= 16:
+        raise ValueError("encode_fixed: message too long for a one-byte length")
+    n = len(next(iter(values.values())))
+    dtype = [("outer", "u1"), ("len", "u1")]
+    fill: dict[str, object] = {"outer": (outer_tag << 3) | 2, "len": size}
+    for k, (name, spec) in enumerate(parts):
+        if name == "tag":
+            dtype.append((f"t{k}", "u1"))
+            fill[f"t{k}"] = spec
+        else:
+            dtype.append((name, spec))
+            fill[name] = values[name]
+    rec = np.empty(n, dtype=np.dtype(dtype))
+    for name, v in fill.items():
+        rec[name] = v
+    return rec.view(np.uint8).reshape(n, size + 2)
