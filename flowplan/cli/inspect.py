@@ -54,7 +54,8 @@ _HEADER = (f"{'scenario':<18} {'dur':>6} {'trk':>4} {'veh/ped/cyc/oth':<16}"
            + f" {'sdc':>4} {'now':>4}{'ok':>4} {'tl':>3}  file:record")
 
 
-def run_inspect(paths, *, as_json: bool = False, skip_bad: bool = False, out=sys.stdout) -> int:
+def run_inspect(paths, *, as_json: bool = False, skip_bad: bool = False, out=None) -> int:
+    out = out or sys.stdout
     summary = ReadSummary()
     infos = []
     totals_types: Counter = Counter()

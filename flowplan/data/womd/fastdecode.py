@@ -99,18 +99,15 @@ def decode_messages(
     buf = np.frombuffer(b"".join(rows), np.uint8)
     uniq = np.flatnonzero(np.bincount(lengths))  # distinct lengths, cheaper than np.unique
     if len(uniq) == 1:  # the common case: one layout, no gather needed
-        groups = [(np.arange(n), buf.reshape(n, int(uniq[0])))]
+        groups = [(np.arange(n), buf.reshape(n, int(uniq[0])))] if uniq[0] > 0 else []
     else:
         groups = []
-        for length in uniq:
+        for length in uniq[uniq > 0]:  # empty messages keep all defaults
             sel = lengths == length
             # the bytes of this group's rows, in order, without an index gather
             groups.append((np.nonzero(sel)[0], buf[np.repeat(sel, lengths)].reshape(-1, int(length))))
     slow: list[int] = []
     for idx, mat in groups:
-        length = mat.shape[1]
-        if length == 0:
-            continue  # an empty message: all defaults
         first = rows[int(idx[0])]
         layout = _layout(first, specs)
         if layout is None:

@@ -1,0 +1,84 @@
+"""Shared fixtures: small synthetic scenarios built in code, and the shared real files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flowplan.data.types import (
+    Lanes,
+    MapFeatures,
+    Polylines,
+    Ragged,
+    Scenario,
+    SignalStates,
+    StopSigns,
+    Tracks,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_WOMD = REPO.parent / "shared" / "data" / "womd"
+
+
+def make_scenario(num_agents: int = 4, num_steps: int = 91, seed: int = 0, offset=(0.0, 0.0)) -> Scenario:
+    """A small, valid scenario: straight-driving agents on a 2-lane road."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(num_steps) * 0.1
+    a = num_agents
+    speed = rng.uniform(2, 12, a)
+    lat = rng.uniform(-4, 4, a)
+    start = rng.uniform(-30, 0, a)
+    x = start[:, None] + speed[:, None] * t[None] + offset[0]
+    y = np.broadcast_to(lat[:, None], (a, num_steps)) + offset[1]
+    z = np.zeros((a, num_steps))
+    xyz = np.stack([x, y, z], -1)
+    size = np.broadcast_to(np.array([4.5, 1.9, 1.6], np.float32), (a, num_steps, 3)).copy()
+    heading = np.zeros((a, num_steps), np.float32)
+    vel = np.stack([np.broadcast_to(speed[:, None], (a, num_steps)), np.zeros((a, num_steps))], -1).astype(np.float32)
+    valid = np.ones((a, num_steps), bool)
+    if a > 1:
+        valid[-1, :5] = False  # one agent appears late
+    tracks = Tracks(np.arange(100, 100 + a, dtype=np.int64), np.array([1] * (a - 1) + [2], np.int8)[:a],
+                    xyz, size, heading, vel, valid)
+    xs = np.arange(-50.0, 100.0, 1.0) + offset[0]
+    lane_pts = [np.stack([xs, np.full_like(xs, yy) + offset[1], np.zeros_like(xs)], 1) for yy in (-1.75, 1.75)]
+    pts = np.concatenate(lane_pts)
+    lanes = Lanes(np.array([1, 2], np.int64), np.array([2, 2], np.int16), pts,
+                  np.array([0, len(xs), 2 * len(xs)], np.int64),
+                  speed_limit_mph=np.array([25.0, 25.0], np.float32), interpolating=np.array([False, False]),
+                  entry_lanes=Ragged.from_lists([[], [1]]), exit_lanes=Ragged.from_lists([[2], []]))
+    edge_pts = np.concatenate([np.stack([xs, np.full_like(xs, yy) + offset[1], np.zeros_like(xs)], 1)
+                               for yy in (-3.5, 3.5)])
+    edges = Polylines(np.array([10, 11], np.int64), np.array([1, 1], np.int16), edge_pts,
+                      np.array([0, len(xs), 2 * len(xs)], np.int64))
+    line = Polylines(np.array([20], np.int64), np.array([1], np.int16),
+                     np.stack([xs, np.zeros_like(xs) + offset[1], np.zeros_like(xs)], 1), np.array([0, len(xs)]))
+    cw = np.array([[20, -3.5, 0], [23, -3.5, 0], [23, 3.5, 0], [20, 3.5, 0]], float) + [offset[0], offset[1], 0]
+    crosswalks = Polylines(np.array([30], np.int64), np.zeros(1, np.int16), cw, np.array([0, 4], np.int64))
+    stop = StopSigns(np.array([40], np.int64), np.array([[19.0 + offset[0], -3.0 + offset[1], 0.0]]),
+                     Ragged.from_lists([[1]]))
+    e = Polylines.empty()
+    m = MapFeatures(lanes, line, edges, crosswalks, e, Polylines(np.array([50], np.int64), np.zeros(1, np.int16),
+                    cw + [10, 0, 0], np.array([0, 4], np.int64)), stop)
+    steps = np.arange(num_steps, dtype=np.int32)
+    signals = SignalStates(steps, np.full(num_steps, 1, np.int64), np.where(steps < 40, 6, 4).astype(np.int8),
+                           np.tile([[19.0 + offset[0], -1.75 + offset[1], 0.0]], (num_steps, 1)))
+    return Scenario(
+        scenario_id=f"synthetic-{seed}", timestamps=t, current_time_index=10, tracks=tracks, map=m,
+        signals=signals, sdc_index=0, tracks_to_predict=np.array([1], np.int64),
+        tracks_to_predict_difficulty=np.array([1], np.int8), objects_of_interest=np.array([100, 101], np.int64),
+    )
+
+
+@pytest.fixture
+def scenario() -> Scenario:
+    return make_scenario()
+
+
+def shared_file(name: str) -> Path:
+    path = SHARED_WOMD / name
+    if not path.exists():
+        pytest.skip(f"shared WOMD file {path} not present")
+    return path
