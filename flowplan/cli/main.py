@@ -5,6 +5,7 @@ input, bad configuration) becomes one line on stderr and exit code 2."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from flowplan import __version__
@@ -46,7 +47,30 @@ def _cmd_render(args) -> int:
                       radius=args.radius or None)
 
 
-_COMMANDS = [_add_inspect, _add_render]
+def _add_generate(sub) -> None:
+    p = sub.add_parser("generate", help="simulate urban traffic with SUMO and write WOMD Scenario shards",
+                       description="Builds road networks with SUMO, simulates mixed traffic at 0.1 s and writes "
+                                   "9.1 s WOMD-format scenarios (TFRecord shards) plus manifest.json with "
+                                   "behaviour tags. Same arguments and seed: identical bytes.")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--scenarios", type=int, required=True, help="number of scenarios")
+    p.add_argument("--networks", default="grid,spider,random,town",
+                   help="comma-separated kinds: grid, spider, random (netgenerate), town (real OSM network)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=max(1, min(os.cpu_count() or 1, 8)),
+                   help="processes (default: all cores, at most 8)")
+    p.add_argument("--cache", default=None, help="network cache (default ~/.cache/flowplan/sumo-networks)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_generate)
+
+
+def _cmd_generate(args) -> int:
+    from flowplan.cli.generate import run_generate
+
+    return run_generate(args)
+
+
+_COMMANDS = [_add_inspect, _add_render, _add_generate]
 
 
 def build_parser() -> argparse.ArgumentParser:

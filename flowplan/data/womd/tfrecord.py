@@ -105,6 +105,12 @@ def _file_size(f: BinaryIO) -> int | None:
         return None
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 class TFRecordWriter:
     """Write records to ``path`` atomically: a temp file renamed on success.
 
@@ -130,6 +136,7 @@ class TFRecordWriter:
         self._f.flush()
         os.fsync(self._f.fileno())
         self._f.close()
+        os.chmod(self._tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the usual permissions
         os.replace(self._tmp, self.path)
 
     def abort(self) -> None:
