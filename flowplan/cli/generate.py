@@ -25,7 +25,9 @@ def run_generate(args) -> int:
     print(f"wrote {n} scenarios to {cfg.out} in {wall:.1f} s ({n / max(wall, 1e-9):.1f} scenarios/s, "
           f"{cfg.workers} workers)")
     print(f"  by network: {summary['by_kind']}")
-    print(f"  stationary egos: {100 * summary['stationary_share']:.1f}%   interactive: "
+    print(f"  stationary egos: {100 * summary['stationary_share']:.1f}% (of all eligible egos before the "
+          f"{100 * cfg.scene.max_stationary_share:.0f}% cap: {100 * summary['eligible_stationary_share']:.1f}%)   "
+          f"interactive: "
           f"{100 * summary['interactive_share']:.1f}%   teleports: {summary['teleports']}")
     print("  behaviour tags:")
     for tag, count in summary["tags"].items():

@@ -130,3 +130,20 @@ def render_scenario(scenario: Scenario, out: str | Path | None = None, *, radius
         fig.savefig(out, dpi=dpi)
         plt.close(fig)
     return fig
+
+
+def montage(scenarios, out: str | Path, *, cols: int = 3, radius: float | None = 50.0, titles=None,
+            dpi: int = 110) -> None:
+    """Several scenarios side by side (e.g. a visual check of generated data)."""
+    n = len(scenarios)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 5 * rows), squeeze=False)
+    for k, ax in enumerate(axes.flat):
+        if k < n:
+            render_scenario(scenarios[k], ax=ax, radius=radius, title=titles[k] if titles else None)
+        else:
+            ax.axis("off")
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)

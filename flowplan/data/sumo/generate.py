@@ -31,7 +31,7 @@ from flowplan.data.womd.tfrecord import TFRecordWriter
 from flowplan.data.womd.writer import encode_scenario
 from flowplan.errors import FlowplanError
 
-WARMUP_S = 100.0
+WARMUP_S = 60.0
 
 
 def default_cache() -> Path:
@@ -46,7 +46,7 @@ class GenerateConfig:
     seed: int = 0
     workers: int = 1
     cache_dir: Path = field(default_factory=default_cache)
-    quota: int = 200  # scenarios per job at most
+    quota: int = 250  # scenarios per job at most
     scene: SceneConfig = SceneConfig()
 
 
@@ -75,7 +75,7 @@ def plan_jobs(cfg: GenerateConfig) -> list[Job]:
         kind = cfg.networks[j % len(cfg.networks)]
         jobs.append(Job(index=j, kind=kind, variant=int(cfg.seed * 1000 + j // len(cfg.networks)) % 7,
                         sim_seed=int(rng.integers(1, 2**31 - 1)), quota=base + (j < extra),
-                        density=float(rng.uniform(70, 130))))
+                        density=float(rng.uniform(130, 230))))
     return jobs
 
 
@@ -87,34 +87,38 @@ def run_job(job: Job, cfg: GenerateConfig) -> dict:
         seed = job.sim_seed + 1000 * attempt
         density = job.density * (0.65 ** attempt)
         try:
-            return _run_job_once(job, cfg, shard, seed, density)
+            result = _run_job_once(job, cfg, shard, seed, density, length=1.0)
+            if len(result["entries"]) < job.quota:  # too few eligible egos: simulate longer
+                result = _run_job_once(job, cfg, shard, seed, density, length=3.0)
+            return result
         except SumoError as e:
             last_error = str(e)
     return {"job": job.index, "kind": job.kind, "error": last_error, "entries": [], "teleports": 0}
 
 
-def _run_job_once(job: Job, cfg: GenerateConfig, shard: Path, seed: int, density: float) -> dict:
+def _run_job_once(job: Job, cfg: GenerateConfig, shard: Path, seed: int, density: float, length: float) -> dict:
     spec = NetworkSpec.variant(job.kind, job.variant)
     net = build(spec, cfg.cache_dir)
     netmap = extract_map(net)
     sc = cfg.scene
-    n_windows = math.ceil(job.quota / max(sc.egos_per_window * 0.5, 1)) + 2
+    n_windows = math.ceil(length * job.quota / max(sc.egos_per_window * 0.5, 1)) + 2
     end_s = WARMUP_S + (n_windows * sc.window_stride + WINDOW) * 0.1 + 1
     rng = np.random.default_rng([seed, job.index])
     offset = np.array([rng.uniform(-8000, 8000), rng.uniform(-8000, 8000), 0.0]).round(1)
     work = Path(tempfile.mkdtemp(prefix=f"flowplan-job{job.index}-"))
     try:
-        files = make_demand(net, work, DemandSpec(seed=seed % 100000, density=density, end_s=end_s))
+        files = make_demand(net, work, DemandSpec(seed=seed % 100000, density=density, end_s=end_s), netmap)
         log = simulate(net, files, netmap, seed=seed % 100000, end_s=end_s)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     entries = []
+    stats: dict = {}
     stationary_budget = sc.max_stationary_share * job.quota
     with TFRecordWriter(shard) as writer:
         t0 = int(WARMUP_S / 0.1)
         while t0 + WINDOW <= log.num_steps and len(entries) < job.quota:
             w = window(log, t0)
-            for ego in choose_egos(log, w, sc, rng, stationary_budget):
+            for ego in choose_egos(log, w, sc, rng, stationary_budget, stats):
                 if len(entries) == job.quota:
                     break
                 sid = f"{job.kind}-{job.index:04d}-{t0:05d}-{int(w.actors[ego]):05d}"
@@ -126,7 +130,8 @@ def _run_job_once(job: Job, cfg: GenerateConfig, shard: Path, seed: int, density
                 entries.append(entry)
             t0 += sc.window_stride
     return {"job": job.index, "kind": job.kind, "network": spec.key(), "entries": entries,
-            "teleports": log.teleports, "error": None, "sim_s": end_s}
+            "teleports": log.teleports, "error": None, "sim_s": end_s, "eligible": stats.get("eligible", 0),
+            "eligible_stationary": stats.get("eligible_stationary", 0)}
 
 
 def _worker(args):
@@ -155,8 +160,11 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
             bar.update(len(results[-1]["entries"]))
     else:
         ctx = mp.get_context("spawn")  # libsumo holds one simulation per process
+        # heaviest networks first, so the last jobs to finish are short ones
+        cost = {"town": 0, "random": 1, "spider": 2, "grid": 3}
+        ordered = sorted(jobs, key=lambda j: (cost.get(j.kind, 9), j.index))
         with ctx.Pool(min(cfg.workers, len(jobs)), maxtasksperchild=1) as pool:
-            for r in pool.imap_unordered(_worker, [(j, cfg) for j in jobs]):
+            for r in pool.imap_unordered(_worker, [(j, cfg) for j in ordered]):
                 results.append(r)
                 bar.update(len(r["entries"]))
     bar.close()
@@ -164,6 +172,9 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
     entries = [e for r in results for e in r["entries"]]
     summary = summarize(entries)
     summary["teleports"] = int(sum(r["teleports"] for r in results))
+    eligible = sum(r.get("eligible", 0) for r in results)
+    summary["eligible_stationary_share"] = round(sum(r.get("eligible_stationary", 0) for r in results)
+                                                 / max(eligible, 1), 4)
     summary["failed_jobs"] = [f"job {r['job']} ({r['kind']}): {r['error']}" for r in results if r["error"]]
     manifest = {
         "format": "flowplan-sumo-manifest/1",

@@ -93,7 +93,7 @@ class NetworkSpec:
     turn_lanes: int = 1
 
     def key(self) -> str:
-        blob = json.dumps({"spec": asdict(self), "sumo": sumo_version(), "v": 3}, sort_keys=True)
+        blob = json.dumps({"spec": asdict(self), "sumo": sumo_version(), "v": 7}, sort_keys=True)
         return f"{self.kind}-{hashlib.sha1(blob.encode()).hexdigest()[:12]}"
 
     @staticmethod
@@ -132,13 +132,29 @@ def build(spec: NetworkSpec, cache_dir: Path) -> Path:
             src = sumo_home() / "tools" / "game" / TOWN_NETS[spec.kind]
             if not src.exists():
                 raise SumoError(f"real network {src} missing from the eclipse-sumo wheel")
-            shutil.copyfile(src, tmp / "net.net.xml")
+            _cut_town(src, tmp / "net.net.xml")
         else:
             _generate(spec, tmp)
         os.replace(tmp / "net.net.xml", net)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return net
+
+
+def _cut_town(src: Path, out: Path, half: float = 550.0) -> None:
+    """Keep the ~1.1 km square around the median traffic light of a real network:
+    the busy centre of the town, small enough to simulate quickly."""
+    import sumolib
+
+    net = sumolib.net.readNet(str(src))
+    xy = np.array([n.getCoord() for n in net.getNodes() if n.getType().startswith("traffic_light")])
+    if len(xy) == 0:
+        shutil.copyfile(src, out)
+        return
+    cx, cy = np.median(xy, axis=0)
+    box = f"{cx - half:.1f},{cy - half:.1f},{cx + half:.1f},{cy + half:.1f}"
+    run_tool([sumo_binary("netconvert"), "-s", str(src), "--keep-edges.in-boundary", box,
+              "--keep-edges.components", "1", "--no-warnings", "true", "-o", str(out)], f"netconvert cut {src.name}")
 
 
 def _generate(spec: NetworkSpec, tmp: Path) -> None:
@@ -157,7 +173,7 @@ def _generate(spec: NetworkSpec, tmp: Path) -> None:
         shape = ["--spider", "--spider.arm-number", str(4 + spec.size), "--spider.circle-number", str(spec.size),
                  "--spider.space-radius", str(spec.block * 0.7), "--spider.omit-center", "true"]
     else:
-        shape = ["--rand", "--rand.iterations", str(spec.size * 4), "--rand.min-distance", str(spec.block),
+        shape = ["--rand", "--rand.iterations", str(spec.size), "--rand.min-distance", str(spec.block),
                  "--rand.max-distance", str(spec.block * 2.2), "--rand.min-angle", "60", "--rand.grid",
                  "--rand.connectivity", "0.9"]
     run_tool([sumo_binary("netgenerate"), *shape, *common, "-o", str(raw)], f"netgenerate {spec.key()}")
@@ -198,6 +214,9 @@ class NetworkMap:
     Traffic-light links K: link_tls (K,) int32 index into tls_ids,
     link_index (K,) int32 position in the TLS state string, link_feature
     (K,) int64 controlled lane feature, link_stop (K, 3) stop point.
+    Normal edges E (for demand): edge_names (E,), edge_mid (E, 2), edge_lane_km
+    (E,) road lane length in km, edge_fringe (E,) bool (at the network
+    border), edge_vehicles / edge_walk (E,) bool usable by cars / walkers.
     """
 
     kind: np.ndarray
@@ -215,6 +234,12 @@ class NetworkMap:
     link_index: np.ndarray
     link_feature: np.ndarray
     link_stop: np.ndarray
+    edge_names: np.ndarray
+    edge_mid: np.ndarray
+    edge_lane_km: np.ndarray
+    edge_fringe: np.ndarray
+    edge_vehicles: np.ndarray
+    edge_walk: np.ndarray
 
     @property
     def num_features(self) -> int:
@@ -242,6 +267,18 @@ class NetworkMap:
                     kw[name] = z[name]
         return NetworkMap(**kw)
 
+    def _grid(self):
+        """Points bucketed in 50 m cells (built lazily, once per map)."""
+        g = self.__dict__.get("_grid_cache")
+        if g is None:
+            cell = 50.0
+            ij = np.floor(self.points[:, :2] / cell).astype(np.int64)
+            key = ij[:, 0] * 1_000_003 + ij[:, 1]
+            order = np.argsort(key, kind="stable")
+            g = (cell, key[order], order, np.repeat(np.arange(self.num_features), np.diff(self.offsets)))
+            object.__setattr__(self, "_grid_cache", g)
+        return g
+
     def crop(self, centre: np.ndarray, radius: float, offset: np.ndarray) -> MapFeatures:
         """Features within ``radius`` of ``centre`` (network coords), shifted by ``offset``.
 
@@ -249,30 +286,49 @@ class NetworkMap:
         >= 2 such points); crosswalk polygons and stop signs are kept whole
         when any point is inside.
         """
-        pts = self.points
+        cell, keys, order, feat_of_point = self._grid()
+        lo = np.floor((np.asarray(centre[:2]) - radius) / cell).astype(np.int64)
+        hi = np.floor((np.asarray(centre[:2]) + radius) / cell).astype(np.int64)
+        cand = []
+        for i in range(lo[0], hi[0] + 1):
+            a = np.searchsorted(keys, i * 1_000_003 + lo[1])
+            b = np.searchsorted(keys, i * 1_000_003 + hi[1], side="right")
+            cand.append(order[a:b])
+        cand = np.sort(np.concatenate(cand)) if cand else np.zeros(0, np.int64)
+        pts = self.points[cand]
         d2 = (pts[:, 0] - centre[0]) ** 2 + (pts[:, 1] - centre[1]) ** 2
-        inside = d2 <= radius * radius
-        lengths = np.diff(self.offsets)
-        feat_of_point = np.repeat(np.arange(self.num_features), lengths)
-        hits = np.bincount(feat_of_point[inside], minlength=self.num_features)
+        inside_pts = cand[d2 <= radius * radius]
+        hits = np.bincount(feat_of_point[inside_pts], minlength=self.num_features)
         whole = (self.kind == MapKind.CROSSWALK) | (self.kind == MapKind.STOP_SIGN)
         keep_feat = np.where(whole, hits >= 1, hits >= 2)
-        keep_point = np.where(whole[feat_of_point], keep_feat[feat_of_point], inside & keep_feat[feat_of_point])
         kept_ids = np.nonzero(keep_feat)[0]
-        shifted = pts + offset
+        # points kept: inside points of kept polylines + all points of kept whole features
+        part = inside_pts[keep_feat[feat_of_point[inside_pts]] & ~whole[feat_of_point[inside_pts]]]
+        whole_ids = kept_ids[whole[kept_ids]]
+        whole_pts = np.concatenate([np.arange(self.offsets[f], self.offsets[f + 1]) for f in whole_ids]) \
+            if len(whole_ids) else np.zeros(0, np.int64)
+        sel_pts = np.sort(np.concatenate([part, whole_pts]))
+        sel_feat = feat_of_point[sel_pts]
+        shifted = self.points[sel_pts] + offset
 
         def polylines(kind: MapKind) -> tuple[Polylines, np.ndarray]:
             ids = kept_ids[self.kind[kept_ids] == kind]
-            sel = keep_point & np.isin(feat_of_point, ids) if len(ids) else np.zeros(len(pts), bool)
-            counts = np.bincount(feat_of_point[sel], minlength=self.num_features)[ids]
+            m = self.kind[sel_feat] == kind
+            counts = np.bincount(sel_feat[m], minlength=self.num_features)[ids]
             offsets = np.zeros(len(ids) + 1, np.int64)
             np.cumsum(counts, out=offsets[1:])
-            return Polylines(ids.astype(np.int64), self.type[ids].astype(np.int16), shifted[sel],
-                             offsets), ids
+            return Polylines(ids.astype(np.int64), self.type[ids].astype(np.int16), shifted[m], offsets), ids
 
         def ragged_subset(r: Ragged, ids: np.ndarray, allowed: np.ndarray) -> Ragged:
-            lists = [v[np.isin(v, allowed)] for v in (r[i] for i in ids)]
-            return Ragged.from_lists(lists)
+            """Rows ``ids`` of ``r`` keeping only values in ``allowed`` (vectorised)."""
+            lens = r.offsets[ids + 1] - r.offsets[ids]
+            idx = np.repeat(r.offsets[ids], lens) + (np.arange(lens.sum()) - np.repeat(np.cumsum(lens) - lens, lens))
+            vals = r.values[idx]
+            ok = np.isin(vals, allowed)
+            row = np.repeat(np.arange(len(ids)), lens)
+            offsets = np.zeros(len(ids) + 1, np.int64)
+            np.cumsum(np.bincount(row[ok], minlength=len(ids)), out=offsets[1:])
+            return Ragged(vals[ok].astype(np.int64), offsets)
 
         lane_p, lane_ids = polylines(MapKind.LANE)
         lanes = Lanes(lane_p.feature_id, lane_p.type, lane_p.points, lane_p.offsets,
@@ -281,7 +337,7 @@ class NetworkMap:
                       entry_lanes=ragged_subset(self.entry, lane_ids, lane_ids),
                       exit_lanes=ragged_subset(self.exit, lane_ids, lane_ids))
         stop_ids = kept_ids[self.kind[kept_ids] == MapKind.STOP_SIGN]
-        stop_signs = StopSigns(stop_ids.astype(np.int64), shifted[self.offsets[stop_ids]].reshape(-1, 3),
+        stop_signs = StopSigns(stop_ids.astype(np.int64), self.points[self.offsets[stop_ids]].reshape(-1, 3) + offset,
                                ragged_subset(self.stop_lanes, stop_ids, lane_ids))
         empty = Polylines.empty()
         return MapFeatures(
@@ -422,7 +478,19 @@ def _extract(net_path: Path, spacing: float) -> NetworkMap:
             stop = np.array(c.getFromLane().getShape()[-1], np.float64)
             links.append((ti, link_index, controlled, stop[0], stop[1]))
     links.sort()
-    return _pack(feats, exits, entries, tls_ids, links)
+    edge_rows = []
+    for e in edges:
+        if e.getFunction() not in ("", "normal"):
+            continue
+        road = [l for l in e.getLanes() if _is_road(l) and l.allows("passenger")]
+        walk = any(l.allows("pedestrian") for l in e.getLanes())
+        if not road and not walk:
+            continue
+        shape = np.array(e.getShape())
+        degree = min(len(e.getFromNode().getNeighboringNodes()), len(e.getToNode().getNeighboringNodes()))
+        edge_rows.append((e.getID(), shape[len(shape) // 2], sum(l.getLength() for l in road) / 1000.0,
+                          degree <= 1, bool(road), walk))
+    return _pack(feats, exits, entries, tls_ids, links, edge_rows)
 
 
 def _outermost(lane) -> bool:
@@ -440,7 +508,7 @@ def _tls_links(net, tid):
     return out
 
 
-def _pack(feats, exits, entries, tls_ids, links) -> NetworkMap:
+def _pack(feats, exits, entries, tls_ids, links, edge_rows) -> NetworkMap:
     f = len(feats)
     lengths = np.array([len(x["points"]) for x in feats], np.int64)
     offsets = np.zeros(f + 1, np.int64)
@@ -462,4 +530,10 @@ def _pack(feats, exits, entries, tls_ids, links) -> NetworkMap:
         link_index=link[:, 1].astype(np.int32),
         link_feature=link[:, 2].astype(np.int64),
         link_stop=np.concatenate([link[:, 3:5], np.zeros((len(link), 1))], axis=1),
+        edge_names=np.array([r[0] for r in edge_rows], dtype=str),
+        edge_mid=np.array([r[1] for r in edge_rows], np.float64).reshape(-1, 2),
+        edge_lane_km=np.array([r[2] for r in edge_rows], np.float64),
+        edge_fringe=np.array([r[3] for r in edge_rows], bool),
+        edge_vehicles=np.array([r[4] for r in edge_rows], bool),
+        edge_walk=np.array([r[5] for r in edge_rows], bool),
     )

@@ -34,8 +34,8 @@ class SceneConfig:
     neighbour_radius: float = 10.0  # an SDC needs an agent this close at the current step
     stationary_path_m: float = 2.0  # SDC path shorter than this over the window: stationary
     max_stationary_share: float = 0.15
-    egos_per_window: int = 3
-    window_stride: int = 20  # steps between window starts
+    egos_per_window: int = 6
+    window_stride: int = 10  # steps between window starts
 
 
 @dataclass(frozen=True)
@@ -76,8 +76,12 @@ def path_length(xy: np.ndarray) -> float:
 
 
 def choose_egos(log: SimLog, w: Window, cfg: SceneConfig, rng: np.random.Generator,
-                stationary_budget: float) -> list[int]:
-    """Indices into ``w.actors`` of the SDCs for this window (seeded)."""
+                stationary_budget: float, stats: dict | None = None) -> list[int]:
+    """Indices into ``w.actors`` of the SDCs for this window (seeded).
+
+    Stationary candidates are taken only while ``stationary_budget`` lasts;
+    ``stats`` counts eligible candidates and how many of them were stationary
+    (the share before this cap)."""
     full = w.valid.all(axis=1) & log.sdc_ok[w.actors]
     cand = np.nonzero(full)[0]
     if len(cand) == 0:
@@ -91,6 +95,9 @@ def choose_egos(log: SimLog, w: Window, cfg: SceneConfig, rng: np.random.Generat
     chosen = []
     for c in cand:
         stationary = path_length(w.xy[c]) < cfg.stationary_path_m
+        if stats is not None:
+            stats["eligible"] = stats.get("eligible", 0) + 1
+            stats["eligible_stationary"] = stats.get("eligible_stationary", 0) + stationary
         if stationary and stationary_budget < 1:
             continue
         stationary_budget -= stationary

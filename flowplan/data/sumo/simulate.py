@@ -1,8 +1,8 @@
 """Traffic demand and simulation: mixed traffic in SUMO, logged as flat arrays.
 
-Demand: a seeded ``randomTrips.py`` run for vehicles (a type distribution of
-cars with Krauss, IDM and EIDM car-following, vans, trucks, buses and
-bicycles) and one for pedestrians walking the sidewalks and crossings. Lane
+Demand: seeded random trips for vehicles (a type distribution of cars with
+Krauss, IDM and EIDM car-following, vans, trucks, buses and bicycles) and for
+pedestrians walking the sidewalks and crossings. Lane
 changes take ``lane_change_s`` seconds (SUMO's default is a one-step jump),
 and standing vehicles never move sideways (``lcMaxSpeedLatStanding=0``).
 
@@ -15,14 +15,13 @@ while teleporting, so the gap makes every window that needs it invalid.
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from flowplan.data.sumo.convert import front_to_centre, sumo_angle_to_heading
-from flowplan.data.sumo.network import NetworkMap, SumoError, run_tool, sumo_home
+from flowplan.data.sumo.network import NetworkMap, SumoError
 from flowplan.data.types import ObjectType
 
 #: (id, vClass, probability, car-following model, length, width, height, extra attributes)
@@ -55,24 +54,54 @@ def _vtypes_xml() -> str:
 class DemandSpec:
     seed: int
     density: float = 80.0  # vehicles per hour per km of road (randomTrips --insertion-density)
-    ped_period: float = 2.0  # s between pedestrian departures
+    ped_period: float = 1.0  # s between pedestrian departures
     end_s: float = 300.0
 
 
-def make_demand(net: Path, work: Path, d: DemandSpec) -> list[Path]:
-    """Write vehicle and pedestrian trips (+ the vType file); returns the files to load."""
+def _pairs(rng, weights: np.ndarray, mid: np.ndarray, n: int, min_dist: float) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` (origin, destination) edge pairs drawn by weight, at least ``min_dist`` apart."""
+    p = weights / weights.sum()
+    src = rng.choice(len(p), size=3 * n + 10, p=p)
+    dst = rng.choice(len(p), size=3 * n + 10, p=p)
+    ok = (src != dst) & (np.linalg.norm(mid[src] - mid[dst], axis=1) >= min_dist)
+    return src[ok][:n], dst[ok][:n]
+
+
+def make_demand(net: Path, work: Path, d: DemandSpec, netmap: NetworkMap) -> list[Path]:
+    """Write seeded vehicle and pedestrian trips (+ the vType file); returns the files to load.
+
+    Like SUMO's randomTrips.py (which we measured at ~0.5-2 s per call, a
+    quarter of a job): Poisson departures at ``density`` vehicles per hour per
+    km of road lane, origins and destinations weighted by lane length with
+    border edges 5x as likely (through traffic), at least 150 m apart. SUMO
+    routes each trip when it departs; unroutable trips are dropped.
+    """
     work.mkdir(parents=True, exist_ok=True)
     vtypes = work / "vtypes.add.xml"
     vtypes.write_text(_vtypes_xml())
-    rt = str(sumo_home() / "tools" / "randomTrips.py")
+    rng = np.random.default_rng([d.seed, 11])
+    names, mid = netmap.edge_names, netmap.edge_mid
+    veh_w = netmap.edge_lane_km * np.where(netmap.edge_fringe, 5.0, 1.0) * netmap.edge_vehicles
+    rate = d.density * netmap.edge_lane_km[netmap.edge_vehicles].sum() / 3600.0
     veh = work / "veh.trips.xml"
+    rows = ["<routes>"]
+    if veh_w.sum() > 0 and rate > 0:
+        n = int(rng.poisson(rate * d.end_s))
+        times = np.sort(rng.uniform(0, d.end_s, n))
+        src, dst = _pairs(rng, veh_w, mid, n, 150.0)
+        rows += [f'  <trip id="v{i}" type="mix" depart="{t:.1f}" from="{names[a]}" to="{names[b]}" '
+                 f'departLane="best" departSpeed="max"/>' for i, (t, a, b) in enumerate(zip(times, src, dst))]
+    veh.write_text("\n".join(rows + ["</routes>\n"]))
     ped = work / "ped.trips.xml"
-    run_tool([sys.executable, rt, "-n", str(net), "-o", str(veh), "--seed", str(d.seed), "-e", str(d.end_s),
-              "--insertion-density", str(d.density), "--fringe-factor", "5", "--min-distance", "150",
-              "--trip-attributes", 'type="mix" departLane="best" departSpeed="max"'], "randomTrips (vehicles)")
-    run_tool([sys.executable, rt, "-n", str(net), "-o", str(ped), "--seed", str(d.seed + 1), "-e", str(d.end_s),
-              "--pedestrians", "--prefix", "ped", "--period", str(d.ped_period), "--min-distance", "80",
-              "--trip-attributes", 'type="ped"'], "randomTrips (pedestrians)")
+    rows = ["<routes>"]
+    walk_w = netmap.edge_walk.astype(float)
+    if walk_w.sum() > 0:
+        n = int(d.end_s / d.ped_period)
+        times = np.sort(rng.uniform(0, d.end_s, n))
+        src, dst = _pairs(rng, walk_w, mid, n, 80.0)
+        rows += [f'  <person id="p{i}" type="ped" depart="{t:.1f}"><walk from="{names[a]}" to="{names[b]}"/>'
+                 f"</person>" for i, (t, a, b) in enumerate(zip(times, src, dst))]
+    ped.write_text("\n".join(rows + ["</routes>\n"]))
     return [vtypes, veh, ped]
 
 

@@ -120,18 +120,30 @@ def _encode_map(s: Scenario) -> list[bytes]:
 
 
 def _encode_signals(s: Scenario) -> list[bytes]:
+    """One ``DynamicMapState`` per step; lane-state entries are cached per
+    (lane, state, stop point), since a lane's stop point rarely changes."""
     sig = s.signals
-    out = []
     order = np.argsort(sig.step, kind="stable")
     per_step = np.bincount(sig.step, minlength=s.num_steps)
+    lanes = sig.lane_id[order].tolist()
+    states = sig.state[order].tolist()
+    points = sig.stop_point[order]
+    cache: dict = {}
+    entries = []
+    for lane, state, p in zip(lanes, states, points):
+        key = (lane, state, p.tobytes())
+        b = cache.get(key)
+        if b is None:
+            ls = schema.TrafficSignalLaneState(lane=lane, state=state)
+            ls.stop_point.x, ls.stop_point.y, ls.stop_point.z = (float(v) for v in p)
+            b = cache[key] = _field(1, ls.SerializeToString())
+        entries.append(b)
+    out = []
     cursor = 0
     for t in range(s.num_steps):
-        dms = schema.DynamicMapState()
-        for r in order[cursor : cursor + per_step[t]]:
-            ls = dms.lane_states.add(lane=int(sig.lane_id[r]), state=int(sig.state[r]))
-            ls.stop_point.x, ls.stop_point.y, ls.stop_point.z = (float(v) for v in sig.stop_point[r])
-        cursor += per_step[t]
-        out.append(_field(7, dms.SerializeToString()))
+        n = int(per_step[t])
+        out.append(_field(7, b"".join(entries[cursor : cursor + n])))
+        cursor += n
     return out
 
 
