@@ -93,7 +93,7 @@ class NetworkSpec:
     turn_lanes: int = 1
 
     def key(self) -> str:
-        blob = json.dumps({"spec": asdict(self), "sumo": sumo_version(), "v": 7}, sort_keys=True)
+        blob = json.dumps({"spec": asdict(self), "sumo": sumo_version(), "v": 9}, sort_keys=True)
         return f"{self.kind}-{hashlib.sha1(blob.encode()).hexdigest()[:12]}"
 
     @staticmethod
@@ -187,7 +187,7 @@ def _generate(spec: NetworkSpec, tmp: Path) -> None:
     rest = [j for j in big if j not in tls]
     allway = [j for j in rest if rng.random() < spec.allway_stop_share]
     cmd = [sumo_binary("netconvert"), "-s", str(raw), "--crossings.guess", "true", "--no-warnings", "true",
-           "--tls.default-type", "static", "--tls.left-green.time", "6", "-o", str(tmp / "net.net.xml")]
+           "--tls.default-type", "static", "--tls.left-green.time", "6", "--tls.green.time", "18", "-o", str(tmp / "net.net.xml")]
     if tls:
         cmd += ["--tls.set", ",".join(tls)]
     if allway:
@@ -216,7 +216,9 @@ class NetworkMap:
     (K,) int64 controlled lane feature, link_stop (K, 3) stop point.
     Normal edges E (for demand): edge_names (E,), edge_mid (E, 2), edge_lane_km
     (E,) road lane length in km, edge_fringe (E,) bool (at the network
-    border), edge_vehicles / edge_walk (E,) bool usable by cars / walkers.
+    border), edge_origin / edge_dest (E,) bool a car trip may start / end
+    there (routable through the largest strongly connected part of the road
+    graph), edge_walk (E,) bool has a sidewalk.
     """
 
     kind: np.ndarray
@@ -238,7 +240,8 @@ class NetworkMap:
     edge_mid: np.ndarray
     edge_lane_km: np.ndarray
     edge_fringe: np.ndarray
-    edge_vehicles: np.ndarray
+    edge_origin: np.ndarray
+    edge_dest: np.ndarray
     edge_walk: np.ndarray
 
     @property
@@ -479,18 +482,69 @@ def _extract(net_path: Path, spacing: float) -> NetworkMap:
             links.append((ti, link_index, controlled, stop[0], stop[1]))
     links.sort()
     edge_rows = []
-    for e in edges:
-        if e.getFunction() not in ("", "normal"):
-            continue
+    normal = [e for e in edges if e.getFunction() in ("", "normal")]
+    succ = {e.getID(): sorted({c.getTo().getID() for l in e.getLanes() if l.allows("passenger")
+                               for c in l.getOutgoing() if c.getTo().getFunction() in ("", "normal")})
+            for e in normal}
+    core = largest_strong_component(succ)
+    pred: dict[str, set] = {}
+    for a, bs in succ.items():
+        for b in bs:
+            pred.setdefault(b, set()).add(a)
+    for e in normal:
         road = [l for l in e.getLanes() if _is_road(l) and l.allows("passenger")]
         walk = any(l.allows("pedestrian") for l in e.getLanes())
         if not road and not walk:
             continue
         shape = np.array(e.getShape())
         degree = min(len(e.getFromNode().getNeighboringNodes()), len(e.getToNode().getNeighboringNodes()))
-        edge_rows.append((e.getID(), shape[len(shape) // 2], sum(l.getLength() for l in road) / 1000.0,
-                          degree <= 1, bool(road), walk))
+        eid = e.getID()
+        # trips must be routable: start where the core can be reached, end where it can be left to
+        origin = bool(road) and (eid in core or any(b in core for b in succ.get(eid, ())))
+        dest = bool(road) and (eid in core or any(a in core for a in pred.get(eid, ())))
+        edge_rows.append((eid, shape[len(shape) // 2], sum(l.getLength() for l in road) / 1000.0,
+                          degree <= 1, origin, dest, walk))
     return _pack(feats, exits, entries, tls_ids, links, edge_rows)
+
+
+def largest_strong_component(succ: dict[str, list]) -> set:
+    """The largest strongly connected set of a directed graph (iterative Kosaraju)."""
+    order, seen = [], set()
+    for root in succ:
+        if root in seen:
+            continue
+        seen.add(root)
+        stack = [(root, iter(succ.get(root, ())))]
+        while stack:
+            node, it = stack[-1]
+            nxt = next(it, None)
+            if nxt is None:
+                stack.pop()
+                order.append(node)
+            elif nxt not in seen:
+                seen.add(nxt)
+                stack.append((nxt, iter(succ.get(nxt, ()))))
+    pred: dict[str, list] = {}
+    for a, bs in succ.items():
+        for b in bs:
+            pred.setdefault(b, []).append(a)
+    comp, best = set(), set()
+    assigned: set = set()
+    for root in reversed(order):
+        if root in assigned:
+            continue
+        comp = {root}
+        assigned.add(root)
+        stack = [root]
+        while stack:
+            for p in pred.get(stack.pop(), ()):
+                if p not in assigned:
+                    assigned.add(p)
+                    comp.add(p)
+                    stack.append(p)
+        if len(comp) > len(best):
+            best = comp
+    return best
 
 
 def _outermost(lane) -> bool:
@@ -534,6 +588,7 @@ def _pack(feats, exits, entries, tls_ids, links, edge_rows) -> NetworkMap:
         edge_mid=np.array([r[1] for r in edge_rows], np.float64).reshape(-1, 2),
         edge_lane_km=np.array([r[2] for r in edge_rows], np.float64),
         edge_fringe=np.array([r[3] for r in edge_rows], bool),
-        edge_vehicles=np.array([r[4] for r in edge_rows], bool),
-        edge_walk=np.array([r[5] for r in edge_rows], bool),
+        edge_origin=np.array([r[4] for r in edge_rows], bool),
+        edge_dest=np.array([r[5] for r in edge_rows], bool),
+        edge_walk=np.array([r[6] for r in edge_rows], bool),
     )

@@ -44,7 +44,7 @@ def _vtypes_xml() -> str:
         rows.append(
             f'    <vType id="{tid}" vClass="{vclass}" probability="{prob}" carFollowModel="{cf}" '
             f'length="{length}" width="{width}" height="{height}" speedFactor="normc(1,0.1,0.6,1.4)" '
-            f'lcMaxSpeedLatStanding="0" lcStrategic="1" lcCooperative="1" {extra}/>'
+            f'lcMaxSpeedLatStanding="0.4" lcStrategic="1" lcCooperative="1" {extra}/>'
         )
     return '<additional>\n  <vTypeDistribution id="mix">\n' + "\n".join(rows) + "\n  </vTypeDistribution>\n" \
         '  <vType id="ped" vClass="pedestrian" length="0.5" width="0.6" height="1.75"/>\n</additional>\n'
@@ -58,11 +58,11 @@ class DemandSpec:
     end_s: float = 300.0
 
 
-def _pairs(rng, weights: np.ndarray, mid: np.ndarray, n: int, min_dist: float) -> tuple[np.ndarray, np.ndarray]:
+def _pairs(rng, w_src: np.ndarray, w_dst: np.ndarray, mid: np.ndarray, n: int,
+           min_dist: float) -> tuple[np.ndarray, np.ndarray]:
     """``n`` (origin, destination) edge pairs drawn by weight, at least ``min_dist`` apart."""
-    p = weights / weights.sum()
-    src = rng.choice(len(p), size=3 * n + 10, p=p)
-    dst = rng.choice(len(p), size=3 * n + 10, p=p)
+    src = rng.choice(len(w_src), size=3 * n + 10, p=w_src / w_src.sum())
+    dst = rng.choice(len(w_dst), size=3 * n + 10, p=w_dst / w_dst.sum())
     ok = (src != dst) & (np.linalg.norm(mid[src] - mid[dst], axis=1) >= min_dist)
     return src[ok][:n], dst[ok][:n]
 
@@ -73,22 +73,26 @@ def make_demand(net: Path, work: Path, d: DemandSpec, netmap: NetworkMap) -> lis
     Like SUMO's randomTrips.py (which we measured at ~0.5-2 s per call, a
     quarter of a job): Poisson departures at ``density`` vehicles per hour per
     km of road lane, origins and destinations weighted by lane length with
-    border edges 5x as likely (through traffic), at least 150 m apart. SUMO
-    routes each trip when it departs; unroutable trips are dropped.
+    border edges 5x as likely (through traffic), at least 150 m apart, and
+    only where a route exists (see ``NetworkMap.edge_origin``): an unroutable
+    trip would otherwise drive to the end of its first edge and wait there
+    until SUMO teleports it, which we measured as the main source of
+    stationary egos. SUMO routes each trip when it departs.
     """
     work.mkdir(parents=True, exist_ok=True)
     vtypes = work / "vtypes.add.xml"
     vtypes.write_text(_vtypes_xml())
     rng = np.random.default_rng([d.seed, 11])
     names, mid = netmap.edge_names, netmap.edge_mid
-    veh_w = netmap.edge_lane_km * np.where(netmap.edge_fringe, 5.0, 1.0) * netmap.edge_vehicles
-    rate = d.density * netmap.edge_lane_km[netmap.edge_vehicles].sum() / 3600.0
+    weight = netmap.edge_lane_km * np.where(netmap.edge_fringe, 5.0, 1.0)
+    w_src, w_dst = weight * netmap.edge_origin, weight * netmap.edge_dest
+    rate = d.density * netmap.edge_lane_km[netmap.edge_origin | netmap.edge_dest].sum() / 3600.0
     veh = work / "veh.trips.xml"
     rows = ["<routes>"]
-    if veh_w.sum() > 0 and rate > 0:
+    if w_src.sum() > 0 and w_dst.sum() > 0 and rate > 0:
         n = int(rng.poisson(rate * d.end_s))
-        times = np.sort(rng.uniform(0, d.end_s, n))
-        src, dst = _pairs(rng, veh_w, mid, n, 150.0)
+        src, dst = _pairs(rng, w_src, w_dst, mid, n, 150.0)
+        times = np.sort(rng.uniform(0, d.end_s, len(src)))
         rows += [f'  <trip id="v{i}" type="mix" depart="{t:.1f}" from="{names[a]}" to="{names[b]}" '
                  f'departLane="best" departSpeed="max"/>' for i, (t, a, b) in enumerate(zip(times, src, dst))]
     veh.write_text("\n".join(rows + ["</routes>\n"]))
@@ -97,8 +101,8 @@ def make_demand(net: Path, work: Path, d: DemandSpec, netmap: NetworkMap) -> lis
     walk_w = netmap.edge_walk.astype(float)
     if walk_w.sum() > 0:
         n = int(d.end_s / d.ped_period)
-        times = np.sort(rng.uniform(0, d.end_s, n))
-        src, dst = _pairs(rng, walk_w, mid, n, 80.0)
+        src, dst = _pairs(rng, walk_w, walk_w, mid, n, 80.0)
+        times = np.sort(rng.uniform(0, d.end_s, len(src)))
         rows += [f'  <person id="p{i}" type="ped" depart="{t:.1f}"><walk from="{names[a]}" to="{names[b]}"/>'
                  f"</person>" for i, (t, a, b) in enumerate(zip(times, src, dst))]
     ped.write_text("\n".join(rows + ["</routes>\n"]))
