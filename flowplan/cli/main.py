@@ -70,7 +70,31 @@ def _cmd_generate(args) -> int:
     return run_generate(args)
 
 
-_COMMANDS = [_add_inspect, _add_render, _add_generate]
+def _add_preprocess(sub) -> None:
+    p = sub.add_parser("preprocess", help="scenarios -> sharded, memory-mapped sample cache (resumable)",
+                       description="Ego-frame samples as DESIGN.md section 2 defines them, written as cache "
+                                   "shards atomically; a rerun skips finished shards. Fits normalisation "
+                                   "statistics (stats.json) over the cache.")
+    p.add_argument("--in", dest="inputs", nargs="+", required=True, help="TFRecord files, globs or directories")
+    p.add_argument("--out", required=True, help="cache directory")
+    p.add_argument("--workers", type=int, default=max(1, min(os.cpu_count() or 1, 8)))
+    p.add_argument("--shard", default="0/1", help="i/n: process every n-th unit starting at i (many machines)")
+    p.add_argument("--ego", default="sdc", choices=["sdc", "tracks_to_predict"],
+                   help="ego per sample: the SDC, or also every vehicle in tracks_to_predict")
+    p.add_argument("--preset", default="cpu-small", help="feature sizes: cpu-small (N_ctx 64, N_m 256) or paper")
+    p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
+    p.add_argument("--records-per-unit", type=int, default=64, help="records per cache shard (default 64)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_preprocess)
+
+
+def _cmd_preprocess(args) -> int:
+    from flowplan.cli.preprocess import run_preprocess
+
+    return run_preprocess(args)
+
+
+_COMMANDS = [_add_inspect, _add_render, _add_generate, _add_preprocess]
 
 
 def build_parser() -> argparse.ArgumentParser:

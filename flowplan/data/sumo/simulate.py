@@ -36,6 +36,8 @@ VEHICLE_TYPES = (
 )
 #: types that may be chosen as the self-driving car
 SDC_TYPES = ("car", "car_idm", "car_eidm", "van")
+#: a larger move within one 0.1 s step (> 150 km/h) is a teleport, not driving
+MAX_STEP_M = 4.2
 
 
 def _vtypes_xml() -> str:
@@ -254,6 +256,18 @@ def _pack(actors, a_type, a_vtype, a_size, a_sdc, steps, ids, xs, ys, angles, sp
     length = size[actor, 0] if len(actor) else np.zeros(0)
     is_ped = otype[actor] == ObjectType.PEDESTRIAN if len(actor) else np.zeros(0, bool)
     cx, cy = front_to_centre(np.array(xs), np.array(ys), heading, np.where(is_ped, 0.0, length))
+    # A teleport can move a vehicle far within one step, without a gap in the
+    # log. Drop any record more than MAX_STEP_M from the same actor's previous
+    # step, so the jump becomes a gap and no window uses it.
+    keep = np.ones(len(step), bool)
+    if len(step):
+        order = np.lexsort((step, actor))
+        a_s, s_s = actor[order], step[order]
+        jump = np.hypot(np.diff(cx[order]), np.diff(cy[order])) > MAX_STEP_M
+        same = (a_s[1:] == a_s[:-1]) & (s_s[1:] == s_s[:-1] + 1)
+        keep[order[1:][jump & same]] = False
+    step, actor, cx, cy = step[keep], actor[keep], cx[keep], cy[keep]
+    heading, speeds, lanes = heading[keep], np.asarray(speeds)[keep], np.asarray(lanes)[keep]
     # steps are appended in order, so records are sorted by step already
     step_starts = np.searchsorted(step, np.arange(n_steps + 1)).astype(np.int64)
     widths = [len(r) for r in tls_rows[:1]] or [0]

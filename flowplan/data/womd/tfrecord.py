@@ -152,3 +152,30 @@ class TFRecordWriter:
             self.close()
         else:
             self.abort()
+
+
+def count_records(path: str | os.PathLike) -> int:
+    """Number of records, reading only the 12-byte headers (seeks over data).
+
+    Raises :class:`RecordError` on broken framing, like :func:`iter_records`.
+    """
+    path = str(path)
+    n = 0
+    with open(path, "rb") as f:
+        size = _file_size(f)
+        if size == 0:
+            raise RecordError(path, 0, "empty_file", "file is empty (0 bytes): not a TFRecord file",
+                              fatal_for_file=True)
+        while True:
+            header = f.read(_HEADER.size)
+            if not header:
+                return n
+            if len(header) < _HEADER.size:
+                raise RecordError(path, n, "truncated", "truncated record header", fatal_for_file=True)
+            length, crc = _HEADER.unpack(header)
+            if masked_crc32c(header[:8]) != crc:
+                raise RecordError(path, n, "length_crc", "length header CRC mismatch", fatal_for_file=True)
+            if size is not None and f.tell() + length + _FOOTER.size > size:
+                raise RecordError(path, n, "truncated", "file ends inside the record", fatal_for_file=True)
+            f.seek(length + _FOOTER.size, os.SEEK_CUR)
+            n += 1

@@ -74,3 +74,13 @@ def test_stationary_budget():
     assert choose_egos(log, w, SceneConfig(), np.random.default_rng(0), 0, stats) == []
     assert stats == {"eligible": 2, "eligible_stationary": 2}
     assert len(choose_egos(log, w, SceneConfig(), np.random.default_rng(0), 5)) == 2
+
+
+def test_teleport_jump_becomes_a_gap():
+    from flowplan.data.sumo.simulate import _pack
+
+    steps = [0, 1, 2, 3]
+    xs = [0.0, 0.5, 300.0, 300.5]  # a vehicle 'teleported' 300 m within one step
+    log = _pack({"v0": 0}, [1], ["car"], [(4.0, 1.8, 1.5)], [True], steps, [0] * 4, xs, [0.0] * 4, [90.0] * 4,
+                [5.0] * 4, [-1] * 4, ["", "", "", ""], [], 0, 4)
+    assert log.step.tolist() == [0, 1, 3]  # the landing step is dropped: a gap, so no window uses the jump

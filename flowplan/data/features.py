@@ -1,0 +1,467 @@
+"""Scenario -> Sample: the model's inputs and targets (DESIGN.md section 2).
+
+Everything is in the **ego frame** at the current step: origin at the ego's
+box centre, x along its heading, SI units. Coordinates are transformed in
+float64 and only then cast to float32 (WOMD coordinates reach 1e4 m).
+
+Time: history = scenario indices ``cur - Th + 1 .. cur`` (Th = 10: indices
+1..10 in WOMD, 10 = current); future = ``cur + 1 .. cur + Tf`` (Tf = 80).
+
+A :class:`Sample` stores only what cannot be derived cheaply: map points as
+(x, y) with a per-polyline type and signal state; directions, previous points
+and one-hot encodings are computed when batching (``flowplan.data.dataset``).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+from flowplan.data.types import MapKind, ObjectType, Scenario, SignalState
+
+
+class State(IntEnum):
+    """Channels of a trajectory state (the paper's n = 4)."""
+
+    X = 0
+    Y = 1
+    VX = 2
+    VY = 3
+
+
+class AgentChannel(IntEnum):
+    """Channels of a context-agent history step (``Sample.ctx_history``)."""
+
+    X = 0
+    Y = 1
+    VX = 2
+    VY = 3
+    COS_H = 4
+    SIN_H = 5
+    LENGTH = 6
+    WIDTH = 7
+
+
+class GoalChannel(IntEnum):
+    """Channels of the goal pose ``Sample.goal``."""
+
+    X = 0
+    Y = 1
+    COS_H = 2
+    SIN_H = 3
+    VX = 4
+    VY = 5
+
+
+class MapType(IntEnum):
+    """Polyline categories fed to the map encoder (one-hot / embedding)."""
+
+    LANE_UNDEFINED = 0
+    LANE_FREEWAY = 1
+    LANE_SURFACE = 2
+    LANE_BIKE = 3
+    LINE_UNKNOWN = 4
+    LINE_BROKEN_WHITE = 5
+    LINE_SOLID_WHITE = 6
+    LINE_DOUBLE_WHITE = 7
+    LINE_BROKEN_YELLOW = 8
+    LINE_BROKEN_DOUBLE_YELLOW = 9
+    LINE_SOLID_YELLOW = 10
+    LINE_DOUBLE_YELLOW = 11
+    LINE_PASSING_DOUBLE_YELLOW = 12
+    EDGE_BOUNDARY = 13
+    EDGE_MEDIAN = 14
+    CROSSWALK = 15
+    STOP_SIGN = 16
+    SPEED_BUMP = 17
+    DRIVEWAY = 18
+
+
+class LightState(IntEnum):
+    """Traffic-light state of a lane polyline at the current step, grouped."""
+
+    NONE = 0  # no signal known for this lane (or not a lane)
+    STOP = 1
+    CAUTION = 2
+    GO = 3
+
+
+_LIGHT_OF_SIGNAL = np.zeros(len(SignalState), np.int8)
+for _s, _l in {SignalState.ARROW_STOP: LightState.STOP, SignalState.STOP: LightState.STOP,
+               SignalState.FLASHING_STOP: LightState.STOP, SignalState.ARROW_CAUTION: LightState.CAUTION,
+               SignalState.CAUTION: LightState.CAUTION, SignalState.FLASHING_CAUTION: LightState.CAUTION,
+               SignalState.ARROW_GO: LightState.GO, SignalState.GO: LightState.GO}.items():
+    _LIGHT_OF_SIGNAL[_s] = _l
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Sizes of a Sample; presets in :data:`FEATURE_PRESETS`."""
+
+    history: int = 10  # Th
+    future: int = 80  # Tf
+    num_agents: int = 5  # N_o predicted agents
+    agent_radius: float = 10.0  # R_o, metres, at the current step (inclusive)
+    num_context: int = 64  # N_ctx context agents (ego first)
+    num_polylines: int = 256  # N_m
+    points_per_polyline: int = 20  # L
+    split_gap: float = 1.0  # split polylines where points are further apart than this
+
+
+FEATURE_PRESETS = {
+    "cpu-small": FeatureConfig(),
+    "paper": FeatureConfig(num_context=128, num_polylines=768),
+}
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One training/eval sample. Shapes use Th, Tf, N_o (A), N_ctx (C), N_m (M), L (P).
+
+    ego_history (Th, 4) float32 :class:`State`, ego_history_valid (Th,) bool;
+    ego_future (Tf, 4), ego_future_valid (Tf,) (always all True: incomplete
+    futures are skipped).
+    agents_history (A, Th, 4), agents_history_valid (A, Th); agents_future
+    (A, Tf, 4), agents_future_valid (A, Tf); agents_valid (A,) slot filled;
+    agents_type (A,) int8 :class:`ObjectType`; agents_ctx_index (A,) int16
+    index of each predicted agent among the context agents (-1: empty slot).
+    ctx_history (C, Th, 8) float32 :class:`AgentChannel`, ctx_history_valid
+    (C, Th); ctx_future (C, Tf, 4), ctx_future_valid (C, Tf) (targets of the
+    dense auxiliary head); ctx_type (C,) int8; ctx_valid (C,) (row 0 = ego).
+    map_points (M, P, 2) float32 x, y; map_points_valid (M, P); map_type
+    (M,) int8 :class:`MapType`; map_light (M,) int8 :class:`LightState`;
+    map_valid (M,).
+    goal (6,) float32 :class:`GoalChannel`: the ego's state at the last future step.
+    origin (3,) float64 world x, y, heading of the ego frame.
+    """
+
+    scenario_id: str
+    ego_track: int
+    interactive: bool
+    ego_history: np.ndarray
+    ego_history_valid: np.ndarray
+    ego_future: np.ndarray
+    ego_future_valid: np.ndarray
+    agents_history: np.ndarray
+    agents_history_valid: np.ndarray
+    agents_future: np.ndarray
+    agents_future_valid: np.ndarray
+    agents_valid: np.ndarray
+    agents_type: np.ndarray
+    agents_ctx_index: np.ndarray
+    ctx_history: np.ndarray
+    ctx_history_valid: np.ndarray
+    ctx_future: np.ndarray
+    ctx_future_valid: np.ndarray
+    ctx_type: np.ndarray
+    ctx_valid: np.ndarray
+    map_points: np.ndarray
+    map_points_valid: np.ndarray
+    map_type: np.ndarray
+    map_light: np.ndarray
+    map_valid: np.ndarray
+    goal: np.ndarray
+    origin: np.ndarray
+
+    #: names of the array fields, in storage order
+    @staticmethod
+    def array_fields() -> list[str]:
+        return [f for f in Sample.__dataclass_fields__ if f not in ("scenario_id", "ego_track", "interactive")]
+
+
+def sample_spec(cfg: FeatureConfig) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """{array field: (shape, dtype)} of a :class:`Sample` under ``cfg``."""
+    th, tf, a, c = cfg.history, cfg.future, cfg.num_agents, cfg.num_context
+    m, p = cfg.num_polylines, cfg.points_per_polyline
+    f32, b, i8 = np.dtype(np.float32), np.dtype(bool), np.dtype(np.int8)
+    return {
+        "ego_history": ((th, 4), f32), "ego_history_valid": ((th,), b),
+        "ego_future": ((tf, 4), f32), "ego_future_valid": ((tf,), b),
+        "agents_history": ((a, th, 4), f32), "agents_history_valid": ((a, th), b),
+        "agents_future": ((a, tf, 4), f32), "agents_future_valid": ((a, tf), b),
+        "agents_valid": ((a,), b), "agents_type": ((a,), i8), "agents_ctx_index": ((a,), np.dtype(np.int16)),
+        "ctx_history": ((c, th, len(AgentChannel)), f32), "ctx_history_valid": ((c, th), b),
+        "ctx_future": ((c, tf, 4), f32), "ctx_future_valid": ((c, tf), b),
+        "ctx_type": ((c,), i8), "ctx_valid": ((c,), b),
+        "map_points": ((m, p, 2), f32), "map_points_valid": ((m, p), b),
+        "map_type": ((m,), i8), "map_light": ((m,), i8), "map_valid": ((m,), b),
+        "goal": ((len(GoalChannel),), f32), "origin": ((3,), np.dtype(np.float64)),
+    }
+
+
+@dataclass
+class SkipCounter:
+    """Samples not produced, by reason."""
+
+    counts: Counter = field(default_factory=Counter)
+
+    def add(self, reason: str) -> None:
+        self.counts[reason] += 1
+
+
+# ------------------------------------------------------------------ frames
+
+
+def to_ego_frame(xy: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """World (..., 2) positions -> ego frame, in float64. origin = (x, y, heading)."""
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    d = np.asarray(xy, np.float64) - origin[:2]
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+
+def rotate_to_ego(v: np.ndarray, heading: float) -> np.ndarray:
+    """World (..., 2) vectors (velocities) -> ego frame."""
+    c, s = np.cos(heading), np.sin(heading)
+    v = np.asarray(v, np.float64)
+    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+
+def from_ego_frame(xy: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Ego-frame (..., 2) positions -> world, float64 (exact inverse of :func:`to_ego_frame`)."""
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    p = np.asarray(xy, np.float64)
+    return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], axis=-1) + origin[:2]
+
+
+def wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+# ------------------------------------------------------------------ agents
+
+
+def select_agents(scenario: Scenario, ego: int, cur: int, k: int, radius: float) -> np.ndarray:
+    """Indices of the up-to-``k`` agents nearest the ego at step ``cur`` within ``radius``
+    (inclusive), valid at ``cur``; never chosen by future positions."""
+    tr = scenario.tracks
+    ok = tr.valid[:, cur].copy()
+    ok[ego] = False
+    d = np.linalg.norm(tr.xyz[:, cur, :2] - tr.xyz[ego, cur, :2], axis=1)
+    idx = np.nonzero(ok & (d <= radius))[0]
+    return idx[np.argsort(d[idx], kind="stable")][:k]
+
+
+def _states(scenario: Scenario, idx: np.ndarray, steps: np.ndarray, origin: np.ndarray):
+    """(len(idx), len(steps), 4) float32 ego-frame states and (.., ..) validity."""
+    tr = scenario.tracks
+    inside = (steps >= 0) & (steps < scenario.num_steps)
+    st = np.clip(steps, 0, scenario.num_steps - 1)
+    xy = to_ego_frame(tr.xyz[idx][:, st, :2], origin)
+    v = rotate_to_ego(tr.velocity[idx][:, st], origin[2])
+    valid = tr.valid[idx][:, st] & inside[None]
+    out = np.concatenate([xy, v], axis=-1)
+    out[~valid] = 0.0
+    return out.astype(np.float32), valid
+
+
+# --------------------------------------------------------------------- map
+
+
+def _map_arrays(scenario: Scenario):
+    """All polylines concatenated: points (P, 2) world, feature (P,) polyline
+    number, per-polyline MapType and lane id (-1 for non-lanes)."""
+    m = scenario.map
+    pts, feat, types, lane_ids = [], [], [], []
+    n = 0
+
+    def add(poly, type_of, lane=False, closed=False):
+        nonlocal n
+        for i in range(len(poly)):
+            p = poly.polyline(i)[:, :2]
+            if len(p) == 0:
+                continue
+            if closed and len(p) > 2:
+                p = np.concatenate([p, p[:1]])
+            pts.append(p)
+            feat.append(np.full(len(p), n, np.int64))
+            types.append(type_of(int(poly.type[i])))
+            lane_ids.append(int(poly.feature_id[i]) if lane else -1)
+            n += 1
+
+    add(m.lanes, lambda t: MapType.LANE_UNDEFINED + t if 0 <= t <= 3 else MapType.LANE_UNDEFINED, lane=True)
+    add(m.road_lines, lambda t: MapType.LINE_UNKNOWN + t if 0 <= t <= 8 else MapType.LINE_UNKNOWN)
+    add(m.road_edges, lambda t: MapType.EDGE_MEDIAN if t == 2 else MapType.EDGE_BOUNDARY)
+    add(m.crosswalks, lambda t: MapType.CROSSWALK, closed=True)
+    add(m.speed_bumps, lambda t: MapType.SPEED_BUMP, closed=True)
+    add(m.driveways, lambda t: MapType.DRIVEWAY, closed=True)
+    if len(m.stop_signs):
+        pts.append(m.stop_signs.position[:, :2])
+        feat.append(np.arange(n, n + len(m.stop_signs), dtype=np.int64))
+        types += [MapType.STOP_SIGN] * len(m.stop_signs)
+        lane_ids += [-1] * len(m.stop_signs)
+        n += len(m.stop_signs)
+    if n == 0:
+        return np.zeros((0, 2)), np.zeros(0, np.int64), np.zeros(0, np.int8), np.zeros(0, np.int64)
+    return (np.concatenate(pts), np.concatenate(feat), np.array(types, np.int8), np.array(lane_ids, np.int64))
+
+
+def split_and_chunk(points: np.ndarray, feature: np.ndarray, gap: float, length: int):
+    """Split polylines at gaps > ``gap`` and cut them into chunks of <= ``length`` points.
+
+    points (P, 2) in order, feature (P,) polyline number (non-decreasing runs).
+    Returns (chunk (P,) chunk number per point, position (P,) index within
+    its chunk, chunk_feature (C,) the polyline each chunk came from).
+    """
+    p = len(points)
+    if p == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    brk = np.ones(p, bool)
+    if p > 1:
+        step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        brk[1:] = (feature[1:] != feature[:-1]) | (step > gap)
+    run = np.cumsum(brk) - 1
+    run_start = np.nonzero(brk)[0]
+    pos_in_run = np.arange(p) - run_start[run]
+    new_chunk = brk | (pos_in_run % length == 0)
+    chunk = np.cumsum(new_chunk) - 1
+    chunk_start = np.nonzero(new_chunk)[0]
+    position = np.arange(p) - chunk_start[chunk]
+    return chunk, position, feature[chunk_start]
+
+
+def map_polylines(scenario: Scenario, origin: np.ndarray, cfg: FeatureConfig):
+    """(M, L, 2) points, (M, L) valid, (M,) type, (M,) light, (M,) valid: the
+    N_m chunks nearest the ego (by their nearest point)."""
+    m_, l_ = cfg.num_polylines, cfg.points_per_polyline
+    pts = np.zeros((m_, l_, 2), np.float32)
+    pvalid = np.zeros((m_, l_), bool)
+    mtype = np.zeros(m_, np.int8)
+    light = np.zeros(m_, np.int8)
+    mvalid = np.zeros(m_, bool)
+    world, feat, types, lane_ids = _map_arrays(scenario)
+    if len(world) == 0:
+        return pts, pvalid, mtype, light, mvalid
+    local = to_ego_frame(world, origin)
+    chunk, position, chunk_feat = split_and_chunk(local, feat, cfg.split_gap, l_)
+    dist = np.linalg.norm(local, axis=1)
+    starts = np.nonzero(np.r_[True, chunk[1:] != chunk[:-1]])[0]
+    chunk_dist = np.minimum.reduceat(dist, starts)
+    n = len(chunk_dist)
+    keep = np.argsort(chunk_dist, kind="stable")[:m_] if n > m_ else np.argsort(chunk_dist, kind="stable")
+    slot = np.full(n, -1, np.int64)
+    slot[keep] = np.arange(len(keep))
+    sel = slot[chunk] >= 0
+    pts[slot[chunk[sel]], position[sel]] = local[sel].astype(np.float32)
+    pvalid[slot[chunk[sel]], position[sel]] = True
+    mtype[: len(keep)] = types[chunk_feat[keep]]
+    mvalid[: len(keep)] = True
+    # lane signal state at the current step
+    sig = scenario.signals
+    now = sig.step == scenario.current_time_index
+    if now.any():
+        lid = lane_ids[chunk_feat[keep]]
+        table = dict(zip(sig.lane_id[now].tolist(), sig.state[now].tolist()))
+        light[: len(keep)] = [_LIGHT_OF_SIGNAL[table[x]] if x in table else 0 for x in lid.tolist()]
+    return pts, pvalid, mtype, light, mvalid
+
+
+# ----------------------------------------------------------------- samples
+
+
+def ego_candidates(scenario: Scenario, mode: str) -> list[int]:
+    """Track indices used as ego: ``sdc`` or every vehicle in tracks_to_predict (+ the SDC)."""
+    if mode == "sdc":
+        return [scenario.sdc_index]
+    if mode == "tracks_to_predict":
+        ttp = [int(i) for i in scenario.tracks_to_predict
+               if scenario.tracks.object_type[i] == ObjectType.VEHICLE]
+        return sorted(set([scenario.sdc_index] + ttp))
+    raise ValueError(f"unknown ego mode {mode!r} (sdc | tracks_to_predict)")
+
+
+def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCounter | None = None) -> Sample | None:
+    """The sample for ``ego`` (a track index), or None (reason counted in ``skips``)."""
+    tr = scenario.tracks
+    cur = scenario.current_time_index
+    skips = skips if skips is not None else SkipCounter()
+    if not tr.valid[ego, cur]:
+        skips.add("ego_invalid_now")
+        return None
+    fut = np.arange(cur + 1, cur + 1 + cfg.future)
+    if fut[-1] >= scenario.num_steps:
+        skips.add("scenario_too_short")
+        return None
+    if not tr.valid[ego, fut].all():
+        skips.add("ego_future_incomplete")
+        return None
+    hist = np.arange(cur - cfg.history + 1, cur + 1)
+    origin = np.array([tr.xyz[ego, cur, 0], tr.xyz[ego, cur, 1], float(tr.heading[ego, cur])], np.float64)
+
+    ego_h, ego_hv = _states(scenario, np.array([ego]), hist, origin)
+    ego_f, ego_fv = _states(scenario, np.array([ego]), fut, origin)
+
+    a = cfg.num_agents
+    sel = select_agents(scenario, ego, cur, a, cfg.agent_radius)
+    ag_h = np.zeros((a, cfg.history, 4), np.float32)
+    ag_hv = np.zeros((a, cfg.history), bool)
+    ag_f = np.zeros((a, cfg.future, 4), np.float32)
+    ag_fv = np.zeros((a, cfg.future), bool)
+    ag_valid = np.zeros(a, bool)
+    ag_type = np.zeros(a, np.int8)
+    if len(sel):
+        ag_h[: len(sel)], ag_hv[: len(sel)] = _states(scenario, sel, hist, origin)
+        ag_f[: len(sel)], ag_fv[: len(sel)] = _states(scenario, sel, fut, origin)
+        ag_valid[: len(sel)] = True
+        ag_type[: len(sel)] = tr.object_type[sel]
+
+    # context agents: the ego first, then the nearest valid at the current step
+    c = cfg.num_context
+    d = np.linalg.norm(tr.xyz[:, cur, :2] - tr.xyz[ego, cur, :2], axis=1)
+    others = np.nonzero(tr.valid[:, cur] & (np.arange(tr.num_agents) != ego))[0]
+    others = others[np.argsort(d[others], kind="stable")][: c - 1]
+    ctx = np.concatenate([[ego], others]).astype(np.int64)
+    n = len(ctx)
+    ctx_h = np.zeros((c, cfg.history, len(AgentChannel)), np.float32)
+    ctx_hv = np.zeros((c, cfg.history), bool)
+    ctx_f = np.zeros((c, cfg.future, 4), np.float32)
+    ctx_fv = np.zeros((c, cfg.future), bool)
+    states, valid = _states(scenario, ctx, hist, origin)
+    rel_h = wrap(tr.heading[ctx][:, hist].astype(np.float64) - origin[2])
+    ctx_h[:n, :, :4] = states
+    ctx_h[:n, :, AgentChannel.COS_H] = np.where(valid, np.cos(rel_h), 0)
+    ctx_h[:n, :, AgentChannel.SIN_H] = np.where(valid, np.sin(rel_h), 0)
+    ctx_h[:n, :, AgentChannel.LENGTH] = np.where(valid, tr.size[ctx][:, hist, 0], 0)
+    ctx_h[:n, :, AgentChannel.WIDTH] = np.where(valid, tr.size[ctx][:, hist, 1], 0)
+    ctx_hv[:n] = valid
+    ctx_f[:n], ctx_fv[:n] = _states(scenario, ctx, fut, origin)
+    ctx_type = np.zeros(c, np.int8)
+    ctx_type[:n] = tr.object_type[ctx]
+    ctx_valid = np.zeros(c, bool)
+    ctx_valid[:n] = True
+    pos = {int(t): i for i, t in enumerate(ctx)}
+    ag_ctx = np.full(a, -1, np.int16)
+    ag_ctx[: len(sel)] = [pos.get(int(t), -1) for t in sel]
+
+    mp, mpv, mt, ml, mv = map_polylines(scenario, origin, cfg)
+
+    last = fut[-1]
+    g_xy = to_ego_frame(tr.xyz[ego, last, :2], origin)
+    g_v = rotate_to_ego(tr.velocity[ego, last], origin[2])
+    g_h = float(wrap(float(tr.heading[ego, last]) - origin[2]))
+    goal = np.array([g_xy[0], g_xy[1], np.cos(g_h), np.sin(g_h), g_v[0], g_v[1]], np.float32)
+
+    ooi = set(scenario.objects_of_interest.tolist())
+    interactive = int(tr.id[ego]) in ooi  # DESIGN.md section 5: objects_of_interest involving the ego
+    return Sample(
+        scenario_id=scenario.scenario_id, ego_track=int(ego), interactive=interactive,
+        ego_history=ego_h[0], ego_history_valid=ego_hv[0], ego_future=ego_f[0], ego_future_valid=ego_fv[0],
+        agents_history=ag_h, agents_history_valid=ag_hv, agents_future=ag_f, agents_future_valid=ag_fv,
+        agents_valid=ag_valid, agents_type=ag_type, agents_ctx_index=ag_ctx,
+        ctx_history=ctx_h, ctx_history_valid=ctx_hv, ctx_future=ctx_f, ctx_future_valid=ctx_fv,
+        ctx_type=ctx_type, ctx_valid=ctx_valid,
+        map_points=mp, map_points_valid=mpv, map_type=mt, map_light=ml, map_valid=mv,
+        goal=goal, origin=origin,
+    )
+
+
+def make_samples(scenario: Scenario, cfg: FeatureConfig, ego_mode: str = "sdc",
+                 skips: SkipCounter | None = None) -> list[Sample]:
+    out = []
+    for ego in ego_candidates(scenario, ego_mode):
+        s = make_sample(scenario, ego, cfg, skips)
+        if s is not None:
+            out.append(s)
+    return out

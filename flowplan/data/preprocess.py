@@ -1,0 +1,208 @@
+"""``flowplan preprocess``: scenarios -> a sharded, memory-mappable sample cache.
+
+Work is split into *units* of up to ``records_per_unit`` consecutive records
+of one input file. Each unit becomes one cache shard, a directory of ``.npy``
+files (one per :class:`~flowplan.data.features.Sample` array, stacked over
+the unit's samples) plus ``index.json``; it is written under a temporary name
+and renamed when complete, so a killed run leaves no half shard and a rerun
+skips every finished unit. ``--shard i/n`` takes every n-th unit, so many
+machines can split one dataset and their shard folders merge by copying.
+
+Layout::
+
+    CACHE/meta.json            feature config, ego mode, format version
+    CACHE/shards/<unit>/       *.npy + index.json (scenario ids, skip counts)
+    CACHE/stats.json           normalisation statistics (flowplan.data.normalize)
+    CACHE/summary.json         samples written and skipped by reason
+
+Why ``.npy`` directories: ``np.load(mmap_mode="r")`` maps them with no copy
+and no extra dependency; ``benchmarks/bench_preprocess.py`` compares random
+sample reads against compressed and uncompressed ``.npz``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import shutil
+import socket
+from collections import Counter
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from flowplan.data.features import FeatureConfig, Sample, SkipCounter, make_samples, sample_spec
+from flowplan.data.womd.reader import decode_record, expand_paths
+from flowplan.data.womd.tfrecord import count_records, iter_records
+from flowplan.errors import FlowplanError, RecordError
+
+FORMAT = "flowplan-cache/1"
+
+
+@dataclass(frozen=True)
+class Unit:
+    path: str
+    start: int
+    stop: int
+
+    @property
+    def name(self) -> str:
+        digest = hashlib.sha1(self.path.encode()).hexdigest()[:8]
+        return f"{Path(self.path).name}-{digest}-{self.start:06d}"
+
+
+def plan_units(paths, records_per_unit: int = 64, shard: tuple[int, int] = (0, 1)) -> list[Unit]:
+    """Deterministic units of the inputs; ``shard=(i, n)`` keeps every n-th from i."""
+    i, n = shard
+    if not (n >= 1 and 0 <= i < n):
+        raise FlowplanError(f"--shard {i}/{n}: need 0 <= i < n")
+    units = []
+    for p in expand_paths(paths):
+        total = count_records(p)
+        units += [Unit(str(p), s, min(s + records_per_unit, total)) for s in range(0, total, records_per_unit)]
+    return units[i::n]
+
+
+def _write_unit(unit: Unit, out: Path, cfg: FeatureConfig, ego_mode: str, skip_bad: bool) -> dict:
+    skips = SkipCounter()
+    samples: list[Sample] = []
+    bad: Counter = Counter()
+    errors = []
+    start = unit.start
+    while start < unit.stop:
+        try:
+            for index, data in iter_records(unit.path, start=start):
+                if index >= unit.stop:
+                    break
+                start = index + 1
+                try:
+                    scenario, _ = decode_record(unit.path, index, data)
+                except RecordError as e:
+                    if not skip_bad:
+                        raise
+                    bad[e.kind] += 1
+                    errors.append(str(e))
+                    continue
+                samples += make_samples(scenario, cfg, ego_mode, skips)
+            break
+        except RecordError as e:
+            if not skip_bad:
+                raise
+            bad[e.kind] += 1
+            errors.append(str(e))
+            if e.fatal_for_file:
+                break
+            start = e.index + 1
+    tmp = out.parent / f".{out.name}.tmp-{socket.gethostname()}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for name, (shape, dtype) in sample_spec(cfg).items():
+        arr = np.stack([getattr(s, name) for s in samples]) if samples else np.zeros((0, *shape), dtype)
+        assert arr.shape[1:] == shape and arr.dtype == dtype, (name, arr.shape, arr.dtype)
+        np.save(tmp / f"{name}.npy", arr)
+    np.save(tmp / "interactive.npy", np.array([s.interactive for s in samples], bool))
+    np.save(tmp / "ego_track.npy", np.array([s.ego_track for s in samples], np.int32))
+    index = {"source": unit.path, "records": [unit.start, unit.stop], "samples": len(samples),
+             "scenario_ids": [s.scenario_id for s in samples], "skipped": dict(skips.counts),
+             "bad_records": dict(bad), "errors": errors}
+    (tmp / "index.json").write_text(json.dumps(index, indent=1, sort_keys=True))
+    os.replace(tmp, out)
+    return index
+
+
+def _run_unit(args) -> dict:
+    unit, out, cfg, ego_mode, skip_bad = args
+    try:
+        return _write_unit(unit, out, cfg, ego_mode, skip_bad)
+    except RecordError as e:
+        return {"fatal": str(e)}
+
+
+def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_mode: str = "sdc",
+               workers: int = 1, shard: tuple[int, int] = (0, 1), skip_bad: bool = False,
+               records_per_unit: int = 64, progress: bool = True) -> dict:
+    """Build (or resume) the cache; returns the summary (also written to summary.json)."""
+    cache = Path(cache)
+    if ego_mode not in ("sdc", "tracks_to_predict"):
+        raise FlowplanError(f"--ego {ego_mode}: choose sdc or tracks_to_predict")
+    meta = {"format": FORMAT, "features": asdict(cfg), "ego": ego_mode, "records_per_unit": records_per_unit}
+    meta_path = cache / "meta.json"
+    if meta_path.exists():
+        old = json.loads(meta_path.read_text())
+        if old != meta:
+            raise FlowplanError(f"{cache}: cache was built with other settings ({meta_path}); use a new --out")
+    (cache / "shards").mkdir(parents=True, exist_ok=True)
+    meta_path.write_text(json.dumps(meta, indent=1, sort_keys=True))
+    _remove_stale_tmp(cache / "shards")
+    units = plan_units(paths, records_per_unit, shard)
+    todo = [u for u in units if not (cache / "shards" / u.name).exists()]
+    from tqdm import tqdm
+
+    bar = tqdm(total=sum(u.stop - u.start for u in units), unit="scen", desc="preprocess", disable=not progress)
+    bar.update(sum(u.stop - u.start for u in units) - sum(u.stop - u.start for u in todo))
+    args = [(u, cache / "shards" / u.name, cfg, ego_mode, skip_bad) for u in todo]
+    fatal = []
+    if workers <= 1 or len(todo) <= 1:
+        results = map(_run_unit, args)
+        for u, r in zip(todo, results):
+            bar.update(u.stop - u.start)
+            if "fatal" in r:
+                fatal.append(r["fatal"])
+                break
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for u, r in zip(todo, pool.imap(_run_unit, args)):
+                bar.update(u.stop - u.start)
+                if "fatal" in r:
+                    fatal.append(r["fatal"])
+                    pool.terminate()
+                    break
+    bar.close()
+    if fatal:
+        raise FlowplanError(fatal[0] + " (use --skip-bad to skip such records)")
+    summary = summarize(cache)
+    from flowplan.data.normalize import fit_normalizer
+
+    fit_normalizer(cache, tf=cfg.future).save(cache / "stats.json")
+    return summary
+
+
+def _remove_stale_tmp(shards: Path) -> None:
+    """Delete half-written shards left by killed runs of this host (pid no longer alive)."""
+    host = socket.gethostname()
+    for d in shards.glob(".*.tmp-*"):
+        owner = d.name.rsplit(".tmp-", 1)[1]
+        h, _, pid = owner.rpartition("-")
+        if h == host and pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(d, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def summarize(cache: Path) -> dict:
+    """Samples written and skipped by reason over every shard present."""
+    written, skipped, bad, shards, interactive = 0, Counter(), Counter(), 0, 0
+    for d in sorted((Path(cache) / "shards").iterdir()):
+        if d.name.startswith("."):
+            continue
+        idx = json.loads((d / "index.json").read_text())
+        shards += 1
+        written += idx["samples"]
+        skipped.update(idx["skipped"])
+        bad.update(idx["bad_records"])
+        interactive += int(np.load(d / "interactive.npy").sum())
+    summary = {"shards": shards, "samples": written, "interactive_samples": interactive,
+               "skipped_samples": dict(sorted(skipped.items())), "bad_records": dict(sorted(bad.items()))}
+    (Path(cache) / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True))
+    return summary
