@@ -20,7 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from flowplan.data.types import MapKind, ObjectType, Scenario, SignalState
+from flowplan.data.types import ObjectType, Scenario, SignalState
 
 
 class State(IntEnum):

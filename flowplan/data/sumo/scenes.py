@@ -18,7 +18,7 @@ import numpy as np
 from flowplan.data.sumo.convert import SIGNAL_TABLE, wrap_angle
 from flowplan.data.sumo.network import NetworkMap
 from flowplan.data.sumo.simulate import SimLog
-from flowplan.data.types import MapKind, ObjectType, Scenario, SignalStates, Tracks
+from flowplan.data.types import MapKind, Scenario, SignalStates, Tracks
 
 WINDOW = 91
 CURRENT = 10

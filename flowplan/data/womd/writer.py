@@ -76,15 +76,12 @@ def _encode_tracks(s: Scenario) -> list[bytes]:
     return out
 
 
-def _encode_polylines(p: Polylines, kind_field: int, points_field: int, header_msg, with_type: bool,
-                      extra=None) -> list[bytes]:
+def _encode_polylines(p: Polylines, kind_field: int, points_field: int, header_msg, with_type: bool) -> list[bytes]:
     rows = _points_bytes(p.points, points_field) if len(p.points) else np.zeros((0, 29), np.uint8)
     out = []
     for i in range(len(p)):
         head = header_msg(type=int(p.type[i])) if with_type else header_msg()
         body = head.SerializeToString() + rows[p.offsets[i] : p.offsets[i + 1]].tobytes()
-        if extra is not None:
-            body += extra(i)
         feature = schema.MapFeatureView(id=int(p.feature_id[i])).SerializeToString() + _field(kind_field, body)
         out.append(_field(8, feature))
     return out
