@@ -180,12 +180,9 @@ def encode_fixed(values: dict[str, np.ndarray], fields: Sequence[FieldSpec], out
     parts: list[tuple[str, object]] = []
     size = 0
     for f in fields:
-        if f.kind == "f64":
-            parts.append(("tag", (f.number << 3) | 1)); parts.append((f.name, "<f8")); size += 9
-        elif f.kind == "f32":
-            parts.append(("tag", (f.number << 3) | 5)); parts.append((f.name, "<f4")); size += 5
-        else:
-            parts.append(("tag", (f.number << 3) | 0)); parts.append((f.name, "u1")); size += 2
+        wire, fmt, width = {"f64": (1, "<f8", 8), "f32": (5, "<f4", 4)}.get(f.kind, (0, "u1", 1))
+        parts += [("tag", (f.number << 3) | wire), (f.name, fmt)]
+        size += 1 + width
     if size >= 128 or outer_tag >= 16:
         raise ValueError("encode_fixed: message too long for a one-byte length")
     n = len(next(iter(values.values())))
