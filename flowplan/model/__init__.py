@@ -1,0 +1,1 @@
+"""Learning core: scene encoder, velocity U-Net with variance head, losses."""

@@ -1,0 +1,61 @@
+"""Model configuration: frozen dataclasses with named presets (DESIGN.md section 3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    d_model: int = 64
+    layers: int = 2
+    heads: int = 4
+    ffn_mult: int = 2
+    pointnet_layers: int = 2
+    attention: str = "full"  # "full" | "knn" (local attention over the k nearest tokens, MTR)
+    k_nearest: int = 16
+    context_dim: int = 128  # size of the context vector c
+    dropout: float = 0.0
+
+
+@dataclass(frozen=True)
+class UNetConfig:
+    base: int = 32
+    mults: tuple[int, ...] = (1, 2, 4)
+    blocks_per_level: int = 1
+    kernel: int = 5
+    time_dim: int = 32
+    groups: int = 8
+    variance_hidden: int = 256
+    variance_layers: int = 4
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    beta_encoder: float = 1.0  # beta_1
+    beta_flow: float = 1.0  # beta_2
+    #: "coupled": the velocity gradient goes through the 1/sigma weight (paper, AdaFlow);
+    #: "detached": the velocity is trained on the plain error and the variance term sees a detached error
+    variance_coupling: str = "detached"
+    min_log_sigma: float = -7.0
+    max_log_sigma: float = 5.0
+    dense_scale: float = 10.0  # metres (and m/s) per unit in the dense future loss
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    unet: UNetConfig = field(default_factory=UNetConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    num_agents: int = 5
+    future: int = 80
+    state_dim: int = 4
+
+
+MODEL_PRESETS = {
+    "cpu-small": ModelConfig(),
+    "paper": ModelConfig(
+        encoder=EncoderConfig(d_model=256, layers=6, heads=8, context_dim=512),
+        unet=UNetConfig(base=128, mults=(1, 2, 4), blocks_per_level=2, kernel=5, time_dim=128, variance_hidden=512),
+    ),
+}

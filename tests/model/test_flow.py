@@ -1,0 +1,135 @@
+"""Model shapes, masking, the loss in closed form, one step of learning, save/load."""
+
+import dataclasses
+import io
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import make_scenario
+from flowplan.data.dataset import collate
+from flowplan.data.features import FeatureConfig, make_sample, sample_spec
+from flowplan.model.config import EncoderConfig, LossConfig, ModelConfig, UNetConfig
+from flowplan.model.flow import FlowPlannerNet, flow_loss, masked_error
+
+FEAT = FeatureConfig(num_context=8, num_polylines=12)
+TINY = ModelConfig(encoder=EncoderConfig(d_model=32, layers=1, heads=2, context_dim=32),
+                   unet=UNetConfig(base=16, mults=(1, 2), time_dim=16, variance_hidden=32, groups=4))
+
+
+def batch(n=3, seed=0, feat=FEAT):
+    items = []
+    for i in range(n):
+        s = make_sample(make_scenario(seed=seed + i, num_agents=3 + i), 0, feat)
+        items.append({k: getattr(s, k) for k in sample_spec(feat)})
+    return collate(items)
+
+
+@pytest.fixture
+def net():
+    torch.manual_seed(0)
+    return FlowPlannerNet(TINY).eval()
+
+
+def test_shapes(net):
+    b = batch()
+    c, tok, valid = net.encode(b)
+    assert c.shape == (3, 32) and tok.shape == (3, 8 + 12, 32) and valid.shape == (3, 20)
+    z = torch.randn(3, 6, 80, 4)
+    v, log_sigma = net.velocity(z, torch.rand(3), c)
+    assert v.shape == z.shape and log_sigma.shape == (3,)
+
+
+@pytest.mark.parametrize("attention", ["full", "knn"])
+def test_padding_changes_nothing(attention):
+    """Garbage in padded agent / polyline slots leaves every valid output unchanged."""
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(TINY, encoder=dataclasses.replace(TINY.encoder, attention=attention, k_nearest=4))
+    net = FlowPlannerNet(cfg).eval()
+    b = batch(2, feat=FeatureConfig(num_context=8, num_polylines=64))
+    assert not b.ctx_valid.all() and not b.map_valid.all()
+    noisy = dataclasses.replace(
+        b,
+        ctx_history=torch.where(b.ctx_valid[..., None, None], b.ctx_history, torch.randn_like(b.ctx_history) * 50),
+        map_points=torch.where(b.map_valid[..., None, None], b.map_points, torch.randn_like(b.map_points) * 50),
+        map_type=torch.where(b.map_valid, b.map_type, torch.full_like(b.map_type, 7)),
+    )
+    with torch.no_grad():
+        c1, t1, v1 = net.encode(b)
+        c2, t2, v2 = net.encode(noisy)
+    torch.testing.assert_close(c1, c2, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(t1[v1], t2[v2], rtol=1e-5, atol=1e-5)
+
+
+def test_loss_closed_form():
+    target = torch.zeros(1, 2, 3, 4)
+    v = torch.ones(1, 2, 3, 4)
+    valid = torch.tensor([[[True, True, True], [True, False, False]]])
+    err = masked_error(target, v, valid)
+    assert err.item() == pytest.approx(1.0)  # every valid entry is off by exactly 1
+    v2 = v.clone()
+    v2[0, 1, 1:] = 100.0  # invalid entries do not count
+    assert masked_error(target, v2, valid).item() == pytest.approx(1.0)
+    e = torch.tensor([0.5, 2.0])
+    ls = torch.log(torch.tensor([1.0, 4.0]))
+    coupled = flow_loss(e, ls, LossConfig(variance_coupling="coupled")).item()
+    assert coupled == pytest.approx(((0.5 / 2 + 0.0) + (2.0 / 8 + np.log(4.0))) / 2)
+    detached = flow_loss(e, ls, LossConfig(variance_coupling="detached")).item()
+    assert detached == pytest.approx(coupled + e.mean().item())
+    # gradients: coupled weights the velocity error by 1 / sigma, detached does not
+    for mode, expect in (("coupled", [0.25, 1 / 16]), ("detached", [0.5, 0.5])):
+        ee = e.clone().requires_grad_(True)
+        flow_loss(ee, ls, LossConfig(variance_coupling=mode)).backward()
+        np.testing.assert_allclose(ee.grad.numpy(), expect, rtol=1e-6)
+
+
+def test_variance_optimum_is_half_the_error():
+    e = torch.tensor([0.8])
+    ls = torch.zeros(1, requires_grad=True)
+    opt = torch.optim.SGD([ls], lr=0.2)
+    for _ in range(300):
+        opt.zero_grad()
+        flow_loss(e, ls, LossConfig(variance_coupling="coupled")).backward()
+        opt.step()
+    assert ls.exp().item() == pytest.approx(0.4, rel=1e-3)  # d/dsigma [e / 2 sigma + log sigma] = 0
+
+
+def test_one_step_lowers_the_loss_on_a_fixed_batch():
+    torch.manual_seed(0)
+    net = FlowPlannerNet(TINY)
+    b = batch(4)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+
+    def loss():
+        return net.loss(b, generator=torch.Generator().manual_seed(1)).total
+
+    before = loss()
+    opt.zero_grad()
+    before.backward()
+    opt.step()
+    assert loss().item() < before.item()
+
+
+def test_save_load_identical_outputs(net):
+    b = batch()
+    buf = io.BytesIO()
+    torch.save(net.state_dict(), buf)
+    other = FlowPlannerNet(TINY).eval()
+    buf.seek(0)
+    other.load_state_dict(torch.load(buf))
+    z = torch.randn(3, 6, 80, 4, generator=torch.Generator().manual_seed(0))
+    t = torch.full((3,), 0.3)
+    with torch.no_grad():
+        a = net.velocity(z, t, net.encode(b)[0])
+        c = other.velocity(z, t, other.encode(b)[0])
+    torch.testing.assert_close(a[0], c[0], rtol=0, atol=0)
+    torch.testing.assert_close(a[1], c[1], rtol=0, atol=0)
+
+
+def test_goal_replacement_changes_the_context(net):
+    b = batch(1)
+    with torch.no_grad():
+        c1 = net.encode(b)[0]
+        c2 = net.encode(b, goal=b.goal + torch.tensor([[0.0, 5.0, 0, 0, 0, 0]]))[0]
+    assert not torch.allclose(c1, c2)
