@@ -94,7 +94,29 @@ def _cmd_preprocess(args) -> int:
     return run_preprocess(args)
 
 
-_COMMANDS = [_add_inspect, _add_render, _add_generate, _add_preprocess]
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="train the flow planner on a preprocessed cache",
+                       description="AdamW + warm-up/cosine, gradient clipping, EMA, validation, best/last "
+                                   "checkpoints, exact --resume; multi-GPU with torchrun.")
+    p.add_argument("--config", default=None, help="YAML run config (configs/cpu-small.yaml, configs/paper.yaml)")
+    p.add_argument("--preset", default=None, help="model preset, overrides the config's (cpu-small | paper)")
+    p.add_argument("--data", required=True, help="training cache (flowplan preprocess --out)")
+    p.add_argument("--val", default=None, help="validation cache (default: 5%% held out of --data)")
+    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoints/last.pt")
+    p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda if available)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_train)
+
+
+def _cmd_train(args) -> int:
+    from flowplan.cli.train import run_train
+
+    return run_train(args)
+
+
+_COMMANDS = [_add_inspect, _add_render, _add_generate, _add_preprocess, _add_train]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -107,6 +107,10 @@ class FlowPlannerNet(nn.Module):
         l1 = (batch.ctx_future[..., 2:] / scale - pred[..., 3:]).abs().sum(-1)
         return ((nll + l1) * valid).sum() / valid.sum().clamp_min(1)
 
+    def forward(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:
+        """Training forward pass = :meth:`loss` (so DistributedDataParallel can wrap it)."""
+        return self.loss(batch, generator)
+
     def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:
         """Total loss beta_1 * L_encoder + beta_2 * L_flow on one batch."""
         lc = self.cfg.loss

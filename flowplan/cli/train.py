@@ -1,0 +1,36 @@
+"""``flowplan train``: config -> Trainer -> fit."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+from flowplan.errors import FlowplanError
+
+
+def run_train(args) -> int:
+    from flowplan.train.trainer import Trainer, load_run_config, parameter_counts
+
+    cfg = load_run_config(args.config, args.preset)
+    if args.max_steps is not None:
+        if args.max_steps < 1:
+            raise FlowplanError("--max-steps must be >= 1")
+        cfg = replace(cfg, train=replace(cfg.train, max_steps=args.max_steps))
+    trainer = Trainer(cfg, args.data, args.out, val=args.val, device=args.device, progress=not args.quiet)
+    last = Path(args.out) / "checkpoints" / "last.pt"
+    if args.resume:
+        if not last.exists():
+            raise FlowplanError(f"--resume: {last} does not exist")
+        trainer.load(last)
+    elif last.exists():
+        raise FlowplanError(f"{args.out} already holds a run; use --resume or another --out")
+    if trainer.rank == 0:
+        counts = parameter_counts(cfg.model)
+        print(f"preset {cfg.preset}: {counts['total']:,} parameters (encoder {counts['encoder']:,}, "
+              f"U-Net + variance head {counts['unet']:,}, dense head {counts['dense_head']:,}); "
+              f"{len(trainer.train_idx)} training samples on {trainer.device}, world size {trainer.world}")
+    out = trainer.fit()
+    if trainer.rank == 0:
+        print(f"step {trainer.step}: loss {out['loss']:.4f}, best validation {trainer.best_val:.4f}; "
+              f"checkpoints in {Path(args.out) / 'checkpoints'}")
+    return 0

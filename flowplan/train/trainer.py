@@ -1,0 +1,319 @@
+"""Training loop: AdamW, warm-up + cosine schedule, gradient clipping, EMA,
+periodic validation, best/last checkpoints, exact resume, CSV log, DDP.
+
+Determinism and resume: the sample order of every epoch is a permutation
+seeded by (seed, epoch), and the flow noise / time of step k comes from a
+generator seeded by (seed, k). A checkpoint stores the epoch and the position
+in it, so ``--resume`` continues with exactly the batches and noise an
+uninterrupted run would have used (tested: the next-step loss matches).
+
+Multi-GPU / multi-node: run under ``torchrun``; WORLD_SIZE > 1 turns on
+DistributedDataParallel (NCCL on CUDA, gloo on CPU); each rank takes every
+WORLD_SIZE-th index of the shared permutation; rank 0 logs and checkpoints.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from flowplan.data.dataset import CacheDataset, collate
+from flowplan.data.normalize import Normalizer
+from flowplan.errors import FlowplanError
+from flowplan.model.config import MODEL_PRESETS, EncoderConfig, LossConfig, ModelConfig, UNetConfig
+from flowplan.model.flow import FlowPlannerNet, count_parameters
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 100
+    max_steps: int = 2000
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999
+    val_every: int = 200
+    val_batches: int = 8
+    val_fraction: float = 0.05  # held out from the training cache when no --val cache is given
+    checkpoint_every: int = 200
+    seed: int = 0
+    amp: str = "auto"  # "auto": bf16/fp16 autocast on CUDA, off on CPU; "off"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    preset: str = "cpu-small"
+
+
+def apply_overrides(obj, overrides: dict, where: str):
+    """A copy of the frozen dataclass ``obj`` with (nested) ``overrides``; unknown keys are an error."""
+    known = {f.name for f in fields(obj)}
+    unknown = set(overrides) - known
+    if unknown:
+        raise FlowplanError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+    new = {}
+    for k, v in overrides.items():
+        cur = getattr(obj, k)
+        if is_dataclass(cur):
+            if not isinstance(v, dict):
+                raise FlowplanError(f"{where}.{k}: expected a mapping")
+            v = apply_overrides(cur, v, f"{where}.{k}")
+        elif isinstance(cur, tuple):
+            v = tuple(v)
+        new[k] = v
+    return replace(obj, **new)
+
+
+def load_run_config(path: str | Path | None, preset: str | None = None) -> RunConfig:
+    """YAML ``{preset, model: {...overrides of the preset}, train: {...}}`` -> RunConfig."""
+    import yaml
+
+    d = {}
+    if path is not None:
+        try:
+            d = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError) as e:
+            raise FlowplanError(f"{path}: cannot read config ({e})") from None
+    unknown = set(d) - {"preset", "model", "train"}
+    if unknown:
+        raise FlowplanError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}")
+    name = preset or d.get("preset", "cpu-small")
+    if name not in MODEL_PRESETS:
+        raise FlowplanError(f"preset {name!r}: choose from {', '.join(MODEL_PRESETS)}")
+    model = apply_overrides(MODEL_PRESETS[name], d.get("model") or {}, f"{path}: model")
+    train = apply_overrides(TrainConfig(), d.get("train") or {}, f"{path}: train")
+    return RunConfig(model=model, train=train, preset=name)
+
+
+def run_config_from_dict(d: dict) -> RunConfig:
+    m = d["model"]
+    model = ModelConfig(encoder=EncoderConfig(**m["encoder"]),
+                        unet=UNetConfig(**{**m["unet"], "mults": tuple(m["unet"]["mults"])}),
+                        loss=LossConfig(**m["loss"]), num_agents=m["num_agents"], future=m["future"],
+                        state_dim=m["state_dim"])
+    return RunConfig(model=model, train=TrainConfig(**d["train"]), preset=d["preset"])
+
+
+def lr_factor(step: int, warmup: int, total: int, floor: float = 0.1) -> float:
+    """Linear warm-up to 1, then cosine decay to ``floor``."""
+    if step < warmup:
+        return (step + 1) / warmup
+    p = min(1.0, (step - warmup) / max(1, total - warmup))
+    return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * p))
+
+
+def _dist():
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    return world, rank
+
+
+class Trainer:
+    def __init__(self, cfg: RunConfig, data: str | Path, out: str | Path, *, val: str | Path | None = None,
+                 device: str | None = None, progress: bool = True):
+        self.cfg = cfg
+        self.out = Path(out)
+        self.world, self.rank = _dist()
+        if self.world > 1 and not torch.distributed.is_initialized():
+            backend = "nccl" if torch.cuda.is_available() else "gloo"
+            torch.distributed.init_process_group(backend)
+        if device is None:
+            if torch.cuda.is_available():
+                device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
+            else:
+                device = "cpu"
+        self.device = torch.device(device)
+        self.progress = progress and self.rank == 0
+        self.train_set = CacheDataset(data)
+        stats = Path(data) / "stats.json"
+        if not stats.exists():
+            raise FlowplanError(f"{data}: no stats.json; run flowplan preprocess first")
+        self.normalizer = Normalizer.load(stats)
+        t = cfg.train
+        n = len(self.train_set)
+        if n == 0:
+            raise FlowplanError(f"{data}: the cache holds no samples")
+        if val is not None:
+            self.val_set, self.val_idx = CacheDataset(val), None
+            self.train_idx = np.arange(n)
+        else:
+            perm = np.random.default_rng([t.seed, 17]).permutation(n)
+            k = max(1, int(round(n * t.val_fraction))) if n > 1 else 0
+            self.val_set, self.val_idx, self.train_idx = self.train_set, np.sort(perm[:k]), np.sort(perm[k:])
+        torch.manual_seed(t.seed)
+        self.model = FlowPlannerNet(cfg.model, self.normalizer).to(self.device)
+        self.ema = copy.deepcopy(self.model).eval()
+        for p in self.ema.parameters():
+            p.requires_grad_(False)
+        self.net: nn.Module = self.model
+        if self.world > 1:
+            self.net = nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=t.lr, weight_decay=t.weight_decay)
+        self.sched = torch.optim.lr_scheduler.LambdaLR(
+            self.opt, lambda s: lr_factor(s, t.warmup_steps, t.max_steps))
+        self.step = 0
+        self.epoch = 0
+        self.pos = 0
+        self.best_val = float("inf")
+        self.amp_dtype = None
+        if t.amp == "auto" and self.device.type == "cuda":
+            self.amp_dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16)
+
+    # --------------------------------------------------------------- batches
+    def _epoch_order(self, epoch: int) -> np.ndarray:
+        rng = np.random.default_rng([self.cfg.train.seed, epoch])
+        return self.train_idx[rng.permutation(len(self.train_idx))]
+
+    def next_batch(self):
+        """The next global batch's share for this rank; advances (epoch, pos)."""
+        bs = self.cfg.train.batch_size
+        order = self._epoch_order(self.epoch)
+        if self.pos + bs > len(order):
+            self.epoch += 1
+            self.pos = 0
+            order = self._epoch_order(self.epoch)
+        idx = order[self.pos : self.pos + bs][self.rank :: self.world]
+        self.pos += bs
+        return collate([self.train_set[int(i)] for i in idx]).to(self.device)
+
+    def _noise(self, step: int) -> torch.Generator:
+        g = torch.Generator(device=self.device)
+        g.manual_seed(self.cfg.train.seed * 1_000_003 + step * 101 + self.rank)
+        return g
+
+    # ------------------------------------------------------------------ step
+    def train_step(self) -> dict:
+        self.model.train()
+        batch = self.next_batch()
+        with torch.autocast(self.device.type, dtype=self.amp_dtype, enabled=self.amp_dtype is not None):
+            terms = self.net(batch, self._noise(self.step))
+        self.opt.zero_grad(set_to_none=True)
+        self.scaler.scale(terms.total).backward()
+        self.scaler.unscale_(self.opt)
+        gnorm = nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.train.grad_clip)
+        self.scaler.step(self.opt)
+        self.scaler.update()
+        self.sched.step()
+        with torch.no_grad():
+            d = self.cfg.train.ema_decay
+            for pe, pm in zip(self.ema.parameters(), self.model.parameters()):
+                pe.mul_(d).add_(pm.detach(), alpha=1 - d)
+            for be, bm in zip(self.ema.buffers(), self.model.buffers()):
+                be.copy_(bm)
+        self.step += 1
+        return {"loss": terms.total.item(), "flow": terms.flow.item(), "encoder": terms.encoder.item(),
+                "sigma": terms.log_sigma.exp().mean().item(), "grad_norm": float(gnorm),
+                "lr": self.sched.get_last_lr()[0], "samples": batch.batch_size * self.world}
+
+    @torch.no_grad()
+    def validate(self, model: nn.Module | None = None) -> float:
+        """Mean total loss over up to ``val_batches`` fixed validation batches (fixed noise)."""
+        model = model or self.ema
+        model.eval()
+        idx = self.val_idx if self.val_idx is not None else np.arange(len(self.val_set))
+        if len(idx) == 0:
+            return float("nan")
+        bs = self.cfg.train.batch_size
+        losses = []
+        for k in range(min(self.cfg.train.val_batches, math.ceil(len(idx) / bs))):
+            b = collate([self.val_set[int(i)] for i in idx[k * bs : (k + 1) * bs]]).to(self.device)
+            g = torch.Generator(device=self.device).manual_seed(12345 + k)
+            losses.append(model(b, g).total.item())
+        return float(np.mean(losses))
+
+    # ----------------------------------------------------------- checkpoints
+    def state(self) -> dict:
+        return {
+            "format": "flowplan-checkpoint/1",
+            "model": self.model.state_dict(), "ema": self.ema.state_dict(), "optimizer": self.opt.state_dict(),
+            "scheduler": self.sched.state_dict(), "scaler": self.scaler.state_dict(),
+            "step": self.step, "epoch": self.epoch, "pos": self.pos, "best_val": self.best_val,
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
+            "normalizer": self.normalizer.to_dict(),
+            "config": {"model": asdict(self.cfg.model), "train": asdict(self.cfg.train), "preset": self.cfg.preset},
+        }
+
+    def save(self, name: str) -> Path:
+        path = self.out / "checkpoints" / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        torch.save(self.state(), tmp)
+        os.replace(tmp, path)
+        return path
+
+    def load(self, path: str | Path) -> None:
+        try:
+            ck = torch.load(path, map_location=self.device, weights_only=False)
+        except (OSError, RuntimeError) as e:
+            raise FlowplanError(f"{path}: cannot read checkpoint ({e})") from None
+        self.model.load_state_dict(ck["model"])
+        self.ema.load_state_dict(ck["ema"])
+        self.opt.load_state_dict(ck["optimizer"])
+        self.sched.load_state_dict(ck["scheduler"])
+        self.scaler.load_state_dict(ck["scaler"])
+        self.step, self.epoch, self.pos, self.best_val = ck["step"], ck["epoch"], ck["pos"], ck["best_val"]
+        torch.set_rng_state(ck["rng"]["torch"])
+        np.random.set_state(ck["rng"]["numpy"])
+
+    # ------------------------------------------------------------------ loop
+    def fit(self, max_steps: int | None = None) -> dict:
+        t = self.cfg.train
+        total = max_steps or t.max_steps
+        if self.rank == 0:
+            self.out.mkdir(parents=True, exist_ok=True)
+            (self.out / "config.json").write_text(json.dumps(self.state()["config"], indent=1))
+        log_path = self.out / "train_log.csv"
+        new_log = not log_path.exists()
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, initial=self.step, desc="train", disable=not self.progress, unit="step")
+        last = {}
+        with open(log_path, "a", newline="") if self.rank == 0 else open(os.devnull, "w") as fh:
+            writer = csv.writer(fh)
+            if new_log and self.rank == 0:
+                writer.writerow(["step", "loss", "flow", "encoder", "sigma", "grad_norm", "lr", "samples_per_s",
+                                 "val_loss"])
+            while self.step < total:
+                t0 = time.perf_counter()
+                last = self.train_step()
+                sps = last["samples"] / max(time.perf_counter() - t0, 1e-9)
+                val = ""
+                if self.step % t.val_every == 0 or self.step == total:
+                    v = self.validate()
+                    val = f"{v:.5f}"
+                    if self.rank == 0 and v < self.best_val:
+                        self.best_val = v
+                        self.save("best.pt")
+                    last["val_loss"] = v
+                if self.rank == 0:
+                    writer.writerow([self.step, f"{last['loss']:.5f}", f"{last['flow']:.5f}",
+                                     f"{last['encoder']:.5f}", f"{last['sigma']:.5f}", f"{last['grad_norm']:.4f}",
+                                     f"{last['lr']:.6g}", f"{sps:.1f}", val])
+                    if self.step % t.checkpoint_every == 0 or self.step == total:
+                        fh.flush()
+                        self.save("last.pt")
+                bar.set_postfix(loss=f"{last['loss']:.3f}", sps=f"{sps:.0f}")
+                bar.update(1)
+        bar.close()
+        return last
+
+
+def parameter_counts(cfg: ModelConfig) -> dict[str, int]:
+    net = FlowPlannerNet(cfg)
+    return {"total": count_parameters(net), "encoder": count_parameters(net.encoder),
+            "unet": count_parameters(net.unet), "dense_head": count_parameters(net.dense)}

@@ -1,0 +1,117 @@
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from conftest import make_scenario
+from flowplan.data.features import FeatureConfig
+from flowplan.data.preprocess import preprocess
+from flowplan.data.womd import write_scenarios
+from flowplan.errors import FlowplanError
+from flowplan.model.config import EncoderConfig, ModelConfig, UNetConfig
+from flowplan.train.trainer import RunConfig, TrainConfig, Trainer, lr_factor, load_run_config
+
+TINY = ModelConfig(encoder=EncoderConfig(d_model=32, layers=1, heads=2, context_dim=32),
+                   unet=UNetConfig(base=16, mults=(1, 2), time_dim=16, variance_hidden=32, groups=4))
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    root = tmp_path_factory.mktemp("train")
+    write_scenarios(root / "in.tfrecord", [make_scenario(seed=i, num_agents=3 + i % 3) for i in range(12)])
+    preprocess([root / "in.tfrecord"], root / "cache", FeatureConfig(num_context=8, num_polylines=16),
+               progress=False)
+    return root / "cache"
+
+
+def cfg(**train):
+    kw = dict(batch_size=4, warmup_steps=2, val_every=3, checkpoint_every=3, val_fraction=0.2) | train
+    return RunConfig(model=TINY, train=TrainConfig(**kw), preset="cpu-small")
+
+
+def test_resume_gives_the_same_next_step_loss(cache, tmp_path):
+    full = Trainer(cfg(max_steps=6), cache, tmp_path / "a", progress=False)
+    losses = [full.train_step()["loss"] for _ in range(6)]
+    part = Trainer(cfg(max_steps=6), cache, tmp_path / "b", progress=False)
+    part.fit(max_steps=3)  # "killed" after step 3; the next epoch starts at step 3 (10 samples, batch 4)
+    resumed = Trainer(cfg(max_steps=6), cache, tmp_path / "b", progress=False)
+    resumed.load(tmp_path / "b" / "checkpoints" / "last.pt")
+    assert resumed.step == 3
+    nxt = [resumed.train_step()["loss"] for _ in range(3)]
+    assert nxt == pytest.approx(losses[3:], rel=0, abs=1e-6)
+
+
+def test_tiny_model_overfits_eight_samples(cache, tmp_path):
+    c = cfg(max_steps=300, lr=1e-2, ema_decay=0.9, val_every=10_000, batch_size=8, val_fraction=0.34, grad_clip=10.0)
+    tr = Trainer(c, cache, tmp_path / "o", progress=False)
+    from flowplan.data.dataset import collate
+
+    batch = collate([tr.train_set[int(i)] for i in tr.train_idx])
+    assert batch.batch_size == 8
+
+    def error():  # velocity error at fixed noise and times: memorisable, so it must fall
+        with torch.no_grad():
+            return tr.model.loss(batch, torch.Generator().manual_seed(3)).error.mean().item()
+
+    first = error()
+    for _ in range(300):
+        tr.train_step()
+    last = error()
+    # flow matching keeps an irreducible error near t = 1 (z_0 is barely recoverable there), so the
+    # bar is a clear drop, measured 1.54 -> ~0.75 for this seed, not zero
+    assert last < 0.6 * first, (first, last)
+
+
+def test_lr_schedule():
+    assert lr_factor(0, 10, 100) == pytest.approx(0.1)
+    assert lr_factor(9, 10, 100) == pytest.approx(1.0)
+    assert lr_factor(100, 10, 100) == pytest.approx(0.1)
+
+
+def test_config_unknown_keys(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("preset: cpu-small\nmodel:\n  unet:\n    base: 8\n    colour: red\n")
+    with pytest.raises(FlowplanError, match="colour"):
+        load_run_config(p)
+    p.write_text("preset: paper\nmodel:\n  unet:\n    base: 8\ntrain:\n  lr: 0.01\n")
+    c = load_run_config(p)
+    assert c.model.unet.base == 8 and c.model.unet.mults == (1, 2, 4) and c.train.lr == 0.01
+    assert c.model.encoder.d_model == 256  # the rest of the paper preset is kept
+
+
+def test_shipped_configs_load():
+    root = os.path.join(os.path.dirname(__file__), "..", "..", "configs")
+    for name in ("cpu-small", "paper"):
+        assert load_run_config(os.path.join(root, f"{name}.yaml")).preset == name
+
+
+DDP_SCRIPT = """
+import sys, torch
+from flowplan.train.trainer import Trainer, RunConfig, TrainConfig
+from flowplan.model.config import EncoderConfig, ModelConfig, UNetConfig
+m = ModelConfig(encoder=EncoderConfig(d_model=32, layers=1, heads=2, context_dim=32),
+                unet=UNetConfig(base=16, mults=(1, 2), time_dim=16, variance_hidden=32, groups=4))
+c = RunConfig(model=m, train=TrainConfig(batch_size=4, warmup_steps=2, max_steps=3, val_every=3,
+                                         checkpoint_every=3, val_fraction=0.2), preset="cpu-small")
+t = Trainer(c, sys.argv[1], sys.argv[2], device="cpu", progress=False)
+t.fit()
+w = torch.cat([p.detach().flatten() for p in t.model.parameters()])
+torch.save(w, f"{sys.argv[2]}/weights-rank{t.rank}.pt")
+torch.distributed.destroy_process_group()
+"""
+
+
+def test_ddp_two_gloo_processes(cache, tmp_path):
+    script = tmp_path / "ddp.py"
+    script.write_text(DDP_SCRIPT)
+    out = tmp_path / "ddp"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port",
+                        "29533", str(script), str(cache), str(out)], capture_output=True, text=True, timeout=300,
+                       env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    w0, w1 = torch.load(out / "weights-rank0.pt"), torch.load(out / "weights-rank1.pt")
+    torch.testing.assert_close(w0, w1, rtol=0, atol=0)  # gradients were averaged across ranks
+    assert (out / "checkpoints" / "last.pt").exists() and (out / "train_log.csv").exists()
