@@ -33,22 +33,39 @@ def mlp(dims: list[int], act=nn.ReLU, last_act: bool = False) -> nn.Sequential:
 
 
 class PointNet(nn.Module):
-    """(N, P, F) points with (N, P) validity -> (N, H) by a shared MLP and masked max-pool."""
+    """Polylines -> one vector each: a shared MLP over points, masked max-pool, a
+    second MLP on [point, pooled], max-pool again (PointNet, as in MTR).
 
-    def __init__(self, in_dim: int, hidden: int, layers: int):
+    Only valid points are computed (they are packed first: in our data about a
+    third of the map point slots and a tenth of the agent slots are padding).
+    Per-polyline features (type, signal state) enter the first layer as a bias
+    per polyline, which equals concatenating them to every point but costs a
+    fraction.
+    """
+
+    def __init__(self, point_dim: int, poly_dim: int, hidden: int, layers: int):
         super().__init__()
-        self.pre = mlp([in_dim] + [hidden] * layers, last_act=True)
+        self.hidden = hidden
+        self.first = nn.Linear(point_dim, hidden)
+        self.poly = nn.Linear(poly_dim, hidden, bias=False)
+        self.pre = mlp([hidden] * layers, last_act=True) if layers > 1 else nn.Identity()
         self.post = mlp([2 * hidden, hidden, hidden])
 
-    def forward(self, x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        h = self.pre(x)
-        neg = torch.finfo(h.dtype).min
-        pooled = torch.where(valid[..., None], h, neg).amax(dim=-2)
-        pooled = torch.where(valid.any(-1, keepdim=True), pooled, torch.zeros_like(pooled))
-        # second pass with the pooled feature (PointNet++ style), then pool again
-        h2 = self.post(torch.cat([h, pooled[..., None, :].expand_as(h)], dim=-1))
-        out = torch.where(valid[..., None], h2, neg).amax(dim=-2)
-        return torch.where(valid.any(-1, keepdim=True), out, torch.zeros_like(out))
+    def _pool(self, h: torch.Tensor, owner: torch.Tensor, n: int) -> torch.Tensor:
+        out = torch.full((n, self.hidden), float("-inf"), dtype=h.dtype, device=h.device)
+        out = out.scatter_reduce(0, owner[:, None].expand(-1, self.hidden), h, reduce="amax", include_self=True)
+        return torch.where(torch.isfinite(out), out, torch.zeros_like(out))
+
+    def forward(self, x: torch.Tensor, valid: torch.Tensor, poly: torch.Tensor) -> torch.Tensor:
+        """x (N, P, F) points, valid (N, P), poly (N, G) per-polyline features -> (N, H); zeros if empty."""
+        n, p, f = x.shape
+        flat = valid.reshape(-1).nonzero().squeeze(1)
+        owner = flat // p
+        h = torch.relu(self.first(x.reshape(-1, f)[flat]) + self.poly(poly)[owner])
+        h = self.pre(h)
+        pooled = self._pool(h, owner, n)
+        h2 = self.post(torch.cat([h, pooled[owner]], dim=-1))
+        return self._pool(h2, owner, n)
 
 
 class EncoderLayer(nn.Module):
@@ -74,10 +91,8 @@ class SceneEncoder(nn.Module):
         super().__init__()
         self.cfg = cfg
         d = cfg.d_model
-        agent_in = len(AgentChannel) + NUM_OBJECT_TYPES + 1  # + validity flag
-        map_in = 6 + len(MapType) + NUM_LIGHTS
-        self.agent_net = PointNet(agent_in, d, cfg.pointnet_layers)
-        self.map_net = PointNet(map_in, d, cfg.pointnet_layers)
+        self.agent_net = PointNet(len(AgentChannel) + 1, NUM_OBJECT_TYPES, d, cfg.pointnet_layers)
+        self.map_net = PointNet(6, len(MapType) + NUM_LIGHTS, d, cfg.pointnet_layers)
         self.pos = mlp([2, d, d])
         self.layers = nn.ModuleList([EncoderLayer(cfg) for _ in range(cfg.layers)])
         self.norm = nn.LayerNorm(d)
@@ -89,16 +104,17 @@ class SceneEncoder(nn.Module):
         bsz, c, th, _ = b.ctx_history.shape
         ctype = nn.functional.one_hot(b.ctx_type.clamp(0, NUM_OBJECT_TYPES - 1), NUM_OBJECT_TYPES).float()
         hv = b.ctx_history_valid
-        agent_x = torch.cat([b.ctx_history, ctype[:, :, None].expand(-1, -1, th, -1), hv[..., None].float()], -1)
-        agent_x = agent_x * hv[..., None]
-        agent_tok = self.agent_net(agent_x.flatten(0, 1), hv.flatten(0, 1)).view(bsz, c, -1)
+        # per step: the state channels and the step's age (so the pooled token knows which step is "now")
+        age = torch.linspace(-1.0, 0.0, th, device=hv.device).expand(bsz, c, th)
+        agent_x = torch.cat([b.ctx_history, age[..., None]], -1)
+        agent_tok = self.agent_net(agent_x.flatten(0, 1), hv.flatten(0, 1), ctype.flatten(0, 1)).view(bsz, c, -1)
         agent_valid = b.ctx_valid & hv.any(-1)
         agent_pos = b.ctx_history[:, :, -1, :2]
-        m, p = b.map_points.shape[1:3]
+        m = b.map_points.shape[1]
         light = nn.functional.one_hot(b.map_light.clamp(0, NUM_LIGHTS - 1), NUM_LIGHTS).float()
-        map_x = torch.cat([b.map_point_features(), b.map_type_onehot()[:, :, None].expand(-1, -1, p, -1),
-                           light[:, :, None].expand(-1, -1, p, -1)], -1) * b.map_points_valid[..., None]
-        map_tok = self.map_net(map_x.flatten(0, 1), b.map_points_valid.flatten(0, 1)).view(bsz, m, -1)
+        poly = torch.cat([b.map_type_onehot(), light], -1)
+        map_tok = self.map_net(b.map_point_features().flatten(0, 1), b.map_points_valid.flatten(0, 1),
+                               poly.flatten(0, 1)).view(bsz, m, -1)
         map_valid = b.map_valid & b.map_points_valid.any(-1)
         pv = b.map_points_valid[..., None].float()
         map_pos = (b.map_points * pv).sum(2) / pv.sum(2).clamp_min(1)
