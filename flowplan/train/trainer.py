@@ -222,19 +222,25 @@ class Trainer:
 
     @torch.no_grad()
     def validate(self, model: nn.Module | None = None) -> float:
-        """Mean total loss over up to ``val_batches`` fixed validation batches (fixed noise)."""
+        """Mean total loss over up to ``val_batches`` fixed validation batches (fixed noise);
+        also sets ``self.last_val`` = {loss, flow, encoder, error} (error: the velocity MSE e,
+        comparable across variance couplings, unlike the loss)."""
         model = model or self.ema
         model.eval()
         idx = self.val_idx if self.val_idx is not None else np.arange(len(self.val_set))
         if len(idx) == 0:
+            self.last_val = {}
             return float("nan")
         bs = self.cfg.train.batch_size
-        losses = []
+        rows = []
         for k in range(min(self.cfg.train.val_batches, math.ceil(len(idx) / bs))):
             b = collate([self.val_set[int(i)] for i in idx[k * bs : (k + 1) * bs]]).to(self.device)
             g = torch.Generator(device=self.device).manual_seed(12345 + k)
-            losses.append(model(b, g).total.item())
-        return float(np.mean(losses))
+            terms = model(b, g)
+            rows.append([terms.total.item(), terms.flow.item(), terms.encoder.item(), terms.error.mean().item()])
+        mean = np.mean(rows, axis=0)
+        self.last_val = dict(zip(("loss", "flow", "encoder", "error"), map(float, mean)))
+        return self.last_val["loss"]
 
     # ----------------------------------------------------------- checkpoints
     def state(self) -> dict:
@@ -283,34 +289,74 @@ class Trainer:
 
         bar = tqdm(total=total, initial=self.step, desc="train", disable=not self.progress, unit="step")
         last = {}
+        tb = None
+        if self.rank == 0:
+            from torch.utils.tensorboard import SummaryWriter
+
+            tb = SummaryWriter(str(self.out / "tensorboard"), purge_step=self.step or None)
         with open(log_path, "a", newline="") if self.rank == 0 else open(os.devnull, "w") as fh:
             writer = csv.writer(fh)
             if new_log and self.rank == 0:
                 writer.writerow(["step", "loss", "flow", "encoder", "sigma", "grad_norm", "lr", "samples_per_s",
-                                 "val_loss"])
+                                 "val_loss", "val_error"])
             while self.step < total:
                 t0 = time.perf_counter()
                 last = self.train_step()
                 sps = last["samples"] / max(time.perf_counter() - t0, 1e-9)
-                val = ""
+                val = val_err = ""
                 if self.step % t.val_every == 0 or self.step == total:
                     v = self.validate()
-                    val = f"{v:.5f}"
+                    val, val_err = f"{v:.5f}", f"{self.last_val.get('error', float('nan')):.5f}"
                     if self.rank == 0 and v < self.best_val:
                         self.best_val = v
                         self.save("best.pt")
                     last["val_loss"] = v
                 if self.rank == 0:
+                    for k in ("loss", "flow", "encoder", "sigma", "grad_norm", "lr"):
+                        tb.add_scalar(f"train/{k}", last[k], self.step)
+                    tb.add_scalar("train/samples_per_s", sps, self.step)
+                    if val:
+                        tb.add_scalar("val/loss", last["val_loss"], self.step)
+                        tb.add_scalar("val/velocity_error", self.last_val.get("error", float("nan")), self.step)
                     writer.writerow([self.step, f"{last['loss']:.5f}", f"{last['flow']:.5f}",
                                      f"{last['encoder']:.5f}", f"{last['sigma']:.5f}", f"{last['grad_norm']:.4f}",
-                                     f"{last['lr']:.6g}", f"{sps:.1f}", val])
+                                     f"{last['lr']:.6g}", f"{sps:.1f}", val, val_err])
                     if self.step % t.checkpoint_every == 0 or self.step == total:
                         fh.flush()
                         self.save("last.pt")
                 bar.set_postfix(loss=f"{last['loss']:.3f}", sps=f"{sps:.0f}")
                 bar.update(1)
         bar.close()
+        if tb is not None:
+            tb.close()
         return last
+
+
+def export_weights(checkpoint: str | Path, out: str | Path, *, use_ema: bool = True) -> Path:
+    """A slim inference checkpoint: (EMA) weights, normalisation stats and the
+    resolved config, without optimiser state (about a third of the size)."""
+    ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    slim = {"format": "flowplan-weights/1", "model": ck["ema" if use_ema else "model"],
+            "normalizer": ck["normalizer"], "config": ck["config"], "step": ck["step"],
+            "best_val": ck["best_val"]}
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    torch.save(slim, tmp)
+    os.replace(tmp, out)
+    return out
+
+
+def load_model(path: str | Path, map_location="cpu") -> FlowPlannerNet:
+    """The network of a full or slim checkpoint (EMA weights when present), in eval mode."""
+    try:
+        ck = torch.load(path, map_location=map_location, weights_only=False)
+    except (OSError, RuntimeError) as e:
+        raise FlowplanError(f"{path}: cannot read checkpoint ({e})") from None
+    cfg = run_config_from_dict(ck["config"])
+    net = FlowPlannerNet(cfg.model, Normalizer.from_dict(ck["normalizer"]))
+    net.load_state_dict(ck["ema"] if "ema" in ck else ck["model"])
+    return net.eval()
 
 
 def parameter_counts(cfg: ModelConfig) -> dict[str, int]:

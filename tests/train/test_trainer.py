@@ -115,3 +115,16 @@ def test_ddp_two_gloo_processes(cache, tmp_path):
     w0, w1 = torch.load(out / "weights-rank0.pt"), torch.load(out / "weights-rank1.pt")
     torch.testing.assert_close(w0, w1, rtol=0, atol=0)  # gradients were averaged across ranks
     assert (out / "checkpoints" / "last.pt").exists() and (out / "train_log.csv").exists()
+
+
+def test_slim_export_loads_the_ema_weights(cache, tmp_path):
+    from flowplan.train.trainer import export_weights, load_model
+
+    tr = Trainer(cfg(max_steps=3), cache, tmp_path / "s", progress=False)
+    tr.fit()
+    slim = export_weights(tmp_path / "s" / "checkpoints" / "last.pt", tmp_path / "model.pt")
+    assert slim.stat().st_size < (tmp_path / "s" / "checkpoints" / "last.pt").stat().st_size / 2
+    net = load_model(slim)
+    for a, b in zip(net.state_dict().values(), tr.ema.state_dict().values()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert (tmp_path / "s" / "tensorboard").is_dir()
