@@ -210,7 +210,8 @@ class Trainer:
         self.scaler.update()
         self.sched.step()
         with torch.no_grad():
-            d = self.cfg.train.ema_decay
+            # warm-up of the EMA decay, so a short run's EMA is not mostly its initial weights
+            d = min(self.cfg.train.ema_decay, (1 + self.step) / (10 + self.step))
             for pe, pm in zip(self.ema.parameters(), self.model.parameters()):
                 pe.mul_(d).add_(pm.detach(), alpha=1 - d)
             for be, bm in zip(self.ema.buffers(), self.model.buffers()):
