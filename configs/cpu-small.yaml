@@ -2,11 +2,11 @@
 preset: cpu-small
 model:
   loss:
-    variance_coupling: detached
+    variance_coupling: coupled
 train:
   batch_size: 32
   lr: 0.001
   warmup_steps: 100
-  max_steps: 3000
+  max_steps: 5000
   val_every: 200
   checkpoint_every: 200

@@ -36,7 +36,7 @@ class LossConfig:
     beta_flow: float = 1.0  # beta_2
     #: "coupled": the velocity gradient goes through the 1/sigma weight (paper, AdaFlow);
     #: "detached": the velocity is trained on the plain error and the variance term sees a detached error
-    variance_coupling: str = "detached"
+    variance_coupling: str = "coupled"
     min_log_sigma: float = -7.0
     max_log_sigma: float = 5.0
     dense_scale: float = 10.0  # metres (and m/s) per unit in the dense future loss

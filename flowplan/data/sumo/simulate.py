@@ -259,9 +259,13 @@ def _pack(actors, a_type, a_vtype, a_size, a_sdc, steps, ids, xs, ys, angles, sp
     # A teleport can move a vehicle far within one step, without a gap in the
     # log. Drop any record more than MAX_STEP_M from the same actor's previous
     # step, so the jump becomes a gap and no window uses it.
-    keep = np.ones(len(step), bool)
+    # libsumo reports INVALID_DOUBLE_VALUE (-2**30) for some states (e.g. a person between stages):
+    # never let such a record through as a position or a speed
+    sp = np.asarray(speeds, np.float64)
+    keep = np.isfinite(cx) & np.isfinite(cy) & (np.abs(cx) < 1e7) & (np.abs(cy) < 1e7) & (np.abs(sp) < 150)
     if len(step):
         order = np.lexsort((step, actor))
+        order = order[keep[order]]  # jumps are measured between records that are themselves sane
         a_s, s_s = actor[order], step[order]
         jump = np.hypot(np.diff(cx[order]), np.diff(cy[order])) > MAX_STEP_M
         same = (a_s[1:] == a_s[:-1]) & (s_s[1:] == s_s[:-1] + 1)

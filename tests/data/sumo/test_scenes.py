@@ -84,3 +84,12 @@ def test_teleport_jump_becomes_a_gap():
     log = _pack({"v0": 0}, [1], ["car"], [(4.0, 1.8, 1.5)], [True], steps, [0] * 4, xs, [0.0] * 4, [90.0] * 4,
                 [5.0] * 4, [-1] * 4, ["", "", "", ""], [], 0, 4)
     assert log.step.tolist() == [0, 1, 3]  # the landing step is dropped: a gap, so no window uses the jump
+
+
+def test_invalid_sumo_values_are_dropped():
+    from flowplan.data.sumo.simulate import _pack
+
+    bad = -2.0**30  # libsumo's INVALID_DOUBLE_VALUE
+    log = _pack({"p0": 0}, [2], ["ped"], [(0.5, 0.6, 1.75)], [False], [0, 1, 2], [0] * 3, [0.0, bad, 0.2],
+                [0.0, bad, 0.0], [90.0] * 3, [1.0, bad, 1.0], [-1] * 3, ["", "", ""], [], 0, 3)
+    assert log.step.tolist() == [0, 2] and np.abs(log.x).max() < 1
