@@ -97,6 +97,10 @@ for _s, _l in {SignalState.ARROW_STOP: LightState.STOP, SignalState.STOP: LightS
     _LIGHT_OF_SIGNAL[_s] = _l
 
 
+#: metres (ego frame) or m/s: a larger value in a sample is a data error, and the sample is skipped
+MAX_ABS_STATE = 5000.0
+
+
 @dataclass(frozen=True)
 class FeatureConfig:
     """Sizes of a Sample; presets in :data:`FEATURE_PRESETS`."""
@@ -435,6 +439,11 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     ag_ctx = np.full(a, -1, np.int16)
     ag_ctx[: len(sel)] = [pos.get(int(t), -1) for t in sel]
 
+    # a finite but absurd state (e.g. a simulator's "invalid" sentinel) would dominate every loss
+    for arr in (ego_h, ego_f, ctx_h[..., :4], ctx_f):
+        if np.abs(arr).max(initial=0.0) > MAX_ABS_STATE:
+            skips.add("implausible_state")
+            return None
     mp, mpv, mt, ml, mv = map_polylines(scenario, origin, cfg)
 
     last = fut[-1]

@@ -160,3 +160,12 @@ def test_tracks_to_predict_egos(scenario):
     assert samples[0].interactive  # track id 100 is in objects_of_interest
     with pytest.raises(ValueError):
         make_samples(scenario, FeatureConfig(), "everyone")
+
+
+def test_implausible_states_are_skipped():
+    pos = line(0, 0, 5, 0)
+    other = line(3, 0, 5, 0)
+    other[50] = [-2.0**30, -2.0**30]  # a simulator's invalid sentinel in a valid step
+    skips = SkipCounter()
+    assert make_sample(scene({0: pos, 1: other}), 0, FeatureConfig(), skips) is None
+    assert dict(skips.counts) == {"implausible_state": 1}
