@@ -360,6 +360,25 @@ def load_model(path: str | Path, map_location="cpu") -> FlowPlannerNet:
     return net.eval()
 
 
+@torch.no_grad()
+def evaluate_cache(net: FlowPlannerNet, cache: str | Path, *, batch_size: int = 64, seed: int = 12345,
+                   split: str = "all") -> dict[str, float]:
+    """Mean loss terms of ``net`` over every sample of a cache, with fixed noise per batch."""
+    ds = CacheDataset(cache, split)
+    sums = np.zeros(5)
+    n = 0
+    device = next(net.parameters()).device
+    for k in range(0, len(ds), batch_size):
+        b = collate([ds[i] for i in range(k, min(k + batch_size, len(ds)))]).to(device)
+        terms = net(b, torch.Generator(device=device).manual_seed(seed + k))
+        w = b.batch_size
+        sums += w * np.array([terms.total.item(), terms.flow.item(), terms.encoder.item(),
+                              terms.error.mean().item(), terms.log_sigma.exp().mean().item()])
+        n += w
+    return dict(zip(("loss", "flow", "encoder", "velocity_mse", "sigma"), (sums / max(n, 1)).tolist())) | {
+        "samples": n}
+
+
 def parameter_counts(cfg: ModelConfig) -> dict[str, int]:
     net = FlowPlannerNet(cfg)
     return {"total": count_parameters(net), "encoder": count_parameters(net.encoder),
