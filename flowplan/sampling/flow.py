@@ -37,8 +37,8 @@ def _expand(t: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     return t.view(-1, *([1] * (z.dim() - 1))).to(z.dtype)
 
 
-def euler(field: Field, z0: torch.Tensor, steps: int) -> SampleResult:
-    """Euler-K: ``steps`` equal steps of 1 / K."""
+def _fixed_steps(field: Field, z0: torch.Tensor, steps: int, heun_step: bool) -> SampleResult:
+    """K equal steps of 1 / K: Euler (1 evaluation per step) or Heun (2)."""
     if steps < 1:
         raise ValueError("steps must be >= 1")
     b = z0.shape[0]
@@ -48,27 +48,23 @@ def euler(field: Field, z0: torch.Tensor, steps: int) -> SampleResult:
     for k in range(steps):
         t = torch.full((b,), k * dt, device=z0.device, dtype=z0.dtype)
         v, _ = _velocity(field(z, t, idx))
+        if heun_step:
+            v2, _ = _velocity(field(z + dt * v, t + dt, idx))
+            v = 0.5 * (v + v2)
         z = z + dt * v
     grid = torch.linspace(0, 1, steps + 1, dtype=torch.float64)
-    return SampleResult(z, torch.full((b,), steps, dtype=torch.int64), [grid.clone() for _ in range(b)])
+    per_step = 2 if heun_step else 1
+    return SampleResult(z, torch.full((b,), per_step * steps, dtype=torch.int64), [grid.clone() for _ in range(b)])
+
+
+def euler(field: Field, z0: torch.Tensor, steps: int) -> SampleResult:
+    """Euler-K: ``steps`` equal steps of 1 / K."""
+    return _fixed_steps(field, z0, steps, heun_step=False)
 
 
 def heun(field: Field, z0: torch.Tensor, steps: int) -> SampleResult:
-    """Heun (explicit trapezoid): 2 evaluations per step, except none past t = 1."""
-    if steps < 1:
-        raise ValueError("steps must be >= 1")
-    b = z0.shape[0]
-    idx = torch.arange(b, device=z0.device)
-    z = z0.clone()
-    dt = 1.0 / steps
-    for k in range(steps):
-        t = torch.full((b,), k * dt, device=z0.device, dtype=z0.dtype)
-        v1, _ = _velocity(field(z, t, idx))
-        zp = z + dt * v1
-        v2, _ = _velocity(field(zp, t + dt, idx))
-        z = z + 0.5 * dt * (v1 + v2)
-    grid = torch.linspace(0, 1, steps + 1, dtype=torch.float64)
-    return SampleResult(z, torch.full((b,), 2 * steps, dtype=torch.int64), [grid.clone() for _ in range(b)])
+    """Heun (explicit trapezoid): 2 evaluations per step."""
+    return _fixed_steps(field, z0, steps, heun_step=True)
 
 
 def adaptive_euler(field: Field, z0: torch.Tensor, *, eta: float = 0.1, eps_min: float = 0.01,

@@ -186,6 +186,18 @@ def simulate(net: Path, demand_files: list[Path], netmap: NetworkMap, *, seed: i
         a_sdc.append(vtype in SDC_TYPES)
         return actors[name]
 
+    def log_step(step: int, results: dict, lane_of) -> None:
+        """Append one record per actor of a getAllSubscriptionResults() dict."""
+        for name, d in results.items():
+            pos = d[tc.VAR_POSITION]
+            steps.append(step)
+            ids.append(actors[name])
+            xs.append(pos[0])
+            ys.append(pos[1])
+            angles.append(d[tc.VAR_ANGLE])
+            speeds.append(d[tc.VAR_SPEED])
+            lanes.append(lane_of(d))
+
     try:
         for step in range(n_steps):
             ls.simulationStep()
@@ -199,27 +211,9 @@ def simulate(net: Path, demand_files: list[Path], netmap: NetworkMap, *, seed: i
                 register(p, "ped", "pedestrian", (ls.person.getLength(p), ls.person.getWidth(p), 1.75))
             teleports += ls.simulation.getStartingTeleportNumber()
             vres = ls.vehicle.getAllSubscriptionResults()
-            standing = 0
-            for name, d in vres.items():
-                pos = d[tc.VAR_POSITION]
-                steps.append(step)
-                ids.append(actors[name])
-                xs.append(pos[0])
-                ys.append(pos[1])
-                angles.append(d[tc.VAR_ANGLE])
-                sp = d[tc.VAR_SPEED]
-                speeds.append(sp)
-                standing += sp < 0.1
-                lanes.append(lane_code.get(d[tc.VAR_LANE_ID], -1))
-            for name, d in ls.person.getAllSubscriptionResults().items():
-                pos = d[tc.VAR_POSITION]
-                steps.append(step)
-                ids.append(actors[name])
-                xs.append(pos[0])
-                ys.append(pos[1])
-                angles.append(d[tc.VAR_ANGLE])
-                speeds.append(d[tc.VAR_SPEED])
-                lanes.append(-1)
+            log_step(step, vres, lambda d: lane_code.get(d[tc.VAR_LANE_ID], -1))
+            log_step(step, ls.person.getAllSubscriptionResults(), lambda d: -1)
+            standing = sum(d[tc.VAR_SPEED] < 0.1 for d in vres.values())
             row = [ls.trafficlight.getRedYellowGreenState(t) for t in tls_ids]
             if step == 0:
                 tls_len = [len(r) for r in row]
