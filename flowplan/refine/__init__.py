@@ -1,0 +1,8 @@
+"""Post-processing of the ego plan: the refinement QP (paper section IV-C) and the
+finite-difference kinematics it constrains."""
+
+from flowplan.refine.kinematics import Kinematics, Violations, kinematics, violations
+from flowplan.refine.qp import QP_PRESETS, SOLVERS, QPConfig, QPRefiner, RefineResult
+
+__all__ = ["Kinematics", "Violations", "QPConfig", "QPRefiner", "QP_PRESETS", "RefineResult", "SOLVERS", "kinematics",
+           "violations"]

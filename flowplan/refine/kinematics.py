@@ -1,0 +1,110 @@
+"""Finite-difference kinematics of a planned path (paper section IV-C).
+
+One definition shared by the QP (which linearises it) and the metrics (which
+measure it), so "the constraint holds" means the same thing in both places.
+
+Positions ``P`` are (T + 1, 2): the current position followed by the T planned
+points, dt apart. At each interior point k = 1 .. T - 1 (row k - 1 of the
+outputs) we use the *central* velocity and the second difference, both centred
+on P_k:
+
+    v_k = (P_{k+1} - P_{k-1}) / (2 dt),   a_k = (P_{k+1} - 2 P_k + P_{k-1}) / dt^2
+
+(the paper pairs a forward velocity with a forward second difference; the
+central pair is second-order accurate and touches the same three points, so
+the QP rows keep the same sparsity). Then, as in the paper,
+
+    alpha_k = (a_k . v_k) / |v_k|          (tangential acceleration, m/s^2)
+    omega_k = (v_k x a_k) / |v_k|^2        (yaw rate, rad/s)
+
+Both are ill-posed where |v_k| is near zero (a stopped car has no direction of
+travel). Below ``min_speed`` we use the unit direction ``u`` of the nearest
+step that does move (or the given fallback heading, e.g. the ego's heading now)
+and measure alpha_k = a_k . u, which bounds the acceleration along the car;
+omega_k is undefined there and reported as NaN with ``omega_valid`` False.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Per interior point (T - 1 rows): v (T-1, 2), a (T-1, 2), speed (T-1,),
+    direction (T-1, 2) unit vector used for alpha, moving (T-1,) bool (speed >=
+    min_speed), alpha (T-1,), omega (T-1,) (NaN where not moving), omega_valid = moving."""
+
+    v: np.ndarray
+    a: np.ndarray
+    speed: np.ndarray
+    direction: np.ndarray
+    moving: np.ndarray
+    alpha: np.ndarray
+    omega: np.ndarray
+
+    @property
+    def omega_valid(self) -> np.ndarray:
+        return self.moving
+
+
+def fill_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """(N, 2) unit directions: v / |v| where moving, else that of the nearest moving
+    row (ties: the earlier one), else ``fallback`` (2,) for every row."""
+    n = len(v)
+    out = np.empty((n, 2))
+    if not moving.any():
+        out[:] = fallback / max(np.linalg.norm(fallback), 1e-12)
+        return out
+    idx = np.flatnonzero(moving)
+    out[idx] = v[idx] / np.linalg.norm(v[idx], axis=1, keepdims=True)
+    if len(idx) < n:
+        rows = np.arange(n)
+        pos = np.searchsorted(idx, rows)
+        left = idx[np.clip(pos - 1, 0, len(idx) - 1)]
+        right = idx[np.clip(pos, 0, len(idx) - 1)]
+        nearest = np.where(np.abs(rows - left) <= np.abs(right - rows), left, right)
+        still = ~moving
+        out[still] = out[nearest[still]]
+    return out
+
+
+def kinematics(positions: np.ndarray, dt: float = 0.1, *, min_speed: float = 0.5,
+               fallback_heading: float = 0.0) -> Kinematics:
+    """Kinematics of a (T + 1, 2) path; see the module docstring for the definitions."""
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2 or len(p) < 3:
+        raise ValueError(f"positions must be (T + 1, 2) with T >= 2, got {p.shape}")
+    v = (p[2:] - p[:-2]) / (2 * dt)
+    a = (p[2:] - 2 * p[1:-1] + p[:-2]) / dt**2
+    speed = np.linalg.norm(v, axis=1)
+    moving = speed >= min_speed
+    u = fill_directions(v, moving, np.array([np.cos(fallback_heading), np.sin(fallback_heading)]))
+    alpha = (a * u).sum(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        omega = np.where(moving, (v[:, 0] * a[:, 1] - v[:, 1] * a[:, 0]) / np.maximum(speed, 1e-12) ** 2, np.nan)
+    return Kinematics(v, a, speed, u, moving, alpha, omega)
+
+
+@dataclass(frozen=True)
+class Violations:
+    """Excess over the limits along a path: mean of relu(|alpha| - a_lim) over the
+    interior points (the paper's metric), its max; the same for |omega| - w_lim over
+    the moving points."""
+
+    acc_mean: float
+    acc_max: float
+    omega_mean: float
+    omega_max: float
+
+
+def violations(positions: np.ndarray, dt: float, a_lim: float, w_lim: float, *, min_speed: float = 0.5,
+               fallback_heading: float = 0.0) -> Violations:
+    """:class:`Violations` of a (T + 1, 2) path."""
+    k = kinematics(positions, dt, min_speed=min_speed, fallback_heading=fallback_heading)
+    acc = np.maximum(np.abs(k.alpha) - a_lim, 0.0)
+    om = np.maximum(np.abs(k.omega[k.moving]) - w_lim, 0.0)
+    return Violations(float(acc.mean()), float(acc.max(initial=0.0)),
+                      float(om.mean()) if len(om) else 0.0, float(om.max(initial=0.0)))

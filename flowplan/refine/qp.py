@@ -1,0 +1,479 @@
+"""QP refinement of the ego plan (paper section IV-C, DESIGN.md section 4).
+
+The decision variables are the *deviations* d_k = p_k - p^ref_k of the planned
+points p_1 .. p_T from the flow output (p_0, the current position, is fixed and
+not a variable), plus the slacks. In deviations every cost term and constraint
+is centred at zero, which keeps the problem well scaled (with absolute
+positions a solver can report "solved" at 1e-3 relative accuracy while the
+limits are visibly violated).
+
+    min   w_track sum_{k<T} |d_k|^2 + w_T |p_T - g|^2 + w_smooth sum_{k<=T} |d_k - d_{k-1}|^2
+          + w_acc sum s_acc + w_omega sum s_omega + w_goal (s_gx + s_gy)
+    s.t.  |alpha_lin_k| <= a_lim + s_acc_k,  |omega_lin_k| <= w_lim + s_omega_k,
+          |p_T - g| <= r + s_g  (per axis),   s >= 0
+
+(d_0 = 0; the smoothing term is the paper's reference-centred velocity
+smoothing, here including the last step.) alpha and omega use the central
+differences of :mod:`flowplan.refine.kinematics` and are linearised around a
+path Q: pass 1 around the flow output, pass 2 around the pass-1 solution (one
+pass leaves the true nonlinear limits violated by up to ~1-2 m/s^2; the second
+brings it near zero). Each pass's step is accepted by backtracking on the true
+nonlinear merit (the objective with the slacks replaced by the real
+violations): far from the linearisation point the rows can promise what the
+real alpha/omega do not deliver (a U-turn reference, infeasible at the yaw-rate
+limit, was otherwise "refined" into zig-zags with 2-8 rad/s spikes). The sparsity pattern of the constraint matrix is fixed
+(each alpha/omega row touches three points), so a solver is set up once per
+horizon and only its values change between calls.
+
+Low speed: where the linearisation path moves slower than ``min_speed``,
+alpha and omega are ill-posed (omega = a_lat / |v| divides by ~0). There both
+rows become exact linear rows in the acceleration along the nearest moving
+direction u (or the heading now) and across it, n:
+|a . u| <= a_lim and |a . n| <= w_lim * min_speed -- the lateral acceleration a
+car within the yaw-rate limit can have at that speed. (Dropping the yaw-rate
+row instead let the solution swing sideways wherever the reference stands
+still: a U-turn test reached 26 rad/s.) A failed or infeasible solve, or a non-finite input,
+returns the unrefined plan with a status; :meth:`QPRefiner.refine` never raises
+for numerical trouble.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from flowplan.refine.kinematics import Violations, fill_directions, kinematics, violations
+
+SOLVERS = ("piqp", "osqp", "clarabel")
+
+
+@dataclass(frozen=True)
+class QPConfig:
+    """Weights, limits and solver settings of the refinement (units: m, s, rad)."""
+
+    dt: float = 0.1
+    w_track: float = 1.0
+    w_terminal: float = 1.0  # w_T: quadratic pull of p_T to the goal
+    w_smooth: float = 10.0
+    w_acc: float = 100.0  # linear slack penalties (exact penalties above the multipliers)
+    w_omega: float = 100.0
+    w_goal: float = 100.0
+    a_lim: float = 6.0  # m/s^2, |tangential acceleration|
+    w_lim: float = 0.3  # rad/s, |yaw rate|
+    goal_radius: float = 1.0  # r, metres per axis
+    min_speed: float = 0.5  # m/s: below it alpha/omega rows bound the acceleration along/across the car
+    passes: int = 2  # 1 = the paper's single linearisation; 2 = re-linearised at the first solution
+    #: metres per coordinate a pass may move the path from its linearisation point (None: no limit).
+    #: The linearisation only holds near that point; without this bound a U-turn reference was
+    #: "refined" into a path with 8 rad/s yaw-rate spikes (0.5 chosen on the cases in tests/refine)
+    trust_radius: float | None = 0.5
+    solver: str = "piqp"  # "osqp" and "clarabel" need the dev extras (pip install -e .[dev])
+    eps: float = 1e-6  # absolute/relative accuracy asked of the solver
+    max_iter: int = 200
+
+
+QP_PRESETS = {
+    "default": QPConfig(),
+    "paper": QPConfig(passes=1, solver="osqp"),
+}
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """positions (T, 2) refined plan (the input where the solve failed); status
+    "solved" | "solved_first_pass" (pass 2 failed, pass 1 kept) | "invalid_input" |
+    "failed: ..."; passes actually solved (a pass whose step does not lower the true merit
+    ends the loop and moves nothing); solve_ms wall time of the solves;
+    before/after the :class:`~flowplan.refine.kinematics.Violations` of the input and the output."""
+
+    positions: np.ndarray
+    status: str
+    passes: int
+    solve_ms: float
+    before: Violations | None
+    after: Violations | None
+
+    @property
+    def ok(self) -> bool:
+        return self.status.startswith("solved")
+
+
+# ---------------------------------------------------------------------------------- solvers
+class _Backend:
+    """Set up once with the fixed pattern; each solve passes new values."""
+
+    def setup(self, P, c, G, h_l, h_u, x_l, x_u, cfg: QPConfig) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def solve(self, c, G_data, h_l, h_u, x_l, x_u) -> tuple[np.ndarray | None, str]:  # pragma: no cover
+        raise NotImplementedError
+
+
+class _Piqp(_Backend):
+    def setup(self, P, c, G, h_l, h_u, x_l, x_u, cfg):
+        import piqp
+
+        self._piqp = piqp
+        self.G = G.copy()
+        s = piqp.SparseSolver()
+        s.settings.eps_abs = cfg.eps
+        s.settings.eps_rel = cfg.eps
+        s.settings.max_iter = cfg.max_iter
+        s.settings.verbose = False
+        if hasattr(s.settings, "num_threads"):
+            s.settings.num_threads = 1
+        s.setup(P, c, None, None, self.G, h_l, h_u, x_l, x_u)
+        self.s = s
+
+    def solve(self, c, G_data, h_l, h_u, x_l, x_u):
+        self.G.data[:] = G_data
+        self.s.update(c=c, G=self.G, h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
+        status = self.s.solve()
+        if status == self._piqp.PIQP_SOLVED:
+            return np.array(self.s.result.x), "solved"
+        return None, f"failed: piqp {status.name if hasattr(status, 'name') else status}"
+
+
+class _Osqp(_Backend):
+    """OSQP wants l <= A x <= u: the slack bounds become identity rows; warm-started."""
+
+    def setup(self, P, c, G, h_l, h_u, x_l, x_u, cfg):
+        import osqp
+
+        n = G.shape[1]
+        box = np.arange(n)  # every variable gets a bound row (the pattern must not change)
+        self.box = box
+        self.m = G.shape[0]
+        A = sp.vstack([G, sp.csc_matrix((np.ones(len(box)), (np.arange(len(box)), box)), shape=(len(box), n))],
+                      format="csc")
+        # value order: the stacked CSC data comes column by column, G's entries then the box entry
+        self.A = A
+        Gc = G.tocsc()
+        self._map = _stack_map(Gc, A, self.m)
+        self.s = osqp.OSQP()
+        self.s.setup(P.copy(), c.copy(), A.copy(), np.concatenate([h_l, x_l]), np.concatenate([h_u, x_u]), verbose=False, eps_abs=cfg.eps, eps_rel=cfg.eps,
+                     max_iter=20 * cfg.max_iter, warm_starting=True, polishing=True)
+        self._raise = {"raise_error": False}
+        self._status = osqp.SolverStatus if hasattr(osqp, "SolverStatus") else None
+
+    def solve(self, c, G_data, h_l, h_u, x_l, x_u):
+        data = self.A.data.copy()
+        data[self._map] = G_data
+        # osqp 1.1.3: update(Ax=...) overwrites the array it is given, so pass a copy
+        self.s.update(q=c.copy(), l=np.concatenate([h_l, x_l]), u=np.concatenate([h_u, x_u]), Ax=data.copy())
+        res = self.s.solve(**self._raise)
+        name = str(res.info.status).lower()
+        if "solved" in name and "inaccurate" not in name and "infeasible" not in name:
+            return np.array(res.x), "solved"
+        return None, f"failed: osqp {res.info.status}"
+
+
+class _Clarabel(_Backend):
+    """Clarabel (interior point, conic form s = b - A x in the nonnegative cone); set up per
+    solve (its update path needs the same data; measured in the benchmark only)."""
+
+    def setup(self, P, c, G, h_l, h_u, x_l, x_u, cfg):
+        import clarabel
+
+        self.cl = clarabel
+        self.P, self.G = P, G.copy()
+        self.n = G.shape[1]
+        st = clarabel.DefaultSettings()
+        st.verbose = False
+        st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = cfg.eps
+        st.max_iter = cfg.max_iter
+        st.presolve_enable = True
+        self.settings = st
+
+    def solve(self, c, G_data, h_l, h_u, x_l, x_u):
+        self.G.data[:] = G_data
+        eye = sp.identity(self.n, format="csc")
+        A = sp.vstack([self.G, -self.G, eye, -eye], format="csc")
+        b = np.concatenate([h_u, -h_l, x_u, -x_l])
+        keep = np.isfinite(b)
+        A, b = A[keep], b[keep]
+        s = self.cl.DefaultSolver(self.P, c, A.tocsc(), b, [self.cl.NonnegativeConeT(len(b))], self.settings)
+        sol = s.solve()
+        if str(sol.status) == "Solved":
+            return np.array(sol.x), "solved"
+        return None, f"failed: clarabel {sol.status}"
+
+
+def _stack_map(G: sp.csc_matrix, A: sp.csc_matrix, m: int) -> np.ndarray:
+    """Positions in A.data (A = [G; box rows], CSC) of G.data's entries, in G.data order."""
+    out = np.empty(G.nnz, dtype=np.int64)
+    for j in range(G.shape[1]):
+        a0, a1 = A.indptr[j], A.indptr[j + 1]
+        g0, g1 = G.indptr[j], G.indptr[j + 1]
+        rows = A.indices[a0:a1]
+        out[g0:g1] = a0 + np.flatnonzero(rows < m)
+    return out
+
+
+def _backend(name: str) -> _Backend:
+    if name == "piqp":
+        return _Piqp()
+    if name == "osqp":
+        return _Osqp()
+    if name == "clarabel":
+        return _Clarabel()
+    raise ValueError(f"unknown QP solver {name!r}: one of {', '.join(SOLVERS)}")
+
+
+# ---------------------------------------------------------------------------------- problem
+class QPRefiner:
+    """The refinement QP for a horizon of T planned points; one solver, set up once."""
+
+    def __init__(self, cfg: QPConfig = QPConfig(), horizon: int = 80):
+        if horizon < 3:
+            raise ValueError("horizon must be >= 3")
+        if cfg.passes not in (1, 2):
+            raise ValueError("passes must be 1 or 2")
+        self.cfg = cfg
+        self.T = T = horizon
+        self.R = R = T - 1  # interior points k = 1 .. T - 1 carry alpha/omega rows
+        self.n = 2 * T + 2 * R + 2
+        self._sa = 2 * T  # first alpha slack column
+        self._sw = 2 * T + R
+        self._sg = 2 * T + 2 * R
+        self._build_pattern()
+        self._build_cost()
+        x_l = np.full(self.n, -1.0)
+        x_l[self._sa:] = 0.0
+        self._x_l, self._x_u = x_l, np.full(self.n, np.inf)
+        self._solver = _backend(cfg.solver)
+        self._solver.setup(self._P, self._c0.copy(), self._G, *self._bounds_placeholder(), x_l, self._x_u, cfg)
+
+    # -- pattern: rows [alpha upper (R), alpha lower (R), omega upper (R), omega lower (R), goal (4)]
+    def _build_pattern(self):
+        T, R = self.T, self.R
+        rows, cols = [], []
+        self._pt_slots = []  # (row block, k) -> entries for points k-1, k, k+1 (x and y)
+        entry = 0
+        slot_index = np.full((4, R, 3, 2), -1, dtype=np.int64)  # block, row, offset, axis -> COO entry
+        slack_entries = []
+        for blk in range(4):
+            for r in range(R):
+                k = r + 1
+                row = blk * R + r
+                for o in range(3):
+                    j = k - 1 + o  # point index 0 .. T; 0 is fixed
+                    if j == 0:
+                        continue
+                    for ax in range(2):
+                        rows.append(row)
+                        cols.append(ax * T + j - 1)
+                        slot_index[blk, r, o, ax] = entry
+                        entry += 1
+                rows.append(row)
+                cols.append((self._sa if blk < 2 else self._sw) + r)
+                slack_entries.append((entry, -1.0 if blk % 2 == 0 else 1.0))
+                entry += 1
+        goal_rows = 4 * R
+        for ax in range(2):
+            for sign_i, sign in enumerate((-1.0, 1.0)):
+                row = goal_rows + 2 * ax + sign_i
+                rows += [row, row]
+                cols += [ax * T + T - 1, self._sg + ax]
+                slack_entries.append((entry, 1.0))  # d_T coefficient
+                slack_entries.append((entry + 1, sign))
+                entry += 2
+        self.m = goal_rows + 4
+        rows, cols = np.array(rows), np.array(cols)
+        order = np.lexsort((rows, cols))  # CSC order: by column, then row
+        csc_pos = np.empty(len(rows), dtype=np.int64)
+        csc_pos[order] = np.arange(len(rows))
+        self._csc_pos = csc_pos
+        self._coo_values = np.zeros(len(rows))
+        for e, val in slack_entries:
+            self._coo_values[e] = val
+        self._slot_index = slot_index
+        self._G = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(self.m, self.n))
+        self._G.sort_indices()
+        assert self._G.nnz == len(rows)
+        self._G.data[:] = self._to_csc(self._coo_values)
+
+    def _to_csc(self, coo_values: np.ndarray) -> np.ndarray:
+        out = np.empty_like(coo_values)
+        out[self._csc_pos] = coo_values
+        return out
+
+    def _build_cost(self):
+        cfg, T = self.cfg, self.T
+        D = sp.diags([np.ones(T), -np.ones(T - 1)], [0, -1], shape=(T, T))  # rows: d_1, d_2 - d_1, ...
+        track = np.ones(T)
+        track[-1] = 0.0
+        last = np.zeros(T)
+        last[-1] = 1.0
+        Pa = 2 * (cfg.w_track * sp.diags(track) + cfg.w_terminal * sp.diags(last) + cfg.w_smooth * (D.T @ D))
+        P = sp.block_diag([Pa, Pa, sp.csc_matrix((self.n - 2 * T, self.n - 2 * T))], format="csc")
+        self._P = sp.triu(P, format="csc")
+        c = np.zeros(self.n)
+        c[self._sa:self._sw] = cfg.w_acc
+        c[self._sw:self._sg] = cfg.w_omega
+        c[self._sg:] = cfg.w_goal
+        self._c0 = c
+
+    def _variable_bounds(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Slacks >= 0; deviations within the trust radius of the linearisation point."""
+        x_l, x_u = self._x_l.copy(), self._x_u.copy()
+        T, tr = self.T, self.cfg.trust_radius
+        if tr is None:
+            x_l[:2 * T] = -np.inf
+        else:
+            e = np.concatenate([E[1:, 0], E[1:, 1]])
+            x_l[:2 * T], x_u[:2 * T] = e - tr, e + tr
+        return x_l, x_u
+
+    def _bounds_placeholder(self):
+        return np.full(self.m, -1.0), np.full(self.m, 1.0)
+
+    # -- one linearisation
+    def _linear_rows(self, Q: np.ndarray, E: np.ndarray, fallback: np.ndarray, goal_dev: np.ndarray):
+        """G values (CSC order), h_l, h_u for the linearisation path Q (T + 1, 2) whose
+        deviation from the reference is E (T + 1, 2); goal_dev = g - p^ref_T."""
+        cfg, R = self.cfg, self.R
+        dt = cfg.dt
+        v = (Q[2:] - Q[:-2]) / (2 * dt)
+        a = (Q[2:] - 2 * Q[1:-1] + Q[:-2]) / dt**2
+        speed = np.linalg.norm(v, axis=1)
+        moving = speed >= cfg.min_speed
+        u = fill_directions(v, moving, fallback)
+        s = np.maximum(speed, 1e-9)[:, None]
+        av = (a * v).sum(1, keepdims=True)
+        ga_a = np.where(moving[:, None], v / s, u)
+        ga_v = np.where(moving[:, None], a / s - av * v / s**3, 0.0)
+        alpha0 = np.where(moving, av[:, 0] / s[:, 0], (a * u).sum(1))
+        om0 = np.where(moving, (v[:, 0] * a[:, 1] - v[:, 1] * a[:, 0]) / s[:, 0] ** 2, 0.0)
+        normal = np.stack([-u[:, 1], u[:, 0]], 1)
+        om0 = np.where(moving, om0, (a * normal).sum(1))  # low speed: lateral acceleration a . n
+        gw_a = np.where(moving[:, None], np.stack([-v[:, 1], v[:, 0]], 1) / s**2, normal)
+        gw_v = np.where(moving[:, None], (np.stack([a[:, 1], -a[:, 0]], 1) - 2 * om0[:, None] * v) / s**2, 0.0)
+        cv = np.array([-1.0 / (2 * dt), 0.0, 1.0 / (2 * dt)])
+        ca = np.array([1.0, -2.0, 1.0]) / dt**2
+        # coefficient of point k-1+o, axis ax: (R, 3, 2)
+        Ja = ga_v[:, None, :] * cv[None, :, None] + ga_a[:, None, :] * ca[None, :, None]
+        Jw = gw_v[:, None, :] * cv[None, :, None] + gw_a[:, None, :] * ca[None, :, None]
+        # constant parts: value at Q minus J . E (so that alpha_lin(d) = const + J d)
+        Eo = np.stack([E[:-2], E[1:-1], E[2:]], 1)  # (R, 3, 2)
+        ca0 = alpha0 - (Ja * Eo).sum((1, 2))
+        cw0 = om0 - (Jw * Eo).sum((1, 2))
+        vals = self._coo_values.copy()
+        for blk, J in ((0, Ja), (1, Ja), (2, Jw), (3, Jw)):
+            idx = self._slot_index[blk]
+            ok = idx >= 0
+            vals[idx[ok]] = J[ok]
+        inf = np.inf
+        h_l = np.empty(self.m)
+        h_u = np.empty(self.m)
+        h_l[0:R], h_u[0:R] = -inf, cfg.a_lim - ca0
+        h_l[R:2 * R], h_u[R:2 * R] = -cfg.a_lim - ca0, inf
+        w_bound = np.where(moving, cfg.w_lim, cfg.w_lim * cfg.min_speed)  # rad/s, or m/s^2 at low speed
+        h_l[2 * R:3 * R], h_u[2 * R:3 * R] = -inf, w_bound - cw0
+        h_l[3 * R:4 * R], h_u[3 * R:4 * R] = -w_bound - cw0, inf
+        g = 4 * R
+        r = cfg.goal_radius
+        for ax in range(2):
+            # row 2ax: d_T - s <= r + goal_dev ; row 2ax+1: d_T + s >= -r + goal_dev
+            h_l[g + 2 * ax], h_u[g + 2 * ax] = -inf, r + goal_dev[ax]
+            h_l[g + 2 * ax + 1], h_u[g + 2 * ax + 1] = -r + goal_dev[ax], inf
+        return self._to_csc(vals), h_l, h_u
+
+    def refine(self, ref: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
+               heading: float = 0.0) -> RefineResult:
+        """Refine one plan: ref (T, 2) planned points after the current position ``current``
+        (2,), ``goal`` (2,) (None: the plan's own end), ``heading`` the ego's heading now
+        (direction used while the whole plan stands still)."""
+        cfg, T = self.cfg, self.T
+        ref = np.asarray(ref, dtype=np.float64)
+        current = np.asarray(current, dtype=np.float64).reshape(2)
+        if ref.shape != (T, 2):
+            raise ValueError(f"ref must be ({T}, 2), got {ref.shape}")
+        full = np.vstack([current, ref])
+        if not np.isfinite(full).all() or (goal is not None and not np.isfinite(goal).all()):
+            return RefineResult(ref.copy(), "invalid_input", 0, 0.0, None, None)
+        # work relative to the current position (conditioning at world coordinates of 1e5 m)
+        full_rel = full - current
+        g_rel = (np.asarray(goal, dtype=np.float64).reshape(2) - current) if goal is not None else full_rel[-1]
+        fallback = np.array([np.cos(heading), np.sin(heading)])
+        before = violations(full_rel, cfg.dt, cfg.a_lim, cfg.w_lim, min_speed=cfg.min_speed, fallback_heading=heading)
+        c = self._c0.copy()
+        goal_dev = g_rel - full_rel[-1]
+        c[T - 1] = -2 * cfg.w_terminal * goal_dev[0]
+        c[2 * T - 1] = -2 * cfg.w_terminal * goal_dev[1]
+        E = np.zeros_like(full_rel)
+        merit = self.merit(full_rel, full_rel, g_rel, fallback)
+        best, passes, status = None, 0, "failed"
+        t0 = time.perf_counter()
+        for _ in range(cfg.passes):
+            Q = full_rel + E
+            G_data, h_l, h_u = self._linear_rows(Q, E, fallback, goal_dev)
+            x_l, x_u = self._variable_bounds(E)
+            try:
+                x, status_k = self._solver.solve(c, G_data, h_l, h_u, x_l, x_u)
+            except Exception as e:  # a solver error must not stop the planning loop
+                x, status_k = None, f"failed: {type(e).__name__}: {e}"
+            if x is None or not np.isfinite(x).all():
+                status = status_k if best is None else "solved_first_pass"
+                break
+            step = np.zeros_like(full_rel)
+            step[1:, 0], step[1:, 1] = x[:T] - E[1:, 0], x[T:2 * T] - E[1:, 1]
+            # backtracking on the true (nonlinear) merit: the linearised rows can promise a
+            # reduction the real alpha/omega do not deliver far from the linearisation point
+            for lam in (1.0, 0.5, 0.25, 0.125):
+                cand = Q + lam * step
+                m = self.merit(cand, full_rel, g_rel, fallback)
+                if m <= merit:
+                    break
+            else:
+                lam, cand, m = 0.0, Q, merit
+            E = cand - full_rel
+            merit = m
+            best = cand
+            passes += 1
+            status = "solved"
+            if lam == 0.0:
+                break
+        ms = (time.perf_counter() - t0) * 1e3
+        if best is None:
+            return RefineResult(ref.copy(), status, 0, ms, before, before)
+        after = violations(best, cfg.dt, cfg.a_lim, cfg.w_lim, min_speed=cfg.min_speed, fallback_heading=heading)
+        return RefineResult(best[1:] + current, status, passes, ms, before, after)
+
+    def merit(self, path: np.ndarray, ref: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> float:
+        """The QP's objective with the slacks replaced by the true violations of ``path``
+        (T + 1, 2) -- an exact-penalty merit function; ``ref`` the reference, ``goal`` (2,)."""
+        cfg = self.cfg
+        d = path[1:] - ref[1:]
+        dd = np.diff(path - ref, axis=0)
+        cost = cfg.w_track * (d[:-1] ** 2).sum() + cfg.w_terminal * ((path[-1] - goal) ** 2).sum() \
+            + cfg.w_smooth * (dd ** 2).sum()
+        dt = cfg.dt
+        v = (path[2:] - path[:-2]) / (2 * dt)
+        a = (path[2:] - 2 * path[1:-1] + path[:-2]) / dt**2
+        speed = np.linalg.norm(v, axis=1)
+        moving = speed >= cfg.min_speed
+        u = fill_directions(v, moving, fallback)
+        sp_ = np.maximum(speed, 1e-9)
+        alpha = (a * u).sum(1)
+        lat = u[:, 0] * a[:, 1] - u[:, 1] * a[:, 0]
+        omega = np.where(moving, lat / sp_, lat)
+        w_bound = np.where(moving, cfg.w_lim, cfg.w_lim * cfg.min_speed)
+        viol_a = np.maximum(np.abs(alpha) - cfg.a_lim, 0).sum()
+        viol_w = np.maximum(np.abs(omega) - w_bound, 0).sum()
+        viol_g = np.maximum(np.abs(path[-1] - goal) - cfg.goal_radius, 0).sum()
+        return float(cost + cfg.w_acc * viol_a + cfg.w_omega * viol_w + cfg.w_goal * viol_g)
+
+    def refine_many(self, refs: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
+                    heading: float = 0.0) -> list[RefineResult]:
+        """refs (K, T, 2): each sample refined with the same current position and goal."""
+        return [self.refine(r, current, goal, heading) for r in np.asarray(refs)]
+
+
+def kinematics_of_plan(ref: np.ndarray, current: np.ndarray, cfg: QPConfig = QPConfig(), heading: float = 0.0):
+    """:func:`~flowplan.refine.kinematics.kinematics` of a (T, 2) plan after ``current``."""
+    return kinematics(np.vstack([np.asarray(current).reshape(1, 2), ref]), cfg.dt, min_speed=cfg.min_speed,
+                      fallback_heading=heading)

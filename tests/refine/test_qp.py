@@ -1,0 +1,149 @@
+"""QP refinement: constraints hold after refinement, feasible plans are kept,
+degenerate references (standing still, U-turn) do not fail, failures never raise."""
+
+import numpy as np
+import pytest
+
+from flowplan.refine import QPConfig, QPRefiner, kinematics, violations
+
+T = 80
+DT = 0.1
+TIME = np.arange(1, T + 1) * DT
+
+
+def wiggly(seed=0, speed=10.0):
+    rng = np.random.default_rng(seed)
+    return np.stack([speed * TIME, 0.3 * np.sin(3 * TIME)], 1) + rng.normal(0, 0.05, (T, 2))
+
+
+def test_kinematics_closed_form_circle():
+    # constant speed 5 m/s on a circle of radius 20 m: omega = v / R = 0.25, tangential acc ~ 0
+    w = 5.0 / 20.0
+    ang = np.arange(T + 1) * DT * w
+    p = 20.0 * np.stack([np.sin(ang), 1 - np.cos(ang)], 1)
+    k = kinematics(p, DT)
+    assert np.allclose(k.omega, w, atol=1e-4)
+    assert np.allclose(k.alpha, 0.0, atol=1e-6)
+    # constant acceleration 2 m/s^2 from 1 m/s along x: alpha = 2 exactly (central differences)
+    t = np.arange(T + 1) * DT
+    p = np.stack([1.0 * t + 0.5 * 2.0 * t**2, np.zeros_like(t)], 1)
+    assert np.allclose(kinematics(p, DT).alpha, 2.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("solver", ["piqp", "osqp", "clarabel"])
+def test_constraints_hold_after_two_passes(solver):
+    ref = wiggly()
+    cfg = QPConfig(solver=solver)
+    before = violations(np.vstack([np.zeros(2), ref]), DT, cfg.a_lim, cfg.w_lim)
+    assert before.acc_max > 10 and before.omega_max > 1  # the noisy plan is far outside the limits
+    res = QPRefiner(cfg, T).refine(ref, np.zeros(2), goal=ref[-1])
+    assert res.status == "solved" and res.passes == 2
+    assert res.after.acc_max < 0.01 and res.after.omega_max < 0.01
+    # the same numbers as measured independently on the returned path
+    assert violations(np.vstack([np.zeros(2), res.positions]), DT, cfg.a_lim, cfg.w_lim) == res.after
+    # goal box holds (goal = the plan's own end, radius 1 m)
+    assert np.all(np.abs(res.positions[-1] - ref[-1]) <= cfg.goal_radius + 1e-6)
+    assert np.abs(res.positions - ref).max() < 0.5
+
+
+def test_single_pass_leaves_residual_violation_second_pass_removes_it():
+    ref = wiggly(1)
+    one = QPRefiner(QPConfig(passes=1), T).refine(ref, np.zeros(2), goal=ref[-1])
+    two = QPRefiner(QPConfig(passes=2), T).refine(ref, np.zeros(2), goal=ref[-1])
+    assert one.after.acc_max > 0.1
+    assert two.after.acc_max < 0.1 * one.after.acc_max
+
+
+def test_feasible_smooth_plan_is_left_almost_unchanged():
+    # gentle arc: 8 m/s, yaw rate 0.1 rad/s, slight acceleration -- inside every limit, goal at its end
+    w, v0, acc = 0.1, 8.0, 0.5
+    t = np.arange(T + 1) * DT
+    s = v0 * t + 0.5 * acc * t**2
+    ang = w * t
+    # integrate heading along the arc length numerically (fine grid)
+    fine = np.linspace(0, t[-1], 8001)
+    sf = v0 * fine + 0.5 * acc * fine**2
+    hx, hy = np.cos(w * fine), np.sin(w * fine)
+    ds = np.diff(sf)
+    xs = np.concatenate([[0], np.cumsum(hx[:-1] * ds)])
+    ys = np.concatenate([[0], np.cumsum(hy[:-1] * ds)])
+    p = np.stack([np.interp(t, fine, xs), np.interp(t, fine, ys)], 1)
+    assert len(ang) == len(s)
+    ref = p[1:]
+    res = QPRefiner(QPConfig(), T).refine(ref, p[0], goal=ref[-1])
+    assert res.ok and res.before.acc_max == 0 and res.before.omega_max == 0
+    assert np.abs(res.positions - ref).max() < 1e-4
+
+
+def test_stationary_ego_is_fine():
+    ref = np.zeros((T, 2)) + np.array([3.0, -2.0])
+    res = QPRefiner(QPConfig(), T).refine(ref, np.array([3.0, -2.0]), goal=np.array([3.0, -2.0]), heading=1.0)
+    assert res.status == "solved"
+    assert np.abs(res.positions - ref).max() < 1e-5
+    # creeping start from rest: low-speed rows use the heading now, no NaN
+    t = TIME
+    creep = np.stack([0.5 * 0.3 * t**2, np.zeros(T)], 1)
+    res = QPRefiner(QPConfig(), T).refine(creep, np.zeros(2), goal=creep[-1])
+    assert res.ok and np.isfinite(res.positions).all()
+
+
+def u_turn(speed=4.0, radius=6.0):
+    """Half circle at constant speed, then straight back: yaw rate speed / radius."""
+    s = np.arange(T + 1) * DT * speed
+    half = np.pi * radius
+    ang = np.minimum(s, half) / radius
+    p = radius * np.stack([np.sin(ang), 1 - np.cos(ang)], 1)
+    back = np.maximum(s - half, 0.0)
+    p[:, 0] -= back
+    return p
+
+
+def test_u_turn_reference_does_not_fail():
+    # 4 m/s on a 6 m radius: 0.67 rad/s, more than twice the limit -- infeasible to track, so
+    # the slacks carry it; the refined path must stay finite and bend the violation down
+    p = u_turn()
+    res = QPRefiner(QPConfig(), T).refine(p[1:], p[0], goal=p[-1])
+    assert res.ok and np.isfinite(res.positions).all()
+    assert res.after.omega_mean < 0.8 * res.before.omega_mean
+    assert res.after.acc_mean <= res.before.acc_mean + 0.01
+    # and a U-turn that stops half-way (abrupt stop: the reference stands still afterwards)
+    q = p.copy()
+    q[45:] = q[45]
+    res = QPRefiner(QPConfig(), T).refine(q[1:], q[0], goal=q[-1])
+    assert res.ok and np.isfinite(res.positions).all()
+    assert res.after.acc_mean < 0.2 * res.before.acc_mean
+    assert res.after.omega_mean < res.before.omega_mean
+
+
+def test_line_search_never_raises_the_true_merit():
+    q = QPRefiner(QPConfig(), T)
+    fallback = np.array([1.0, 0.0])
+    p = u_turn()
+    stop = p.copy()
+    stop[45:] = stop[45]
+    for path in (p, stop, np.vstack([np.zeros(2), wiggly(3)])):
+        res = q.refine(path[1:], path[0], goal=path[-1])
+        rel = path - path[0]
+        out = np.vstack([np.zeros(2), res.positions - path[0]])
+        assert q.merit(out, rel, rel[-1], fallback) <= q.merit(rel, rel, rel[-1], fallback) + 1e-9
+
+
+def test_bad_input_and_failed_solve_return_the_plan_with_a_status():
+    ref = wiggly()
+    bad = ref.copy()
+    bad[10, 0] = np.nan
+    res = QPRefiner(QPConfig(), T).refine(bad, np.zeros(2))
+    assert res.status == "invalid_input" and np.array_equal(res.positions, bad, equal_nan=True)
+    starved = QPRefiner(QPConfig(max_iter=1), T).refine(ref, np.zeros(2), goal=ref[-1])
+    assert starved.status.startswith("failed") and np.array_equal(starved.positions, ref)
+    with pytest.raises(ValueError):
+        QPRefiner(QPConfig(), T).refine(ref[:10], np.zeros(2))
+
+
+def test_world_coordinates_far_from_origin_match_local():
+    ref = wiggly(2)
+    off = np.array([4.0e5, -3.0e6])
+    q = QPRefiner(QPConfig(), T)
+    a = q.refine(ref, np.zeros(2), goal=ref[-1])
+    b = q.refine(ref + off, off, goal=ref[-1] + off)
+    assert np.abs((b.positions - off) - a.positions).max() < 1e-6
