@@ -116,7 +116,108 @@ def _cmd_train(args) -> int:
     return run_train(args)
 
 
-_COMMANDS = [_add_inspect, _add_render, _add_generate, _add_preprocess, _add_train]
+def _add_planner_options(p) -> None:
+    p.add_argument("--backend", default="torch", choices=("torch", "onnx"),
+                   help="torch (eager) or onnx (onnxruntime; the checkpoint is exported once next to it)")
+    p.add_argument("--sampler", default=None, choices=("adaptive", "euler", "heun"),
+                   help="default: the checkpoint's calibrated adaptive sampler (else adaptive, eta 0.1)")
+    p.add_argument("--eta", type=float, default=None, help="adaptive step-size scale (paper eq. step_size)")
+    p.add_argument("--steps", type=int, default=None, help="steps of euler / heun (default 5)")
+    p.add_argument("--qp", default="default", help="QP preset: default (PIQP, two passes) | paper (OSQP, one)")
+    p.add_argument("--no-qp", action="store_true", help="no QP refinement")
+    p.add_argument("--threads", type=int, default=None, help="inference threads (default: torch's default)")
+
+
+def _add_plan(sub) -> None:
+    p = sub.add_parser("plan", help="plan the SDC's trajectory and predict its neighbours (JSON, PNG)",
+                       description="Encodes the scene once, draws K samples of the joint future with the "
+                                   "chosen sampler, refines each ego plan with the QP and writes plan.json "
+                                   "(world frame: ego plan before/after the QP, all samples, agent predictions, "
+                                   "NFE, step sizes, QP status, per-stage timings). Without --index every "
+                                   "scenario of PATH is planned and the JSON is a list.")
+    p.add_argument("path", help="TFRecord file, glob or directory of WOMD Scenario records")
+    p.add_argument("--checkpoint", required=True, help="checkpoint (.pt) or a `flowplan export` directory")
+    p.add_argument("--index", type=int, default=None, help="0-based scenario index across the inputs")
+    p.add_argument("--goal", default=None, help="x,y[,heading] in the world frame: replaces the recorded goal")
+    p.add_argument("--samples", type=int, default=1, help="K samples (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="sampler noise seed (same seed: identical plan)")
+    p.add_argument("--out", required=True, help="plan.json")
+    p.add_argument("--png", default=None, help="also draw the plan (one PNG per scenario)")
+    p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
+    _add_planner_options(p)
+    p.set_defaults(func=_cmd_plan)
+
+
+def _cmd_plan(args) -> int:
+    from flowplan.cli.plan import run_plan
+
+    return run_plan(args)
+
+
+def _add_calibrate(sub) -> None:
+    p = sub.add_parser("calibrate", help="choose the adaptive sampler's eta for a target mean NFE",
+                       description="Bisection on eta over the first --samples samples of a validation cache "
+                                   "(encoded once; same noise for every trial). --write stores the result in "
+                                   "the checkpoint, which `plan`, `bench` and `export` then use.")
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--data", required=True, help="validation cache (flowplan preprocess --out)")
+    p.add_argument("--target-nfe", type=float, default=5.0)
+    p.add_argument("--samples", type=int, default=256)
+    p.add_argument("--eps-min", type=float, default=0.01)
+    p.add_argument("--write", action="store_true", help="store the calibrated sampler in the checkpoint")
+    p.add_argument("--threads", type=int, default=None)
+    p.set_defaults(func=_cmd_calibrate)
+
+
+def _cmd_calibrate(args) -> int:
+    from flowplan.cli.planning import run_calibrate
+
+    return run_calibrate(args)
+
+
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", help="export the encoder and the velocity step to ONNX",
+                       description="Writes encoder.onnx, velocity.onnx (dynamic batch, opset 18) and meta.json "
+                                   "(config, normalisation, sampler calibration, measured parity with eager "
+                                   "PyTorch). Use the directory with `flowplan plan --backend onnx`.")
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_cmd_export)
+
+
+def _cmd_export(args) -> int:
+    from flowplan.cli.planning import run_export
+
+    return run_export(args)
+
+
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="planner latency per stage: encoder, sampler, QP, total",
+                       description="Times the full plan at K = 1 and K = --samples for each backend on the "
+                                   "same weights and input (eager PyTorch is always included as the baseline). "
+                                   "Without --checkpoint, seeded untrained weights of --preset are used (fine "
+                                   "for timing) with Euler-5.")
+    p.add_argument("--preset", default="cpu-small", help="cpu-small | paper (ignored with --checkpoint)")
+    p.add_argument("--checkpoint", default=None)
+    p.add_argument("--backend", default="torch,onnx", help="comma-separated: torch, onnx")
+    p.add_argument("--samples", type=int, default=6, help="K of the second row (default 6)")
+    p.add_argument("--repeats", type=int, default=20)
+    p.add_argument("--sampler", default=None, choices=("adaptive", "euler", "heun"))
+    p.add_argument("--eta", type=float, default=None)
+    p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--json", default=None, help="also write the table as JSON")
+    p.set_defaults(func=_cmd_bench)
+
+
+def _cmd_bench(args) -> int:
+    from flowplan.cli.planning import run_bench
+
+    return run_bench(args)
+
+
+_COMMANDS = [_add_inspect, _add_render, _add_generate, _add_preprocess, _add_train, _add_plan, _add_calibrate,
+             _add_export, _add_bench]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -132,10 +132,11 @@ class SceneEncoder(nn.Module):
             k = min(self.cfg.k_nearest, n)
             idx = d.topk(k, dim=-1, largest=False).indices
             near = torch.zeros_like(allowed).scatter_(-1, idx, True)
-            allowed &= near
+            allowed = allowed & near
         # a query with no allowed key (a padded token) attends to itself to avoid NaN
-        eye = torch.eye(n, dtype=torch.bool, device=valid.device)[None]
-        allowed |= eye & ~allowed.any(-1, keepdim=True)
+        ar = torch.arange(n, device=valid.device)
+        eye = (ar[:, None] == ar[None, :])[None]  # not torch.eye: onnxruntime has no bool EyeLike
+        allowed = allowed | (eye & ~allowed.any(-1, keepdim=True))  # out of place: exportable to ONNX
         mask = torch.zeros(allowed.shape, dtype=torch.float32, device=valid.device)
         mask = mask.masked_fill(~allowed, float("-inf"))
         return mask.repeat_interleave(self.cfg.heads, dim=0)

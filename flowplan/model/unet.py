@@ -89,7 +89,7 @@ class VelocityUNet(nn.Module):
 
     def forward(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         b, s, tf, d = z.shape
-        cond = self.cond(torch.cat([time_embedding(t, self.cfg.time_dim), c], dim=-1))
+        cond = self.cond(torch.cat([time_embedding(t, self.cfg.time_dim).to(c.dtype), c], dim=-1))
         x = self.inp(z.permute(0, 1, 3, 2).reshape(b, s * d, tf))
         skips, lengths = [], []
         for blocks, pool in zip(self.down, self.pool):

@@ -66,10 +66,10 @@ class QPConfig:
     goal_radius: float = 1.0  # r, metres per axis
     min_speed: float = 0.5  # m/s: below it alpha/omega rows bound the acceleration along/across the car
     passes: int = 2  # 1 = the paper's single linearisation; 2 = re-linearised at the first solution
-    #: metres per coordinate a pass may move the path from its linearisation point (None: no limit).
-    #: The linearisation only holds near that point; without this bound a U-turn reference was
-    #: "refined" into a path with 8 rad/s yaw-rate spikes (0.5 chosen on the cases in tests/refine)
-    trust_radius: float | None = 0.5
+    #: optional bound (metres per coordinate) on how far a pass may move the path from its
+    #: linearisation point. Off by default: the merit line search already rejects steps the
+    #: linearisation over-promises, and a bound stops the goal box from pulling a far plan in
+    trust_radius: float | None = None
     solver: str = "piqp"  # "osqp" and "clarabel" need the dev extras (pip install -e .[dev])
     eps: float = 1e-6  # absolute/relative accuracy asked of the solver
     max_iter: int = 200
@@ -108,16 +108,26 @@ class _Backend:
     def setup(self, P, c, G, h_l, h_u, x_l, x_u, cfg: QPConfig) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 
-    def solve(self, c, G_data, h_l, h_u, x_l, x_u) -> tuple[np.ndarray | None, str]:  # pragma: no cover
+    def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True) -> tuple[np.ndarray | None, str]:  # pragma: no cover
         raise NotImplementedError
 
 
 class _Piqp(_Backend):
+    """PIQP. The first pass of every plan sets the solver up afresh (0.2 ms): updating a
+    used solver leaves its answer dependent, at 1e-16, on the previous problem, and a
+    seeded plan must repeat bit for bit whatever was planned before. The second pass
+    updates the values in place (same pattern, no new symbolic factorisation)."""
+
     def setup(self, P, c, G, h_l, h_u, x_l, x_u, cfg):
         import piqp
 
         self._piqp = piqp
-        self.G = G.copy()
+        self.P, self.G, self.cfg = P, G.copy(), cfg
+        self.s = None
+        self._new(c, h_l, h_u, x_l, x_u)
+
+    def _new(self, c, h_l, h_u, x_l, x_u):
+        piqp, cfg = self._piqp, self.cfg
         s = piqp.SparseSolver()
         s.settings.eps_abs = cfg.eps
         s.settings.eps_rel = cfg.eps
@@ -125,12 +135,15 @@ class _Piqp(_Backend):
         s.settings.verbose = False
         if hasattr(s.settings, "num_threads"):
             s.settings.num_threads = 1
-        s.setup(P, c, None, None, self.G, h_l, h_u, x_l, x_u)
+        s.setup(self.P, c, None, None, self.G, h_l, h_u, x_l, x_u)
         self.s = s
 
-    def solve(self, c, G_data, h_l, h_u, x_l, x_u):
+    def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True):
         self.G.data[:] = G_data
-        self.s.update(c=c, G=self.G, h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
+        if fresh:
+            self._new(c, h_l, h_u, x_l, x_u)
+        else:
+            self.s.update(c=c, G=self.G, h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
         status = self.s.solve()
         if status == self._piqp.PIQP_SOLVED:
             return np.array(self.s.result.x), "solved"
@@ -159,7 +172,7 @@ class _Osqp(_Backend):
         self._raise = {"raise_error": False}
         self._status = osqp.SolverStatus if hasattr(osqp, "SolverStatus") else None
 
-    def solve(self, c, G_data, h_l, h_u, x_l, x_u):
+    def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True):
         data = self.A.data.copy()
         data[self._map] = G_data
         # osqp 1.1.3: update(Ax=...) overwrites the array it is given, so pass a copy
@@ -188,7 +201,7 @@ class _Clarabel(_Backend):
         st.presolve_enable = True
         self.settings = st
 
-    def solve(self, c, G_data, h_l, h_u, x_l, x_u):
+    def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True):
         self.G.data[:] = G_data
         eye = sp.identity(self.n, format="csc")
         A = sp.vstack([self.G, -self.G, eye, -eye], format="csc")
@@ -408,12 +421,12 @@ class QPRefiner:
         merit = self.merit(full_rel, full_rel, g_rel, fallback)
         best, passes, status = None, 0, "failed"
         t0 = time.perf_counter()
-        for _ in range(cfg.passes):
+        for k in range(cfg.passes):
             Q = full_rel + E
             G_data, h_l, h_u = self._linear_rows(Q, E, fallback, goal_dev)
             x_l, x_u = self._variable_bounds(E)
             try:
-                x, status_k = self._solver.solve(c, G_data, h_l, h_u, x_l, x_u)
+                x, status_k = self._solver.solve(c, G_data, h_l, h_u, x_l, x_u, fresh=k == 0)
             except Exception as e:  # a solver error must not stop the planning loop
                 x, status_k = None, f"failed: {type(e).__name__}: {e}"
             if x is None or not np.isfinite(x).all():

@@ -253,6 +253,8 @@ class Trainer:
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
             "normalizer": self.normalizer.to_dict(),
             "config": {"model": asdict(self.cfg.model), "train": asdict(self.cfg.train), "preset": self.cfg.preset},
+            # the sample layout the model was trained on: the planner builds its inputs with it
+            "features": asdict(self.train_set.features),
         }
 
     def save(self, name: str) -> Path:
@@ -339,7 +341,7 @@ def export_weights(checkpoint: str | Path, out: str | Path, *, use_ema: bool = T
     ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
     slim = {"format": "flowplan-weights/1", "model": ck["ema" if use_ema else "model"],
             "normalizer": ck["normalizer"], "config": ck["config"], "step": ck["step"],
-            "best_val": ck["best_val"]}
+            "best_val": ck["best_val"], **({"features": ck["features"]} if "features" in ck else {})}
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")

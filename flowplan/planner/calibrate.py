@@ -1,0 +1,93 @@
+"""Pick the adaptive sampler's eta for a target mean NFE on a validation cache.
+
+NFE falls as eta grows (eps_t = clip(eta / sigma, eps_min, 1 - t)), so eta is
+found by bisection in log space. Every sample of the cache is encoded once;
+each trial eta re-runs only the sampler, with the same noise.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from flowplan.data.dataset import CacheDataset, collate
+from flowplan.errors import FlowplanError
+from flowplan.planner.backends import EncoderInputs
+from flowplan.sampling import adaptive_euler
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """eta chosen, the mean NFE it gives on the set, and the trials (eta, mean NFE)."""
+
+    eta: float
+    mean_nfe: float
+    target_nfe: float
+    samples: int
+    trials: list[tuple[float, float]]
+    eps_min: float
+    max_nfe: int
+
+
+def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int = 256, batch_size: int = 64,
+                  eps_min: float = 0.01, max_nfe: int = 100, iterations: int = 14, seed: int = 0,
+                  progress=None) -> Calibration:
+    """eta whose mean NFE over the first ``samples`` samples of ``cache`` is nearest
+    ``target_nfe`` (ties: the larger eta, i.e. the cheaper sampler)."""
+    if not 1 <= target_nfe <= max_nfe:
+        raise FlowplanError(f"target NFE {target_nfe} must lie in [1, {max_nfe}]")
+    ds = CacheDataset(cache)
+    n = min(samples, len(ds))
+    if n == 0:
+        raise FlowplanError(f"{cache}: empty cache")
+    be = planner.backend
+    cs, zs = [], []
+    gen = torch.Generator().manual_seed(seed)
+    for k in range(0, n, batch_size):
+        b = collate([ds[i] for i in range(k, min(n, k + batch_size))])
+        cs.append(be.encode(EncoderInputs.of(b), b.goal))
+        zs.append(torch.randn((b.batch_size, 1 + planner.num_agents, planner.future, 4), generator=gen))
+
+    def mean_nfe(eta: float) -> float:
+        total = 0
+        for c, z0 in zip(cs, zs):
+            res = adaptive_euler(lambda z, t, i, c=c: be.velocity(z, t, c[i]), z0, eta=eta, eps_min=eps_min,
+                                 max_nfe=max_nfe)
+            total += int(res.nfe.sum())
+        return total / n
+
+    trials = []
+    lo, hi = math.log(1e-4), math.log(10.0)
+    for _ in range(iterations):
+        mid = (lo + hi) / 2
+        m = mean_nfe(math.exp(mid))
+        trials.append((math.exp(mid), m))
+        if progress:
+            progress(math.exp(mid), m)
+        if m > target_nfe:
+            lo = mid
+        else:
+            hi = mid
+    eta, m = min(trials, key=lambda em: (abs(em[1] - target_nfe), -em[0]))
+    return Calibration(eta, m, float(target_nfe), n, trials, eps_min, max_nfe)
+
+
+def write_calibration(checkpoint: str | Path, cal: Calibration) -> Path:
+    """Store the calibrated sampler in the checkpoint (key ``sampler``; atomic rewrite):
+    ``FlowPlanner.from_checkpoint`` then uses it unless told otherwise."""
+    path = Path(checkpoint)
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    ck["sampler"] = {"method": "adaptive", "eta": cal.eta, "eps_min": cal.eps_min, "max_nfe": cal.max_nfe}
+    ck["calibration"] = {"target_nfe": cal.target_nfe, "mean_nfe": cal.mean_nfe, "samples": cal.samples,
+                         "trials": cal.trials}
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(ck, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+__all__ = ["Calibration", "calibrate_eta", "write_calibration"]
