@@ -125,7 +125,11 @@ def _add_planner_options(p) -> None:
     p.add_argument("--steps", type=int, default=None, help="steps of euler / heun (default 5)")
     p.add_argument("--qp", default="default", help="QP preset: default (PIQP, two passes) | paper (OSQP, one)")
     p.add_argument("--no-qp", action="store_true", help="no QP refinement")
-    p.add_argument("--threads", type=int, default=None, help="inference threads (default: torch's default)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="inference threads (torch default: all cores; onnx default: 1)")
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"),
+                   help="torch backend: bf16 autocast (fast on AVX512-BF16/AMX CPUs and GPUs)")
+    p.add_argument("--device", default="cpu", help="torch backend: cpu, cuda, cuda:1")
 
 
 def _add_plan(sub) -> None:
@@ -206,6 +210,8 @@ def _add_bench(sub) -> None:
     p.add_argument("--eta", type=float, default=None)
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="of the torch backend")
+    p.add_argument("--device", default="cpu", help="of the torch backend (cuda: GPU latency)")
     p.add_argument("--json", default=None, help="also write the table as JSON")
     p.set_defaults(func=_cmd_bench)
 

@@ -59,7 +59,8 @@ def run_plan(args) -> int:
     if args.samples < 1:
         raise FlowplanError("--samples must be >= 1")
     planner = FlowPlanner.from_checkpoint(args.checkpoint, backend=args.backend, sampler=sampler_from_args(args),
-                                          qp=qp_from_args(args), threads=args.threads)
+                                          qp=qp_from_args(args), threads=args.threads, precision=args.precision,
+                                          device=args.device)
     goal = parse_goal(args.goal)
     records = list(iter_scenario_records([args.path], skip_bad=args.skip_bad))
     if args.index is not None:

@@ -38,6 +38,10 @@ class EncoderGraph(nn.Module):
     def __init__(self, net):
         super().__init__()
         self.encoder = net.encoder
+        for pn in (self.encoder.agent_net, self.encoder.map_net):
+            pn.packed = False  # dense pooling: the same values, much faster in onnxruntime
+        for layer in self.encoder.layers:
+            layer.explicit = True  # masked softmax without exp(-inf): onnxruntime's slow path
 
     def forward(self, ctx_history, ctx_history_valid, ctx_type, ctx_valid, map_points, map_points_valid, map_type,
                 map_light, map_valid, goal):

@@ -55,7 +55,10 @@ class ModelConfig:
 MODEL_PRESETS = {
     "cpu-small": ModelConfig(),
     "paper": ModelConfig(
-        encoder=EncoderConfig(d_model=256, layers=6, heads=8, context_dim=512),
+        # MTR's local attention over the 16 nearest tokens: at the paper's 896 tokens (128 agents +
+        # 768 polylines) the gathered kNN layers cost 113 ms vs 142 ms (eager) and 137 vs 650 ms
+        # (onnxruntime) for full attention at batch 1 on the 2-core machine
+        encoder=EncoderConfig(d_model=256, layers=6, heads=8, context_dim=512, attention="knn", k_nearest=16),
         unet=UNetConfig(base=128, mults=(1, 2, 4), blocks_per_level=2, kernel=5, time_dim=128, variance_hidden=512),
     ),
 }

@@ -11,6 +11,8 @@ the transformer baseline.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -56,32 +58,123 @@ class PointNet(nn.Module):
         out = out.scatter_reduce(0, owner[:, None].expand(-1, self.hidden), h, reduce="amax", include_self=True)
         return torch.where(torch.isfinite(out), out, torch.zeros_like(out))
 
+    #: True: compute only the valid points (gather + scatter-max; fastest in eager PyTorch).
+    #: False: compute every point slot and mask before the max -- the same values, but only
+    #: dense ops, which onnxruntime runs much faster than its ScatterElements (set by the export)
+    packed: bool = True
+
     def forward(self, x: torch.Tensor, valid: torch.Tensor, poly: torch.Tensor) -> torch.Tensor:
         """x (N, P, F) points, valid (N, P), poly (N, G) per-polyline features -> (N, H); zeros if empty."""
+        if not self.packed:
+            return self._dense(x, valid, poly)
         n, p, f = x.shape
         flat = valid.reshape(-1).nonzero().squeeze(1)
         owner = flat // p
         h = torch.relu(self.first(x.reshape(-1, f)[flat]) + self.poly(poly)[owner])
         h = self.pre(h)
         pooled = self._pool(h, owner, n)
-        h2 = self.post(torch.cat([h, pooled[owner]], dim=-1))
+        h2 = self._post(h, self._pooled_term(pooled)[owner])
         return self._pool(h2, owner, n)
+
+    # post(cat([h, pooled])) with the first layer split into its two halves: the pooled
+    # half is computed once per polyline instead of once per point (same parameters)
+    def _pooled_term(self, pooled: torch.Tensor) -> torch.Tensor:
+        lin = self.post[0]
+        return nn.functional.linear(pooled, lin.weight[:, self.hidden:], lin.bias)
+
+    def _post(self, h: torch.Tensor, pooled_term: torch.Tensor) -> torch.Tensor:
+        lin = self.post[0]
+        return self.post[1:](nn.functional.linear(h, lin.weight[:, :self.hidden]) + pooled_term)
+
+
+    def _dense(self, x: torch.Tensor, valid: torch.Tensor, poly: torch.Tensor) -> torch.Tensor:
+        # masks as float arithmetic, not Where: onnxruntime's broadcasting Where was the slowest op.
+        # h >= 0 (it ends in a ReLU), so zeroing invalid points leaves the max of the valid
+        # ones, and an empty polyline pools to 0 as on the packed path
+        m = valid[..., None].to(x.dtype)
+        h = torch.relu(self.first(x) + self.poly(poly)[:, None])
+        h = self.pre(h)
+        pooled = (h * m).amax(1, keepdim=True)
+        h2 = self._post(h, self._pooled_term(pooled))
+        out = (h2 + (m - 1.0) * 1e30).amax(1)  # invalid points sink below every valid value
+        return out * m.amax(1)
 
 
 class EncoderLayer(nn.Module):
+    """Pre-norm transformer layer. Attention is either full (every valid token; an
+    (B, N, N) mask) or local over each token's k nearest tokens, computed on the
+    gathered neighbours -- O(N k) instead of O(N^2), which matters at the paper's
+    896 tokens. Both use the parameters of one ``nn.MultiheadAttention``."""
+
+    #: False: full attention through nn.MultiheadAttention (fused in eager PyTorch).
+    #: True: the same attention written out with a masked softmax that never takes
+    #: exp(-inf) -- onnxruntime's Softmax slows down ~4x on masked (-inf) inputs (set by the export)
+    explicit: bool = False
+
     def __init__(self, cfg: EncoderConfig):
         super().__init__()
         d = cfg.d_model
+        self.heads = cfg.heads
         self.attn = nn.MultiheadAttention(d, cfg.heads, dropout=cfg.dropout, batch_first=True)
         self.norm1 = nn.LayerNorm(d)
         self.norm2 = nn.LayerNorm(d)
         self.ffn = mlp([d, cfg.ffn_mult * d, d], act=nn.GELU)
 
-    def forward(self, x: torch.Tensor, attn_mask: torch.Tensor) -> torch.Tensor:
+    def _qkv(self, h: torch.Tensor):
+        b, n, d = h.shape
+        q, k, v = nn.functional.linear(h, self.attn.in_proj_weight, self.attn.in_proj_bias).chunk(3, dim=-1)
+        dh = d // self.heads
+        return (q.view(b, n, self.heads, dh), k.view(b, n, self.heads, dh), v.view(b, n, self.heads, dh), dh)
+
+    def _local(self, h: torch.Tensor, idx: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
+        """idx (B, N, k) neighbour indices, ok (B, N, k) which of them count."""
+        b, n, d = h.shape
+        q, k, v, dh = self._qkv(h)
+        kk = idx.shape[-1]
+        # row gather on (B * N, d) -- an index per neighbour, not per channel (GatherElements
+        # with expanded indices took ~40 ms of the paper-size encoder in onnxruntime)
+        flat = (idx + (torch.arange(b, device=idx.device) * n)[:, None, None]).reshape(-1)
+        kg = torch.index_select(k.reshape(b * n, d), 0, flat).view(b, n, kk, self.heads, dh)
+        vg = torch.index_select(v.reshape(b * n, d), 0, flat).view(b, n, kk, self.heads, dh)
+        score = (q[:, :, None] * kg).sum(-1) / math.sqrt(dh)  # (B, N, k, H)
+        w = _masked_softmax(score, ok[..., None], dim=2)
+        out = (w[..., None] * vg).sum(2).reshape(b, n, d)
+        return self.attn.out_proj(out)
+
+    def _full_explicit(self, h: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        """bias (B, 1, N, N): 0 where a query may attend a key, -1e30 where not."""
+        b, n, d = h.shape
+        q, k, v, dh = self._qkv(h)
+        q, k, v = q.transpose(1, 2), k.transpose(1, 2), v.transpose(1, 2)  # (B, H, N, dh)
+        score = torch.matmul(q * (1.0 / math.sqrt(dh)), k.transpose(2, 3))  # (B, H, N, N)
+        # additive mask, clipped so exp never sees the huge negatives onnxruntime handles slowly;
+        # a masked key keeps a weight below exp(-80) ~ 2e-35, i.e. nothing in float32
+        score = score + bias
+        w = torch.exp(torch.clamp(score - score.amax(-1, keepdim=True), min=-80.0))
+        out = torch.matmul(w / w.sum(-1, keepdim=True), v).transpose(1, 2).reshape(b, n, d)
+        return self.attn.out_proj(out)
+
+    def forward(self, x: torch.Tensor, attention) -> torch.Tensor:
+        """``attention``: from :meth:`SceneEncoder.attention`."""
         h = self.norm1(x)
-        a, _ = self.attn(h, h, h, attn_mask=attn_mask, need_weights=False)
+        if attention[0] == "knn":
+            a = self._local(h, attention[1], attention[2])
+        elif self.explicit:
+            a = self._full_explicit(h, attention[2])
+        else:
+            a, _ = self.attn(h, h, h, attn_mask=attention[2], need_weights=False)
         x = x + a
         return x + self.ffn(self.norm2(x))
+
+
+def _masked_softmax(score: torch.Tensor, ok: torch.Tensor, dim: int) -> torch.Tensor:
+    """Softmax over ``dim`` of the entries where ``ok``; zero elsewhere. Every row has at
+    least one ok entry (the encoder guarantees it). Float arithmetic only: no exp(-inf)
+    and no Where, both slow in onnxruntime."""
+    okf = ok.to(score.dtype)
+    m = (score + (okf - 1.0) * 1e30).amax(dim, keepdim=True)
+    e = torch.exp((score - m) * okf) * okf
+    return e / e.sum(dim, keepdim=True)
 
 
 class SceneEncoder(nn.Module):
@@ -122,30 +215,38 @@ class SceneEncoder(nn.Module):
         pos = torch.cat([agent_pos, map_pos], 1)
         return tok + self.pos(pos), torch.cat([agent_valid, map_valid], 1), pos
 
-    def attention_mask(self, valid: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
-        """(B * heads, N, N) additive mask: padded keys excluded; with ``knn`` only the k nearest."""
+    def attention(self, valid: torch.Tensor, pos: torch.Tensor):
+        """What the layers attend over. full: ("full", allowed (B, N, N), additive mask
+        (B * heads, N, N) for nn.MultiheadAttention, or (B, 1, N, N) for the explicit path); knn: ("knn", idx (B, N, k), ok (B, N, k)) the k nearest
+        valid tokens. A query with no valid key (a padded token) attends to itself."""
         bsz, n = valid.shape
-        allowed = valid[:, None, :].expand(bsz, n, n).clone()
         if self.cfg.attention == "knn":
             d = torch.cdist(pos, pos)
             d = d.masked_fill(~valid[:, None, :], float("inf"))
             k = min(self.cfg.k_nearest, n)
-            idx = d.topk(k, dim=-1, largest=False).indices
-            near = torch.zeros_like(allowed).scatter_(-1, idx, True)
-            allowed = allowed & near
-        # a query with no allowed key (a padded token) attends to itself to avoid NaN
+            idx = d.topk(k, dim=-1, largest=False).indices  # (B, N, k)
+            ok = torch.gather(valid[:, None, :].expand(bsz, n, n), 2, idx)
+            none = ~ok.any(-1, keepdim=True)
+            ar = torch.arange(n, device=valid.device)[None, :, None].expand(bsz, n, 1)
+            first = torch.arange(k, device=valid.device) == 0
+            idx = torch.where(none & first, ar, idx)
+            ok = ok | (none & first)
+            return ("knn", idx, ok)
+        allowed = valid[:, None, :].expand(bsz, n, n)
         ar = torch.arange(n, device=valid.device)
         eye = (ar[:, None] == ar[None, :])[None]  # not torch.eye: onnxruntime has no bool EyeLike
-        allowed = allowed | (eye & ~allowed.any(-1, keepdim=True))  # out of place: exportable to ONNX
+        allowed = allowed | (eye & ~allowed.any(-1, keepdim=True))
+        if self.layers and self.layers[0].explicit:
+            return ("full", allowed, (allowed[:, None].to(pos.dtype) - 1.0) * 1e30)
         mask = torch.zeros(allowed.shape, dtype=torch.float32, device=valid.device)
         mask = mask.masked_fill(~allowed, float("-inf"))
-        return mask.repeat_interleave(self.cfg.heads, dim=0)
+        return ("full", allowed, mask.repeat_interleave(self.cfg.heads, dim=0))
 
     def forward(self, b: SceneBatch, goal: torch.Tensor | None = None):
         tok, valid, pos = self.tokens(b)
-        mask = self.attention_mask(valid, pos)
+        att = self.attention(valid, pos)
         for layer in self.layers:
-            tok = layer(tok, mask)
+            tok = layer(tok, att)
         tok = self.norm(tok) * valid[..., None]
         c_ctx = b.ctx_valid.shape[1]
         ego = tok[:, 0]

@@ -17,6 +17,8 @@ import torch
 from flowplan.data.dataset import SceneBatch
 from flowplan.errors import FlowplanError
 
+PRECISIONS = ("fp32", "bf16")
+
 #: the SceneBatch fields the encoder reads, in the order of the ONNX graph's inputs
 ENCODER_INPUTS = ("ctx_history", "ctx_history_valid", "ctx_type", "ctx_valid", "map_points", "map_points_valid",
                   "map_type", "map_light", "map_valid", "goal")
@@ -46,32 +48,55 @@ class EncoderInputs:
 
 
 class TorchBackend:
-    """Eager PyTorch on a :class:`~flowplan.model.flow.FlowPlannerNet`."""
+    """Eager PyTorch on a :class:`~flowplan.model.flow.FlowPlannerNet`.
+
+    ``precision="bf16"`` runs both networks under bfloat16 autocast (CPUs with
+    AVX512-BF16/AMX, or GPUs): on the 2-core Xeon here the paper-size encoder went
+    from 134 to 59 ms at a relative error of ~7e-3 in c; the U-Net at batch 1 gained
+    nothing (it did at batch 6: 58 -> 33 ms). ``device``: where the networks run
+    (the sampler follows; the QP stays on the CPU).
+    """
 
     name = "torch"
 
-    def __init__(self, net, threads: int | None = None):
+    def __init__(self, net, threads: int | None = None, *, precision: str = "fp32", device: str = "cpu"):
+        if precision not in PRECISIONS:
+            raise FlowplanError(f"precision {precision!r}: one of {', '.join(PRECISIONS)}")
         if threads:
             torch.set_num_threads(threads)
-        self.net = net.eval()
+        self.device = torch.device(device)
+        self.net = net.to(self.device).eval()
+        self.precision = precision
         self.norm_mean = net.norm_mean.detach().cpu().numpy()
         self.norm_std = net.norm_std.detach().cpu().numpy()
 
+    def _autocast(self):
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+
     @torch.no_grad()
     def encode(self, inputs: EncoderInputs, goal: torch.Tensor) -> torch.Tensor:
-        c, _, _ = self.net.encoder(inputs, goal)
-        return c
+        inputs = EncoderInputs(**{k: getattr(inputs, k).to(self.device) for k in ENCODER_INPUTS})
+        with self._autocast():
+            c, _, _ = self.net.encoder(inputs, goal.to(self.device))
+        return c.float()
 
     @torch.no_grad()
     def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
-        return self.net.velocity(z, t, c)
+        with self._autocast():
+            v, log_sigma = self.net.velocity(z.to(self.device), t.to(self.device), c)
+        return v.float(), log_sigma.float()
 
 
 class OnnxBackend:
     """onnxruntime on the graphs written by :func:`flowplan.export.onnx.export_onnx`.
 
-    One session per graph, with ``threads`` intra-op threads and no inter-op pool
-    (one inference runtime per process: torch's and onnxruntime's pools fight).
+    One session per graph, with ``threads`` intra-op threads (default 1: at the
+    planner's batch sizes a second thread bought less than its wake-ups cost for
+    cpu-small; use 2 for the paper preset), no inter-op pool, and no spinning
+    (idle ORT threads that spin slowed the QP that runs between network calls).
+    Creating it sets torch to one thread: one inference runtime per process --
+    torch's OpenMP pool, spinning after the sampler's small tensor ops, fought
+    onnxruntime's threads and cost ~2x per velocity call.
     """
 
     name = "onnx"
@@ -84,9 +109,11 @@ class OnnxBackend:
         if not meta_path.exists():
             raise FlowplanError(f"{d}: not an export directory (no meta.json); run `flowplan export`")
         self.meta = json.loads(meta_path.read_text())
+        torch.set_num_threads(1)
         so = ort.SessionOptions()
-        so.intra_op_num_threads = threads or max(1, min(torch.get_num_threads(), 8))
+        so.intra_op_num_threads = threads or 1
         so.inter_op_num_threads = 1
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
         so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         so.log_severity_level = 3  # errors only (the exporter leaves loose shape hints ORT warns about)

@@ -80,7 +80,7 @@ def _stats(xs: list[float]) -> dict[str, float]:
 
 def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, backends=("torch", "onnx"),
           samples: int = 6, repeats: int = 20, warmup: int = 3, sampler=None, threads: int | None = None,
-          progress=None) -> dict:
+          precision: str = "fp32", device: str = "cpu", progress=None) -> dict:
     """Latency table: for each backend and K in (1, samples), per-stage mean / median /
     p90 (ms) and the NFE. Returns a JSON-ready dict."""
     from flowplan.export.onnx import export_onnx
@@ -104,6 +104,8 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
             kw = {}
             if be == "onnx":
                 kw["onnx_dir"] = export_onnx(checkpoint, tmp / "onnx")
+            else:
+                kw.update(precision=precision, device=device)
             planner = FlowPlanner.from_checkpoint(checkpoint, backend=be, sampler=sampler, threads=threads, **kw)
             for k in sorted({1, samples}):
                 for i in range(warmup):
@@ -121,6 +123,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
                              **{s: _stats(v) for s, v in times.items()}})
             del planner
     return {"preset": preset, "trained": trained, "sampler": asdict(sampler), "threads": threads,
+            "precision": precision, "device": device,
             "repeats": repeats, "rows": rows, "torch": torch.__version__}
 
 
@@ -130,7 +133,8 @@ def format_table(result: dict) -> str:
              f"{result['sampler']['method']}"
              + (f"-{result['sampler']['steps']}" if result['sampler']['method'] != "adaptive" else
                 f" eta {result['sampler']['eta']:.3g}")
-             + f", {result['threads']} threads, {result['repeats']} repeats; times in ms (features excluded)",
+             + f", {result['threads']} threads, torch {result.get('precision', 'fp32')} on "
+               f"{result.get('device', 'cpu')}, {result['repeats']} repeats; times in ms (features excluded)",
              "",
              "| backend | K | NFE | encode med | sample med | QP med | total mean | total median | total p90 | "
              "speed-up (median) |",

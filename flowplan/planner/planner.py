@@ -131,10 +131,12 @@ class FlowPlanner:
     @staticmethod
     def from_checkpoint(path: str | Path, backend: str = "torch", *, sampler: SamplerConfig | None = None,
                         qp: QPConfig | None = QPConfig(), threads: int | None = None,
-                        onnx_dir: str | Path | None = None) -> "FlowPlanner":
+                        onnx_dir: str | Path | None = None, precision: str = "fp32",
+                        device: str = "cpu") -> "FlowPlanner":
         """``path``: a training or slim checkpoint (.pt), or a ``flowplan export`` directory
         (then ``backend`` must be "onnx"). ``sampler`` None: the checkpoint's calibrated
-        sampler if it has one, else the defaults. ``qp`` None: no refinement."""
+        sampler if it has one, else the defaults. ``qp`` None: no refinement.
+        ``precision`` / ``device``: of the torch backend (see :class:`TorchBackend`)."""
         from flowplan.train.trainer import load_model, run_config_from_dict
 
         path = Path(path)
@@ -154,7 +156,7 @@ class FlowPlanner:
             cal = ck.get("sampler")
             feats = ck.get("features")
             if backend == "torch":
-                be = TorchBackend(load_model(path), threads)
+                be = TorchBackend(load_model(path), threads, precision=precision, device=device)
             elif backend == "onnx":
                 from flowplan.export.onnx import export_onnx
 
@@ -214,7 +216,7 @@ class FlowPlanner:
         ck = c.expand(k, -1).contiguous()
         shape = (k, 1 + self.num_agents, self.future, 4)
         gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
-        z0 = torch.randn(shape, generator=gen)
+        z0 = torch.randn(shape, generator=gen).to(c.device)  # drawn on the CPU: the same noise on every device
 
         def field_(z, t, index):
             return self.backend.velocity(z, t, ck[index] if len(index) != k else ck)
@@ -226,7 +228,7 @@ class FlowPlanner:
             res = euler(field_, z0, sc.steps)
         else:
             res = heun(field_, z0, sc.steps)
-        states = (res.z * self.norm_std + self.norm_mean).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
+        states = (res.z.cpu() * self.norm_std + self.norm_mean).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
         t_samp = time.perf_counter()
         ego = states[:, 0]
         refined = ego[..., :2].copy()

@@ -47,11 +47,23 @@ def test_constraints_hold_after_two_passes(solver):
 
 
 def test_single_pass_leaves_residual_violation_second_pass_removes_it():
+    # linearised around the raw plan, as in the paper
     ref = wiggly(1)
-    one = QPRefiner(QPConfig(passes=1), T).refine(ref, np.zeros(2), goal=ref[-1])
-    two = QPRefiner(QPConfig(passes=2), T).refine(ref, np.zeros(2), goal=ref[-1])
+    one = QPRefiner(QPConfig(passes=1, smooth_start=0), T).refine(ref, np.zeros(2), goal=ref[-1])
+    two = QPRefiner(QPConfig(passes=2, smooth_start=0), T).refine(ref, np.zeros(2), goal=ref[-1])
     assert one.after.acc_max > 0.1
     assert two.after.acc_max < 0.1 * one.after.acc_max
+
+
+def test_smoothed_linearisation_point_rescues_a_jittery_plan():
+    # 30 cm of step-to-step jitter (what an under-trained model emits): around the raw plan the
+    # linearised rows point every which way; around its low-pass filter one pass nearly suffices
+    rng = np.random.default_rng(5)
+    ref = np.stack([10 * TIME, np.zeros(T)], 1) + rng.normal(0, 0.3, (T, 2))
+    raw = QPRefiner(QPConfig(passes=2, smooth_start=0), T).refine(ref, np.zeros(2), goal=ref[-1])
+    smooth = QPRefiner(QPConfig(passes=2), T).refine(ref, np.zeros(2), goal=ref[-1])
+    assert smooth.after.acc_mean < 0.1 * raw.after.acc_mean
+    assert smooth.after.acc_mean < 0.05 * smooth.before.acc_mean
 
 
 def test_feasible_smooth_plan_is_left_almost_unchanged():

@@ -1,0 +1,62 @@
+"""The encoder's alternative code paths compute the same function: packed vs dense
+PointNet pooling, fused vs explicit full attention, and gathered local (kNN)
+attention vs full attention restricted to the same neighbours."""
+
+import torch
+
+from flowplan.model.config import EncoderConfig
+from flowplan.model.encoder import EncoderLayer, PointNet, SceneEncoder
+
+
+def test_pointnet_dense_equals_packed():
+    torch.manual_seed(0)
+    pn = PointNet(6, 10, 32, 2).eval()
+    x, poly = torch.randn(50, 20, 6), torch.randn(50, 10)
+    valid = torch.rand(50, 20) < 0.6
+    valid[3] = False  # an empty polyline pools to zeros on both paths
+    with torch.no_grad():
+        a = pn(x, valid, poly)
+        pn.packed = False
+        b = pn(x, valid, poly)
+    assert torch.allclose(a, b, atol=1e-6) and a[3].abs().max() == 0 and b[3].abs().max() == 0
+
+
+def _inputs(n=40, b=2, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    valid = torch.rand(b, n, generator=g) < 0.7
+    valid[1, :] = False
+    valid[1, :3] = True  # fewer valid tokens than k
+    pos = torch.randn(b, n, 2, generator=g) * 20
+    return valid, pos
+
+
+def test_explicit_full_attention_equals_multihead_attention():
+    torch.manual_seed(1)
+    cfg = EncoderConfig(d_model=32, heads=4, layers=1)
+    enc = SceneEncoder(cfg).eval()
+    layer = enc.layers[0]
+    valid, pos = _inputs()
+    h = torch.randn(2, 40, 32)
+    with torch.no_grad():
+        fused = layer(h, enc.attention(valid, pos))
+        layer.explicit = True
+        explicit = layer(h, enc.attention(valid, pos))
+    assert torch.allclose(fused, explicit, atol=1e-5)
+
+
+def test_local_attention_equals_full_attention_on_the_same_neighbours():
+    torch.manual_seed(2)
+    cfg = EncoderConfig(d_model=32, heads=4, layers=1, attention="knn", k_nearest=8)
+    enc = SceneEncoder(cfg).eval()
+    layer: EncoderLayer = enc.layers[0]
+    valid, pos = _inputs()
+    kind, idx, ok = enc.attention(valid, pos)
+    assert kind == "knn" and idx.shape == (2, 40, 8)
+    # every query keeps at least one neighbour; row 1 has only 3 valid tokens to choose from
+    assert ok.any(-1).all() and ok[1].sum(-1).max() == 3
+    allowed = torch.zeros(2, 40, 40, dtype=torch.bool).scatter(2, idx, ok)
+    h = torch.randn(2, 40, 32)
+    with torch.no_grad():
+        local = layer._local(layer.norm1(h), idx, ok)
+        full = layer._full_explicit(layer.norm1(h), (allowed[:, None].float() - 1.0) * 1e30)
+    assert torch.allclose(local, full, atol=1e-5)
