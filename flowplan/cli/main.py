@@ -123,12 +123,14 @@ def _add_planner_options(p) -> None:
                    help="default: the checkpoint's calibrated adaptive sampler (else adaptive, eta 0.1)")
     p.add_argument("--eta", type=float, default=None, help="adaptive step-size scale (paper eq. step_size)")
     p.add_argument("--steps", type=int, default=None, help="steps of euler / heun (default 5)")
-    p.add_argument("--qp", default="default", help="QP preset: default (PIQP, two passes) | paper (OSQP, one)")
+    p.add_argument("--qp", default="default", help="QP preset: default (PIQP, two passes) | fast (one pass) | paper (OSQP, one pass "
+                        "around the raw plan; needs the dev extras)")
     p.add_argument("--no-qp", action="store_true", help="no QP refinement")
     p.add_argument("--threads", type=int, default=None,
                    help="inference threads (torch default: all cores; onnx default: 1)")
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"),
-                   help="torch backend: bf16 autocast (fast on AVX512-BF16/AMX CPUs and GPUs)")
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder"),
+                   help="torch backend: bf16 autocast of both networks or of the encoder only (fast on "
+                        "AVX512-BF16/AMX CPUs and GPUs)")
     p.add_argument("--device", default="cpu", help="torch backend: cpu, cuda, cuda:1")
 
 
@@ -203,6 +205,7 @@ def _add_bench(sub) -> None:
                                    "for timing) with Euler-5.")
     p.add_argument("--preset", default="cpu-small", help="cpu-small | paper (ignored with --checkpoint)")
     p.add_argument("--checkpoint", default=None)
+    p.add_argument("--data", default=None, help="plan the first sample of this cache (default: a synthetic sample)")
     p.add_argument("--backend", default="torch,onnx", help="comma-separated: torch, onnx")
     p.add_argument("--samples", type=int, default=6, help="K of the second row (default 6)")
     p.add_argument("--repeats", type=int, default=20)
@@ -210,7 +213,8 @@ def _add_bench(sub) -> None:
     p.add_argument("--eta", type=float, default=None)
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="of the torch backend")
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder"),
+                   help="of the torch backend")
     p.add_argument("--device", default="cpu", help="of the torch backend (cuda: GPU latency)")
     p.add_argument("--json", default=None, help="also write the table as JSON")
     p.set_defaults(func=_cmd_bench)

@@ -17,7 +17,8 @@ import torch
 from flowplan.data.dataset import SceneBatch
 from flowplan.errors import FlowplanError
 
-PRECISIONS = ("fp32", "bf16")
+#: "bf16-encoder": bf16 autocast for the encoder only (the U-Net at batch 1 was slower in bf16)
+PRECISIONS = ("fp32", "bf16", "bf16-encoder")
 
 #: the SceneBatch fields the encoder reads, in the order of the ONNX graph's inputs
 ENCODER_INPUTS = ("ctx_history", "ctx_history_valid", "ctx_type", "ctx_valid", "map_points", "map_points_valid",
@@ -70,13 +71,14 @@ class TorchBackend:
         self.norm_mean = net.norm_mean.detach().cpu().numpy()
         self.norm_std = net.norm_std.detach().cpu().numpy()
 
-    def _autocast(self):
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+    def _autocast(self, encoder: bool = False):
+        on = self.precision == "bf16" or (encoder and self.precision == "bf16-encoder")
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=on)
 
     @torch.no_grad()
     def encode(self, inputs: EncoderInputs, goal: torch.Tensor) -> torch.Tensor:
         inputs = EncoderInputs(**{k: getattr(inputs, k).to(self.device) for k in ENCODER_INPUTS})
-        with self._autocast():
+        with self._autocast(encoder=True):
             c, _, _ = self.net.encoder(inputs, goal.to(self.device))
         return c.float()
 

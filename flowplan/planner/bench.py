@@ -80,9 +80,11 @@ def _stats(xs: list[float]) -> dict[str, float]:
 
 def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, backends=("torch", "onnx"),
           samples: int = 6, repeats: int = 20, warmup: int = 3, sampler=None, threads: int | None = None,
-          precision: str = "fp32", device: str = "cpu", progress=None) -> dict:
+          precision: str = "fp32", device: str = "cpu", data: str | Path | None = None, progress=None) -> dict:
     """Latency table: for each backend and K in (1, samples), per-stage mean / median /
-    p90 (ms) and the NFE. Returns a JSON-ready dict."""
+    p90 (ms) and the NFE. ``data``: a sample cache whose first sample is planned
+    (default: :func:`random_sample`; a trained model's adaptive NFE is only meaningful on
+    real input). Returns a JSON-ready dict."""
     from flowplan.export.onnx import export_onnx
     from flowplan.planner.planner import FlowPlanner, SamplerConfig
 
@@ -98,7 +100,16 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
         preset = ck["config"]["preset"]
         sampler = sampler or (SamplerConfig(**ck["sampler"]) if ck.get("sampler") and trained
                               else SamplerConfig(method="euler", steps=5))
-        sample = random_sample(FeatureConfig(**ck["features"]) if ck.get("features") else FEATURE_PRESETS[preset])
+        if data is not None:
+            from flowplan.data.dataset import CacheDataset
+
+            ds = CacheDataset(data)
+            if len(ds) == 0:
+                raise FlowplanError(f"{data}: empty cache")
+            sample = Sample(scenario_id="cache[0]", ego_track=0, interactive=False,
+                            **{k: ds[0][k] for k in Sample.array_fields()})
+        else:
+            sample = random_sample(FeatureConfig(**ck["features"]) if ck.get("features") else FEATURE_PRESETS[preset])
         rows = []
         for be in backends:
             kw = {}
@@ -123,7 +134,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
                              **{s: _stats(v) for s, v in times.items()}})
             del planner
     return {"preset": preset, "trained": trained, "sampler": asdict(sampler), "threads": threads,
-            "precision": precision, "device": device,
+            "precision": precision, "device": device, "input": str(data) if data else "synthetic",
             "repeats": repeats, "rows": rows, "torch": torch.__version__}
 
 
@@ -133,7 +144,7 @@ def format_table(result: dict) -> str:
              f"{result['sampler']['method']}"
              + (f"-{result['sampler']['steps']}" if result['sampler']['method'] != "adaptive" else
                 f" eta {result['sampler']['eta']:.3g}")
-             + f", {result['threads']} threads, torch {result.get('precision', 'fp32')} on "
+             + f", input {result.get('input', 'synthetic')}, {result['threads']} threads, torch {result.get('precision', 'fp32')} on "
                f"{result.get('device', 'cpu')}, {result['repeats']} repeats; times in ms (features excluded)",
              "",
              "| backend | K | NFE | encode med | sample med | QP med | total mean | total median | total p90 | "

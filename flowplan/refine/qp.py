@@ -83,7 +83,8 @@ class QPConfig:
 
 QP_PRESETS = {
     "default": QPConfig(),
-    "paper": QPConfig(passes=1, solver="osqp"),
+    "fast": QPConfig(passes=1),  # one pass around the filtered plan: ~half the time, a little less exact
+    "paper": QPConfig(passes=1, smooth_start=0.0, solver="osqp"),  # the paper's single linearisation
 }
 
 

@@ -168,3 +168,15 @@ def test_shipped_checkpoint_plans_a_real_womd_scenario(tmp_path):
     body = json.loads(out.read_text())
     assert np.asarray(body["ego_plan_world"]).shape == (80, 2)
     assert png.stat().st_size > 10_000
+
+
+def test_bf16_precision_runs_and_stays_close(tiny):
+    sc = make_scenario(seed=5)
+    kw = dict(sampler=SamplerConfig(method="euler", steps=3), qp=None)
+    ref = FlowPlanner.from_checkpoint(tiny[0], **kw).plan(sc, seed=0)
+    for precision in ("bf16", "bf16-encoder"):
+        p = FlowPlanner.from_checkpoint(tiny[0], precision=precision, **kw).plan(sc, seed=0)
+        assert np.isfinite(p.ego_plan_world).all()
+        assert np.abs(p.ego_plan_world - ref.ego_plan_world).max() < 2.0  # metres, bf16 rounding
+    with pytest.raises(FlowplanError, match="precision"):
+        FlowPlanner.from_checkpoint(tiny[0], precision="fp8")
