@@ -226,8 +226,37 @@ def _cmd_bench(args) -> int:
     return run_bench(args)
 
 
+def _add_evaluate(sub) -> None:
+    from flowplan.eval.harness import ALL_METHODS, FLOW_METHODS
+
+    p = sub.add_parser("evaluate", help="the paper's metrics and Tables I-V for a set of methods",
+                       description="Plans every scene with every method (K samples, seeded), computes the "
+                                   "metrics of DESIGN.md section 5 per scene and writes DIR/metrics.json, "
+                                   "metrics.csv and tables.md (interactive / non-interactive splits). Each method "
+                                   "is saved when it finishes (DIR/methods/); a rerun resumes. Methods without a "
+                                   "checkpoint are reported as missing.")
+    p.add_argument("--data", nargs="+", required=True, help="sample caches and/or WOMD Scenario files, globs, dirs")
+    p.add_argument("--methods", default=",".join(FLOW_METHODS), help=f"comma-separated from: {', '.join(ALL_METHODS)}")
+    p.add_argument("--checkpoints", default=None,
+                   help="family=PATH,... (flow, transformer, ddpm-10, ...; default flow=checkpoints/cpu-small.pt)")
+    p.add_argument("--samples", type=int, default=6, help="K (minADE/minFDE are reported at K = 1 and K)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-scenes", type=int, default=None)
+    p.add_argument("--out", required=True)
+    p.add_argument("--force", action="store_true", help="recompute methods already done")
+    p.add_argument("--skip-bad", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_evaluate)
+
+
+def _cmd_evaluate(args) -> int:
+    from flowplan.cli.evaluate import run_evaluate
+
+    return run_evaluate(args)
+
+
 _COMMANDS = [_add_inspect, _add_render, _add_generate, _add_preprocess, _add_train, _add_plan, _add_calibrate,
-             _add_export, _add_bench]
+             _add_export, _add_bench, _add_evaluate]
 
 
 def build_parser() -> argparse.ArgumentParser:

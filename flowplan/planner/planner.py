@@ -61,7 +61,8 @@ class Plan:
     ego_plan_world / _ego (Tf, 2): the selected sample after QP refinement
     (the selected sample is the one whose refined end is nearest the goal);
     ego_plan_unrefined_world / _ego (Tf, 2): the same sample before refinement;
-    ego_samples_world (K, Tf, 2) refined, ego_samples_unrefined_world (K, Tf, 2);
+    ego_samples_world (K, Tf, 2) refined, ego_samples_unrefined_world (K, Tf, 2),
+    ego_samples_ego (K, Tf, 2) refined in the ego frame;
     ego_states_ego (K, Tf, 4) the sampled ego states (x, y, vx, vy) in the ego frame;
     agents_pred_world (K, N_o, Tf, 2), agents_pred_ego (K, N_o, Tf, 4);
     agents_valid (N_o,) the slot holds an agent (the 5 nearest within 10 m now);
@@ -81,6 +82,7 @@ class Plan:
     ego_plan_unrefined_ego: np.ndarray
     ego_samples_world: np.ndarray
     ego_samples_unrefined_world: np.ndarray
+    ego_samples_ego: np.ndarray
     ego_states_ego: np.ndarray
     agents_pred_world: np.ndarray
     agents_pred_ego: np.ndarray
@@ -257,7 +259,8 @@ class FlowPlanner:
             ego_plan_world=from_ego_frame(refined[sel], origin), ego_plan_ego=refined[sel],
             ego_plan_unrefined_world=from_ego_frame(ego[sel, :, :2], origin), ego_plan_unrefined_ego=ego[sel, :, :2],
             ego_samples_world=from_ego_frame(refined, origin),
-            ego_samples_unrefined_world=from_ego_frame(ego[..., :2], origin), ego_states_ego=ego,
+            ego_samples_unrefined_world=from_ego_frame(ego[..., :2], origin), ego_samples_ego=refined,
+            ego_states_ego=ego,
             agents_pred_world=agents_world, agents_pred_ego=agents, agents_valid=sample.agents_valid.astype(bool), nfe=res.nfe.numpy(),
             step_times=[t.numpy() for t in res.times], qp_status=status, timings_ms=timings)
 

@@ -66,7 +66,7 @@ class QPConfig:
     w_goal: float = 100.0
     a_lim: float = 6.0  # m/s^2, |tangential acceleration|
     w_lim: float = 0.3  # rad/s, |yaw rate|
-    goal_radius: float = 1.0  # r, metres per axis
+    goal_radius: float = 0.1  # r, metres per axis (the paper's r = 0.1 m, section V-B)
     min_speed: float = 0.5  # m/s: below it alpha/omega rows bound the acceleration along/across the car
     passes: int = 2  # 1 = the paper's single linearisation; 2 = re-linearised at the first solution
     #: optional bound (metres per coordinate) on how far a pass may move the path from its

@@ -1,0 +1,308 @@
+"""``flowplan evaluate``: every method on the same scenes, the paper's tables.
+
+Methods are named as in the paper. The flow variants share one checkpoint
+(family ``flow``); the baselines (family = their own name) need their own
+checkpoints, and a method whose checkpoint is missing is reported as missing,
+never dropped. Results are written per method as soon as it finishes
+(``methods/<name>.json``, atomically), so a rerun resumes with the next method;
+``metrics.json``, ``metrics.csv`` and ``tables.md`` are rebuilt from them.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from flowplan.data.features import AgentChannel, Sample, State
+from flowplan.errors import FlowplanError
+from flowplan.eval.metrics import collision, min_ade_fde, miss, plan_quality
+
+FLOW_METHODS = ("flow-adaptive", "flow-euler-5", "flow-euler-50", "flow-adaptive-noqp")
+BASELINES = ("transformer", "ddpm-10", "ddpm-20", "ddim", "consistency-guided")
+ALL_METHODS = FLOW_METHODS + BASELINES
+SPLITS = ("interactive", "non_interactive", "all")
+#: per-scene metrics, in table order
+SCENE_METRICS = ("minade_1", "minfde_1", "minade_k", "minfde_k", "angle_change", "path_length", "curvature",
+                 "collision", "collision_box", "goal_error", "acc_violation", "omega_violation", "miss_3s", "miss_5s",
+                 "miss_8s", "time_ms", "nfe")
+FORMAT = "flowplan-eval/1"
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One evaluated sample and its split."""
+
+    sample: Sample
+    interactive: bool
+    source: str
+
+
+def family(method: str) -> str:
+    return "flow" if method in FLOW_METHODS else method
+
+
+def load_scenes(paths, features, *, max_scenes: int | None = None, skip_bad: bool = False,
+                summary: dict | None = None) -> list[Scene]:
+    """Samples from caches (directories with meta.json) or WOMD Scenario files (the SDC
+    of each scenario; unplannable ones are counted in ``summary['skipped']`` by reason)."""
+    from flowplan.data.dataset import CacheDataset
+    from flowplan.data.features import SkipCounter, make_sample
+    from flowplan.data.womd.reader import iter_scenario_records
+
+    scenes: list[Scene] = []
+    skips = SkipCounter()
+    files = []
+    for p in paths:
+        p = Path(p)
+        if p.is_dir() and (p / "meta.json").exists():
+            ds = CacheDataset(p)
+            inter = {}
+            for i in range(len(ds)):
+                s, local = (int(v) for v in ds.index[i])
+                if s not in inter:
+                    inter[s] = np.load(ds.shards[s] / "interactive.npy")
+                it = ds[i]
+                sample = Sample(scenario_id=f"{p.name}[{i}]", ego_track=-1, interactive=bool(inter[s][local]),
+                                **{k: it[k] for k in Sample.array_fields()})
+                scenes.append(Scene(sample, sample.interactive, f"{p}:{i}"))
+                if max_scenes and len(scenes) >= max_scenes:
+                    return scenes
+        else:
+            files.append(p)
+    if files:
+        for rec in iter_scenario_records(files, skip_bad=skip_bad):
+            sample = make_sample(rec.scenario, rec.scenario.sdc_index, features, skips)
+            if sample is None:
+                continue
+            scenes.append(Scene(sample, sample.interactive, f"{rec.path}:{rec.index}"))
+            if max_scenes and len(scenes) >= max_scenes:
+                break
+    if summary is not None:
+        summary["skipped"] = dict(skips.counts)
+    return scenes
+
+
+def _others(sample: Sample):
+    """Recorded futures of the context agents other than the ego: centres (A, Tf, 2),
+    valid (A, Tf), size (A, 2), heading (A, Tf)."""
+    fut = sample.ctx_future[1:].astype(np.float64)
+    valid = sample.ctx_future_valid[1:] & sample.ctx_valid[1:, None]
+    now = sample.ctx_history[1:, -1]
+    size = now[:, [AgentChannel.LENGTH, AgentChannel.WIDTH]].astype(np.float64)
+    h_now = np.arctan2(now[:, AgentChannel.SIN_H], now[:, AgentChannel.COS_H])
+    speed = np.hypot(fut[..., State.VX], fut[..., State.VY])
+    heading = np.where(speed > 0.5, np.arctan2(fut[..., State.VY], fut[..., State.VX]), h_now[:, None])
+    return fut[..., :2], valid, size, heading
+
+
+def scene_metrics(plan, sample: Sample) -> dict[str, float]:
+    """The per-scene metrics of one :class:`~flowplan.planner.Plan` against its sample."""
+    truth = sample.ego_future[:, :2].astype(np.float64)
+    valid = sample.ego_future_valid.astype(bool)
+    samples = plan.ego_samples_ego
+    ade1, fde1 = min_ade_fde(samples[:1], truth, valid)
+    adek, fdek = min_ade_fde(samples, truth, valid)
+    out = {"minade_1": ade1, "minfde_1": fde1, "minade_k": adek, "minfde_k": fdek}
+    out.update(plan_quality(plan.ego_plan_ego, sample.goal))
+    centres, ovalid, size, heading = _others(sample)
+    col = collision(plan.ego_plan_ego, centres, ovalid, others_size=size, others_heading=heading,
+                    ego_size=tuple(sample.ctx_history[0, -1, [AgentChannel.LENGTH, AgentChannel.WIDTH]]))
+    out["collision"] = 100.0 * col.centre
+    out["collision_box"] = 100.0 * col.box
+    out["collision_step"] = col.first_step
+    th = np.arctan2(sample.ego_future[:, State.VY], sample.ego_future[:, State.VX])
+    sp = np.hypot(sample.ego_future[:, State.VX], sample.ego_future[:, State.VY])
+    for s in (3, 5, 8):
+        out[f"miss_{s}s"] = 100.0 * miss(samples, truth, th, sp, s, valid)
+    out["time_ms"] = float(plan.timings_ms["total"])
+    out["nfe"] = float(np.mean(plan.nfe))
+    return out
+
+
+def build_planner(method: str, checkpoint: str | Path, **kw):
+    """The planner of a flow method (sampler / QP per the paper's variants)."""
+    from flowplan.planner import FlowPlanner, SamplerConfig
+    from flowplan.refine import QPConfig
+
+    if method == "flow-adaptive":
+        return FlowPlanner.from_checkpoint(checkpoint, qp=QPConfig(), **kw)
+    if method == "flow-adaptive-noqp":
+        return FlowPlanner.from_checkpoint(checkpoint, qp=None, **kw)
+    if method == "flow-euler-5":
+        return FlowPlanner.from_checkpoint(checkpoint, sampler=SamplerConfig(method="euler", steps=5), **kw)
+    if method == "flow-euler-50":
+        return FlowPlanner.from_checkpoint(checkpoint, sampler=SamplerConfig(method="euler", steps=50), **kw)
+    raise FlowplanError(f"method {method!r}: no planner is built for it yet (baselines: issue 7)")
+
+
+def fingerprint(scenes: list[Scene], k: int, seed: int, checkpoint: str | None) -> str:
+    h = hashlib.sha256()
+    h.update(f"{k}:{seed}:{checkpoint}:{len(scenes)}".encode())
+    for sc in scenes:
+        h.update(sc.source.encode())
+        h.update(np.ascontiguousarray(sc.sample.ego_future).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def evaluate_method(method: str, checkpoint, scenes: list[Scene], *, samples: int, seed: int,
+                    progress=None) -> list[dict]:
+    planner = build_planner(method, checkpoint)
+    rows = []
+    for i, sc in enumerate(scenes):
+        plan = planner.plan(sc.sample, num_samples=samples, seed=seed + i)
+        r = scene_metrics(plan, sc.sample)
+        r.update(scene=sc.source, interactive=sc.interactive)
+        rows.append(r)
+        if progress:
+            progress()
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict[str, dict[str, dict[str, float]]]:
+    """{split: {metric: {mean, std, n}}} (NaN entries ignored)."""
+    out = {}
+    for split in SPLITS:
+        sel = [r for r in rows if split == "all" or (r["interactive"] == (split == "interactive"))]
+        d = {"scenes": {"mean": float(len(sel)), "std": 0.0, "n": len(sel)}}
+        for m in SCENE_METRICS:
+            v = np.array([r[m] for r in sel], np.float64)
+            v = v[np.isfinite(v)]
+            d[m] = {"mean": float(v.mean()) if len(v) else float("nan"),
+                    "std": float(v.std()) if len(v) else float("nan"), "n": int(len(v))}
+        out[split] = d
+    return out
+
+
+def collision_curve(rows: list[dict], horizon: int = 80) -> list[float]:
+    """Cumulative % of scenes whose first centre collision happened at or before each step."""
+    first = np.array([r["collision_step"] for r in rows])
+    n = max(len(first), 1)
+    return [float(100.0 * np.sum((first >= 0) & (first <= k)) / n) for k in range(horizon)]
+
+
+def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 6, seed: int = 0,
+             max_scenes: int | None = None, skip_bad: bool = False, force: bool = False, progress=None) -> dict:
+    """Run ``methods`` on ``data``; write DIR/methods/*.json, metrics.json, metrics.csv, tables.md."""
+    from flowplan.planner import FlowPlanner
+
+    out = Path(out)
+    unknown = [m for m in methods if m not in ALL_METHODS]
+    if unknown:
+        raise FlowplanError(f"unknown method(s) {', '.join(unknown)}: choose from {', '.join(ALL_METHODS)}")
+    flow_ck = checkpoints.get("flow")
+    if flow_ck is None or not Path(flow_ck).exists():
+        raise FlowplanError(f"the flow checkpoint {flow_ck} does not exist (it also fixes the sample layout)")
+    features = FlowPlanner.from_checkpoint(flow_ck, qp=None).features
+    info: dict = {}
+    scenes = load_scenes(data, features, max_scenes=max_scenes, skip_bad=skip_bad, summary=info)
+    if not scenes:
+        raise FlowplanError(f"no plannable scenes in {', '.join(map(str, data))} (skipped: {info.get('skipped')})")
+    results: dict[str, dict] = {}
+    for method in methods:
+        ck = checkpoints.get(family(method))
+        path = out / "methods" / f"{method}.json"
+        if method not in FLOW_METHODS:
+            why = "no checkpoint given" if ck is None else f"{ck}: no {method} planner in this version (issue 7)"
+            results[method] = {"method": method, "status": "missing", "reason": why}
+            _write_atomic(path, json.dumps(results[method]))
+            continue
+        fp = fingerprint(scenes, samples, seed, str(ck))
+        if path.exists() and not force:
+            prev = json.loads(path.read_text())
+            if prev.get("status") == "done" and prev.get("fingerprint") == fp:
+                results[method] = prev
+                if progress:
+                    progress(method, None, skipped=True)
+                continue
+        tick = progress(method, len(scenes)) if progress else None
+        rows = evaluate_method(method, ck, scenes, samples=samples, seed=seed, progress=tick)
+        results[method] = {"method": method, "status": "done", "fingerprint": fp, "checkpoint": str(ck),
+                           "samples": samples, "summary": summarise(rows), "collision_curve": collision_curve(rows),
+                           "scenes": rows}
+        _write_atomic(path, json.dumps(results[method]))
+    report = {"format": FORMAT, "data": [str(d) for d in data], "scenes": len(scenes),
+              "interactive": sum(s.interactive for s in scenes), "skipped": info.get("skipped", {}),
+              "samples": samples, "seed": seed,
+              "methods": {m: {k: v for k, v in r.items() if k != "scenes"} for m, r in results.items()}}
+    _write_atomic(out / "metrics.json", json.dumps(report, indent=1))
+    _write_atomic(out / "metrics.csv", metrics_csv(report))
+    _write_atomic(out / "tables.md", tables_markdown(report))
+    return report
+
+
+def metrics_csv(report: dict) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["method", "status", "split", "scenes"] + [f"{m}_{s}" for m in SCENE_METRICS for s in ("mean", "std")])
+    for name, r in report["methods"].items():
+        if r["status"] != "done":
+            w.writerow([name, r["status"], "", ""])
+            continue
+        for split in SPLITS:
+            d = r["summary"][split]
+            w.writerow([name, "done", split, d["scenes"]["n"]] +
+                       [f"{d[m][s]:.6g}" for m in SCENE_METRICS for s in ("mean", "std")])
+    return buf.getvalue()
+
+
+def _fmt(d: dict, m: str, std: bool = False, digits: int = 2) -> str:
+    v = d[m]
+    if not np.isfinite(v["mean"]):
+        return "-"
+    return f"{v['mean']:.{digits}f} ± {v['std']:.{digits}f}" if std else f"{v['mean']:.{digits}f}"
+
+
+def tables_markdown(report: dict) -> str:
+    """The paper's Tables I-V for the interactive and non-interactive splits."""
+    k = report["samples"]
+    methods = report["methods"]
+    done = {m: r for m, r in methods.items() if r["status"] == "done"}
+    lines = [f"# Evaluation: {report['scenes']} scenes ({report['interactive']} interactive), K = {k}",
+             "", f"Data: {', '.join(report['data'])}. Units: m, rad, m/s^2, rad/s, ms; collision and miss in %.",
+             ""]
+    missing = [f"- {m}: {r['reason']}" for m, r in methods.items() if r["status"] != "done"]
+    if missing:
+        lines += ["Methods not evaluated:", *missing, ""]
+    titles = {"interactive": "Interactive", "non_interactive": "Non-Interactive"}
+    for n, split in enumerate(("interactive", "non_interactive"), start=1):
+        lines += [f"## Table {'I' * n}: trajectory accuracy, {titles[split]} split", "",
+                  f"| method | scenes | minADE (K=1) | minFDE (K=1) | minADE (K={k}) | minFDE (K={k}) |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for m, r in done.items():
+            d = r["summary"][split]
+            lines.append(f"| {m} | {d['scenes']['n']} | {_fmt(d, 'minade_1')} | {_fmt(d, 'minfde_1')} | "
+                         f"{_fmt(d, 'minade_k')} | {_fmt(d, 'minfde_k')} |")
+        lines.append("")
+    for n, split in zip(("III", "IV"), ("interactive", "non_interactive")):
+        lines += [f"## Table {n}: trajectory quality and constraint violations, {titles[split]} split", "",
+                  "| method | angle change | path length | curvature | collision % | box overlap % | goal error | "
+                  "acc. violation | ω violation | miss 3/5/8 s % |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for m, r in done.items():
+            d = r["summary"][split]
+            miss_s = "/".join(_fmt(d, f"miss_{s}s", digits=1) for s in (3, 5, 8))
+            lines.append(f"| {m} | {_fmt(d, 'angle_change', digits=3)} | {_fmt(d, 'path_length')} | "
+                         f"{_fmt(d, 'curvature', digits=3)} | {_fmt(d, 'collision', digits=1)} | "
+                         f"{_fmt(d, 'collision_box', digits=1)} | {_fmt(d, 'goal_error')} | "
+                         f"{_fmt(d, 'acc_violation')} | {_fmt(d, 'omega_violation', digits=3)} | {miss_s} |")
+        lines.append("")
+    lines += ["## Table V: inference time and NFE (all scenes, batch 1 scene, K samples)", "",
+              "| method | time (ms) | NFE |", "| --- | --- | --- |"]
+    for m, r in done.items():
+        d = r["summary"]["all"]
+        lines.append(f"| {m} | {_fmt(d, 'time_ms', std=True, digits=1)} | {_fmt(d, 'nfe', std=True, digits=2)} |")
+    return "\n".join(lines) + "\n"
