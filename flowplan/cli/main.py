@@ -255,8 +255,31 @@ def _cmd_evaluate(args) -> int:
     return run_evaluate(args)
 
 
+def _add_demo(sub) -> None:
+    p = sub.add_parser("demo", help="generate, preprocess, plan, evaluate and draw: the one-command tour",
+                       description="Generates a small SUMO set (kept between runs), preprocesses it, plans with "
+                                   "the shipped checkpoint (--train: trains a cpu-small model first), evaluates "
+                                   "every method, draws the paper's figures and writes OUT/report.md.")
+    p.add_argument("--out", default="runs/demo")
+    p.add_argument("--train", action="store_true", help="train a cpu-small model from scratch first")
+    p.add_argument("--scenes", type=int, default=100, help="evaluation scenes (default 100)")
+    p.add_argument("--train-scenes", type=int, default=2000)
+    p.add_argument("--train-steps", type=int, default=1500)
+    p.add_argument("--samples", type=int, default=6)
+    p.add_argument("--workers", type=int, default=max(1, min(os.cpu_count() or 1, 8)))
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_demo(args) -> int:
+    from flowplan.eval.demo import run_demo
+
+    run_demo(args.out, train=args.train, scenes=args.scenes, train_scenes=args.train_scenes,
+             train_steps=args.train_steps, samples=args.samples, workers=args.workers)
+    return 0
+
+
 _COMMANDS = [_add_inspect, _add_render, _add_generate, _add_preprocess, _add_train, _add_plan, _add_calibrate,
-             _add_export, _add_bench, _add_evaluate]
+             _add_export, _add_bench, _add_evaluate, _add_demo]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -63,14 +63,19 @@ def load_scenes(paths, features, *, max_scenes: int | None = None, skip_bad: boo
         p = Path(p)
         if p.is_dir() and (p / "meta.json").exists():
             ds = CacheDataset(p)
-            inter = {}
+            meta = {}
             for i in range(len(ds)):
                 s, local = (int(v) for v in ds.index[i])
-                if s not in inter:
-                    inter[s] = np.load(ds.shards[s] / "interactive.npy")
+                if s not in meta:
+                    d = ds.shards[s]
+                    ids = json.loads((d / "index.json").read_text()).get("scenario_ids", [])
+                    tracks = np.load(d / "ego_track.npy") if (d / "ego_track.npy").exists() else None
+                    meta[s] = (np.load(d / "interactive.npy"), ids, tracks)
+                inter, ids, tracks = meta[s]
                 it = ds[i]
-                sample = Sample(scenario_id=f"{p.name}[{i}]", ego_track=-1, interactive=bool(inter[s][local]),
-                                **{k: it[k] for k in Sample.array_fields()})
+                sample = Sample(scenario_id=ids[local] if local < len(ids) else f"{p.name}[{i}]",
+                                ego_track=int(tracks[local]) if tracks is not None else -1,
+                                interactive=bool(inter[local]), **{k: it[k] for k in Sample.array_fields()})
                 scenes.append(Scene(sample, sample.interactive, f"{p}:{i}"))
                 if max_scenes and len(scenes) >= max_scenes:
                     return scenes
@@ -165,7 +170,8 @@ def evaluate_method(method: str, checkpoint, scenes: list[Scene], *, samples: in
     for i, sc in enumerate(scenes):
         plan = planner.plan(sc.sample, num_samples=samples, seed=seed + i)
         r = scene_metrics(plan, sc.sample)
-        r.update(scene=sc.source, interactive=sc.interactive)
+        r.update(scene=sc.source, scenario_id=sc.sample.scenario_id, interactive=sc.interactive,
+                 step_times=[np.round(t, 5).tolist() for t in plan.step_times])
         rows.append(r)
         if progress:
             progress()

@@ -1,0 +1,195 @@
+"""``flowplan demo``: the first thing a new user runs.
+
+Generate a small SUMO set (kept between runs), preprocess it, plan with the
+shipped checkpoint (or train a cpu-small model first with ``train=True``),
+evaluate every method, draw the paper's figures and write ``report.md``.
+Every stage is skipped when its output is already there, so a rerun is fast.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from flowplan.errors import FlowplanError
+
+REPO = Path(__file__).resolve().parents[2]
+SHIPPED = REPO / "checkpoints" / "cpu-small.pt"
+
+
+def _stage(msg: str) -> float:
+    print(f"\n== {msg}", flush=True)
+    return time.perf_counter()
+
+
+def _generated(out: Path, scenarios: int, seed: int, workers: int) -> Path:
+    from flowplan.data.sumo.generate import GenerateConfig, default_cache, generate
+
+    man = out / "manifest.json"
+    if man.exists():
+        cfg = json.loads(man.read_text())["config"]
+        if cfg["scenarios"] == scenarios and cfg["seed"] == seed:
+            print(f"   {out}: already generated ({scenarios} scenarios, seed {seed})")
+            return out
+    generate(GenerateConfig(out=out, scenarios=scenarios, seed=seed, workers=workers, cache_dir=default_cache()))
+    return out
+
+
+def _cache(src: Path, out: Path, workers: int, features) -> Path:
+    from flowplan.data.preprocess import preprocess
+
+    summary = preprocess([src], out, features, workers=workers)  # resumes: finished shards are kept
+    print(f"   {summary.get('samples', '?')} samples in {out}")
+    return out
+
+
+def pick_scene(scenes, min_speed: float = 5.0) -> int:
+    """Index of the first scene whose ego moves at >= min_speed now and turns least
+    (a goal change is then clearly visible); 0 if none does."""
+    from flowplan.data.features import State
+
+    best, best_turn = 0, np.inf
+    for i, sc in enumerate(scenes):
+        s = sc.sample
+        v = s.ego_history[-1]
+        if np.hypot(v[State.VX], v[State.VY]) < min_speed:
+            continue
+        turn = abs(np.arctan2(s.goal[3], s.goal[2]))
+        if turn < best_turn:
+            best, best_turn = i, turn
+    return best
+
+
+def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int = 100, train_scenes: int = 2000,
+             train_steps: int = 1500, samples: int = 6, workers: int = 2, seed: int = 0) -> Path:
+    from flowplan.data.features import FEATURE_PRESETS, GoalChannel
+    from flowplan.data.womd.reader import read_scenarios
+    from flowplan.eval.harness import ALL_METHODS, evaluate, load_scenes
+    from flowplan.planner import FlowPlanner, Goal
+    from flowplan.viz.figures import (animate_plan, collision_curve_figure, goal_change_figure,
+                                      integration_time_figure, snapshots_figure)
+    from flowplan.viz.plan import render_plan
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_all = time.perf_counter()
+    features = FEATURE_PRESETS["cpu-small"]
+
+    t = _stage(f"1/5 SUMO scenes for evaluation ({scenes}, seed 101)")
+    data = _generated(out / "data", scenes, 101, workers)
+    cache = _cache(data, out / "cache", workers, features)
+    print(f"   {time.perf_counter() - t:.1f} s")
+
+    if train:
+        from flowplan.train.trainer import Trainer, export_weights, load_run_config
+
+        t = _stage(f"2/5 training cpu-small from scratch ({train_scenes} scenes, {train_steps} steps)")
+        tdata = _generated(out / "train-data", train_scenes, 100, workers)
+        tcache = _cache(tdata, out / "train-cache", workers, features)
+        cfg = load_run_config(REPO / "configs" / "cpu-small.yaml")
+        cfg = replace(cfg, train=replace(cfg.train, max_steps=train_steps))
+        run = out / "train"
+        trainer = Trainer(cfg, tcache, run, val=cache)
+        last = run / "checkpoints" / "last.pt"
+        if last.exists():
+            trainer.load(last)
+        trainer.fit()
+        checkpoint = export_weights(run / "checkpoints" / "best.pt", out / "cpu-small-demo.pt")
+        from flowplan.planner.calibrate import calibrate_eta, write_calibration
+
+        cal = calibrate_eta(FlowPlanner.from_checkpoint(checkpoint, qp=None), cache, 5.0, samples=128)
+        write_calibration(checkpoint, cal)
+        print(f"   eta {cal.eta:.4g} -> mean NFE {cal.mean_nfe:.2f}; {time.perf_counter() - t:.1f} s")
+    else:
+        _stage("2/5 checkpoint: the shipped cpu-small model (flowplan demo --train trains one instead)")
+        checkpoint = SHIPPED
+        if not checkpoint.exists():
+            raise FlowplanError(f"{checkpoint} is missing; run `flowplan demo --train`")
+
+    t = _stage(f"3/5 evaluating {', '.join(ALL_METHODS)} (K = {samples})")
+    report = evaluate([cache], list(ALL_METHODS), out / "eval", checkpoints={"flow": str(checkpoint)},
+                      samples=samples, seed=seed, progress=_progress)
+    print(f"   {time.perf_counter() - t:.1f} s")
+
+    t = _stage("4/5 pictures")
+    figs = out / "figures"
+    loaded = load_scenes([cache], features)
+    k = pick_scene(loaded)
+    sample = loaded[k].sample
+    scenario = _scenario_of(read_scenarios, data, sample.scenario_id)
+    planner = FlowPlanner.from_checkpoint(checkpoint)
+    plan = planner.plan(scenario, num_samples=samples, seed=seed)
+    render_plan(scenario, plan, figs / "plan.png")
+    g = sample.goal.astype(np.float64)
+    gh = float(np.arctan2(g[GoalChannel.SIN_H], g[GoalChannel.COS_H]))
+    left = np.array([-np.sin(gh), np.cos(gh)]) * 3.5  # one lane to the left of the recorded goal
+    from flowplan.data.features import from_ego_frame
+
+    def world_goal(xy_ego, heading_ego):
+        w = from_ego_frame(np.asarray(xy_ego, np.float64), sample.origin)
+        return Goal(float(w[0]), float(w[1]), heading_ego + float(sample.origin[2]))
+
+    speed = float(np.hypot(g[GoalChannel.VX], g[GoalChannel.VY]))
+    goals = [world_goal(g[:2], gh), replace(world_goal(g[:2] + left, gh), speed=speed)]
+    goal_plans = [planner.plan(scenario, goal=goals[0], num_samples=samples, seed=seed),
+                  planner.plan(scenario, goal=goals[1], num_samples=samples, seed=seed)]
+    goal_change_figure(scenario, goal_plans, ["recorded goal", "goal one lane to the left"], figs / "goal_change.png")
+    snapshots_figure(scenario, plan, figs / "snapshots.png")
+    animate_plan(scenario, plan, figs / "plan.gif")
+    ad = json.loads((out / "eval" / "methods" / "flow-adaptive.json").read_text())
+    times = [np.asarray(x) for r in ad["scenes"] for x in r.get("step_times", [])]
+    integration_time_figure(times, figs / "integration_time.png")
+    curves = {m: r["collision_curve"] for m, r in report["methods"].items() if r["status"] == "done"}
+    collision_curve_figure(curves, figs / "collision_curve.png")
+    print(f"   {figs}: plan.png, goal_change.png, snapshots.png, plan.gif, integration_time.png, "
+          f"collision_curve.png; {time.perf_counter() - t:.1f} s")
+
+    _stage("5/5 report")
+    tables = (out / "eval" / "tables.md").read_text()
+    md = ["# flowplan demo report", "",
+          f"Checkpoint: `{checkpoint}`{' (trained by this demo)' if train else ' (shipped)'}; "
+          f"{report['scenes']} SUMO scenes ({report['interactive']} interactive); K = {samples}; seed {seed}. "
+          f"Reproduce: `flowplan demo --out {out}{' --train' if train else ''}`.", "",
+          tables.replace("# Evaluation", "## Evaluation"), "## Pictures", "",
+          f"Plan of scene {k} (`{loaded[k].source}`): ego samples, plan before and after the QP, agent "
+          "predictions, goal.", "", "![plan](figures/plan.png)", "",
+          "Goal change (paper Fig. 3): the same start, the recorded goal and one a lane to the left.", "",
+          "![goal change](figures/goal_change.png)", "",
+          "Snapshots at 0, 5 and 8 s with the speed profile (paper Fig. 6); animated: "
+          "[plan.gif](figures/plan.gif).", "", "![snapshots](figures/snapshots.png)", "",
+          "Normalised integration time per step for NFE 4, 5, 6 (paper Fig. 5).", "",
+          "![integration time](figures/integration_time.png)", "",
+          "Cumulative collision rate along the horizon (paper Fig. 4).", "",
+          "![collision curve](figures/collision_curve.png)", "",
+          f"Total demo time: {time.perf_counter() - t_all:.0f} s."]
+    path = out / "report.md"
+    path.write_text("\n".join(md) + "\n")
+    print(f"\nreport: {path.resolve()}  ({time.perf_counter() - t_all:.0f} s)")
+    return path
+
+
+def _scenario_of(read_scenarios, data: Path, scenario_id: str):
+    for sc in read_scenarios([data]):
+        if sc.scenario_id == scenario_id:
+            return sc
+    raise FlowplanError(f"{data}: no scenario {scenario_id!r}")
+
+
+def _progress(method, total, skipped=False):
+    from tqdm import tqdm
+
+    if skipped:
+        print(f"   {method}: already evaluated (resumed)")
+        return None
+    bar = tqdm(total=total, desc=f"   {method}", unit="scene")
+
+    def tick():
+        bar.update(1)
+        if bar.n >= bar.total:
+            bar.close()
+
+    return tick
