@@ -6,11 +6,21 @@ from pathlib import Path
 
 from flowplan.errors import FlowplanError
 
-DEFAULT_FLOW = Path(__file__).resolve().parents[2] / "checkpoints" / "cpu-small.pt"
+CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
+
+
+def default_checkpoints() -> dict[str, str]:
+    """The shipped checkpoints that exist: flow, and the baselines' {family}-cpu-small.pt."""
+    out = {"flow": str(CHECKPOINTS / "cpu-small.pt")}
+    for fam in ("diffusion", "consistency", "transformer"):
+        p = CHECKPOINTS / f"{fam}-cpu-small.pt"
+        if p.exists():
+            out[fam] = str(p)
+    return out
 
 
 def parse_checkpoints(text: str | None) -> dict[str, str]:
-    out = {"flow": str(DEFAULT_FLOW)}
+    out = default_checkpoints()
     if not text:
         return out
     for part in text.split(","):

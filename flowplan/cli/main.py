@@ -100,6 +100,10 @@ def _add_train(sub) -> None:
                                    "checkpoints, exact --resume; multi-GPU with torchrun.")
     p.add_argument("--config", default=None, help="YAML run config (configs/cpu-small.yaml, configs/paper.yaml)")
     p.add_argument("--preset", default=None, help="model preset, overrides the config's (cpu-small | paper)")
+    p.add_argument("--method", default=None, choices=("flow", "diffusion", "consistency", "transformer"),
+                   help="what to train (default: the config's, else flow); diffusion serves ddpm-10/20 and ddim")
+    p.add_argument("--init-from", default=None,
+                   help="start the encoder (and dense head) from this checkpoint, e.g. the flow model's")
     p.add_argument("--data", required=True, help="training cache (flowplan preprocess --out)")
     p.add_argument("--val", default=None, help="validation cache (default: 5%% held out of --data)")
     p.add_argument("--out", required=True, help="run directory")
@@ -150,6 +154,8 @@ def _add_plan(sub) -> None:
     p.add_argument("--out", required=True, help="plan.json")
     p.add_argument("--png", default=None, help="also draw the plan (one PNG per scenario)")
     p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
+    p.add_argument("--variant", default=None, choices=("ddpm-10", "ddpm-20", "ddim"),
+                   help="sampler of a diffusion checkpoint (default ddpm-10)")
     _add_planner_options(p)
     p.set_defaults(func=_cmd_plan)
 
@@ -216,6 +222,8 @@ def _add_bench(sub) -> None:
     p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder"),
                    help="of the torch backend")
     p.add_argument("--device", default="cpu", help="of the torch backend (cuda: GPU latency)")
+    p.add_argument("--variant", default=None, choices=("ddpm-10", "ddpm-20", "ddim"),
+                   help="sampler of a diffusion checkpoint")
     p.add_argument("--json", default=None, help="also write the table as JSON")
     p.set_defaults(func=_cmd_bench)
 

@@ -53,14 +53,13 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def run_plan(args) -> int:
     from flowplan.data.womd.reader import iter_scenario_records
-    from flowplan.planner import FlowPlanner
+    from flowplan.planner.baselines import load_planner
     from flowplan.viz.plan import render_plan
 
     if args.samples < 1:
         raise FlowplanError("--samples must be >= 1")
-    planner = FlowPlanner.from_checkpoint(args.checkpoint, backend=args.backend, sampler=sampler_from_args(args),
-                                          qp=qp_from_args(args), threads=args.threads, precision=args.precision,
-                                          device=args.device)
+    planner = load_planner(args.checkpoint, args.variant, backend=args.backend, sampler=sampler_from_args(args),
+                           qp=qp_from_args(args), threads=args.threads, precision=args.precision, device=args.device)
     goal = parse_goal(args.goal)
     records = list(iter_scenario_records([args.path], skip_bad=args.skip_bad))
     if args.index is not None:

@@ -57,7 +57,8 @@ def run_bench(args) -> int:
     bar = tqdm(total=len(backends) * ks * args.repeats, desc="bench", unit="plan", leave=False)
     res = bench(args.preset, checkpoint=args.checkpoint, backends=backends, samples=args.samples,
                 repeats=args.repeats, sampler=sampler_from_args(args), threads=args.threads,
-                precision=args.precision, device=args.device, data=args.data, progress=lambda: bar.update(1))
+                precision=args.precision, device=args.device, data=args.data, variant=args.variant,
+                progress=lambda: bar.update(1))
     bar.close()
     print(format_table(res))
     if args.json:

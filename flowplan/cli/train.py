@@ -12,6 +12,8 @@ def run_train(args) -> int:
     from flowplan.train.trainer import Trainer, load_run_config, parameter_counts
 
     cfg = load_run_config(args.config, args.preset)
+    if getattr(args, "method", None):
+        cfg = replace(cfg, method=args.method)
     if args.max_steps is not None:
         if args.max_steps < 1:
             raise FlowplanError("--max-steps must be >= 1")
@@ -24,10 +26,13 @@ def run_train(args) -> int:
         trainer.load(last)
     elif last.exists():
         raise FlowplanError(f"{args.out} already holds a run; use --resume or another --out")
+    elif getattr(args, "init_from", None):
+        n = trainer.init_from(args.init_from)
+        print(f"encoder and dense head initialised from {args.init_from} ({n} tensors)")
     if trainer.rank == 0:
-        counts = parameter_counts(cfg.model)
-        print(f"preset {cfg.preset}: {counts['total']:,} parameters (encoder {counts['encoder']:,}, "
-              f"U-Net + variance head {counts['unet']:,}, dense head {counts['dense_head']:,}); "
+        counts = parameter_counts(cfg.model, cfg.method)
+        print(f"{cfg.method}, preset {cfg.preset}: {counts['total']:,} parameters (encoder {counts['encoder']:,}, "
+              f"decoder {counts['decoder']:,}, dense head {counts['dense_head']:,}); "
               f"{len(trainer.train_idx)} training samples on {trainer.device}, world size {trainer.world}")
     out = trainer.fit()
     if trainer.rank == 0:

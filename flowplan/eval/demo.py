@@ -111,7 +111,10 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
             raise FlowplanError(f"{checkpoint} is missing; run `flowplan demo --train`")
 
     t = _stage(f"3/5 evaluating {', '.join(ALL_METHODS)} (K = {samples})")
-    report = evaluate([cache], list(ALL_METHODS), out / "eval", checkpoints={"flow": str(checkpoint)},
+    from flowplan.cli.evaluate import default_checkpoints
+
+    cks = default_checkpoints() | {"flow": str(checkpoint)}
+    report = evaluate([cache], list(ALL_METHODS), out / "eval", checkpoints=cks,
                       samples=samples, seed=seed, progress=_progress)
     print(f"   {time.perf_counter() - t:.1f} s")
 

@@ -44,8 +44,13 @@ class Scene:
     source: str
 
 
+FAMILY = {"transformer": "transformer", "ddpm-10": "diffusion", "ddpm-20": "diffusion", "ddim": "diffusion",
+          "consistency-guided": "consistency"}
+
+
 def family(method: str) -> str:
-    return "flow" if method in FLOW_METHODS else method
+    """The checkpoint family of a method: flow, diffusion (ddpm-10/20, ddim), consistency, transformer."""
+    return "flow" if method in FLOW_METHODS else FAMILY[method]
 
 
 def load_scenes(paths, features, *, max_scenes: int | None = None, skip_bad: bool = False,
@@ -144,7 +149,13 @@ def build_planner(method: str, checkpoint: str | Path, **kw):
         return FlowPlanner.from_checkpoint(checkpoint, sampler=SamplerConfig(method="euler", steps=5), **kw)
     if method == "flow-euler-50":
         return FlowPlanner.from_checkpoint(checkpoint, sampler=SamplerConfig(method="euler", steps=50), **kw)
-    raise FlowplanError(f"method {method!r}: no planner is built for it yet (baselines: issue 7)")
+    from flowplan.planner.baselines import load_planner
+
+    planner = load_planner(checkpoint, method if family(method) == "diffusion" else None, **kw)
+    want = {"diffusion": "DiffusionPlanner", "consistency": "ConsistencyPlanner", "transformer": "TransformerPlanner"}
+    if type(planner).__name__ != want[family(method)]:
+        raise FlowplanError(f"{checkpoint}: not a {family(method)} checkpoint (method {method})")
+    return planner
 
 
 def fingerprint(scenes: list[Scene], k: int, seed: int, checkpoint: str | None) -> str:
@@ -221,8 +232,9 @@ def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 
     for method in methods:
         ck = checkpoints.get(family(method))
         path = out / "methods" / f"{method}.json"
-        if method not in FLOW_METHODS:
-            why = "no checkpoint given" if ck is None else f"{ck}: no {method} planner in this version (issue 7)"
+        if ck is None or not Path(ck).exists():
+            why = (f"no {family(method)} checkpoint given (--checkpoints {family(method)}=PATH)" if ck is None
+                   else f"{ck} does not exist")
             results[method] = {"method": method, "status": "missing", "reason": why}
             _write_atomic(path, json.dumps(results[method]))
             continue

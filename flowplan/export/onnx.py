@@ -96,6 +96,8 @@ def export_onnx(checkpoint: str | Path, out: str | Path, *, check: bool = True) 
     if not checkpoint.is_file():
         raise FlowplanError(f"{checkpoint}: no such checkpoint")
     net, ck = _load(checkpoint)
+    if ck["config"].get("method", "flow") != "flow":
+        raise FlowplanError(f"{checkpoint}: a {ck['config']['method']} baseline; only the flow planner is exported")
     features = FeatureConfig(**ck["features"]) if ck.get("features") else FEATURE_PRESETS[ck["config"]["preset"]]
     tmp = out.with_name(out.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)

@@ -43,6 +43,40 @@ class LossConfig:
 
 
 @dataclass(frozen=True)
+class DiffusionConfig:
+    """DDPM / DDIM baseline: x0-prediction on the continuous cosine schedule."""
+
+    schedule_s: float = 0.008
+
+
+@dataclass(frozen=True)
+class ConsistencyConfig:
+    """Consistency-training baseline on a Karras schedule (sigma in normalised units)."""
+
+    sigma_min: float = 0.002
+    sigma_max: float = 80.0
+    rho: float = 7.0
+    sigma_data: float = 1.0  # the normalised trajectories have unit std
+    grid: int = 40  # N of the discretised schedule used in training
+    huber_c: float = 0.03  # pseudo-Huber constant (0.00054 sqrt(dim) for dim = 6 x 80 x 4)
+    steps: int = 4  # sampling steps
+
+
+@dataclass(frozen=True)
+class TransformerConfig:
+    """MTR-style decoder baseline: K motion queries, joint modes of ego + N_o agents."""
+
+    modes: int = 6
+    layers: int = 2
+    heads: int = 4
+    score_weight: float = 0.1
+
+
+#: what ``flowplan train --method`` can train
+METHODS = ("flow", "diffusion", "consistency", "transformer")
+
+
+@dataclass(frozen=True)
 class ModelConfig:
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     unet: UNetConfig = field(default_factory=UNetConfig)
@@ -50,6 +84,9 @@ class ModelConfig:
     num_agents: int = 5
     future: int = 80
     state_dim: int = 4
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
+    consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
+    transformer: TransformerConfig = field(default_factory=TransformerConfig)
 
 
 MODEL_PRESETS = {

@@ -56,15 +56,16 @@ def masked_error(target_velocity: torch.Tensor, v: torch.Tensor, valid: torch.Te
     return (sq * w).sum((1, 2)) / w.sum((1, 2)).clamp_min(1)
 
 
-class FlowPlannerNet(nn.Module):
-    """Encoder + velocity/variance U-Net + dense future head; normalisation stats as buffers."""
+class SceneNet(nn.Module):
+    """What every method shares: the scene encoder, the MTR-style dense future head
+    (auxiliary loss) and the trajectory normalisation (buffers)."""
+
+    method = "base"
 
     def __init__(self, cfg: ModelConfig, normalizer: Normalizer | None = None):
         super().__init__()
         self.cfg = cfg
         self.encoder = SceneEncoder(cfg.encoder)
-        slots = 1 + cfg.num_agents
-        self.unet = VelocityUNet(cfg.unet, slots, cfg.state_dim, cfg.encoder.context_dim, cfg.future)
         d = cfg.encoder.d_model
         self.dense = mlp([d, 2 * d, cfg.future * 5])
         norm = normalizer or Normalizer(np.zeros((2, cfg.future, 4)), np.ones((2, cfg.future, 4)))
@@ -83,9 +84,10 @@ class FlowPlannerNet(nn.Module):
         """(c (B, C), tokens, token_valid); ``goal`` (B, 6) replaces the batch's goal."""
         return self.encoder(batch, goal)
 
-    def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
-        """(v (B, 1 + N_o, Tf, 4), log_sigma (B,)) in normalised units."""
-        return self.unet(z, t, c)
+    def normalized_target(self, batch: SceneBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """(x1 (B, 1 + N_o, Tf, 4) normalised joint future, zero where invalid; valid (B, 1 + N_o, Tf))."""
+        valid = batch.target_valid
+        return torch.where(valid[..., None], self.normalize(batch.target), torch.zeros_like(batch.target)), valid
 
     def dense_future(self, tokens: torch.Tensor, num_ctx: int) -> torch.Tensor:
         """(B, C, Tf, 5): dx, dy (from the current position), log std, vx, vy."""
@@ -111,12 +113,29 @@ class FlowPlannerNet(nn.Module):
         """Training forward pass = :meth:`loss` (so DistributedDataParallel can wrap it)."""
         return self.loss(batch, generator)
 
+    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:  # pragma: no cover
+        raise NotImplementedError
+
+
+class FlowPlannerNet(SceneNet):
+    """Encoder + velocity/variance U-Net + dense future head; normalisation stats as buffers."""
+
+    method = "flow"
+
+    def __init__(self, cfg: ModelConfig, normalizer: Normalizer | None = None):
+        super().__init__(cfg, normalizer)
+        slots = 1 + cfg.num_agents
+        self.unet = VelocityUNet(cfg.unet, slots, cfg.state_dim, cfg.encoder.context_dim, cfg.future)
+
+    def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
+        """(v (B, 1 + N_o, Tf, 4), log_sigma (B,)) in normalised units."""
+        return self.unet(z, t, c)
+
     def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:
         """Total loss beta_1 * L_encoder + beta_2 * L_flow on one batch."""
         lc = self.cfg.loss
         c, tokens, _ = self.encode(batch)
-        valid = batch.target_valid
-        z1 = torch.where(valid[..., None], self.normalize(batch.target), torch.zeros_like(batch.target))
+        z1, valid = self.normalized_target(batch)
         b = z1.shape[0]
         z0 = torch.randn(z1.shape, generator=generator, device=z1.device, dtype=z1.dtype)
         t = torch.rand(b, generator=generator, device=z1.device, dtype=z1.dtype)

@@ -80,7 +80,8 @@ def _stats(xs: list[float]) -> dict[str, float]:
 
 def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, backends=("torch", "onnx"),
           samples: int = 6, repeats: int = 20, warmup: int = 3, sampler=None, threads: int | None = None,
-          precision: str = "fp32", device: str = "cpu", data: str | Path | None = None, progress=None) -> dict:
+          precision: str = "fp32", device: str = "cpu", data: str | Path | None = None, variant: str | None = None,
+          progress=None) -> dict:
     """Latency table: for each backend and K in (1, samples), per-stage mean / median /
     p90 (ms) and the NFE. ``data``: a sample cache whose first sample is planned
     (default: :func:`random_sample`; a trained model's adaptive NFE is only meaningful on
@@ -111,13 +112,21 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
         else:
             sample = random_sample(FeatureConfig(**ck["features"]) if ck.get("features") else FEATURE_PRESETS[preset])
         rows = []
+        baseline = ck["config"].get("method", "flow") != "flow"
         for be in backends:
+            if baseline and be != "torch":
+                continue  # the baselines run on the torch backend only
             kw = {}
             if be == "onnx":
                 kw["onnx_dir"] = export_onnx(checkpoint, tmp / "onnx")
             else:
                 kw.update(precision=precision, device=device)
-            planner = FlowPlanner.from_checkpoint(checkpoint, backend=be, sampler=sampler, threads=threads, **kw)
+            if baseline:
+                from flowplan.planner.baselines import load_planner
+
+                planner = load_planner(checkpoint, variant, threads=threads, **kw)
+            else:
+                planner = FlowPlanner.from_checkpoint(checkpoint, backend=be, sampler=sampler, threads=threads, **kw)
             for k in sorted({1, samples}):
                 for i in range(warmup):
                     planner.plan(sample, num_samples=k, seed=i)
@@ -135,12 +144,14 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
             del planner
     return {"preset": preset, "trained": trained, "sampler": asdict(sampler), "threads": threads,
             "precision": precision, "device": device, "input": str(data) if data else "synthetic",
+            "method": ck["config"].get("method", "flow") + (f" ({variant})" if variant else ""),
             "repeats": repeats, "rows": rows, "torch": torch.__version__}
 
 
 def format_table(result: dict) -> str:
     """Markdown table of :func:`bench`'s result, with the speed-up of each backend over torch."""
-    lines = [f"preset {result['preset']} ({'trained' if result['trained'] else 'untrained'} weights), sampler "
+    lines = [f"{result.get('method', 'flow')}, preset {result['preset']} "
+             f"({'trained' if result['trained'] else 'untrained'} weights), sampler "
              f"{result['sampler']['method']}"
              + (f"-{result['sampler']['steps']}" if result['sampler']['method'] != "adaptive" else
                 f" eta {result['sampler']['eta']:.3g}")

@@ -21,7 +21,7 @@ from flowplan.data.types import Scenario
 from flowplan.errors import FlowplanError
 from flowplan.planner.backends import EncoderInputs, OnnxBackend, TorchBackend
 from flowplan.refine import QPConfig, QPRefiner
-from flowplan.sampling import adaptive_euler, euler, heun
+from flowplan.sampling import SampleResult, adaptive_euler, euler, heun
 
 SAMPLERS = ("adaptive", "euler", "heun")
 
@@ -200,6 +200,41 @@ class FlowPlanner:
         g[GoalChannel.VX], g[GoalChannel.VY] = speed * np.cos(heading), speed * np.sin(heading)
         return g
 
+    # ------------------------------------------------------- method-specific steps
+    def _encode(self, inputs: EncoderInputs, goal: torch.Tensor):
+        """What the generator needs of the scene: here the context vector c (1, C)."""
+        return self.backend.encode(inputs, goal)
+
+    def _noise(self, k: int, gen, device) -> torch.Tensor:
+        shape = (k, 1 + self.num_agents, self.future, 4)
+        return torch.randn(shape, generator=gen).to(device)  # drawn on the CPU: the same noise on every device
+
+    def _sample(self, c: torch.Tensor, k: int, gen) -> SampleResult:
+        """K samples of the normalised joint future with the configured flow sampler."""
+        ck = c.expand(k, -1).contiguous()
+        z0 = self._noise(k, gen, c.device)
+
+        def field_(z, t, index):
+            return self.backend.velocity(z, t, ck[index] if len(index) != k else ck)
+
+        sc = self.sampler
+        if sc.method == "adaptive":
+            return adaptive_euler(field_, z0, eta=sc.eta, eps_min=sc.eps_min, max_nfe=sc.max_nfe)
+        if sc.method == "euler":
+            return euler(field_, z0, sc.steps)
+        return heun(field_, z0, sc.steps)
+
+    def _refine(self, ego_xy: np.ndarray, goal_xy: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """(refined (K, Tf, 2), status per sample): the QP, or nothing."""
+        refined = ego_xy.copy()
+        status = ["not_refined"] * len(ego_xy)
+        if self.refiner is not None:
+            for i in range(len(ego_xy)):
+                r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=goal_xy, heading=0.0)  # ego frame: faces +x
+                refined[i] = r.positions
+                status[i] = r.status
+        return refined, status
+
     # -------------------------------------------------------------------- plan
     def plan(self, scenario_or_sample: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
              seed: int | None = None) -> Plan:
@@ -212,36 +247,15 @@ class FlowPlanner:
         g = sample.goal if goal is None else self.goal_vector(sample, goal)
         batch = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t_feat = time.perf_counter()
-        c = self.backend.encode(EncoderInputs.of(batch), torch.from_numpy(np.asarray(g, np.float32))[None])
+        ctx = self._encode(EncoderInputs.of(batch), torch.from_numpy(np.asarray(g, np.float32))[None])
         t_enc = time.perf_counter()
         k = num_samples
-        ck = c.expand(k, -1).contiguous()
-        shape = (k, 1 + self.num_agents, self.future, 4)
         gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
-        z0 = torch.randn(shape, generator=gen).to(c.device)  # drawn on the CPU: the same noise on every device
-
-        def field_(z, t, index):
-            return self.backend.velocity(z, t, ck[index] if len(index) != k else ck)
-
-        sc = self.sampler
-        if sc.method == "adaptive":
-            res = adaptive_euler(field_, z0, eta=sc.eta, eps_min=sc.eps_min, max_nfe=sc.max_nfe)
-        elif sc.method == "euler":
-            res = euler(field_, z0, sc.steps)
-        else:
-            res = heun(field_, z0, sc.steps)
+        res = self._sample(ctx, k, gen)
         states = (res.z.cpu() * self.norm_std + self.norm_mean).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
         t_samp = time.perf_counter()
         ego = states[:, 0]
-        refined = ego[..., :2].copy()
-        status = ["not_refined"] * k
-        if self.refiner is not None:
-            heading0 = 0.0  # ego frame: the ego faces +x now
-            for i in range(k):
-                r = self.refiner.refine(ego[i, :, :2], np.zeros(2), goal=np.asarray(g[:2], np.float64),
-                                        heading=heading0)
-                refined[i] = r.positions
-                status[i] = r.status
+        refined, status = self._refine(ego[..., :2], np.asarray(g[:2], np.float64))
         t_qp = time.perf_counter()
         goal_err = np.linalg.norm(refined[:, -1] - np.asarray(g[:2], np.float64), axis=1)
         sel = int(np.argmin(goal_err))
@@ -261,7 +275,8 @@ class FlowPlanner:
             ego_samples_world=from_ego_frame(refined, origin),
             ego_samples_unrefined_world=from_ego_frame(ego[..., :2], origin), ego_samples_ego=refined,
             ego_states_ego=ego,
-            agents_pred_world=agents_world, agents_pred_ego=agents, agents_valid=sample.agents_valid.astype(bool), nfe=res.nfe.numpy(),
+            agents_pred_world=agents_world, agents_pred_ego=agents, agents_valid=sample.agents_valid.astype(bool),
+            nfe=res.nfe.numpy(),
             step_times=[t.numpy() for t in res.times], qp_status=status, timings_ms=timings)
 
 

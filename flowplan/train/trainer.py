@@ -30,8 +30,10 @@ from torch import nn
 from flowplan.data.dataset import CacheDataset, collate
 from flowplan.data.normalize import Normalizer
 from flowplan.errors import FlowplanError
-from flowplan.model.config import MODEL_PRESETS, EncoderConfig, LossConfig, ModelConfig, UNetConfig
-from flowplan.model.flow import FlowPlannerNet, count_parameters
+from flowplan.model.baselines import build_net
+from flowplan.model.config import (METHODS, MODEL_PRESETS, ConsistencyConfig, DiffusionConfig, EncoderConfig,
+                                   LossConfig, ModelConfig, TransformerConfig, UNetConfig)
+from flowplan.model.flow import FlowPlannerNet, SceneNet, count_parameters
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,7 @@ class RunConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     preset: str = "cpu-small"
+    method: str = "flow"  # flow | diffusion | consistency | transformer (model.baselines)
 
 
 def apply_overrides(obj, overrides: dict, where: str):
@@ -87,7 +90,7 @@ def load_run_config(path: str | Path | None, preset: str | None = None) -> RunCo
             d = yaml.safe_load(Path(path).read_text()) or {}
         except (OSError, yaml.YAMLError) as e:
             raise FlowplanError(f"{path}: cannot read config ({e})") from None
-    unknown = set(d) - {"preset", "model", "train"}
+    unknown = set(d) - {"preset", "model", "train", "method"}
     if unknown:
         raise FlowplanError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}")
     name = preset or d.get("preset", "cpu-small")
@@ -95,7 +98,10 @@ def load_run_config(path: str | Path | None, preset: str | None = None) -> RunCo
         raise FlowplanError(f"preset {name!r}: choose from {', '.join(MODEL_PRESETS)}")
     model = apply_overrides(MODEL_PRESETS[name], d.get("model") or {}, f"{path}: model")
     train = apply_overrides(TrainConfig(), d.get("train") or {}, f"{path}: train")
-    return RunConfig(model=model, train=train, preset=name)
+    method = d.get("method", "flow")
+    if method not in METHODS:
+        raise FlowplanError(f"{path}: method {method!r}: choose from {', '.join(METHODS)}")
+    return RunConfig(model=model, train=train, preset=name, method=method)
 
 
 def run_config_from_dict(d: dict) -> RunConfig:
@@ -103,8 +109,10 @@ def run_config_from_dict(d: dict) -> RunConfig:
     model = ModelConfig(encoder=EncoderConfig(**m["encoder"]),
                         unet=UNetConfig(**{**m["unet"], "mults": tuple(m["unet"]["mults"])}),
                         loss=LossConfig(**m["loss"]), num_agents=m["num_agents"], future=m["future"],
-                        state_dim=m["state_dim"])
-    return RunConfig(model=model, train=TrainConfig(**d["train"]), preset=d["preset"])
+                        state_dim=m["state_dim"], diffusion=DiffusionConfig(**m.get("diffusion", {})),
+                        consistency=ConsistencyConfig(**m.get("consistency", {})),
+                        transformer=TransformerConfig(**m.get("transformer", {})))
+    return RunConfig(model=model, train=TrainConfig(**d["train"]), preset=d["preset"], method=d.get("method", "flow"))
 
 
 def lr_factor(step: int, warmup: int, total: int, floor: float = 0.1) -> float:
@@ -154,7 +162,7 @@ class Trainer:
             k = max(1, int(round(n * t.val_fraction))) if n > 1 else 0
             self.val_set, self.val_idx, self.train_idx = self.train_set, np.sort(perm[:k]), np.sort(perm[k:])
         torch.manual_seed(t.seed)
-        self.model = FlowPlannerNet(cfg.model, self.normalizer).to(self.device)
+        self.model = build_net(cfg.method, cfg.model, self.normalizer).to(self.device)
         self.ema = copy.deepcopy(self.model).eval()
         for p in self.ema.parameters():
             p.requires_grad_(False)
@@ -252,7 +260,8 @@ class Trainer:
             "step": self.step, "epoch": self.epoch, "pos": self.pos, "best_val": self.best_val,
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
             "normalizer": self.normalizer.to_dict(),
-            "config": {"model": asdict(self.cfg.model), "train": asdict(self.cfg.train), "preset": self.cfg.preset},
+            "config": {"model": asdict(self.cfg.model), "train": asdict(self.cfg.train), "preset": self.cfg.preset,
+                       "method": self.cfg.method},
             # the sample layout the model was trained on: the planner builds its inputs with it
             "features": asdict(self.train_set.features),
         }
@@ -264,6 +273,21 @@ class Trainer:
         torch.save(self.state(), tmp)
         os.replace(tmp, path)
         return path
+
+    def init_from(self, path: str | Path, prefixes=("encoder.", "dense.")) -> int:
+        """Start from another checkpoint's weights under ``prefixes`` (its EMA weights when
+        present): the baselines share the flow model's encoder this way. Returns how many
+        tensors were copied; shapes must match."""
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        src = ck["ema"] if "ema" in ck else ck["model"]
+        own = self.model.state_dict()
+        take = {k: v for k, v in src.items() if k.startswith(tuple(prefixes)) and k in own}
+        bad = [k for k, v in take.items() if v.shape != own[k].shape]
+        if bad or not take:
+            raise FlowplanError(f"{path}: no matching encoder weights ({', '.join(bad[:3]) or 'none found'})")
+        self.model.load_state_dict(take, strict=False)
+        self.ema.load_state_dict(take, strict=False)
+        return len(take)
 
     def load(self, path: str | Path) -> None:
         try:
@@ -350,14 +374,14 @@ def export_weights(checkpoint: str | Path, out: str | Path, *, use_ema: bool = T
     return out
 
 
-def load_model(path: str | Path, map_location="cpu") -> FlowPlannerNet:
+def load_model(path: str | Path, map_location="cpu") -> SceneNet:
     """The network of a full or slim checkpoint (EMA weights when present), in eval mode."""
     try:
         ck = torch.load(path, map_location=map_location, weights_only=False)
     except (OSError, RuntimeError) as e:
         raise FlowplanError(f"{path}: cannot read checkpoint ({e})") from None
     cfg = run_config_from_dict(ck["config"])
-    net = FlowPlannerNet(cfg.model, Normalizer.from_dict(ck["normalizer"]))
+    net = build_net(cfg.method, cfg.model, Normalizer.from_dict(ck["normalizer"]))
     net.load_state_dict(ck["ema"] if "ema" in ck else ck["model"])
     return net.eval()
 
@@ -381,7 +405,10 @@ def evaluate_cache(net: FlowPlannerNet, cache: str | Path, *, batch_size: int = 
         "samples": n}
 
 
-def parameter_counts(cfg: ModelConfig) -> dict[str, int]:
-    net = FlowPlannerNet(cfg)
-    return {"total": count_parameters(net), "encoder": count_parameters(net.encoder),
-            "unet": count_parameters(net.unet), "dense_head": count_parameters(net.dense)}
+def parameter_counts(cfg: ModelConfig, method: str = "flow") -> dict[str, int]:
+    """Parameters in total, in the encoder, the decoder (U-Net + variance head, or the
+    transformer decoder) and the dense head."""
+    net = build_net(method, cfg)
+    total, enc, dense = count_parameters(net), count_parameters(net.encoder), count_parameters(net.dense)
+    return {"total": total, "encoder": enc, "decoder": total - enc - dense, "unet": total - enc - dense,
+            "dense_head": dense}

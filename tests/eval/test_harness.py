@@ -20,7 +20,7 @@ def test_evaluate_writes_tables_and_resumes(tiny, tmp_path):  # noqa: F811
     assert rep["scenes"] == 4
     assert rep["methods"]["ddim"]["status"] == "missing"
     tables = (out / "tables.md").read_text()
-    for title in ("Table I:", "Table II:", "Table III:", "Table IV:", "Table V:", "ddim: no checkpoint given"):
+    for title in ("Table I:", "Table II:", "Table III:", "Table IV:", "Table V:", "ddim: no diffusion checkpoint given"):
         assert title in tables
     summary = rep["methods"]["flow-euler-5"]["summary"]["all"]
     assert summary["nfe"]["mean"] == 5.0 and summary["nfe"]["std"] == 0.0

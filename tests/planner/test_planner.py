@@ -180,3 +180,37 @@ def test_bf16_precision_runs_and_stays_close(tiny):
         assert np.abs(p.ego_plan_world - ref.ego_plan_world).max() < 2.0  # metres, bf16 rounding
     with pytest.raises(FlowplanError, match="precision"):
         FlowPlanner.from_checkpoint(tiny[0], precision="fp8")
+
+
+@pytest.mark.parametrize("method,variants", [("diffusion", ("ddpm-10", "ddpm-20", "ddim")),
+                                             ("consistency", ("consistency-guided",)),
+                                             ("transformer", ("transformer",))])
+def test_baseline_planners_plan_and_are_evaluated(method, variants, tiny, tmp_path):
+    from flowplan.eval.harness import evaluate
+    from flowplan.planner.baselines import load_planner
+
+    cfg = RunConfig(model=TINY, train=TrainConfig(batch_size=4, warmup_steps=1, max_steps=2, val_every=2,
+                                                  checkpoint_every=2, val_fraction=0.25), preset="cpu-small",
+                    method=method)
+    Trainer(cfg, tiny[1], tmp_path / "run", progress=False).fit()
+    ck = export_weights(tmp_path / "run" / "checkpoints" / "last.pt", tmp_path / f"{method}.pt")
+    sc = make_scenario(seed=6)
+    expect_nfe = {"ddpm-10": 10, "ddpm-20": 20, "ddim": 4, "consistency-guided": 4, "transformer": 0}
+    for v in variants:
+        planner = load_planner(ck, v if method == "diffusion" else None)
+        a = planner.plan(sc, num_samples=3, seed=1)
+        b = planner.plan(sc, num_samples=3, seed=1)
+        assert a.nfe.tolist() == [expect_nfe[v]] * 3
+        assert np.isfinite(a.ego_plan_world).all() and a.agents_pred_world.shape == (3, 5, 80, 2)
+        assert np.array_equal(a.ego_plan_world, b.ego_plan_world)  # seeded: identical
+    rep = evaluate([tiny[1]], list(variants), tmp_path / "ev", checkpoints={"flow": str(tiny[0]), method: str(ck)},
+                   samples=2, max_scenes=2)
+    assert all(rep["methods"][v]["status"] == "done" for v in variants)
+    args = ["--variant", variants[-1]] if method == "diffusion" else []
+    assert main(["plan", str(tiny[2]), "--checkpoint", str(ck), "--index", "0", "--out", str(tmp_path / "p.json"),
+                 *args]) == 0
+    from flowplan.planner.bench import bench
+
+    res = bench(checkpoint=ck, backends=("torch", "onnx"), samples=1, repeats=1, warmup=0,
+                variant=variants[0] if method == "diffusion" else None)
+    assert [r["backend"] for r in res["rows"]] == ["torch"]  # baselines: torch only
