@@ -21,7 +21,9 @@ class GuidanceConfig:
     w_acc: float = 1.0
     w_omega: float = 10.0
     lr: float = 0.05  # Adam step, metres
-    max_iters: int = 30
+    #: 6 iterations (~0.6 ms each on the 2-core machine) cost about what the flow planner's QP
+    #: costs per trajectory (~3.5 ms), so both methods spend the same time after sampling
+    max_iters: int = 6
     time_budget_ms: float | None = None  # stop early when spent
     min_speed: float = 0.5
 

@@ -47,7 +47,7 @@ def boundary_scales(sigma: torch.Tensor, sigma_min: float = 0.002, sigma_data: f
 def sampling_sigmas(steps: int = 4, sigma_min: float = 0.002, sigma_max: float = 80.0, rho: float = 7.0,
                     grid: int = 40) -> torch.Tensor:
     """The ``steps`` noise levels of multistep sampling: evenly spaced indices of a
-    ``grid``-point Karras schedule, starting at sigma_max (e.g. 80, 22.2, 4.7, 0.66 for 4 of 40)."""
+    ``grid``-point Karras schedule, starting at sigma_max (80, 16.8, 2.24, 0.18 for 4 of 40)."""
     sig = karras_sigmas(grid, sigma_min, sigma_max, rho)
     idx = torch.linspace(0, grid - 1, steps + 1)[:-1].round().long()
     return sig[idx]
