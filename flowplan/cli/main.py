@@ -269,7 +269,9 @@ def _add_demo(sub) -> None:
                                    "the shipped checkpoint (--train: trains a cpu-small model first), evaluates "
                                    "every method, draws the paper's figures and writes OUT/report.md.")
     p.add_argument("--out", default="runs/demo")
-    p.add_argument("--train", action="store_true", help="train a cpu-small model from scratch first")
+    p.add_argument("--train", action="store_true",
+                   help="train the cpu-small flow model and the three baselines from scratch first "
+                        "(--train-steps each; about an hour on 2 cores at the default)")
     p.add_argument("--scenes", type=int, default=100, help="evaluation scenes (default 100)")
     p.add_argument("--train-scenes", type=int, default=2000)
     p.add_argument("--train-steps", type=int, default=1500)

@@ -84,36 +84,45 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
     cache = _cache(data, out / "cache", workers, features)
     print(f"   {time.perf_counter() - t:.1f} s")
 
+    from flowplan.cli.evaluate import default_checkpoints
+
+    cks = default_checkpoints()
     if train:
+        from flowplan.planner.calibrate import calibrate_eta, write_calibration
         from flowplan.train.trainer import Trainer, export_weights, load_run_config
 
-        t = _stage(f"2/5 training cpu-small from scratch ({train_scenes} scenes, {train_steps} steps)")
+        t = _stage(f"2/5 training the cpu-small flow model and the baselines from scratch ({train_scenes} scenes, "
+                   f"{train_steps} steps each)")
         tdata = _generated(out / "train-data", train_scenes, 100, workers)
         tcache = _cache(tdata, out / "train-cache", workers, features)
-        cfg = load_run_config(REPO / "configs" / "cpu-small.yaml")
-        cfg = replace(cfg, train=replace(cfg.train, max_steps=train_steps))
-        run = out / "train"
-        trainer = Trainer(cfg, tcache, run, val=cache)
-        last = run / "checkpoints" / "last.pt"
-        if last.exists():
-            trainer.load(last)
-        trainer.fit()
-        checkpoint = export_weights(run / "checkpoints" / "best.pt", out / "cpu-small-demo.pt")
-        from flowplan.planner.calibrate import calibrate_eta, write_calibration
-
+        base = load_run_config(REPO / "configs" / "cpu-small.yaml")
+        cks = {}
+        for method in ("flow", "transformer", "diffusion", "consistency"):
+            print(f"   -- {method}", flush=True)
+            cfg = replace(base, method=method, train=replace(base.train, max_steps=train_steps))
+            run = out / "train" / method
+            trainer = Trainer(cfg, tcache, run, val=cache)
+            last = run / "checkpoints" / "last.pt"
+            if last.exists():
+                trainer.load(last)
+            elif method != "flow":
+                trainer.init_from(cks["flow"])  # the same encoder, as in the paper
+            trainer.fit()
+            name = "cpu-small-demo.pt" if method == "flow" else f"{method}-cpu-small-demo.pt"
+            cks[method] = str(export_weights(run / "checkpoints" / "best.pt", out / name))
+        checkpoint = Path(cks["flow"])
         cal = calibrate_eta(FlowPlanner.from_checkpoint(checkpoint, qp=None), cache, 5.0, samples=128)
         write_calibration(checkpoint, cal)
         print(f"   eta {cal.eta:.4g} -> mean NFE {cal.mean_nfe:.2f}; {time.perf_counter() - t:.1f} s")
     else:
-        _stage("2/5 checkpoint: the shipped cpu-small model (flowplan demo --train trains one instead)")
+        _stage("2/5 checkpoints: the shipped cpu-small models (flowplan demo --train trains them instead)")
         checkpoint = SHIPPED
         if not checkpoint.exists():
             raise FlowplanError(f"{checkpoint} is missing; run `flowplan demo --train`")
+        print("   " + ", ".join(f"{k}: {v}" for k, v in cks.items()))
 
     t = _stage(f"3/5 evaluating {', '.join(ALL_METHODS)} (K = {samples})")
-    from flowplan.cli.evaluate import default_checkpoints
-
-    cks = default_checkpoints() | {"flow": str(checkpoint)}
+    cks["flow"] = str(checkpoint)
     report = evaluate([cache], list(ALL_METHODS), out / "eval", checkpoints=cks,
                       samples=samples, seed=seed, progress=_progress)
     print(f"   {time.perf_counter() - t:.1f} s")
@@ -154,7 +163,8 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
     _stage("5/5 report")
     tables = (out / "eval" / "tables.md").read_text()
     md = ["# flowplan demo report", "",
-          f"Checkpoint: `{checkpoint}`{' (trained by this demo)' if train else ' (shipped)'}; "
+          f"Checkpoints{' (trained by this demo)' if train else ' (shipped)'}: "
+          + ", ".join(f"{k} `{v}`" for k, v in cks.items()) + "; "
           f"{report['scenes']} SUMO scenes ({report['interactive']} interactive); K = {samples}; seed {seed}. "
           f"Reproduce: `flowplan demo --out {out}{' --train' if train else ''}`.", "",
           tables.replace("# Evaluation", "## Evaluation"), "## Pictures", "",
