@@ -8,7 +8,8 @@
   agent slots, which the loss masks out anyway.
 - :class:`ConsistencyNet` (consistency-guided): consistency training (no teacher;
   the target is the same network under stop-gradient at the adjacent, lower
-  noise level, as in improved consistency training) on a Karras schedule.
+  noise level, as in improved consistency training) on a Karras schedule,
+  pseudo-Huber distance, uniform weight over the noise levels.
 - :class:`TransformerNet` (MTR decoder): K learned motion queries cross-attend
   to the encoder tokens; each mode is a joint future of ego + N_o agents with a
   score; winner-takes-all regression plus a score loss. It does not see the goal.
@@ -86,8 +87,11 @@ class ConsistencyNet(FlowPlannerNet):
         w = valid.float()
         per = ((d2 + cc.huber_c**2).sqrt() - cc.huber_c)  # pseudo-Huber
         per = (per * w).sum((1, 2)) / w.sum((1, 2)).clamp_min(1)
-        weight = (1.0 / (s_hi - s_lo)).to(x0.dtype)
-        main = (weight * per).mean() / weight.mean()
+        # lambda(sigma) = 1 as in the original consistency training. (1 / (sigma_{i+1} - sigma_i),
+        # tried first, spans 0.07 .. 2000 on a fixed 40-point schedule: the batch loss was all
+        # tiny-sigma pairs, which the boundary condition makes trivial, and 1500 steps learned no
+        # denoising at high sigma -- one-step samples were 176 m long)
+        main = per.mean()
         err = masked_error(x0, pred, valid)
         le = self.encoder_loss(batch, tokens)
         return LossTerms(lc.beta_encoder * le + lc.beta_flow * main, main, le, err.detach(), torch.zeros_like(err))
