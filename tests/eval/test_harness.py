@@ -67,9 +67,10 @@ def test_evaluate_cli_on_the_shared_womd_files(tmp_path, capsys):
 
     a = shared_file("motion_data_one_scenario.tfrecord")
     b = shared_file("womd_scenario_input.tfrecord")
-    rc = main(["evaluate", "--data", str(a), str(b), "--methods", "flow-euler-5,transformer", "--samples", "2",
-               "--out", str(tmp_path), "--quiet"])
+    rc = main(["evaluate", "--data", str(a), str(b), "--methods", "flow-euler-5,ddim,transformer", "--samples", "2",
+               "--checkpoints", f"transformer={tmp_path / 'none.pt'}", "--out", str(tmp_path), "--quiet"])
     assert rc == 0
     rep = json.loads((tmp_path / "metrics.json").read_text())
     assert rep["scenes"] == 2 and rep["methods"]["transformer"]["status"] == "missing"
+    assert rep["methods"]["ddim"]["status"] == "done"  # the shipped diffusion checkpoint
     assert "Table V" in capsys.readouterr().out
