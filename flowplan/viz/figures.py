@@ -95,6 +95,38 @@ def _ego_pose(plan, k: int) -> tuple[np.ndarray, float]:
     return path[k], h
 
 
+def _view(plan, radius: float):
+    """(path (T + 1, 2) from the current position, view centre, half-width) of a plan."""
+    path = np.vstack([plan.origin[None, :2], plan.ego_plan_world])
+    centre = (path.min(0) + path.max(0)) / 2
+    return path, centre, max(radius, (path.max(0) - path.min(0)).max() / 2 + 10)
+
+
+def _frame(ax, scenario: Scenario, plan, k: int, radius: float, *, predictions: bool = False) -> None:
+    """One picture of the plan at step k: map and agents at that step, the ego's path
+    (driven part solid, the rest dashed) and box, the goal."""
+    cur = scenario.current_time_index
+    path, centre, half = _view(plan, radius)
+    step = min(cur + k, scenario.num_steps - 1)
+    draw_map(ax, scenario, step=step)
+    _agents_at(ax, scenario, step)
+    if predictions:
+        for a in np.flatnonzero(plan.agents_valid):
+            ax.plot(*plan.agents_pred_world[plan.selected, a].T, color="#ff7f0e", lw=0.6, alpha=0.5, zorder=6)
+    ax.plot(path[:k + 1, 0], path[:k + 1, 1], color=SDC_COLOR, lw=2, zorder=8)
+    ax.plot(path[k:, 0], path[k:, 1], color=SDC_COLOR, lw=1, ls="--", alpha=0.6, zorder=8)
+    xy, h = _ego_pose(plan, k)
+    sz = scenario.tracks.size[scenario.sdc_index, cur]
+    ax.add_patch(MplPolygon(box_corners(*xy, h, sz[0], sz[1]), closed=True, facecolor=SDC_COLOR,
+                            edgecolor="k", lw=0.6, zorder=9))
+    g = plan.goal_world
+    ax.plot(g[0], g[1], marker="*", ms=13, color="gold", mec="k", zorder=10)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7)
+
+
 def snapshots_figure(scenario: Scenario, plan, out, *, times=(0.0, 5.0, 8.0), radius: float = 40.0) -> Path:
     """Map snapshots at the given times along the plan (ego on its plan, agents on their
     recordings, 1 s of agent history, the ego's full path so far) over the ego speed
@@ -102,27 +134,10 @@ def snapshots_figure(scenario: Scenario, plan, out, *, times=(0.0, 5.0, 8.0), ra
     cur = scenario.current_time_index
     fig = plt.figure(figsize=(5 * len(times), 8))
     gs = fig.add_gridspec(2, len(times), height_ratios=[3, 1.2])
-    path = np.vstack([plan.origin[None, :2], plan.ego_plan_world])
-    centre = (path.min(0) + path.max(0)) / 2
-    half = max(radius, (path.max(0) - path.min(0)).max() / 2 + 10)
+    path, _, _ = _view(plan, radius)
     for j, ts in enumerate(times):
         ax = fig.add_subplot(gs[0, j])
-        k = int(round(ts / DT))
-        step = min(cur + k, scenario.num_steps - 1)
-        draw_map(ax, scenario, step=step)
-        _agents_at(ax, scenario, step)
-        ax.plot(path[:k + 1, 0], path[:k + 1, 1], color=SDC_COLOR, lw=2, zorder=8)
-        ax.plot(path[k:, 0], path[k:, 1], color=SDC_COLOR, lw=1, ls="--", alpha=0.6, zorder=8)
-        xy, h = _ego_pose(plan, k)
-        sz = scenario.tracks.size[scenario.sdc_index, cur]
-        ax.add_patch(MplPolygon(box_corners(*xy, h, sz[0], sz[1]), closed=True, facecolor=SDC_COLOR,
-                                edgecolor="k", lw=0.6, zorder=9))
-        g = plan.goal_world
-        ax.plot(g[0], g[1], marker="*", ms=13, color="gold", mec="k", zorder=10)
-        ax.set_xlim(centre[0] - half, centre[0] + half)
-        ax.set_ylim(centre[1] - half, centre[1] + half)
-        ax.set_aspect("equal")
-        ax.tick_params(labelsize=7)
+        _frame(ax, scenario, plan, int(round(ts / DT)), radius)
         ax.set_title(f"t = {ts:.0f} s", fontsize=10)
     ax = fig.add_subplot(gs[1, :])
     t = np.arange(1, len(plan.ego_plan_world) + 1) * DT
@@ -146,31 +161,12 @@ def animate_plan(scenario: Scenario, plan, out, *, radius: float = 40.0, every: 
     their predicted futures, one frame per ``every`` steps."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    cur = scenario.current_time_index
-    path = np.vstack([plan.origin[None, :2], plan.ego_plan_world])
-    centre = (path.min(0) + path.max(0)) / 2
-    half = max(radius, (path.max(0) - path.min(0)).max() / 2 + 10)
     fig, ax = plt.subplots(figsize=(6, 6))
-    frames = list(range(0, len(path), every))
-    sz = scenario.tracks.size[scenario.sdc_index, cur]
+    frames = list(range(0, len(plan.ego_plan_world) + 1, every))
 
     def draw(k):
         ax.clear()
-        step = min(cur + k, scenario.num_steps - 1)
-        draw_map(ax, scenario, step=step)
-        _agents_at(ax, scenario, step)
-        for a in np.flatnonzero(plan.agents_valid):
-            ax.plot(*plan.agents_pred_world[plan.selected, a].T, color="#ff7f0e", lw=0.6, alpha=0.5, zorder=6)
-        ax.plot(path[:, 0], path[:, 1], color=SDC_COLOR, lw=1, ls="--", alpha=0.6, zorder=8)
-        xy, h = _ego_pose(plan, k)
-        ax.add_patch(MplPolygon(box_corners(*xy, h, sz[0], sz[1]), closed=True, facecolor=SDC_COLOR,
-                                edgecolor="k", lw=0.6, zorder=9))
-        g = plan.goal_world
-        ax.plot(g[0], g[1], marker="*", ms=13, color="gold", mec="k", zorder=10)
-        ax.set_xlim(centre[0] - half, centre[0] + half)
-        ax.set_ylim(centre[1] - half, centre[1] + half)
-        ax.set_aspect("equal")
-        ax.tick_params(labelsize=7)
+        _frame(ax, scenario, plan, k, radius, predictions=True)
         ax.set_title(f"{plan.scenario_id}  t = {k * DT:.1f} s", fontsize=9)
 
     anim = FuncAnimation(fig, draw, frames=frames)
