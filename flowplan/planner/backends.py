@@ -8,7 +8,7 @@ torch tensors (the samplers are written in torch), whatever runs underneath.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +19,6 @@ from flowplan.errors import FlowplanError
 
 #: "bf16-encoder": bf16 autocast for the encoder only (the U-Net at batch 1 was slower in bf16)
 PRECISIONS = ("fp32", "bf16", "bf16-encoder")
-
-#: the SceneBatch fields the encoder reads, in the order of the ONNX graph's inputs
-ENCODER_INPUTS = ("ctx_history", "ctx_history_valid", "ctx_type", "ctx_valid", "map_points", "map_points_valid",
-                  "map_type", "map_light", "map_valid", "goal")
-
 
 @dataclass(frozen=True)
 class EncoderInputs:
@@ -46,6 +41,10 @@ class EncoderInputs:
     @staticmethod
     def of(batch: SceneBatch) -> "EncoderInputs":
         return EncoderInputs(**{k: getattr(batch, k) for k in ENCODER_INPUTS})
+
+
+#: the SceneBatch fields the encoder reads, in the order of the ONNX graph's inputs
+ENCODER_INPUTS = tuple(f.name for f in fields(EncoderInputs))
 
 
 class TorchBackend:

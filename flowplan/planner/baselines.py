@@ -18,7 +18,7 @@ import torch
 
 from flowplan.errors import FlowplanError
 from flowplan.planner.backends import ENCODER_INPUTS, EncoderInputs, TorchBackend
-from flowplan.planner.planner import FlowPlanner
+from flowplan.planner.planner import FlowPlanner, read_checkpoint
 from flowplan.refine.guidance import GuidanceConfig, guide
 from flowplan.sampling import SampleResult
 from flowplan.sampling.consistency import consistency_sample, sampling_sigmas
@@ -114,10 +114,7 @@ def load_planner(path: str | Path, variant: str | None = None, **kw) -> FlowPlan
         return FlowPlanner.from_checkpoint(path, **kw)
     if not path.exists():
         raise FlowplanError(f"{path}: no such checkpoint")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-    except (OSError, RuntimeError) as e:
-        raise FlowplanError(f"{path}: cannot read checkpoint ({e})") from None
+    ck = read_checkpoint(path)
     cfg = run_config_from_dict(ck["config"])
     if cfg.method == "flow":
         return FlowPlanner.from_checkpoint(path, **kw)

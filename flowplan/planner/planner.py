@@ -108,7 +108,8 @@ class Plan:
         }
 
 
-def _checkpoint_meta(path: Path) -> dict:
+def read_checkpoint(path: Path) -> dict:
+    """The checkpoint's dict, or a one-line error naming the file."""
     try:
         return torch.load(path, map_location="cpu", weights_only=False)
     except (OSError, RuntimeError) as e:
@@ -153,7 +154,7 @@ class FlowPlanner:
             cal = meta.get("sampler")
             feats = meta.get("features")
         else:
-            ck = _checkpoint_meta(path)
+            ck = read_checkpoint(path)
             cfg = run_config_from_dict(ck["config"])
             cal = ck.get("sampler")
             feats = ck.get("features")
