@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from flowplan.refine.kinematics import Violations, fill_directions, kinematics, violations
+from flowplan.refine.kinematics import Violations, fill_directions, violations
 
 SOLVERS = ("piqp", "osqp", "clarabel")
 
@@ -165,7 +165,6 @@ class _Osqp(_Backend):
 
         n = G.shape[1]
         box = np.arange(n)  # every variable gets a bound row (the pattern must not change)
-        self.box = box
         self.m = G.shape[0]
         A = sp.vstack([G, sp.csc_matrix((np.ones(len(box)), (np.arange(len(box)), box)), shape=(len(box), n))],
                       format="csc")
@@ -177,7 +176,6 @@ class _Osqp(_Backend):
         self.s.setup(P.copy(), c.copy(), A.copy(), np.concatenate([h_l, x_l]), np.concatenate([h_u, x_u]), verbose=False, eps_abs=cfg.eps, eps_rel=cfg.eps,
                      max_iter=20 * cfg.max_iter, warm_starting=True, polishing=True)
         self._raise = {"raise_error": False}
-        self._status = osqp.SolverStatus if hasattr(osqp, "SolverStatus") else None
 
     def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True):
         data = self.A.data.copy()
@@ -513,8 +511,3 @@ class QPRefiner:
         """refs (K, T, 2): each sample refined with the same current position and goal."""
         return [self.refine(r, current, goal, heading) for r in np.asarray(refs)]
 
-
-def kinematics_of_plan(ref: np.ndarray, current: np.ndarray, cfg: QPConfig = QPConfig(), heading: float = 0.0):
-    """:func:`~flowplan.refine.kinematics.kinematics` of a (T, 2) plan after ``current``."""
-    return kinematics(np.vstack([np.asarray(current).reshape(1, 2), ref]), cfg.dt, min_speed=cfg.min_speed,
-                      fallback_heading=heading)
