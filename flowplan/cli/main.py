@@ -104,6 +104,9 @@ def _add_train(sub) -> None:
                    help="what to train (default: the config's, else flow); diffusion serves ddpm-10/20 and ddim")
     p.add_argument("--init-from", default=None,
                    help="start the encoder (and dense head) from this checkpoint, e.g. the flow model's")
+    p.add_argument("--init-scope", default="encoder", choices=("encoder", "all"),
+                   help="with --init-from: the encoder and dense head (default), or every tensor of the same "
+                        "name and shape (the consistency model from the diffusion model)")
     p.add_argument("--data", required=True, help="training cache (flowplan preprocess --out)")
     p.add_argument("--val", default=None, help="validation cache (default: 5%% held out of --data)")
     p.add_argument("--out", required=True, help="run directory")

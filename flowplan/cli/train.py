@@ -27,8 +27,10 @@ def run_train(args) -> int:
     elif last.exists():
         raise FlowplanError(f"{args.out} already holds a run; use --resume or another --out")
     elif getattr(args, "init_from", None):
-        n = trainer.init_from(args.init_from)
-        print(f"encoder and dense head initialised from {args.init_from} ({n} tensors)")
+        n, fresh = trainer.init_from(args.init_from, args.init_scope)
+        what = "encoder and dense head" if args.init_scope == "encoder" else "matching weights"
+        print(f"{what} initialised from {args.init_from} ({n} tensors"
+              + (f"; {len(fresh)} left fresh, e.g. {', '.join(fresh[:3])})" if fresh else ")"))
     if trainer.rank == 0:
         counts = parameter_counts(cfg.model, cfg.method)
         print(f"{cfg.method}, preset {cfg.preset}: {counts['total']:,} parameters (encoder {counts['encoder']:,}, "

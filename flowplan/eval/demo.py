@@ -105,6 +105,8 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
             last = run / "checkpoints" / "last.pt"
             if last.exists():
                 trainer.load(last)
+            elif method == "consistency":  # consistency tuning from the diffusion model (its encoder is the flow's)
+                trainer.init_from(cks["diffusion"], "all")
             elif method != "flow":
                 trainer.init_from(cks["flow"])  # the same encoder, as in the paper
             trainer.fit()

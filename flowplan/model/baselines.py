@@ -7,9 +7,9 @@
   are the least accurate; and an x0 target is defined for the zero-filled padded
   agent slots, which the loss masks out anyway.
 - :class:`ConsistencyNet` (consistency-guided): consistency training (no teacher;
-  the target is the same network under stop-gradient at the adjacent, lower
-  noise level, as in improved consistency training) on a Karras schedule,
-  pseudo-Huber distance, uniform weight over the noise levels.
+  the target is the same network under stop-gradient at a lower noise level),
+  started from the diffusion baseline's weights with a pair gap that shrinks
+  during training (easy consistency tuning), pseudo-Huber distance.
 - :class:`TransformerNet` (MTR decoder): K learned motion queries cross-attend
   to the encoder tokens; each mode is a joint future of ego + N_o agents with a
   score; winner-takes-all regression plus a score loss. It does not see the goal.
@@ -27,7 +27,8 @@ from flowplan.data.normalize import Normalizer
 from flowplan.model.config import ModelConfig
 from flowplan.model.encoder import mlp
 from flowplan.model.flow import FlowPlannerNet, LossTerms, SceneNet, masked_error
-from flowplan.sampling.consistency import boundary_scales, flow_time as cm_time, karras_sigmas
+from flowplan.refine.spline import bspline_basis
+from flowplan.sampling.consistency import boundary_scales, flow_time as cm_time, pair_sigma
 from flowplan.sampling.diffusion import alpha_bar, flow_time as diffusion_time
 
 
@@ -57,26 +58,35 @@ class DiffusionNet(FlowPlannerNet):
 
 
 class ConsistencyNet(FlowPlannerNet):
-    """f(x, sigma) = c_skip x + c_out F(c_in x, t(sigma), c), F the U-Net."""
+    """f(x, sigma) = c_skip x + c_out G(x / sqrt(1 + sigma^2), t(sigma), c), G the U-Net as an
+    x0-predictor on the diffusion baseline's inputs (see :mod:`flowplan.sampling.consistency`)."""
 
     method = "consistency"
 
     def consistency_fn(self, x: torch.Tensor, sigma: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
         cc = self.cfg.consistency
         c_skip, c_out, c_in = (v.to(x.dtype).view(-1, 1, 1, 1) for v in
-                               boundary_scales(sigma, cc.sigma_min, cc.sigma_data))
-        t = cm_time(sigma, cc.sigma_min, cc.sigma_max).to(x.dtype)
-        f, _ = self.unet(c_in * x, t, c)
-        return c_skip * x + c_out * f
+                               boundary_scales(sigma, cc.sigma_min, cc.sigma_skip, cc.sigma_data))
+        t = cm_time(sigma, self.cfg.diffusion.schedule_s).to(x.dtype)
+        g, _ = self.unet(c_in * x, t, c)
+        return c_skip * x + c_out * g
+
+    def stage(self) -> int:
+        cc = self.cfg.consistency
+        return cc.first_stage + self.train_step // cc.halve_every
 
     def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:
+        """Pseudo-Huber distance between f at (x0 + sigma z, sigma) and the same network under
+        stop-gradient at (x0 + r z, r), same z, r = pair_sigma(sigma, stage). Uniform weight over
+        sigma: Adam is blind to a constant factor, and 1 / (sigma - r) on a fixed grid (tried
+        first) put the batch loss on the tiny-sigma pairs, which the boundary makes trivial."""
         lc, cc = self.cfg.loss, self.cfg.consistency
         c, tokens, _ = self.encode(batch)
         x0, valid = self.normalized_target(batch)
         b = x0.shape[0]
-        sig = karras_sigmas(cc.grid, cc.sigma_min, cc.sigma_max, cc.rho).flip(0).to(x0.device)  # ascending
-        i = torch.randint(0, cc.grid - 1, (b,), generator=generator, device=x0.device)
-        s_lo, s_hi = sig[i], sig[i + 1]
+        ln = torch.randn(b, generator=generator, device=x0.device, dtype=torch.float64)
+        s_hi = (cc.p_mean + cc.p_std * ln).exp().clamp(2 * cc.sigma_min, cc.sigma_max)
+        s_lo = pair_sigma(s_hi, self.stage(), cc.sigma_min, cc.q, cc.ratio_k)
         z = torch.randn(x0.shape, generator=generator, device=x0.device, dtype=x0.dtype)
         x_hi = x0 + s_hi.to(x0.dtype).view(b, 1, 1, 1) * z
         x_lo = x0 + s_lo.to(x0.dtype).view(b, 1, 1, 1) * z
@@ -86,12 +96,7 @@ class ConsistencyNet(FlowPlannerNet):
         d2 = ((pred - target) ** 2).mean(-1)  # (B, S, Tf)
         w = valid.float()
         per = ((d2 + cc.huber_c**2).sqrt() - cc.huber_c)  # pseudo-Huber
-        per = (per * w).sum((1, 2)) / w.sum((1, 2)).clamp_min(1)
-        # lambda(sigma) = 1 as in the original consistency training. (1 / (sigma_{i+1} - sigma_i),
-        # tried first, spans 0.07 .. 2000 on a fixed 40-point schedule: the batch loss was all
-        # tiny-sigma pairs, which the boundary condition makes trivial, and 1500 steps learned no
-        # denoising at high sigma -- one-step samples were 176 m long)
-        main = per.mean()
+        main = ((per * w).sum((1, 2)) / w.sum((1, 2)).clamp_min(1)).mean()
         err = masked_error(x0, pred, valid)
         le = self.encoder_loss(batch, tokens)
         return LossTerms(lc.beta_encoder * le + lc.beta_flow * main, main, le, err.detach(), torch.zeros_like(err))
@@ -127,7 +132,8 @@ class _DecoderLayer(nn.Module):
 
 
 class TransformerNet(SceneNet):
-    """K motion queries -> K joint futures (B, K, 1 + N_o, Tf, 4) (normalised) and scores."""
+    """K motion queries -> K joint futures (B, K, 1 + N_o, Tf, 4) (normalised) and scores,
+    through a cubic B-spline (``TransformerConfig.basis``) or directly."""
 
     method = "transformer"
 
@@ -137,8 +143,13 @@ class TransformerNet(SceneNet):
         self.queries = nn.Parameter(torch.randn(tc.modes, d) * 0.02)
         self.layers = nn.ModuleList([_DecoderLayer(d, tc.heads) for _ in range(tc.layers)])
         self.slots = 1 + cfg.num_agents
-        self.head = mlp([d, 2 * d, self.slots * cfg.future * cfg.state_dim])
+        per_slot = tc.basis if tc.basis > 0 else cfg.future
+        self.head = mlp([d, 2 * d, self.slots * per_slot * cfg.state_dim])
         self.score = nn.Linear(d, 1)
+        if tc.basis > 0:
+            self.register_buffer("basis", bspline_basis(tc.basis, cfg.future).float(), persistent=False)
+        else:
+            self.basis = None
 
     def decode(self, tokens: torch.Tensor, token_valid: torch.Tensor):
         b = tokens.shape[0]
@@ -147,7 +158,11 @@ class TransformerNet(SceneNet):
         for layer in self.layers:
             q = layer(q, tokens, pad)
         k = q.shape[1]
-        traj = self.head(q).view(b, k, self.slots, self.cfg.future, self.cfg.state_dim)
+        if self.basis is None:
+            traj = self.head(q).view(b, k, self.slots, self.cfg.future, self.cfg.state_dim)
+        else:  # (Tf, n) x (B, K, S, n, D): the normalised future as a cubic spline
+            ctrl = self.head(q).view(b, k, self.slots, self.basis.shape[1], self.cfg.state_dim)
+            traj = torch.einsum("tn,bksnd->bkstd", self.basis.to(ctrl.dtype), ctrl)
         return traj, self.score(q).squeeze(-1)
 
     def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:

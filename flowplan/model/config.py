@@ -51,25 +51,42 @@ class DiffusionConfig:
 
 @dataclass(frozen=True)
 class ConsistencyConfig:
-    """Consistency-training baseline on a Karras schedule (sigma in normalised units)."""
+    """Consistency-training baseline on a Karras schedule (sigma in normalised units).
+
+    Training follows easy consistency tuning (Geng et al. 2024): start from the diffusion
+    baseline's weights (``flowplan train --init-from DIFFUSION.pt --init-scope all``), draw
+    sigma log-normally, and pair it with r = :func:`~flowplan.sampling.consistency.pair_sigma`,
+    whose gap halves every ``halve_every`` steps from stage ``first_stage``."""
 
     sigma_min: float = 0.002
     sigma_max: float = 80.0
     rho: float = 7.0
     sigma_data: float = 1.0  # the normalised trajectories have unit std
-    grid: int = 40  # N of the discretised schedule used in training
+    grid: int = 40  # the Karras grid whose evenly spaced points are the sampling levels
     huber_c: float = 0.03  # pseudo-Huber constant (0.00054 sqrt(dim) for dim = 6 x 80 x 4)
     steps: int = 4  # sampling steps
+    sigma_skip: float = 0.02  # width of the boundary condition's identity region
+    p_mean: float = -1.1  # log sigma ~ N(p_mean, p_std^2) in training (EDM's)
+    p_std: float = 2.0
+    halve_every: int = 250  # training steps per stage of the pair schedule
+    first_stage: int = 1  # 0 would start with plain denoising (the diffusion init already is one)
+    q: float = 2.0
+    ratio_k: float = 8.0
 
 
 @dataclass(frozen=True)
 class TransformerConfig:
-    """MTR-style decoder baseline: K motion queries, joint modes of ego + N_o agents."""
+    """MTR-style decoder baseline: K motion queries, joint modes of ego + N_o agents.
+
+    ``basis`` > 0: each mode is ``basis`` control points per slot and channel of a clamped cubic
+    B-spline over the horizon (smooth by construction; 1500 steps of direct regression of
+    80 x 4 numbers per slot left 0.2-0.5 m jitter per step); 0: direct regression (MTR's head)."""
 
     modes: int = 6
     layers: int = 2
     heads: int = 4
     score_weight: float = 0.1
+    basis: int = 16  # 16 control points fit the validation ego futures to 7 mm mean, 8 cm p99
 
 
 #: what ``flowplan train --method`` can train

@@ -65,6 +65,9 @@ class SceneNet(nn.Module):
     def __init__(self, cfg: ModelConfig, normalizer: Normalizer | None = None):
         super().__init__()
         self.cfg = cfg
+        #: the optimiser step being trained (set by the trainer): losses with a schedule over
+        #: training, such as consistency training's pair gap, read it
+        self.train_step = 0
         self.encoder = SceneEncoder(cfg.encoder)
         d = cfg.encoder.d_model
         self.dense = mlp([d, 2 * d, cfg.future * 5])

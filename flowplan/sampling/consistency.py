@@ -1,10 +1,15 @@
 """Consistency-model sampling on a Karras noise schedule (Song et al. 2023).
 
-Noise level sigma runs from sigma_max (noise) to sigma_min (data); the network
-sees the flow-convention time of :func:`flow_time` (0 at sigma_max, 1 at
-sigma_min), converted only here and at the network boundary. A *consistency
-function* is ``f(x, sigma, index) -> x0_hat`` with the boundary condition
-f(x, sigma_min) = x built in (:func:`boundary_scales`). Every call is one NFE.
+Noise level sigma runs from sigma_max (noise) to sigma_min (data) in the
+variance-exploding form x_sigma = x0 + sigma z. A *consistency function* is
+``f(x, sigma, index) -> x0_hat`` with the boundary condition f(x, sigma_min) = x
+built in (:func:`boundary_scales`). Every call is one NFE.
+
+The network sees x_sigma / sqrt(1 + sigma^2) -- exactly the variance-preserving
+x_tau of the diffusion baseline with abar = 1 / (1 + sigma^2) (unit-std data) --
+and the flow-convention time of that tau (:func:`flow_time`), so a consistency
+model can start from the diffusion baseline's weights: at initialisation it *is*
+that denoiser (consistency tuning, Geng et al. 2024, "Consistency models made easy").
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from typing import Callable
 
 import torch
 
+from flowplan.sampling.diffusion import COSINE_S, flow_time as diffusion_flow_time, tau_of_alpha_bar
 from flowplan.sampling.flow import SampleResult
 
 ConsistencyFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -28,20 +34,32 @@ def karras_sigmas(n: int, sigma_min: float = 0.002, sigma_max: float = 80.0, rho
     return (a + i / (n - 1) * (b - a)) ** rho
 
 
-def flow_time(sigma: torch.Tensor, sigma_min: float = 0.002, sigma_max: float = 80.0) -> torch.Tensor:
-    """Network time for noise level sigma: log-linear, 0 at sigma_max, 1 at sigma_min."""
-    s = torch.as_tensor(sigma, dtype=torch.float64).clamp(sigma_min, sigma_max)
-    return 1.0 - (torch.log(s) - math.log(sigma_min)) / (math.log(sigma_max) - math.log(sigma_min))
-
-
-def boundary_scales(sigma: torch.Tensor, sigma_min: float = 0.002, sigma_data: float = 1.0):
-    """(c_skip, c_out, c_in) with c_skip(sigma_min) = 1, c_out(sigma_min) = 0, so that
-    f = c_skip x + c_out F(c_in x) is the identity at sigma_min."""
+def flow_time(sigma: torch.Tensor, schedule_s: float = COSINE_S) -> torch.Tensor:
+    """Network time for noise level sigma: the flow time (0 noise, 1 data) of the cosine-schedule
+    diffusion time with the same signal fraction, abar = 1 / (1 + sigma^2)."""
     s = torch.as_tensor(sigma, dtype=torch.float64)
-    c_skip = sigma_data**2 / ((s - sigma_min) ** 2 + sigma_data**2)
-    c_out = sigma_data * (s - sigma_min) / torch.sqrt(sigma_data**2 + s**2)
+    return diffusion_flow_time(tau_of_alpha_bar(1.0 / (1.0 + s**2), schedule_s))
+
+
+def boundary_scales(sigma: torch.Tensor, sigma_min: float = 0.002, sigma_skip: float = 0.02,
+                    sigma_data: float = 1.0):
+    """(c_skip, c_out, c_in) of f = c_skip x + c_out G(c_in x), G an x0-predictor:
+    c_skip = sigma_skip^2 / ((sigma - sigma_min)^2 + sigma_skip^2), c_out = 1 - c_skip, so f is the
+    identity at sigma_min and ~G above a few sigma_skip; c_in = 1 / sqrt(sigma^2 + sigma_data^2)."""
+    s = torch.as_tensor(sigma, dtype=torch.float64)
+    c_skip = sigma_skip**2 / ((s - sigma_min) ** 2 + sigma_skip**2)
     c_in = 1.0 / torch.sqrt(s**2 + sigma_data**2)
-    return c_skip, c_out, c_in
+    return c_skip, 1.0 - c_skip, c_in
+
+
+def pair_sigma(sigma: torch.Tensor, stage: int, sigma_min: float = 0.002, q: float = 2.0,
+               k: float = 8.0) -> torch.Tensor:
+    """The lower noise level r of a consistency-training pair (sigma, r), shrinking with the
+    training stage (Geng et al. 2024): r = sigma (1 - n(sigma) / q^stage), n = 1 + k sigmoid(-sigma),
+    clamped to sigma_min. Stage 0 gives r = sigma_min everywhere, i.e. plain denoising."""
+    s = torch.as_tensor(sigma, dtype=torch.float64)
+    n = 1.0 + k * torch.sigmoid(-s)
+    return (s * (1.0 - n / q**stage)).clamp_min(sigma_min)
 
 
 def sampling_sigmas(steps: int = 4, sigma_min: float = 0.002, sigma_max: float = 80.0, rho: float = 7.0,
@@ -54,7 +72,7 @@ def sampling_sigmas(steps: int = 4, sigma_min: float = 0.002, sigma_max: float =
 
 
 def consistency_sample(f: ConsistencyFn, z: torch.Tensor, sigmas: torch.Tensor, sigma_min: float = 0.002,
-                       generator: torch.Generator | None = None) -> SampleResult:
+                       generator: torch.Generator | None = None, schedule_s: float = COSINE_S) -> SampleResult:
     """Multistep consistency sampling: x = sigma_0 z, x0 = f(x, sigma_0); then for each later
     sigma: x = x0 + sqrt(sigma^2 - sigma_min^2) z', x0 = f(x, sigma)."""
     b = z.shape[0]
@@ -65,5 +83,5 @@ def consistency_sample(f: ConsistencyFn, z: torch.Tensor, sigmas: torch.Tensor, 
         n = torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
         x = x0 + math.sqrt(max(float(s) ** 2 - sigma_min**2, 0.0)) * n
         x0 = f(x, torch.full((b,), float(s), dtype=z.dtype, device=z.device), idx)
-    times = flow_time(torch.cat([sigmas, torch.tensor([sigma_min], dtype=torch.float64)]))
+    times = flow_time(torch.cat([sigmas, torch.tensor([sigma_min], dtype=torch.float64)]), schedule_s)
     return SampleResult(x0, torch.full((b,), len(sigmas), dtype=torch.int64), [times.clone() for _ in range(b)])

@@ -30,6 +30,13 @@ def alpha_bar(tau: torch.Tensor, s: float = COSINE_S) -> torch.Tensor:
     return (f / math.cos(s / (1 + s) * math.pi / 2) ** 2).clamp(0.0, 1.0)
 
 
+def tau_of_alpha_bar(abar: torch.Tensor, s: float = COSINE_S) -> torch.Tensor:
+    """Inverse of :func:`alpha_bar`: the diffusion time whose abar is ``abar`` (float64)."""
+    a = torch.as_tensor(abar, dtype=torch.float64).clamp(0.0, 1.0)
+    c = math.cos(s / (1 + s) * math.pi / 2)
+    return ((1 + s) * 2 / math.pi * torch.acos((a.sqrt() * c).clamp(-1.0, 1.0)) - s).clamp(0.0, 1.0)
+
+
 def flow_time(tau: torch.Tensor) -> torch.Tensor:
     """The U-Net's time input (flow convention: 0 noise, 1 data) for diffusion time tau."""
     return 1.0 - tau

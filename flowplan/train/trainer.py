@@ -111,7 +111,8 @@ def run_config_from_dict(d: dict) -> RunConfig:
                         loss=LossConfig(**m["loss"]), num_agents=m["num_agents"], future=m["future"],
                         state_dim=m["state_dim"], diffusion=DiffusionConfig(**m.get("diffusion", {})),
                         consistency=ConsistencyConfig(**m.get("consistency", {})),
-                        transformer=TransformerConfig(**m.get("transformer", {})))
+                        # checkpoints from before the spline head regressed directly (basis 0)
+                        transformer=TransformerConfig(**{"basis": 0, **m.get("transformer", {})}))
     return RunConfig(model=model, train=TrainConfig(**d["train"]), preset=d["preset"], method=d.get("method", "flow"))
 
 
@@ -208,6 +209,7 @@ class Trainer:
     def train_step(self) -> dict:
         self.model.train()
         batch = self.next_batch()
+        self.model.train_step = self.step
         with torch.autocast(self.device.type, dtype=self.amp_dtype, enabled=self.amp_dtype is not None):
             terms = self.net(batch, self._noise(self.step))
         self.opt.zero_grad(set_to_none=True)
@@ -274,20 +276,32 @@ class Trainer:
         os.replace(tmp, path)
         return path
 
-    def init_from(self, path: str | Path, prefixes=("encoder.", "dense.")) -> int:
-        """Start from another checkpoint's weights under ``prefixes`` (its EMA weights when
-        present): the baselines share the flow model's encoder this way. Returns how many
-        tensors were copied; shapes must match."""
-        ck = torch.load(path, map_location="cpu", weights_only=False)
+    def init_from(self, path: str | Path, scope: str = "encoder") -> tuple[int, list[str]]:
+        """Start from another checkpoint's weights (its EMA weights when present).
+        ``scope="encoder"``: the encoder and dense head only (the baselines share the flow model's
+        encoder this way); ``"all"``: every tensor whose name and shape match (the consistency
+        model from the diffusion model; a model whose head changed from its older run).
+        Returns (tensors copied, own tensors left at their initial values)."""
+        if scope not in ("encoder", "all"):
+            raise FlowplanError(f"init scope {scope!r}: encoder | all")
+        try:
+            ck = torch.load(path, map_location="cpu", weights_only=False)
+        except (OSError, RuntimeError) as e:
+            raise FlowplanError(f"{path}: cannot read checkpoint ({e})") from None
         src = ck["ema"] if "ema" in ck else ck["model"]
         own = self.model.state_dict()
-        take = {k: v for k, v in src.items() if k.startswith(tuple(prefixes)) and k in own}
-        bad = [k for k, v in take.items() if v.shape != own[k].shape]
-        if bad or not take:
-            raise FlowplanError(f"{path}: no matching encoder weights ({', '.join(bad[:3]) or 'none found'})")
+        if scope == "encoder":
+            take = {k: v for k, v in src.items() if k.startswith(("encoder.", "dense.")) and k in own}
+            bad = [k for k, v in take.items() if v.shape != own[k].shape]
+            if bad or not take:
+                raise FlowplanError(f"{path}: no matching encoder weights ({', '.join(bad[:3]) or 'none found'})")
+        else:
+            take = {k: v for k, v in src.items() if k in own and v.shape == own[k].shape}
+            if not any(k.startswith("encoder.") for k in take):
+                raise FlowplanError(f"{path}: no matching encoder weights")
         self.model.load_state_dict(take, strict=False)
         self.ema.load_state_dict(take, strict=False)
-        return len(take)
+        return len(take), sorted(k for k in own if k not in take)
 
     def load(self, path: str | Path) -> None:
         try:

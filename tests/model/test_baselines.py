@@ -47,6 +47,51 @@ def test_encoder_can_start_from_another_checkpoint(cache, tmp_path):  # noqa: F8
     Trainer(base, cache, tmp_path / "flow", progress=False).fit()
     tr = Trainer(RunConfig(model=TINY, train=base.train, method="transformer"), cache, tmp_path / "tf",
                  progress=False)
-    n = tr.init_from(tmp_path / "flow" / "checkpoints" / "last.pt")
+    n, fresh = tr.init_from(tmp_path / "flow" / "checkpoints" / "last.pt")
     src = torch.load(tmp_path / "flow" / "checkpoints" / "last.pt", weights_only=False)["ema"]
     assert n > 0 and torch.equal(tr.model.state_dict()["encoder.goal.0.weight"], src["encoder.goal.0.weight"])
+    assert any(k.startswith("queries") for k in fresh) and not any(k.startswith("encoder.") for k in fresh)
+    # scope "all": the consistency model takes the diffusion model's U-Net too
+    Trainer(RunConfig(model=TINY, train=base.train, method="diffusion"), cache, tmp_path / "dm", progress=False).fit()
+    cm = Trainer(RunConfig(model=TINY, train=base.train, method="consistency"), cache, tmp_path / "cm",
+                 progress=False)
+    n, fresh = cm.init_from(tmp_path / "dm" / "checkpoints" / "last.pt", "all")
+    dm = torch.load(tmp_path / "dm" / "checkpoints" / "last.pt", weights_only=False)["ema"]
+    assert fresh == [] and all(torch.equal(v, dm[k]) for k, v in cm.model.state_dict().items())
+
+
+def test_consistency_model_from_diffusion_weights_is_that_denoiser():
+    """Same weights: f(x, sigma) = c_skip x + (1 - c_skip) D(x / sqrt(1 + sigma^2), tau(sigma)), the
+    VP/VE change of variables with abar = 1 / (1 + sigma^2), so consistency tuning starts at the denoiser."""
+    from flowplan.sampling.consistency import boundary_scales
+    from flowplan.sampling.diffusion import tau_of_alpha_bar
+
+    torch.manual_seed(0)
+    dm = DiffusionNet(TINY)
+    cm = ConsistencyNet(TINY)
+    cm.load_state_dict(dm.state_dict())
+    dm.eval(), cm.eval()
+    x = torch.randn(3, 1 + TINY.num_agents, TINY.future, TINY.state_dim)
+    c = torch.randn(3, TINY.encoder.context_dim)
+    sigma = torch.tensor([0.002, 0.5, 40.0], dtype=torch.float64)
+    with torch.no_grad():
+        f = cm.consistency_fn(x, sigma, c)
+        d = dm.denoise(x / (1 + sigma**2).sqrt().float().view(-1, 1, 1, 1), tau_of_alpha_bar(1 / (1 + sigma**2)).float(), c)
+    c_skip = boundary_scales(sigma, 0.002, 0.02)[0].float().view(-1, 1, 1, 1)
+    assert torch.allclose(f, c_skip * x + (1 - c_skip) * d, atol=1e-5)
+    assert torch.allclose(f[0], x[0])  # the boundary condition
+
+
+def test_spline_head_is_smooth_and_exact_at_the_end():
+    from flowplan.refine.spline import bspline_basis
+
+    b = bspline_basis(16, 80)
+    assert b.shape == (80, 16) and torch.allclose(b.sum(1), torch.ones(80, dtype=torch.float64))
+    assert torch.all(b >= 0) and torch.equal(b[-1], torch.eye(16, dtype=torch.float64)[-1])
+    # a cubic B-spline reproduces any cubic polynomial exactly (least squares on the basis)
+    t = torch.arange(1, 81, dtype=torch.float64) / 80
+    y = 3 * t**3 - 2 * t**2 + t - 0.5
+    coef = torch.linalg.lstsq(b, y[:, None]).solution
+    assert torch.allclose(b @ coef, y[:, None], atol=1e-9)
+    with pytest.raises(ValueError):
+        bspline_basis(3, 80)
