@@ -1,12 +1,15 @@
 """Gradient-guided constraint enforcement of the consistency baseline (after Li et
 al.): a few gradient steps on the ego plan that lower the goal error and the
-acceleration / yaw-rate excess. The iteration count is capped (and optionally a
+acceleration / yaw-rate excess while staying near the sampled plan. The steps are
+covariant (preconditioned by the cost's quadratic part, as CHOMP does), so a goal
+pull reshapes the whole plan. The iteration count is capped (and optionally a
 time budget), as the paper caps it to match the flow planner's runtime."""
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import torch
@@ -17,10 +20,20 @@ class GuidanceConfig:
     dt: float = 0.1
     a_lim: float = 6.0
     w_lim: float = 0.3
-    w_goal: float = 1.0
+    w_goal: float = 100.0
     w_acc: float = 1.0
-    w_omega: float = 10.0
-    lr: float = 0.05  # Adam step, metres
+    w_omega: float = 1.0
+    #: mean squared distance to the sampled plan (as the QP's tracking term): keeps the guided plan
+    #: the model's; without it the covariant steps slid whole plans along the velocity direction
+    w_track: float = 100.0
+    lr: float = 0.05  # Adam's step, metres per plan point
+    #: "covariant": gradient steps in the metric of the cost's quadratic part (goal + tracking +
+    #: squared acceleration), d = -A^-1 grad with backtracking (CHOMP's covariant gradient, Ratliff et
+    #: al. 2009): a goal pull bends the whole plan smoothly instead of moving its last point;
+    #: "adam" (fixed step ``lr``) and "lbfgs" (strong-Wolfe line search) for comparison -- on 60
+    #: validation plans 6 Adam / L-BFGS steps moved the goal error 10.9 -> 10.6 / 9.9 m, 6 covariant
+    #: steps -> 0.3 m (benchmarks/bench_guidance.py)
+    optimizer: str = "covariant"
     #: 6 iterations (~0.6 ms each on the 2-core machine) cost about what the flow planner's QP
     #: costs per trajectory (~3.5 ms), so both methods spend the same time after sampling
     max_iters: int = 6
@@ -28,9 +41,11 @@ class GuidanceConfig:
     min_speed: float = 0.5
 
 
-def constraint_cost(p: torch.Tensor, goal: torch.Tensor | None, cfg: GuidanceConfig) -> torch.Tensor:
-    """p (T + 1, 2) with p_0 first: goal error^2 + mean squared excess of |alpha| and |omega|
-    (central differences as :mod:`flowplan.refine.kinematics`; omega only where moving)."""
+def constraint_cost(p: torch.Tensor, goal: torch.Tensor | None, cfg: GuidanceConfig,
+                    ref: torch.Tensor | None = None) -> torch.Tensor:
+    """p (T + 1, 2) with p_0 first: w_goal x goal error^2 + w_acc / w_omega x the mean squared excess of |alpha| / |omega|
+    (central differences as :mod:`flowplan.refine.kinematics`; omega only where moving)
+    + w_track x the mean squared distance of p_1..p_T to ``ref`` (T, 2) when given."""
     dt = cfg.dt
     v = (p[2:] - p[:-2]) / (2 * dt)
     a = (p[2:] - 2 * p[1:-1] + p[:-2]) / dt**2
@@ -44,7 +59,23 @@ def constraint_cost(p: torch.Tensor, goal: torch.Tensor | None, cfg: GuidanceCon
     cost = cfg.w_acc * acc + cfg.w_omega * om
     if goal is not None:
         cost = cost + cfg.w_goal * (p[-1] - goal).pow(2).sum()
+    if ref is not None and cfg.w_track > 0:
+        cost = cost + cfg.w_track * (p[1:] - ref).pow(2).sum(1).mean()
     return cost
+
+
+def covariant_metric(t: int, cfg: GuidanceConfig) -> torch.Tensor:
+    """(T, T) SPD metric: the Hessian of ``constraint_cost``'s quadratic parts -- goal, tracking, and
+    the acceleration term as if every step were past the limit: 2 w_goal e e^T + 2 w_track I / T
+    + 2 w_acc K^T K / ((T - 1) dt^4); K the second difference of p_1..p_T after the fixed p_0."""
+    k = torch.zeros(t - 1, t, dtype=torch.float64)
+    for r in range(t - 1):  # row r: p_{r+2} - 2 p_{r+1} + p_r on columns 0..T-1 = p_1..p_T
+        k[r, r + 1], k[r, r] = 1.0, -2.0
+        if r > 0:
+            k[r, r - 1] = 1.0
+    a = 2 * cfg.w_acc * k.T @ k / ((t - 1) * cfg.dt**4)
+    a[-1, -1] += 2 * cfg.w_goal
+    return a + (2 * cfg.w_track / t + 1e-9 * float(a.diagonal().mean())) * torch.eye(t, dtype=torch.float64)
 
 
 def guide(plan: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
@@ -52,15 +83,71 @@ def guide(plan: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
     """(refined (T, 2), iterations run, ms) for a (T, 2) plan after ``current``."""
     t0 = time.perf_counter()
     cur = torch.as_tensor(np.asarray(current, np.float64)).reshape(1, 2)
-    x = torch.tensor(np.asarray(plan, np.float64), requires_grad=True)
+    base = torch.as_tensor(np.asarray(plan, np.float64))
     g = None if goal is None else torch.as_tensor(np.asarray(goal, np.float64)[:2])
-    opt = torch.optim.Adam([x], lr=cfg.lr)
+    var = base.clone().requires_grad_(True)
+    if cfg.optimizer == "covariant":
+        return _covariant(cur, base, g, cfg, t0)
+    if cfg.optimizer == "lbfgs":
+        opt = torch.optim.LBFGS([var], lr=1.0, max_iter=1, history_size=10, line_search_fn="strong_wolfe")
+    elif cfg.optimizer == "adam":
+        opt = torch.optim.Adam([var], lr=cfg.lr)
+    else:
+        raise ValueError(f"guidance optimizer {cfg.optimizer!r}: covariant | adam | lbfgs")
+
+    def closure():
+        opt.zero_grad()
+        cost = constraint_cost(torch.cat([cur, var]), g, cfg, base)
+        cost.backward()
+        return cost
+
     it = 0
     for it in range(1, cfg.max_iters + 1):
-        opt.zero_grad()
-        cost = constraint_cost(torch.cat([cur, x]), g, cfg)
-        cost.backward()
-        opt.step()
+        opt.step(closure)
         if cfg.time_budget_ms is not None and (time.perf_counter() - t0) * 1e3 >= cfg.time_budget_ms:
             break
-    return x.detach().numpy().copy(), it, (time.perf_counter() - t0) * 1e3
+    with torch.no_grad():
+        out = var.numpy().copy()
+    return out, it, (time.perf_counter() - t0) * 1e3
+
+
+@lru_cache(maxsize=8)
+def _metric_factor(t: int, cfg: GuidanceConfig) -> torch.Tensor:
+    return torch.linalg.cholesky(covariant_metric(t, cfg))
+
+
+def _covariant(cur: torch.Tensor, base: torch.Tensor, g: torch.Tensor | None, cfg: GuidanceConfig,
+               t0: float) -> tuple[np.ndarray, int, float]:
+    """Covariant gradient descent: x <- x - s A^-1 grad, s = 1, 1/2, ... until the cost drops (Armijo)."""
+    chol = _metric_factor(len(base), cfg)
+    x = base.clone()
+
+    def cost_grad(y: torch.Tensor):
+        y = y.detach().requires_grad_(True)
+        c = constraint_cost(torch.cat([cur, y]), g, cfg, base)
+        (gr,) = torch.autograd.grad(c, y)
+        return float(c.detach()), gr
+
+    cost, grad = cost_grad(x)
+    it = 0  # steps taken; stops early at a stationary point or when no step length lowers the cost
+    while it < cfg.max_iters:
+        d = -torch.cholesky_solve(grad, chol)
+        slope = float((grad * d).sum())
+        if slope > -1e-12:
+            break
+        step, accepted = 1.0, False
+        for _ in range(8):
+            y = x + step * d
+            with torch.no_grad():
+                c = float(constraint_cost(torch.cat([cur, y]), g, cfg, base))
+            if c <= cost + 1e-4 * step * slope:
+                accepted = True
+                break
+            step *= 0.5
+        if not accepted:
+            break
+        x, it = y, it + 1
+        cost, grad = cost_grad(x)
+        if cfg.time_budget_ms is not None and (time.perf_counter() - t0) * 1e3 >= cfg.time_budget_ms:
+            break
+    return x.numpy().copy(), it, (time.perf_counter() - t0) * 1e3

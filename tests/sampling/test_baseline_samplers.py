@@ -1,6 +1,7 @@
 """Diffusion and consistency samplers and the guidance step on closed-form cases."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,8 +10,8 @@ import torch
 from flowplan.refine import violations
 from flowplan.refine.guidance import GuidanceConfig, guide
 from flowplan.sampling.consistency import (boundary_scales, consistency_sample, flow_time, karras_sigmas,
-                                           sampling_sigmas)
-from flowplan.sampling.diffusion import alpha_bar, ddim, ddpm, posterior_mean
+                                           pair_sigma, sampling_sigmas)
+from flowplan.sampling.diffusion import alpha_bar, ddim, ddpm, posterior_mean, tau_of_alpha_bar
 from flowplan.sampling.diffusion import flow_time as diffusion_flow_time
 
 
@@ -61,12 +62,31 @@ def test_karras_schedule_and_time_map():
     assert float(s[0]) == pytest.approx(80.0) and float(s[-1]) == pytest.approx(0.002)
     mid = (80.0 ** (1 / 7) + 0.5 * (0.002 ** (1 / 7) - 80.0 ** (1 / 7))) ** 7
     assert float(s[2]) == pytest.approx(mid)
-    assert float(flow_time(torch.tensor(80.0))) == pytest.approx(0.0)
-    assert float(flow_time(torch.tensor(0.002))) == pytest.approx(1.0)
-    c_skip, c_out, _ = boundary_scales(torch.tensor(0.002))
-    assert float(c_skip) == pytest.approx(1.0) and float(c_out) == pytest.approx(0.0, abs=1e-8)
+    # network time = flow time of the cosine-schedule tau with abar = 1 / (1 + sigma^2)
+    sig = torch.tensor([0.002, 0.18, 1.0, 2.24, 16.8, 80.0], dtype=torch.float64)
+    t = flow_time(sig)
+    assert torch.allclose(alpha_bar(1.0 - t), 1.0 / (1.0 + sig**2), rtol=1e-9, atol=1e-12)
+    assert torch.all(torch.diff(t) < 0) and float(t[0]) > 0.999 and float(t[-1]) < 0.01
+    assert torch.allclose(tau_of_alpha_bar(alpha_bar(torch.linspace(0, 1, 11))), torch.linspace(0, 1, 11).double(),
+                          atol=1e-6)
+    c_skip, c_out, c_in = boundary_scales(sig, 0.002, 0.02, 1.0)
+    assert float(c_skip[0]) == pytest.approx(1.0) and float(c_out[0]) == pytest.approx(0.0, abs=1e-12)
+    assert float(c_skip[1]) == pytest.approx(0.02**2 / (0.178**2 + 0.02**2))  # ~G from the 4th sampling level up
+    assert torch.allclose(c_in, 1.0 / torch.sqrt(1.0 + sig**2))
     four = sampling_sigmas(4)
     assert len(four) == 4 and float(four[0]) == pytest.approx(80.0) and torch.all(torch.diff(four) < 0)
+
+
+def test_pair_schedule_halves_the_gap_per_stage():
+    sig = torch.tensor([0.01, 0.5, 2.0, 40.0], dtype=torch.float64)
+    assert torch.equal(pair_sigma(sig, 0), torch.full((4,), 0.002, dtype=torch.float64))  # stage 0: denoising
+    n = 1.0 + 8.0 * torch.sigmoid(-sig)
+    for stage in (1, 3, 6):
+        r = pair_sigma(sig, stage)
+        want = (sig * (1 - n / 2.0**stage)).clamp_min(0.002)
+        assert torch.allclose(r, want) and torch.all(r < sig) and torch.all(r >= 0.002)
+    gap3, gap4 = sig - pair_sigma(sig, 3), sig - pair_sigma(sig, 4)
+    assert torch.allclose(gap4[2:], gap3[2:] / 2)  # where no clamp applies
 
 
 def test_consistency_sampler_calls_f_at_the_schedule():
@@ -81,7 +101,7 @@ def test_consistency_sampler_calls_f_at_the_schedule():
     res = consistency_sample(f, torch.randn(3, 2), sig, generator=torch.Generator().manual_seed(0))
     assert seen == pytest.approx(sig.tolist())
     assert torch.allclose(res.z, c.expand(3, 2)) and res.nfe.tolist() == [4, 4, 4]
-    assert res.times[0][0] == pytest.approx(0.0) and res.times[0][-1] == pytest.approx(1.0)
+    assert torch.allclose(res.times[0], flow_time(torch.cat([sig, torch.tensor([0.002], dtype=torch.float64)])))
 
 
 def test_guidance_reduces_the_constraint_violation():
@@ -97,3 +117,31 @@ def test_guidance_reduces_the_constraint_violation():
     assert np.linalg.norm(out[-1] - goal) <= np.linalg.norm(plan[-1] - goal) + 1e-9
     _, iters, _ = guide(plan, np.zeros(2), goal, GuidanceConfig(max_iters=1000, time_budget_ms=1.0))
     assert iters < 1000  # the time budget caps it
+
+
+def test_covariant_guidance_is_newton_on_a_quadratic_cost():
+    """Without the (non-quadratic) kinematic terms the metric is the cost's exact Hessian, so one
+    covariant step lands on the closed-form minimiser: every point stays, the end moves to
+    (w_goal g + w_track / T p_T) / (w_goal + w_track / T)."""
+    rng = np.random.default_rng(1)
+    plan = np.cumsum(rng.normal(1.0, 0.3, (80, 2)), 0)
+    goal = plan[-1] + np.array([5.0, -3.0])
+    cfg = GuidanceConfig(w_acc=0.0, w_omega=0.0, w_goal=100.0, w_track=100.0, max_iters=1)
+    out, iters, _ = guide(plan, np.zeros(2), goal, cfg)
+    want = plan.copy()
+    want[-1] = (100.0 * goal + 100.0 / 80 * plan[-1]) / (100.0 + 100.0 / 80)
+    assert iters == 1 and np.allclose(out, want, atol=1e-8)
+    out2, iters2, _ = guide(plan, np.zeros(2), goal, replace(cfg, max_iters=5))
+    assert iters2 == 1 and np.allclose(out2, want, atol=1e-8)  # then stationary: it stops
+
+
+def test_covariant_guidance_beats_fixed_steps_at_equal_iterations():
+    rng = np.random.default_rng(0)
+    t = np.arange(1, 81) * 0.1
+    plan = np.stack([10 * t, np.zeros(80)], 1) + rng.normal(0, 0.2, (80, 2))
+    goal = np.array([86.0, 4.0])
+    res = {opt: guide(plan, np.zeros(2), goal, GuidanceConfig(optimizer=opt, max_iters=6))[0]
+           for opt in ("covariant", "adam")}
+    err = {k: np.linalg.norm(v[-1] - goal) for k, v in res.items()}
+    acc = {k: violations(np.vstack([np.zeros(2), v]), 0.1, 6.0, 0.3).acc_mean for k, v in res.items()}
+    assert err["covariant"] < 0.2 * err["adam"] and acc["covariant"] < acc["adam"]

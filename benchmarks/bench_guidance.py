@@ -1,0 +1,89 @@
+"""Constraint enforcement after the consistency baseline's sampler: which guidance, at what cost.
+
+Samples each plan once (K = 1, seeded, the recorded goal given), then applies every
+refinement below to the *same* raw plans: none, gradient guidance with each optimiser,
+iteration cap and cost weighting, and the flow planner's QP for reference. Prints ego ADE / FDE, goal error, the mean
+acceleration / yaw-rate excess over 6 m/s^2 / 0.3 rad/s and the median time per
+trajectory; writes JSON. Used to choose ``GuidanceConfig``'s defaults.
+
+    python benchmarks/bench_guidance.py --checkpoint checkpoints/consistency-cpu-small.pt \\
+        --data runs/val-data/cache [--samples 100] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from flowplan.data.dataset import CacheDataset
+from flowplan.data.features import Sample
+from flowplan.planner.baselines import load_planner
+from flowplan.refine import QPConfig, QPRefiner, violations
+from flowplan.refine.guidance import GuidanceConfig, guide
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--checkpoint", default=str(REPO / "checkpoints" / "consistency-cpu-small.pt"))
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--samples", type=int, default=100)
+    ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "guidance.json")
+    args = ap.parse_args()
+    ds = CacheDataset(args.data)
+    n = min(args.samples, len(ds))
+    planner = load_planner(args.checkpoint)
+    planner.guidance = None
+    raw, truth, goals = [], [], []
+    for i in range(n):
+        s = Sample(scenario_id=str(i), ego_track=0, interactive=False, **{k: ds[i][k] for k in Sample.array_fields()})
+        raw.append(planner.plan(s, num_samples=1, seed=i).ego_plan_unrefined_ego.astype(np.float64))
+        truth.append(s.ego_future[:, :2].astype(np.float64))
+        goals.append(np.asarray(s.goal[:2], np.float64))
+    qp = QPRefiner(QPConfig())
+    methods = {"none": lambda p, g: p.copy(),
+               "QP (the flow planner's)": lambda p, g: qp.refine(p, np.zeros(2), goal=g, heading=0.0).positions}
+    # (optimizer, iterations, weights): the first weights were the old defaults
+    old = dict(w_goal=1.0, w_omega=10.0, w_track=0.0)
+    grid = [("adam", 6, old), ("adam", 20, old), ("lbfgs", 6, old), ("covariant", 6, dict(old, w_track=1.0))]
+    grid += [(opt, it, {}) for opt in ("adam", "lbfgs") for it in (6,)]
+    grid += [("covariant", it, {}) for it in (1, 2, 3, 4, 6, 12)]
+    grid += [("covariant", 6, dict(w_track=10.0, w_goal=10.0)), ("covariant", 6, dict(w_omega=10.0))]
+    for opt, iters, kw in grid:
+        cfg = GuidanceConfig(max_iters=iters, optimizer=opt, **kw)
+        name = f"guidance {opt}, {iters} it" + ("".join(f", {k} {v:g}" for k, v in kw.items()) or ", defaults")
+        methods[name] = lambda p, g, cfg=cfg: guide(p, np.zeros(2), g, cfg)[0]
+    rows = []
+    for name, fn in methods.items():
+        ade, fde, goal_err, acc, om, ms = [], [], [], [], [], []
+        for p, y, g in zip(raw, truth, goals):
+            t0 = time.perf_counter()
+            out = fn(p, g)
+            ms.append((time.perf_counter() - t0) * 1e3)
+            err = np.linalg.norm(out - y, axis=1)
+            ade.append(err.mean())
+            fde.append(err[-1])
+            goal_err.append(np.linalg.norm(out[-1] - g))
+            v = violations(np.vstack([np.zeros(2), out]), 0.1, 6.0, 0.3)
+            acc.append(v.acc_mean)
+            om.append(v.omega_mean)
+        rows.append({"method": name, "ade": float(np.mean(ade)), "fde": float(np.mean(fde)),
+                     "goal_error": float(np.mean(goal_err)), "acc_viol": float(np.mean(acc)),
+                     "omega_viol": float(np.mean(om)), "median_ms": float(np.median(ms)), "samples": n})
+    print(f"{n} samples of {args.data}, checkpoint {args.checkpoint}, K = 1")
+    print("| refinement | ADE m | FDE m | goal error m | acc viol m/s^2 | yaw-rate viol rad/s | median ms |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        print(f"| {r['method']} | {r['ade']:.2f} | {r['fde']:.2f} | {r['goal_error']:.2f} | {r['acc_viol']:.2f} | "
+              f"{r['omega_viol']:.3f} | {r['median_ms']:.2f} |")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps({"checkpoint": str(args.checkpoint), "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
