@@ -158,9 +158,25 @@ def build_planner(method: str, checkpoint: str | Path, **kw):
     return planner
 
 
-def fingerprint(scenes: list[Scene], k: int, seed: int, checkpoint: str | None) -> str:
+def checkpoint_digest(path: str | Path) -> str:
+    """sha256 of a checkpoint file (or of every file under an export directory), so a
+    checkpoint replaced at the same path is never mistaken for the one evaluated before."""
+    p = Path(path)
+    files = sorted(f for f in p.rglob("*") if f.is_file()) if p.is_dir() else [p]
     h = hashlib.sha256()
-    h.update(f"{k}:{seed}:{checkpoint}:{len(scenes)}".encode())
+    for f in files:
+        h.update(f.name.encode())
+        with f.open("rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    return h.hexdigest()[:16]
+
+
+def fingerprint(scenes: list[Scene], k: int, seed: int, checkpoint: str | None) -> str:
+    """What a method's saved result depends on: K, seed, the checkpoint's path *and content*, the scenes."""
+    h = hashlib.sha256()
+    digest = checkpoint_digest(checkpoint) if checkpoint and Path(checkpoint).exists() else ""
+    h.update(f"{k}:{seed}:{checkpoint}:{digest}:{len(scenes)}".encode())
     for sc in scenes:
         h.update(sc.source.encode())
         h.update(np.ascontiguousarray(sc.sample.ego_future).tobytes())

@@ -34,6 +34,22 @@ def test_evaluate_writes_tables_and_resumes(tiny, tmp_path):  # noqa: F811
              progress=lambda m, n, skipped=False: seen.append((m, skipped)))
     assert seen == [("flow-euler-5", True)]
     assert (out / "methods" / "flow-euler-5.json").read_bytes() == before
+    # ... unless the checkpoint at that path changed: then it is evaluated again
+    import shutil
+
+    ck2 = tmp_path / "replaced.pt"
+    shutil.copy(ck, ck2)
+    evaluate([cache], ["flow-euler-5"], out, checkpoints={"flow": str(ck2)}, samples=2, max_scenes=4)
+    seen.clear()
+    evaluate([cache], ["flow-euler-5"], out, checkpoints={"flow": str(ck2)}, samples=2, max_scenes=4,
+             progress=lambda m, n, skipped=False: seen.append((m, skipped)))
+    assert seen == [("flow-euler-5", True)]
+    with ck2.open("ab") as f:
+        f.write(b"\0")  # same path, other bytes
+    seen.clear()
+    evaluate([cache], ["flow-euler-5"], out, checkpoints={"flow": str(ck2)}, samples=2, max_scenes=4,
+             progress=lambda m, n, skipped=False: seen.append((m, skipped)))
+    assert seen == [("flow-euler-5", False)]
     # scenario files work as input too (the SDC of every scenario)
     rep2 = evaluate([tfrecord], ["flow-euler-5"], tmp_path / "ev2", checkpoints={"flow": str(ck)}, samples=1)
     assert rep2["scenes"] == 8
