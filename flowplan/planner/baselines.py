@@ -33,6 +33,9 @@ class DiffusionPlanner(FlowPlanner):
         super().__init__(backend, features, **kw)
         self.mode, self.steps = mode, steps
 
+    def describe(self) -> dict:
+        return {"method": self.mode, "steps": self.steps, "refine": "none"}
+
     def _sample(self, c: torch.Tensor, k: int, gen) -> SampleResult:
         ck = c.expand(k, -1).contiguous()
         net = self.backend.net
@@ -57,6 +60,11 @@ class ConsistencyPlanner(FlowPlanner):
         self.sigmas = sampling_sigmas(steps, cc.sigma_min, cc.sigma_max, cc.rho, cc.grid)
         self.sigma_min = cc.sigma_min
         self.guidance = guidance
+
+    def describe(self) -> dict:
+        g = self.guidance
+        return {"method": "consistency", "steps": len(self.sigmas), "sigmas": [float(s) for s in self.sigmas],
+                "refine": "none" if g is None else f"guidance ({g.optimizer}, {g.max_iters} iterations)"}
 
     def _sample(self, c: torch.Tensor, k: int, gen) -> SampleResult:
         ck = c.expand(k, -1).contiguous()
@@ -84,6 +92,9 @@ class TransformerPlanner(FlowPlanner):
     def __init__(self, backend: TorchBackend, features, **kw):
         kw.setdefault("qp", None)
         super().__init__(backend, features, **kw)
+
+    def describe(self) -> dict:
+        return {"method": "transformer", "steps": 1, "refine": "none"}
 
     def _encode(self, inputs: EncoderInputs, goal: torch.Tensor):
         be = self.backend

@@ -112,6 +112,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
         else:
             sample = random_sample(FeatureConfig(**ck["features"]) if ck.get("features") else FEATURE_PRESETS[preset])
         rows = []
+        described = asdict(sampler)
         baseline = ck["config"].get("method", "flow") != "flow"
         for be in backends:
             if baseline and be != "torch":
@@ -125,6 +126,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
                 from flowplan.planner.baselines import load_planner
 
                 planner = load_planner(checkpoint, variant, threads=threads, **kw)
+                described = planner.describe()
             else:
                 planner = FlowPlanner.from_checkpoint(checkpoint, backend=be, sampler=sampler, threads=threads, **kw)
             for k in sorted({1, samples}):
@@ -142,7 +144,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
                 rows.append({"backend": be, "samples": k, "nfe_mean": float(np.mean(nfe)),
                              **{s: _stats(v) for s, v in times.items()}})
             del planner
-    return {"preset": preset, "trained": trained, "sampler": asdict(sampler), "threads": threads,
+    return {"preset": preset, "trained": trained, "sampler": described, "threads": threads,
             "precision": precision, "device": device, "input": str(data) if data else "synthetic",
             "method": ck["config"].get("method", "flow") + (f" ({variant})" if variant else ""),
             "repeats": repeats, "rows": rows, "torch": torch.__version__}
@@ -153,8 +155,9 @@ def format_table(result: dict) -> str:
     lines = [f"{result.get('method', 'flow')}, preset {result['preset']} "
              f"({'trained' if result['trained'] else 'untrained'} weights), sampler "
              f"{result['sampler']['method']}"
-             + (f"-{result['sampler']['steps']}" if result['sampler']['method'] != "adaptive" else
-                f" eta {result['sampler']['eta']:.3g}")
+             + (f" eta {result['sampler']['eta']:.3g}" if result['sampler']['method'] == "adaptive" else
+                f"-{result['sampler']['steps']}")
+             + (f", then {result['sampler']['refine']}" if result['sampler'].get('refine', 'none') != "none" else "")
              + f", input {result.get('input', 'synthetic')}, {result['threads']} threads, torch {result.get('precision', 'fp32')} on "
                f"{result.get('device', 'cpu')}, {result['repeats']} repeats; times in ms (features excluded)",
              "",

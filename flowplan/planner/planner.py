@@ -8,7 +8,7 @@ Shapes: K samples, N_o predicted agents, Tf future steps (dt = 0.1 s).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -235,6 +235,10 @@ class FlowPlanner:
                 refined[i] = r.positions
                 status[i] = r.status
         return refined, status
+
+    def describe(self) -> dict:
+        """The generator and refinement in plain values (for benchmark and evaluation records)."""
+        return {**asdict(self.sampler), "refine": "qp" if self.refiner is not None else "none"}
 
     # -------------------------------------------------------------------- plan
     def plan(self, scenario_or_sample: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,

@@ -214,3 +214,5 @@ def test_baseline_planners_plan_and_are_evaluated(method, variants, tiny, tmp_pa
     res = bench(checkpoint=ck, backends=("torch", "onnx"), samples=1, repeats=1, warmup=0,
                 variant=variants[0] if method == "diffusion" else None)
     assert [r["backend"] for r in res["rows"]] == ["torch"]  # baselines: torch only
+    want = {"ddpm-10": "ddpm", "consistency-guided": "consistency", "transformer": "transformer"}[variants[0]]
+    assert res["sampler"]["method"] == want and f"sampler {want}-" in format_table(res)
