@@ -165,12 +165,26 @@ class TransformerNet(SceneNet):
             traj = torch.einsum("tn,bksnd->bkstd", self.basis.to(ctrl.dtype), ctrl)
         return traj, self.score(q).squeeze(-1)
 
+    def wta(self, traj: torch.Tensor, scores: torch.Tensor, batch: SceneBatch):
+        """:func:`wta_loss` of normalised modes ``traj`` (B, K, S, Tf, 4) against the batch's
+        future, in the configured ``loss_space``: (loss, best mode (B,), best-mode error (B,))."""
+        tc = self.cfg.transformer
+        x1, valid = self.normalized_target(batch)
+        if tc.loss_space == "metric":  # world units over one scale per slot for (x, y) and for (vx, vy)
+            sd = self.norm_std.mean(-2, keepdim=True)  # (S, 1, 4) time-mean std
+            scale = torch.cat([sd[..., :2].mean(-1, keepdim=True).expand_as(sd[..., :2]),
+                               sd[..., 2:].mean(-1, keepdim=True).expand_as(sd[..., 2:])], -1)
+            traj = self.denormalize(traj) / scale
+            x1 = torch.where(valid[..., None], batch.target, torch.zeros_like(batch.target)) / scale
+        elif tc.loss_space != "normalized":
+            raise ValueError(f"transformer loss_space {tc.loss_space!r}: metric | normalized")
+        return wta_loss(traj, x1, valid, scores, tc.score_weight)
+
     def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:
         lc = self.cfg.loss
         _, tokens, valid_tok = self.encode(batch)
-        x1, valid = self.normalized_target(batch)
         traj, scores = self.decode(tokens, valid_tok)
-        main, _, reg = wta_loss(traj, x1, valid, scores, self.cfg.transformer.score_weight)
+        main, _, reg = self.wta(traj, scores, batch)
         le = self.encoder_loss(batch, tokens)
         return LossTerms(lc.beta_encoder * le + lc.beta_flow * main, main, le, reg.detach(), torch.zeros_like(reg))
 

@@ -87,6 +87,11 @@ class TransformerConfig:
     heads: int = 4
     score_weight: float = 0.1
     basis: int = 16  # 16 control points fit the validation ego futures to 7 mm mean, 8 cm p99
+    #: "metric": WTA error in world units over one scale per slot for positions and one for
+    #: velocities (time- and axis-mean std), so every step counts by its metres, as minADE does; "normalized": in the per-step normalised
+    #: units, where the first steps (std ~0.05 m) outweigh the last (~20 m) -- a 3000-step run that
+    #: way lowered its loss but not its minFDE (docs/baselines.md)
+    loss_space: str = "metric"
 
 
 #: what ``flowplan train --method`` can train

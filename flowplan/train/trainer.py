@@ -111,8 +111,9 @@ def run_config_from_dict(d: dict) -> RunConfig:
                         loss=LossConfig(**m["loss"]), num_agents=m["num_agents"], future=m["future"],
                         state_dim=m["state_dim"], diffusion=DiffusionConfig(**m.get("diffusion", {})),
                         consistency=ConsistencyConfig(**m.get("consistency", {})),
-                        # checkpoints from before the spline head regressed directly (basis 0)
-                        transformer=TransformerConfig(**{"basis": 0, **m.get("transformer", {})}))
+                        # older checkpoints regressed directly (basis 0) in normalised units
+                        transformer=TransformerConfig(**{"basis": 0, "loss_space": "normalized",
+                                                         **m.get("transformer", {})}))
     return RunConfig(model=model, train=TrainConfig(**d["train"]), preset=d["preset"], method=d.get("method", "flow"))
 
 

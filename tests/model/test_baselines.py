@@ -95,3 +95,33 @@ def test_spline_head_is_smooth_and_exact_at_the_end():
     assert torch.allclose(b @ coef, y[:, None], atol=1e-9)
     with pytest.raises(ValueError):
         bspline_basis(3, 80)
+
+
+def test_transformer_wta_in_metres_picks_the_mode_nearest_in_metres(cache):  # noqa: F811
+    """Per-step normalisation makes a 0.3 m error at 0.1 s (std 0.05 m) count more than 5 m at 8 s
+    (std 20 m): the normalised WTA picks the mode that is exact early and 5 m off late; the metric
+    one picks the mode 0.3 m off everywhere, as minADE would."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from flowplan.data.dataset import CacheDataset, collate
+    from flowplan.data.normalize import Normalizer
+    from flowplan.model.config import TransformerConfig
+
+    ds = CacheDataset(cache)
+    batch = collate([ds[0]])
+    std = np.broadcast_to(np.linspace(0.05, 20.0, TINY.future)[None, :, None], (2, TINY.future, 4)).copy()
+    norm = Normalizer(np.zeros((2, TINY.future, 4)), std)
+    target = torch.where(batch.target_valid[..., None], batch.target, torch.zeros_like(batch.target))
+    late = target.clone()
+    late[..., TINY.future // 2:, :] += 5.0
+    near = target + 0.3
+    best = {}
+    for space in ("normalized", "metric"):
+        cfg = replace(TINY, transformer=TransformerConfig(modes=2, loss_space=space))
+        net = TransformerNet(cfg, norm)
+        traj = net.normalize(torch.stack([late, near], 1))  # (1, 2, S, Tf, 4)
+        _, b, _ = net.wta(traj, torch.zeros(1, 2), batch)
+        best[space] = int(b[0])
+    assert best == {"normalized": 0, "metric": 1}
