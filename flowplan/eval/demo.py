@@ -99,7 +99,9 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
         cks = {}
         for method in ("flow", "transformer", "diffusion", "consistency"):
             print(f"   -- {method}", flush=True)
-            cfg = replace(base, method=method, train=replace(base.train, max_steps=train_steps))
+            own = REPO / "configs" / f"{method}-cpu-small.yaml"  # the consistency tuning run has its own lr
+            mbase = load_run_config(own) if own.exists() else base
+            cfg = replace(mbase, method=method, train=replace(mbase.train, max_steps=train_steps))
             run = out / "train" / method
             trainer = Trainer(cfg, tcache, run, val=cache)
             last = run / "checkpoints" / "last.pt"
