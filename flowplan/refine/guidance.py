@@ -34,9 +34,10 @@ class GuidanceConfig:
     #: validation plans 6 Adam / L-BFGS steps moved the goal error 10.9 -> 10.6 / 9.9 m, 6 covariant
     #: steps -> 0.3 m (benchmarks/bench_guidance.py)
     optimizer: str = "covariant"
-    #: 6 iterations (~0.6 ms each on the 2-core machine) cost about what the flow planner's QP
-    #: costs per trajectory (~3.5 ms), so both methods spend the same time after sampling
-    max_iters: int = 6
+    #: 3 covariant iterations (~1 ms each here) cost what the flow planner's QP costs per
+    #: trajectory (3.2 vs 2.7 ms in bench_guidance, ~3.1 vs 3.5 ms inside plan()), so both methods
+    #: spend the same time after sampling (the paper's time-matching)
+    max_iters: int = 3
     time_budget_ms: float | None = None  # stop early when spent
     min_speed: float = 0.5
 
