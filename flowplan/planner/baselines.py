@@ -76,7 +76,8 @@ class ConsistencyPlanner(FlowPlanner):
                 return net.consistency_fn(x, sigma.double(), ck[index] if len(index) != k else ck).float()
 
         z = self._noise(k, gen, c.device)
-        return consistency_sample(f, z, self.sigmas, self.sigma_min, generator=gen)
+        return consistency_sample(f, z, self.sigmas, self.sigma_min, generator=gen,
+                                  schedule_s=self.backend.net.cfg.diffusion.schedule_s)
 
     def _refine(self, ego_xy: np.ndarray, goal_xy: np.ndarray) -> tuple[np.ndarray, list[str]]:
         if self.guidance is None:
