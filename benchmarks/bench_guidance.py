@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from flowplan.data.dataset import CacheDataset
-from flowplan.data.features import Sample
 from flowplan.planner.baselines import load_planner
 from flowplan.refine import QPConfig, QPRefiner, violations
 from flowplan.refine.guidance import GuidanceConfig, guide
@@ -41,7 +40,7 @@ def main() -> None:
     planner.guidance = None
     raw, truth, goals = [], [], []
     for i in range(n):
-        s = Sample(scenario_id=str(i), ego_track=0, interactive=False, **{k: ds[i][k] for k in Sample.array_fields()})
+        s = ds.sample(i)
         raw.append(planner.plan(s, num_samples=1, seed=i).ego_plan_unrefined_ego.astype(np.float64))
         truth.append(s.ego_future[:, :2].astype(np.float64))
         goals.append(np.asarray(s.goal[:2], np.float64))

@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 from flowplan.data.dataset import CacheDataset
-from flowplan.data.features import Sample
 from flowplan.planner import FlowPlanner, SamplerConfig
 from flowplan.refine import QPConfig, violations
 
@@ -33,8 +32,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "plan_quality.json")
     args = ap.parse_args()
     ds = CacheDataset(args.data)
-    samples = [Sample(scenario_id=str(i), ego_track=0, interactive=False,
-                      **{k: ds[i][k] for k in Sample.array_fields()}) for i in range(min(args.samples, len(ds)))]
+    samples = [ds.sample(i) for i in range(min(args.samples, len(ds)))]
     euler = lambda n: SamplerConfig(method="euler", steps=n)  # noqa: E731
     configs = {"adaptive (calibrated) + QP": (None, QPConfig()), "adaptive, no QP": (None, None),
                "euler-5 + QP": (euler(5), QPConfig()), "euler-5, no QP": (euler(5), None),

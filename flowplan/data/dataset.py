@@ -37,6 +37,7 @@ class CacheDataset(torch.utils.data.Dataset):
         self.fields = list(sample_spec(self.features))
         self.shards = sorted(d for d in (self.root / "shards").iterdir() if not d.name.startswith("."))
         self._maps: dict[int, dict[str, np.ndarray]] = {}
+        self._meta: dict[int, tuple] = {}
         index = []
         for s, d in enumerate(self.shards):
             inter = np.load(d / "interactive.npy")
@@ -58,6 +59,28 @@ class CacheDataset(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> dict[str, np.ndarray]:
         s, j = self.index[i]
         return {name: np.array(arr[j]) for name, arr in self._shard(int(s)).items()}
+
+    def _shard_meta(self, s: int):
+        """(interactive (N,), scenario ids, ego track per sample or None) of shard ``s``, cached."""
+        meta = self._meta.get(s)
+        if meta is None:
+            d = self.shards[s]
+            ids = json.loads((d / "index.json").read_text()).get("scenario_ids", [])
+            tracks = np.load(d / "ego_track.npy") if (d / "ego_track.npy").exists() else None
+            meta = self._meta[s] = (np.load(d / "interactive.npy"), ids, tracks)
+        return meta
+
+    def sample(self, i: int):
+        """Item ``i`` as a :class:`~flowplan.data.features.Sample` with its scenario id, ego track
+        and interactive flag from the shard (id ``<cache>[i]`` and track -1 where not recorded)."""
+        from flowplan.data.features import Sample
+
+        s, j = (int(v) for v in self.index[i])
+        inter, ids, tracks = self._shard_meta(s)
+        item = self[i]
+        return Sample(scenario_id=ids[j] if j < len(ids) else f"{self.root.name}[{i}]",
+                      ego_track=int(tracks[j]) if tracks is not None else -1, interactive=bool(inter[j]),
+                      **{k: item[k] for k in Sample.array_fields()})
 
 
 @dataclass(frozen=True)

@@ -68,19 +68,8 @@ def load_scenes(paths, features, *, max_scenes: int | None = None, skip_bad: boo
         p = Path(p)
         if p.is_dir() and (p / "meta.json").exists():
             ds = CacheDataset(p)
-            meta = {}
             for i in range(len(ds)):
-                s, local = (int(v) for v in ds.index[i])
-                if s not in meta:
-                    d = ds.shards[s]
-                    ids = json.loads((d / "index.json").read_text()).get("scenario_ids", [])
-                    tracks = np.load(d / "ego_track.npy") if (d / "ego_track.npy").exists() else None
-                    meta[s] = (np.load(d / "interactive.npy"), ids, tracks)
-                inter, ids, tracks = meta[s]
-                it = ds[i]
-                sample = Sample(scenario_id=ids[local] if local < len(ids) else f"{p.name}[{i}]",
-                                ego_track=int(tracks[local]) if tracks is not None else -1,
-                                interactive=bool(inter[local]), **{k: it[k] for k in Sample.array_fields()})
+                sample = ds.sample(i)
                 scenes.append(Scene(sample, sample.interactive, f"{p}:{i}"))
                 if max_scenes and len(scenes) >= max_scenes:
                     return scenes

@@ -107,8 +107,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
             ds = CacheDataset(data)
             if len(ds) == 0:
                 raise FlowplanError(f"{data}: empty cache")
-            sample = Sample(scenario_id="cache[0]", ego_track=0, interactive=False,
-                            **{k: ds[0][k] for k in Sample.array_fields()})
+            sample = ds.sample(0)
         else:
             sample = random_sample(FeatureConfig(**ck["features"]) if ck.get("features") else FEATURE_PRESETS[preset])
         rows = []

@@ -51,6 +51,11 @@ def test_cache_round_trip_and_splits(inputs, tmp_path):
     item = ds[0]
     for name, value in item.items():
         np.testing.assert_array_equal(value, getattr(expected, name), err_msg=name)
+    # ... and as a Sample, with the id, ego track and split the shard recorded
+    sample = ds.sample(0)
+    assert (sample.scenario_id, sample.ego_track, sample.interactive) == (
+        expected.scenario_id, expected.ego_track, expected.interactive)
+    np.testing.assert_array_equal(sample.ego_future, expected.ego_future)
     batch = collate([ds[i] for i in range(4)])
     assert batch.target.shape == (4, 6, 80, 4) and batch.target_valid.shape == (4, 6, 80)
     assert batch.map_type.dtype == torch.int64 and batch.map_point_features().shape == (4, 16, 20, 6)
