@@ -86,9 +86,9 @@ def guide(plan: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
     cur = torch.as_tensor(np.asarray(current, np.float64)).reshape(1, 2)
     base = torch.as_tensor(np.asarray(plan, np.float64))
     g = None if goal is None else torch.as_tensor(np.asarray(goal, np.float64)[:2])
-    var = base.clone().requires_grad_(True)
     if cfg.optimizer == "covariant":
         return _covariant(cur, base, g, cfg, t0)
+    var = base.clone().requires_grad_(True)
     if cfg.optimizer == "lbfgs":
         opt = torch.optim.LBFGS([var], lr=1.0, max_iter=1, history_size=10, line_search_fn="strong_wolfe")
     elif cfg.optimizer == "adam":
