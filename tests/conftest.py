@@ -1,4 +1,5 @@
-"""Shared fixtures: small synthetic scenarios built in code, and the shared real files."""
+"""Shared fixtures: small synthetic scenarios built in code, tiny trained models of
+every family, and the shared real files."""
 
 from __future__ import annotations
 
@@ -7,6 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from flowplan.data.features import FeatureConfig
+from flowplan.data.preprocess import preprocess
+from flowplan.data.womd import write_scenarios
+from flowplan.model.config import EncoderConfig, ModelConfig, RunConfig, TrainConfig, UNetConfig
+from flowplan.train.trainer import Trainer, export_weights
 from flowplan.data.types import (
     Lanes,
     MapFeatures,
@@ -20,6 +26,12 @@ from flowplan.data.types import (
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_WOMD = REPO.parent / "shared" / "data" / "womd"
+
+#: a model small enough to train in a second on the CPU
+TINY = ModelConfig(encoder=EncoderConfig(d_model=32, layers=1, heads=2, context_dim=32),
+                   unet=UNetConfig(base=16, mults=(1, 2), time_dim=16, variance_hidden=32, groups=4))
+#: the sample layout of the tiny caches
+FEATURES = FeatureConfig(num_context=8, num_polylines=16)
 
 
 def make_scenario(num_agents: int = 4, num_steps: int = 91, seed: int = 0, offset=(0.0, 0.0)) -> Scenario:
@@ -82,3 +94,40 @@ def shared_file(name: str) -> Path:
     if not path.exists():
         pytest.skip(f"shared WOMD file {path} not present")
     return path
+
+
+def tiny_run(method: str = "flow", steps: int = 4, **train) -> RunConfig:
+    kw = dict(batch_size=4, warmup_steps=1, max_steps=steps, val_every=steps, checkpoint_every=steps,
+              val_fraction=0.25) | train
+    return RunConfig(model=TINY, train=TrainConfig(**kw), preset="cpu-small", method=method)
+
+
+@pytest.fixture(scope="session")
+def train_cache(tmp_path_factory) -> Path:
+    """A cache of 12 synthetic scenes in the tiny layout."""
+    root = tmp_path_factory.mktemp("train")
+    write_scenarios(root / "in.tfrecord", [make_scenario(seed=i, num_agents=3 + i % 3) for i in range(12)])
+    preprocess([root / "in.tfrecord"], root / "cache", FEATURES, progress=False)
+    return root / "cache"
+
+
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory):
+    """A tiny flow model trained for a few steps on 8 synthetic scenes: (slim checkpoint, cache, tfrecord)."""
+    root = tmp_path_factory.mktemp("planner")
+    write_scenarios(root / "in.tfrecord", [make_scenario(seed=i, num_agents=3 + i % 3) for i in range(8)])
+    preprocess([root / "in.tfrecord"], root / "cache", FEATURES, progress=False)
+    Trainer(tiny_run("flow", 4), root / "cache", root / "run", progress=False).fit()
+    slim = export_weights(root / "run" / "checkpoints" / "last.pt", root / "tiny.pt")
+    return slim, root / "cache", root / "in.tfrecord"
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoints(tiny, tmp_path_factory) -> dict[str, Path]:
+    """family -> a slim checkpoint of a tiny model of that family (flow: ``tiny``'s), 2 training steps each."""
+    root = tmp_path_factory.mktemp("families")
+    out = {"flow": tiny[0]}
+    for family in ("diffusion", "consistency", "transformer"):
+        Trainer(tiny_run(family, 2), tiny[1], root / family, progress=False).fit()
+        out[family] = export_weights(root / family / "checkpoints" / "last.pt", root / f"{family}.pt")
+    return out

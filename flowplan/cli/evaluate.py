@@ -4,39 +4,31 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flowplan.errors import FlowplanError
-
-CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
-
-
-def default_checkpoints() -> dict[str, str]:
-    """The shipped checkpoints that exist: flow, and the baselines' {family}-cpu-small.pt."""
-    out = {"flow": str(CHECKPOINTS / "cpu-small.pt")}
-    for fam in ("diffusion", "consistency", "transformer"):
-        p = CHECKPOINTS / f"{fam}-cpu-small.pt"
-        if p.exists():
-            out[fam] = str(p)
-    return out
+from flowplan.core.errors import FlowplanError
+from flowplan.core.progress import progress as progress_bar
+from flowplan.eval.harness import default_checkpoints, evaluate
+from flowplan.core.methods import FAMILIES
+from flowplan.planner.registry import shipped_methods
 
 
 def parse_checkpoints(text: str | None) -> dict[str, str]:
+    """``family=PATH_OR_NAME,...`` -> {family: checkpoint}; families not named keep their shipped model."""
     out = default_checkpoints()
     if not text:
         return out
     for part in text.split(","):
         if "=" not in part:
             raise FlowplanError(f"--checkpoints {part!r}: expected family=PATH")
-        k, v = part.split("=", 1)
-        out[k.strip()] = v.strip()
+        k, v = (x.strip() for x in part.split("=", 1))
+        if k not in FAMILIES:
+            raise FlowplanError(f"--checkpoints {k!r}: a family, one of {', '.join(FAMILIES)}")
+        out[k] = v
     return out
 
 
 def run_evaluate(args) -> int:
-    from tqdm import tqdm
-
-    from flowplan.eval.harness import evaluate
-
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    text = args.methods or ",".join(shipped_methods())
+    methods = [m.strip() for m in text.split(",") if m.strip()]
     if args.samples < 1:
         raise FlowplanError("--samples must be >= 1")
     bars = []
@@ -45,7 +37,7 @@ def run_evaluate(args) -> int:
         if skipped:
             print(f"{method}: already done (resumed)")
             return None
-        bar = tqdm(total=total, desc=method, unit="scene", disable=args.quiet)
+        bar = progress_bar(total, method, "scene", disable=args.quiet)
         bars.append(bar)
         return lambda: bar.update(1)
 

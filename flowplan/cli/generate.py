@@ -5,12 +5,11 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
+from flowplan.data.sumo.generate import GenerateConfig, default_cache, generate
 
 
 def run_generate(args) -> int:
-    from flowplan.data.sumo.generate import GenerateConfig, default_cache, generate
-
     networks = tuple(k.strip() for k in args.networks.split(",") if k.strip())
     if not networks:
         raise FlowplanError("--networks is empty")

@@ -10,6 +10,8 @@ import numpy as np
 
 from flowplan.data.types import ObjectType, Scenario
 from flowplan.data.womd.reader import ReadSummary, iter_scenario_records
+from flowplan.data.womd.reader import expand_paths
+from flowplan.core.errors import RecordError
 
 _KINDS = ("lane", "road_line", "road_edge", "stop_sign", "crosswalk", "speed_bump", "driveway")
 
@@ -102,9 +104,6 @@ FILE_FORMAT_KINDS = {"tf_example", "empty_file", "length_crc", "not_scenario"}
 
 
 def _records(paths, skip_bad, summary, format_errors, out):
-    from flowplan.data.womd.reader import expand_paths
-    from flowplan.errors import RecordError
-
     for path in expand_paths(paths):
         try:
             yield from iter_scenario_records([path], skip_bad=skip_bad, summary=summary)

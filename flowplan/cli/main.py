@@ -1,6 +1,10 @@
 """The ``flowplan`` command. Handlers are thin: they parse arguments, call
-library functions and print. A :class:`~flowplan.errors.FlowplanError` (bad
-input, bad configuration) becomes one line on stderr and exit code 2."""
+library functions and print. A :class:`~flowplan.core.errors.FlowplanError` (bad
+input, bad configuration) becomes one line on stderr and exit code 2.
+
+The handler modules are imported when their command runs (the one place in the
+package with function-local imports): ``flowplan inspect`` and ``--help`` need
+not load torch. Choice lists come from light modules (the method registry's names)."""
 
 from __future__ import annotations
 
@@ -9,7 +13,8 @@ import os
 import sys
 
 from flowplan import __version__
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
+from flowplan.core.methods import FAMILIES, METHODS
 
 
 def _add_inspect(sub) -> None:
@@ -98,12 +103,14 @@ def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train the flow planner on a preprocessed cache",
                        description="AdamW + warm-up/cosine, gradient clipping, EMA, validation, best/last "
                                    "checkpoints, exact --resume; multi-GPU with torchrun.")
-    p.add_argument("--config", default=None, help="YAML run config (configs/cpu-small.yaml, configs/paper.yaml)")
+    p.add_argument("--config", default=None,
+                   help="YAML run config: a file, or a shipped config's name (cpu-small, paper, consistency-cpu-small)")
     p.add_argument("--preset", default=None, help="model preset, overrides the config's (cpu-small | paper)")
-    p.add_argument("--method", default=None, choices=("flow", "diffusion", "consistency", "transformer"),
+    p.add_argument("--method", default=None, choices=FAMILIES,
                    help="what to train (default: the config's, else flow); diffusion serves ddpm-10/20 and ddim")
     p.add_argument("--init-from", default=None,
-                   help="start the encoder (and dense head) from this checkpoint, e.g. the flow model's")
+                   help="start the encoder (and dense head) from this checkpoint (path or shipped name), "
+                        "e.g. cpu-small")
     p.add_argument("--init-scope", default="encoder", choices=("encoder", "all"),
                    help="with --init-from: the encoder and dense head (default), or every tensor of the same "
                         "name and shape (the consistency model from the diffusion model)")
@@ -130,9 +137,9 @@ def _add_planner_options(p) -> None:
                    help="default: the checkpoint's calibrated adaptive sampler (else adaptive, eta 0.1)")
     p.add_argument("--eta", type=float, default=None, help="adaptive step-size scale (paper eq. step_size)")
     p.add_argument("--steps", type=int, default=None, help="steps of euler / heun (default 5)")
-    p.add_argument("--qp", default="default", help="QP preset: default (PIQP, two passes) | fast (one pass) | paper (OSQP, one pass "
-                        "around the raw plan; needs the dev extras)")
-    p.add_argument("--no-qp", action="store_true", help="no QP refinement")
+    p.add_argument("--qp", default=None, help="QP preset replacing the method's refinement: default (PIQP, two "
+                   "passes) | fast (one pass) | paper (OSQP, one pass around the raw plan; needs the dev extras)")
+    p.add_argument("--no-qp", action="store_true", help="no refinement at all (QP or guidance)")
     p.add_argument("--threads", type=int, default=None,
                    help="inference threads (torch default: all cores; onnx default: 1)")
     p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder"),
@@ -149,7 +156,12 @@ def _add_plan(sub) -> None:
                                    "NFE, step sizes, QP status, per-stage timings). Without --index every "
                                    "scenario of PATH is planned and the JSON is a list.")
     p.add_argument("path", help="TFRecord file, glob or directory of WOMD Scenario records")
-    p.add_argument("--checkpoint", required=True, help="checkpoint (.pt) or a `flowplan export` directory")
+    p.add_argument("--checkpoint", default=None,
+                   help="checkpoint (.pt), `flowplan export` directory or shipped model name (default: the "
+                        "method's shipped model; `flowplan checkpoint list`)")
+    p.add_argument("--method", default=None, choices=list(METHODS),
+                   help="planning method (default: the checkpoint family's: flow-adaptive, ddpm-10, "
+                        "consistency-guided, transformer)")
     p.add_argument("--index", type=int, default=None, help="0-based scenario index across the inputs")
     p.add_argument("--goal", default=None, help="x,y[,heading] in the world frame: replaces the recorded goal")
     p.add_argument("--samples", type=int, default=1, help="K samples (default 1)")
@@ -158,7 +170,7 @@ def _add_plan(sub) -> None:
     p.add_argument("--png", default=None, help="also draw the plan (one PNG per scenario)")
     p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
     p.add_argument("--variant", default=None, choices=("ddpm-10", "ddpm-20", "ddim"),
-                   help="sampler of a diffusion checkpoint (default ddpm-10)")
+                   help="the older spelling of --method for a diffusion checkpoint")
     _add_planner_options(p)
     p.set_defaults(func=_cmd_plan)
 
@@ -174,7 +186,7 @@ def _add_calibrate(sub) -> None:
                        description="Bisection on eta over the first --samples samples of a validation cache "
                                    "(encoded once; same noise for every trial). --write stores the result in "
                                    "the checkpoint, which `plan`, `bench` and `export` then use.")
-    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--checkpoint", required=True, help="flow checkpoint: path or shipped name")
     p.add_argument("--data", required=True, help="validation cache (flowplan preprocess --out)")
     p.add_argument("--target-nfe", type=float, default=5.0)
     p.add_argument("--samples", type=int, default=256)
@@ -195,7 +207,7 @@ def _add_export(sub) -> None:
                        description="Writes encoder.onnx, velocity.onnx (dynamic batch, opset 18) and meta.json "
                                    "(config, normalisation, sampler calibration, measured parity with eager "
                                    "PyTorch). Use the directory with `flowplan plan --backend onnx`.")
-    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--checkpoint", required=True, help="flow checkpoint: path or shipped name")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_export)
 
@@ -213,7 +225,9 @@ def _add_bench(sub) -> None:
                                    "Without --checkpoint, seeded untrained weights of --preset are used (fine "
                                    "for timing) with Euler-5.")
     p.add_argument("--preset", default="cpu-small", help="cpu-small | paper (ignored with --checkpoint)")
-    p.add_argument("--checkpoint", default=None)
+    p.add_argument("--checkpoint", default=None, help="path or shipped name (default: untrained --preset weights)")
+    p.add_argument("--method", default=None, choices=list(METHODS),
+                   help="planning method (default: the checkpoint family's default)")
     p.add_argument("--data", default=None, help="plan the first sample of this cache (default: a synthetic sample)")
     p.add_argument("--backend", default="torch,onnx", help="comma-separated: torch, onnx")
     p.add_argument("--samples", type=int, default=6, help="K of the second row (default 6)")
@@ -226,7 +240,7 @@ def _add_bench(sub) -> None:
                    help="of the torch backend")
     p.add_argument("--device", default="cpu", help="of the torch backend (cuda: GPU latency)")
     p.add_argument("--variant", default=None, choices=("ddpm-10", "ddpm-20", "ddim"),
-                   help="sampler of a diffusion checkpoint")
+                   help="the older spelling of --method for a diffusion checkpoint")
     p.add_argument("--json", default=None, help="also write the table as JSON")
     p.set_defaults(func=_cmd_bench)
 
@@ -238,8 +252,6 @@ def _cmd_bench(args) -> int:
 
 
 def _add_evaluate(sub) -> None:
-    from flowplan.eval.harness import ALL_METHODS, FLOW_METHODS
-
     p = sub.add_parser("evaluate", help="the paper's metrics and Tables I-V for a set of methods",
                        description="Plans every scene with every method (K samples, seeded), computes the "
                                    "metrics of DESIGN.md section 5 per scene and writes DIR/metrics.json, "
@@ -247,9 +259,11 @@ def _add_evaluate(sub) -> None:
                                    "is saved when it finishes (DIR/methods/); a rerun resumes. Methods without a "
                                    "checkpoint are reported as missing.")
     p.add_argument("--data", nargs="+", required=True, help="sample caches and/or WOMD Scenario files, globs, dirs")
-    p.add_argument("--methods", default=",".join(FLOW_METHODS), help=f"comma-separated from: {', '.join(ALL_METHODS)}")
+    p.add_argument("--methods", default=None,
+                   help=f"comma-separated from: {', '.join(METHODS)} (default: every method with a shipped model)")
     p.add_argument("--checkpoints", default=None,
-                   help="family=PATH,... (flow, transformer, ddpm-10, ...; default flow=checkpoints/cpu-small.pt)")
+                   help="family=PATH,... for the families flow, diffusion, consistency, transformer (default: the "
+                        "shipped models)")
     p.add_argument("--samples", type=int, default=6, help="K (minADE/minFDE are reported at K = 1 and K)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-scenes", type=int, default=None)
@@ -284,15 +298,35 @@ def _add_demo(sub) -> None:
 
 
 def _cmd_demo(args) -> int:
-    from flowplan.eval.demo import run_demo
+    from flowplan.demo import run_demo
 
     run_demo(args.out, train=args.train, scenes=args.scenes, train_scenes=args.train_scenes,
              train_steps=args.train_steps, samples=args.samples, workers=args.workers)
     return 0
 
 
+def _add_checkpoint(sub) -> None:
+    p = sub.add_parser("checkpoint", help="list the shipped models, show a checkpoint, upgrade an old one",
+                       description="list: the models shipped with flowplan (usable by name). info PATH: what a "
+                                   "checkpoint holds (method, preset, step, sampler calibration, feature layout). "
+                                   "upgrade PATH --out NEW: rewrite an older checkpoint in the current format; "
+                                   "--trust-pickle lets the full pickle loader read version-1 training checkpoints "
+                                   "(it runs code named in the file: only for files you made).")
+    p.add_argument("action", choices=("list", "info", "upgrade"))
+    p.add_argument("path", nargs="?", default=None, help="checkpoint file, export directory or shipped name")
+    p.add_argument("--out", default=None, help="upgrade: the new file")
+    p.add_argument("--trust-pickle", action="store_true", help="upgrade: allow the unsafe loader (own files only)")
+    p.set_defaults(func=_cmd_checkpoint)
+
+
+def _cmd_checkpoint(args) -> int:
+    from flowplan.cli.planning import run_checkpoint
+
+    return run_checkpoint(args)
+
+
 _COMMANDS = [_add_inspect, _add_render, _add_generate, _add_preprocess, _add_train, _add_plan, _add_calibrate,
-             _add_export, _add_bench, _add_evaluate, _add_demo]
+             _add_export, _add_bench, _add_evaluate, _add_demo, _add_checkpoint]
 
 
 def build_parser() -> argparse.ArgumentParser:

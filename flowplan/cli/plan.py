@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
-from flowplan.errors import FlowplanError
+from flowplan.checkpoint import load_checkpoint
+from flowplan.core.errors import FlowplanError
+from flowplan.core.io import write_atomic
+from flowplan.data.womd.reader import iter_scenario_records
+from flowplan.planner import DEFAULT_METHOD, Goal, SamplerConfig, build_planner, method
+from flowplan.planner.registry import METHOD_QP
+from flowplan.refine import QP_PRESETS
+from flowplan.viz.plan import render_plan
 
 
 def parse_goal(text: str | None):
     """"x,y" or "x,y,heading" (world frame, metres, radians) -> Goal."""
-    from flowplan.planner import Goal
-
     if text is None:
         return None
     try:
@@ -25,41 +29,49 @@ def parse_goal(text: str | None):
 
 
 def sampler_from_args(args):
-    from flowplan.planner import SamplerConfig
-
+    """A flow sampler override from --sampler/--eta/--steps, or None (the method's own)."""
     if args.sampler is None and args.eta is None and args.steps is None:
-        return None  # the checkpoint's calibrated sampler, or the defaults
+        return None
     base = SamplerConfig()
     return SamplerConfig(method=args.sampler or "adaptive", steps=args.steps or base.steps,
                          eta=args.eta if args.eta is not None else base.eta)
 
 
 def qp_from_args(args):
-    from flowplan.refine import QP_PRESETS
-
+    """A QP override from --qp/--no-qp: a QPConfig, None (no refinement), or the method's own."""
     if args.no_qp:
         return None
+    if args.qp is None:
+        return METHOD_QP
     if args.qp not in QP_PRESETS:
         raise FlowplanError(f"--qp {args.qp!r}: one of {', '.join(QP_PRESETS)}")
     return QP_PRESETS[args.qp]
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+def method_from_args(args) -> tuple[str, object]:
+    """(method name, loaded checkpoint or None): --method, else --variant (older spelling), else
+    the default method of the --checkpoint's family, else flow-adaptive on the shipped model."""
+    name = args.method or args.variant
+    ck = load_checkpoint(args.checkpoint) if args.checkpoint else None
+    if name is None:
+        name = DEFAULT_METHOD[ck.method] if ck is not None else "flow-adaptive"
+    method(name)  # a clear error for an unknown name
+    return name, ck
+
+
+def planner_from_args(args):
+    name, ck = method_from_args(args)
+    sampler = sampler_from_args(args)
+    if sampler is not None and method(name).family != "flow":
+        raise FlowplanError(f"--sampler/--eta/--steps apply to the flow methods, not {name}")
+    return build_planner(name, ck, backend=args.backend, sampler=sampler, qp=qp_from_args(args),
+                         threads=args.threads, precision=args.precision, device=args.device)
 
 
 def run_plan(args) -> int:
-    from flowplan.data.womd.reader import iter_scenario_records
-    from flowplan.planner.baselines import load_planner
-    from flowplan.viz.plan import render_plan
-
     if args.samples < 1:
         raise FlowplanError("--samples must be >= 1")
-    planner = load_planner(args.checkpoint, args.variant, backend=args.backend, sampler=sampler_from_args(args),
-                           qp=qp_from_args(args), threads=args.threads, precision=args.precision, device=args.device)
+    planner = planner_from_args(args)
     goal = parse_goal(args.goal)
     records = list(iter_scenario_records([args.path], skip_bad=args.skip_bad))
     if args.index is not None:
@@ -73,7 +85,7 @@ def run_plan(args) -> int:
         except FlowplanError as e:
             raise FlowplanError(f"{rec.path} record {rec.index}: {e}") from None
         plans.append(plan)
-        print(f"{plan.scenario_id}: NFE {plan.nfe.mean():.1f}, QP {plan.qp_status[plan.selected]}, "
+        print(f"{plan.scenario_id}: {planner.name}, NFE {plan.nfe.mean():.1f}, {plan.qp_status[plan.selected]}, "
               f"{plan.timings_ms['total']:.1f} ms")
         if args.png:
             png = Path(args.png)
@@ -82,6 +94,6 @@ def run_plan(args) -> int:
             pngs.append(render_plan(rec.scenario, plan, png))
     out = Path(args.out)
     body = plans[0].to_json() if (args.index is not None or len(plans) == 1) else [p.to_json() for p in plans]
-    _write_atomic(out, json.dumps(body, indent=1))
+    write_atomic(out, json.dumps(body, indent=1))
     print(f"wrote {out}" + "".join(f", {p}" for p in pngs))
     return 0

@@ -1,18 +1,23 @@
-"""``flowplan calibrate``, ``flowplan export`` and ``flowplan bench``."""
+"""``flowplan calibrate``, ``flowplan export``, ``flowplan bench`` and ``flowplan checkpoint``."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from flowplan.errors import FlowplanError
+from flowplan.checkpoint import load_checkpoint, resolve, shipped, upgrade_checkpoint
+from flowplan.cli.plan import sampler_from_args
+from flowplan.core.errors import FlowplanError
+from flowplan.core.io import write_atomic
+from flowplan.core.progress import progress
+from flowplan.eval.latency import bench, format_table
+from flowplan.export import export_onnx
+from flowplan.planner import build_planner
+from flowplan.planner.calibrate import calibrate_eta, write_calibration
 
 
 def run_calibrate(args) -> int:
-    from flowplan.planner import FlowPlanner
-    from flowplan.planner.calibrate import calibrate_eta, write_calibration
-
-    planner = FlowPlanner.from_checkpoint(args.checkpoint, qp=None, threads=args.threads)
+    planner = build_planner("flow-adaptive-noqp", args.checkpoint, threads=args.threads)
 
     def show(eta, nfe):
         print(f"  eta {eta:.4g}: mean NFE {nfe:.2f}", flush=True)
@@ -22,14 +27,12 @@ def run_calibrate(args) -> int:
                         progress=show)
     print(f"eta = {cal.eta:.4g} gives mean NFE {cal.mean_nfe:.2f} on {cal.samples} samples")
     if args.write:
-        write_calibration(args.checkpoint, cal)
-        print(f"stored in {args.checkpoint}")
+        path = write_calibration(resolve(args.checkpoint), cal)
+        print(f"stored in {path}")
     return 0
 
 
 def run_export(args) -> int:
-    from flowplan.export import export_onnx
-
     out = export_onnx(args.checkpoint, args.out)
     meta = json.loads((Path(out) / "meta.json").read_text())
     par = meta.get("parity", {})
@@ -40,11 +43,6 @@ def run_export(args) -> int:
 
 
 def run_bench(args) -> int:
-    from tqdm import tqdm
-
-    from flowplan.cli.plan import sampler_from_args
-    from flowplan.planner.bench import bench, format_table
-
     backends = tuple(b.strip() for b in args.backend.split(",") if b.strip())
     bad = set(backends) - {"torch", "onnx"}
     if bad:
@@ -54,16 +52,37 @@ def run_bench(args) -> int:
     if args.samples < 1 or args.repeats < 1:
         raise FlowplanError("--samples and --repeats must be >= 1")
     ks = len({1, args.samples})
-    bar = tqdm(total=len(backends) * ks * args.repeats, desc="bench", unit="plan", leave=False)
+    bar = progress(len(backends) * ks * args.repeats, "bench", "plan", leave=False)
     res = bench(args.preset, checkpoint=args.checkpoint, backends=backends, samples=args.samples,
                 repeats=args.repeats, sampler=sampler_from_args(args), threads=args.threads,
-                precision=args.precision, device=args.device, data=args.data, variant=args.variant,
+                precision=args.precision, device=args.device, data=args.data, variant=args.method or args.variant,
                 progress=lambda: bar.update(1))
     bar.close()
     print(format_table(res))
     if args.json:
-        p = Path(args.json)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(res, indent=1))
-        print(f"wrote {p}")
+        write_atomic(args.json, json.dumps(res, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def run_checkpoint(args) -> int:
+    if args.action == "list":
+        for name, path in sorted(shipped().items()):
+            ck = load_checkpoint(path)
+            print(f"{name:24s} {ck.method:12s} step {ck.step}  {path}")
+        return 0
+    if not args.path:
+        raise FlowplanError(f"checkpoint {args.action}: give a checkpoint path or name")
+    if args.action == "info":
+        ck = load_checkpoint(args.path)
+        m = ck.meta
+        info = {"source": ck.source, "kind": ck.kind, "method": ck.method, "preset": ck.preset, "step": ck.step,
+                "best_val": m.get("best_val"), "sampler": ck.sampler, "calibration": m.get("calibration"),
+                "features": m["features"], "written_by": m.get("flowplan")}
+        print(json.dumps(info, indent=1))
+        return 0
+    if not args.out:
+        raise FlowplanError("checkpoint upgrade: --out is required")
+    out = upgrade_checkpoint(args.path, args.out, trust_pickle=args.trust_pickle)
+    print(f"wrote {out}")
     return 0

@@ -5,7 +5,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
+from flowplan.data.features import FEATURE_PRESETS
+from flowplan.data.preprocess import preprocess
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -19,9 +21,6 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 
 def run_preprocess(args) -> int:
-    from flowplan.data.features import FEATURE_PRESETS
-    from flowplan.data.preprocess import preprocess
-
     if args.preset not in FEATURE_PRESETS:
         raise FlowplanError(f"--preset {args.preset}: choose from {', '.join(FEATURE_PRESETS)}")
     t = time.perf_counter()

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from flowplan.data.womd.reader import iter_scenario_records
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
+from flowplan.viz.scene import render_scenario
 
 
 def find_scenario(path, *, index: int | None = None, scenario_id: str | None = None):
@@ -23,7 +24,6 @@ def find_scenario(path, *, index: int | None = None, scenario_id: str | None = N
 
 def run_render(path, *, out: str, index: int | None = None, scenario_id: str | None = None,
                radius: float | None = 60.0) -> int:
-    from flowplan.viz.scene import render_scenario
 
     if index is not None and index < 0:
         raise FlowplanError(f"--index must be >= 0, got {index}")

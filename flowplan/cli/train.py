@@ -5,12 +5,13 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
+from flowplan.model.baselines import parameter_counts
+from flowplan.model.config import load_run_config
+from flowplan.train.trainer import Trainer
 
 
 def run_train(args) -> int:
-    from flowplan.train.trainer import Trainer, load_run_config, parameter_counts
-
     cfg = load_run_config(args.config, args.preset)
     if getattr(args, "method", None):
         cfg = replace(cfg, method=args.method)

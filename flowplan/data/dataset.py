@@ -15,7 +15,9 @@ import numpy as np
 import torch
 
 from flowplan.data.features import MapType, sample_spec
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
+from flowplan.data.features import FeatureConfig
+from flowplan.data.features import Sample
 
 SPLITS = ("all", "interactive", "non_interactive")
 
@@ -31,7 +33,6 @@ class CacheDataset(torch.utils.data.Dataset):
         if not meta_path.exists():
             raise FlowplanError(f"{self.root}: not a flowplan cache (no meta.json); run flowplan preprocess")
         self.meta = json.loads(meta_path.read_text())
-        from flowplan.data.features import FeatureConfig
 
         self.features = FeatureConfig(**self.meta["features"])
         self.fields = list(sample_spec(self.features))
@@ -73,8 +74,6 @@ class CacheDataset(torch.utils.data.Dataset):
     def sample(self, i: int):
         """Item ``i`` as a :class:`~flowplan.data.features.Sample` with its scenario id, ego track
         and interactive flag from the shard (id ``<cache>[i]`` and track -1 where not recorded)."""
-        from flowplan.data.features import Sample
-
         s, j = (int(v) for v in self.index[i])
         inter, ids, tracks = self._shard_meta(s)
         item = self[i]

@@ -20,6 +20,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from flowplan.core.constants import AGENT_RADIUS, FUTURE, HISTORY, NUM_AGENTS
+from flowplan.core.geometry import wrap_angle
 from flowplan.data.types import ObjectType, Scenario, SignalState
 
 
@@ -105,10 +107,10 @@ MAX_ABS_STATE = 5000.0
 class FeatureConfig:
     """Sizes of a Sample; presets in :data:`FEATURE_PRESETS`."""
 
-    history: int = 10  # Th
-    future: int = 80  # Tf
-    num_agents: int = 5  # N_o predicted agents
-    agent_radius: float = 10.0  # R_o, metres, at the current step (inclusive)
+    history: int = HISTORY  # Th
+    future: int = FUTURE  # Tf
+    num_agents: int = NUM_AGENTS  # N_o predicted agents
+    agent_radius: float = AGENT_RADIUS  # R_o, metres, at the current step (inclusive)
     num_context: int = 64  # N_ctx context agents (ego first)
     num_polylines: int = 256  # N_m
     points_per_polyline: int = 20  # L
@@ -230,8 +232,6 @@ def from_ego_frame(xy: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], axis=-1) + origin[:2]
 
 
-def wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 # ------------------------------------------------------------------ agents
@@ -423,7 +423,7 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     ctx_f = np.zeros((c, cfg.future, 4), np.float32)
     ctx_fv = np.zeros((c, cfg.future), bool)
     states, valid = _states(scenario, ctx, hist, origin)
-    rel_h = wrap(tr.heading[ctx][:, hist].astype(np.float64) - origin[2])
+    rel_h = wrap_angle(tr.heading[ctx][:, hist].astype(np.float64) - origin[2])
     ctx_h[:n, :, :4] = states
     ctx_h[:n, :, AgentChannel.COS_H] = np.where(valid, np.cos(rel_h), 0)
     ctx_h[:n, :, AgentChannel.SIN_H] = np.where(valid, np.sin(rel_h), 0)
@@ -449,7 +449,7 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     last = fut[-1]
     g_xy = to_ego_frame(tr.xyz[ego, last, :2], origin)
     g_v = rotate_to_ego(tr.velocity[ego, last], origin[2])
-    g_h = float(wrap(float(tr.heading[ego, last]) - origin[2]))
+    g_h = float(wrap_angle(float(tr.heading[ego, last]) - origin[2]))
     goal = np.array([g_xy[0], g_xy[1], np.cos(g_h), np.sin(g_h), g_v[0], g_v[1]], np.float32)
 
     ooi = set(scenario.objects_of_interest.tolist())

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
+from flowplan.core.io import write_atomic
 
 MIN_STD = 0.05  # m or m/s: keeps the first future steps from blowing up
 EGO, AGENTS = 0, 1
@@ -39,14 +41,9 @@ class Normalizer:
         mean, std = self.mean[groups], self.std[groups]
         if slots is None:
             mean, std = mean[0], std[0]
-        try:
-            import torch
-
-            if isinstance(like, torch.Tensor):
-                return (torch.as_tensor(mean, dtype=like.dtype, device=like.device),
-                        torch.as_tensor(std, dtype=like.dtype, device=like.device))
-        except ImportError:  # pragma: no cover
-            pass
+        if isinstance(like, torch.Tensor):
+            return (torch.as_tensor(mean, dtype=like.dtype, device=like.device),
+                    torch.as_tensor(std, dtype=like.dtype, device=like.device))
         dtype = np.asarray(like).dtype
         return mean.astype(dtype, copy=False), std.astype(dtype, copy=False)
 
@@ -65,10 +62,6 @@ class Normalizer:
         mean, std = self._params(x, None)
         return (x - mean) / std
 
-    def denormalize_ego(self, z):
-        mean, std = self._params(z, None)
-        return z * std + mean
-
     def to_dict(self) -> dict:
         return {"mode": self.mode, "count": list(self.count), "mean": self.mean.tolist(), "std": self.std.tolist()}
 
@@ -78,9 +71,7 @@ class Normalizer:
                           tuple(d["count"]))
 
     def save(self, path: Path) -> None:
-        tmp = Path(path).with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.to_dict()))
-        tmp.replace(path)
+        write_atomic(path, json.dumps(self.to_dict()))
 
     @staticmethod
     def load(path: Path) -> "Normalizer":

@@ -34,10 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
+from flowplan.core.progress import progress as progress_bar
 from flowplan.data.features import FeatureConfig, Sample, SkipCounter, make_samples, sample_spec
 from flowplan.data.womd.reader import decode_record, expand_paths
 from flowplan.data.womd.tfrecord import count_records, iter_records
-from flowplan.errors import FlowplanError, RecordError
+from flowplan.core.errors import FlowplanError, RecordError
+from flowplan.data.normalize import fit_normalizer
 
 FORMAT = "flowplan-cache/1"
 
@@ -139,9 +141,7 @@ def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_
     _remove_stale_tmp(cache / "shards")
     units = plan_units(paths, records_per_unit, shard)
     todo = [u for u in units if not (cache / "shards" / u.name).exists()]
-    from tqdm import tqdm
-
-    bar = tqdm(total=sum(u.stop - u.start for u in units), unit="scen", desc="preprocess", disable=not progress)
+    bar = progress_bar(sum(u.stop - u.start for u in units), "preprocess", "scen", disable=not progress)
     bar.update(sum(u.stop - u.start for u in units) - sum(u.stop - u.start for u in todo))
     args = [(u, cache / "shards" / u.name, cfg, ego_mode, skip_bad) for u in todo]
     fatal = []
@@ -164,7 +164,6 @@ def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_
     if fatal:
         raise FlowplanError(fatal[0] + " (use --skip-bad to skip such records)")
     summary = summarize(cache)
-    from flowplan.data.normalize import fit_normalizer
 
     fit_normalizer(cache, tf=cfg.future).save(cache / "stats.json")
     return summary

@@ -8,7 +8,7 @@ CSR offsets: item ``i`` is ``values[offsets[i]:offsets[i + 1]]``.
 
 Validity is always an explicit boolean mask (True = valid), never inferred
 from zeros. ``Scenario.validate()`` checks every invariant the rest of the
-project relies on and raises :class:`~flowplan.errors.ScenarioValidationError`
+project relies on and raises :class:`~flowplan.core.errors.ScenarioValidationError`
 with a precise reason.
 """
 
@@ -20,7 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from flowplan.errors import ScenarioValidationError
+from flowplan.core.errors import ScenarioValidationError
 
 
 class ObjectType(IntEnum):

@@ -1,9 +1,10 @@
 """``flowplan evaluate``: every method on the same scenes, the paper's tables.
 
-Methods are named as in the paper. The flow variants share one checkpoint
-(family ``flow``); the baselines (family = their own name) need their own
-checkpoints, and a method whose checkpoint is missing is reported as missing,
-never dropped. Results are written per method as soon as it finishes
+Methods are the registry's (:data:`flowplan.core.methods.METHODS`, named as in the
+paper). Methods of one family share its checkpoint (the four flow variants one
+flow checkpoint, DDPM-10/20 and DDIM one diffusion checkpoint); each family uses
+its shipped model unless told otherwise, and a method whose checkpoint is
+missing is reported as missing, never dropped. Results are written per method as soon as it finishes
 (``methods/<name>.json``, atomically), so a rerun resumes with the next method;
 ``metrics.json``, ``metrics.csv`` and ``tables.md`` are rebuilt from them.
 """
@@ -14,19 +15,21 @@ import csv
 import hashlib
 import io
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from flowplan.data.features import AgentChannel, Sample, State
-from flowplan.errors import FlowplanError
+from flowplan.checkpoint import load_checkpoint, resolve, shipped
+from flowplan.core.errors import FlowplanError
+from flowplan.core.io import write_atomic
+from flowplan.data.dataset import CacheDataset
+from flowplan.data.features import AgentChannel, Sample, SkipCounter, State, make_sample
+from flowplan.data.womd.reader import iter_scenario_records
 from flowplan.eval.metrics import collision, min_ade_fde, miss, plan_quality
+from flowplan.planner import METHODS, build_planner, method as method_spec
 
-FLOW_METHODS = ("flow-adaptive", "flow-euler-5", "flow-euler-50", "flow-adaptive-noqp")
-BASELINES = ("transformer", "ddpm-10", "ddpm-20", "ddim", "consistency-guided")
-ALL_METHODS = FLOW_METHODS + BASELINES
+ALL_METHODS = tuple(METHODS)
 SPLITS = ("interactive", "non_interactive", "all")
 #: per-scene metrics, in table order
 SCENE_METRICS = ("minade_1", "minfde_1", "minade_k", "minfde_k", "angle_change", "path_length", "curvature",
@@ -44,23 +47,25 @@ class Scene:
     source: str
 
 
-FAMILY = {"transformer": "transformer", "ddpm-10": "diffusion", "ddpm-20": "diffusion", "ddim": "diffusion",
-          "consistency-guided": "consistency"}
-
-
 def family(method: str) -> str:
     """The checkpoint family of a method: flow, diffusion (ddpm-10/20, ddim), consistency, transformer."""
-    return "flow" if method in FLOW_METHODS else FAMILY[method]
+    return method_spec(method).family
+
+
+def default_checkpoints() -> dict[str, str]:
+    """family -> the shipped checkpoint its methods use (the families whose model ships)."""
+    have = shipped()
+    out = {}
+    for m in METHODS.values():
+        if m.checkpoint in have:
+            out.setdefault(m.family, str(have[m.checkpoint]))
+    return out
 
 
 def load_scenes(paths, features, *, max_scenes: int | None = None, skip_bad: bool = False,
                 summary: dict | None = None) -> list[Scene]:
     """Samples from caches (directories with meta.json) or WOMD Scenario files (the SDC
     of each scenario; unplannable ones are counted in ``summary['skipped']`` by reason)."""
-    from flowplan.data.dataset import CacheDataset
-    from flowplan.data.features import SkipCounter, make_sample
-    from flowplan.data.womd.reader import iter_scenario_records
-
     scenes: list[Scene] = []
     skips = SkipCounter()
     files = []
@@ -125,28 +130,6 @@ def scene_metrics(plan, sample: Sample) -> dict[str, float]:
     return out
 
 
-def build_planner(method: str, checkpoint: str | Path, **kw):
-    """The planner of a flow method (sampler / QP per the paper's variants)."""
-    from flowplan.planner import FlowPlanner, SamplerConfig
-    from flowplan.refine import QPConfig
-
-    if method == "flow-adaptive":
-        return FlowPlanner.from_checkpoint(checkpoint, qp=QPConfig(), **kw)
-    if method == "flow-adaptive-noqp":
-        return FlowPlanner.from_checkpoint(checkpoint, qp=None, **kw)
-    if method == "flow-euler-5":
-        return FlowPlanner.from_checkpoint(checkpoint, sampler=SamplerConfig(method="euler", steps=5), **kw)
-    if method == "flow-euler-50":
-        return FlowPlanner.from_checkpoint(checkpoint, sampler=SamplerConfig(method="euler", steps=50), **kw)
-    from flowplan.planner.baselines import load_planner
-
-    planner = load_planner(checkpoint, method if family(method) == "diffusion" else None, **kw)
-    want = {"diffusion": "DiffusionPlanner", "consistency": "ConsistencyPlanner", "transformer": "TransformerPlanner"}
-    if type(planner).__name__ != want[family(method)]:
-        raise FlowplanError(f"{checkpoint}: not a {family(method)} checkpoint (method {method})")
-    return planner
-
-
 def checkpoint_digest(path: str | Path) -> str:
     """sha256 of a checkpoint file (or of every file under an export directory), so a
     checkpoint replaced at the same path is never mistaken for the one evaluated before."""
@@ -170,13 +153,6 @@ def fingerprint(scenes: list[Scene], k: int, seed: int, checkpoint: str | None) 
         h.update(sc.source.encode())
         h.update(np.ascontiguousarray(sc.sample.ego_future).tobytes())
     return h.hexdigest()[:16]
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def evaluate_method(method: str, checkpoint, scenes: list[Scene], *, samples: int, seed: int,
@@ -218,17 +194,20 @@ def collision_curve(rows: list[dict], horizon: int = 80) -> list[float]:
 
 def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 6, seed: int = 0,
              max_scenes: int | None = None, skip_bad: bool = False, force: bool = False, progress=None) -> dict:
-    """Run ``methods`` on ``data``; write DIR/methods/*.json, metrics.json, metrics.csv, tables.md."""
-    from flowplan.planner import FlowPlanner
-
+    """Run ``methods`` on ``data``; write DIR/methods/*.json, metrics.json, metrics.csv, tables.md.
+    ``checkpoints``: family -> checkpoint (path or shipped name; :func:`default_checkpoints` gives
+    the shipped ones); a method whose family has none is reported as missing. The sample layout
+    is the flow checkpoint's (else the first method's); a checkpoint trained on another layout
+    is reported as missing, with the reason."""
     out = Path(out)
     unknown = [m for m in methods if m not in ALL_METHODS]
     if unknown:
         raise FlowplanError(f"unknown method(s) {', '.join(unknown)}: choose from {', '.join(ALL_METHODS)}")
-    flow_ck = checkpoints.get("flow")
-    if flow_ck is None or not Path(flow_ck).exists():
-        raise FlowplanError(f"the flow checkpoint {flow_ck} does not exist (it also fixes the sample layout)")
-    features = FlowPlanner.from_checkpoint(flow_ck, qp=None).features
+    layout_family = "flow" if "flow" in checkpoints else (family(methods[0]) if methods else "flow")
+    layout_ck = checkpoints.get(layout_family)
+    if layout_ck is None:
+        raise FlowplanError(f"no {layout_family} checkpoint given (it fixes the sample layout)")
+    features = load_checkpoint(layout_ck).features
     info: dict = {}
     scenes = load_scenes(data, features, max_scenes=max_scenes, skip_bad=skip_bad, summary=info)
     if not scenes:
@@ -237,11 +216,19 @@ def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 
     for method in methods:
         ck = checkpoints.get(family(method))
         path = out / "methods" / f"{method}.json"
-        if ck is None or not Path(ck).exists():
-            why = (f"no {family(method)} checkpoint given (--checkpoints {family(method)}=PATH)" if ck is None
-                   else f"{ck} does not exist")
+        try:
+            ck = None if ck is None else str(resolve(ck))
+            why = f"no {family(method)} checkpoint given (--checkpoints {family(method)}=PATH)"
+        except FlowplanError as e:
+            ck, why = None, str(e)
+        if ck is None:
             results[method] = {"method": method, "status": "missing", "reason": why}
-            _write_atomic(path, json.dumps(results[method]))
+            write_atomic(path, json.dumps(results[method]))
+            continue
+        if load_checkpoint(ck).features != features:
+            results[method] = {"method": method, "status": "missing",
+                               "reason": f"{ck} was trained on another sample layout than the scenes' ({features})"}
+            write_atomic(path, json.dumps(results[method]))
             continue
         fp = fingerprint(scenes, samples, seed, str(ck))
         if path.exists() and not force:
@@ -256,14 +243,14 @@ def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 
         results[method] = {"method": method, "status": "done", "fingerprint": fp, "checkpoint": str(ck),
                            "samples": samples, "summary": summarise(rows), "collision_curve": collision_curve(rows),
                            "scenes": rows}
-        _write_atomic(path, json.dumps(results[method]))
+        write_atomic(path, json.dumps(results[method]))
     report = {"format": FORMAT, "data": [str(d) for d in data], "scenes": len(scenes),
               "interactive": sum(s.interactive for s in scenes), "skipped": info.get("skipped", {}),
               "samples": samples, "seed": seed,
               "methods": {m: {k: v for k, v in r.items() if k != "scenes"} for m, r in results.items()}}
-    _write_atomic(out / "metrics.json", json.dumps(report, indent=1))
-    _write_atomic(out / "metrics.csv", metrics_csv(report))
-    _write_atomic(out / "tables.md", tables_markdown(report))
+    write_atomic(out / "metrics.json", json.dumps(report, indent=1))
+    write_atomic(out / "metrics.csv", metrics_csv(report))
+    write_atomic(out / "tables.md", tables_markdown(report))
     return report
 
 

@@ -29,15 +29,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flowplan.core.constants import DT, PAPER_LIMITS
+from flowplan.core.geometry import box_corners, wrap_angle
 from flowplan.refine.kinematics import kinematics, violations
 
-DT = 0.1
+
 MISS_THRESHOLDS = {3: (1.0, 2.0), 5: (1.8, 3.6), 8: (3.0, 6.0)}  # seconds -> (lateral, longitudinal) m
-
-
-def wrap(a):
-    """Angles to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 def min_ade_fde(plans: np.ndarray, truth: np.ndarray, valid: np.ndarray | None = None) -> tuple[float, float]:
@@ -52,21 +49,21 @@ def min_ade_fde(plans: np.ndarray, truth: np.ndarray, valid: np.ndarray | None =
     return float(err[:, valid].mean(1).min()), float(err[:, last].min())
 
 
-def angle_change(path: np.ndarray, *, min_speed: float = 0.5, dt: float = DT) -> float:
+def angle_change(path: np.ndarray, *, min_speed: float = PAPER_LIMITS.min_speed, dt: float = DT) -> float:
     """Mean |wrap(delta heading)| between consecutive moving segments of a (T + 1, 2) path."""
     seg = np.diff(np.asarray(path, np.float64), axis=0)
     ok = np.linalg.norm(seg, axis=1) >= min_speed * dt
     if ok.sum() < 2:
         return 0.0
     h = np.arctan2(seg[ok, 1], seg[ok, 0])
-    return float(np.abs(wrap(np.diff(h))).mean())
+    return float(np.abs(wrap_angle(np.diff(h))).mean())
 
 
 def path_length(path: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(np.asarray(path, np.float64), axis=0), axis=1).sum())
 
 
-def curvature(path: np.ndarray, *, min_speed: float = 0.5, dt: float = DT) -> float:
+def curvature(path: np.ndarray, *, min_speed: float = PAPER_LIMITS.min_speed, dt: float = DT) -> float:
     """Mean |v x a| / |v|^3 over the interior points moving at >= min_speed (0 if none)."""
     k = kinematics(path, dt, min_speed=min_speed)
     if not k.moving.any():
@@ -74,15 +71,6 @@ def curvature(path: np.ndarray, *, min_speed: float = 0.5, dt: float = DT) -> fl
     v, a = k.v[k.moving], k.a[k.moving]
     cross = np.abs(v[:, 0] * a[:, 1] - v[:, 1] * a[:, 0])
     return float((cross / np.linalg.norm(v, axis=1) ** 3).mean())
-
-
-def box_corners(xy: np.ndarray, heading: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """(..., 4, 2) corners of oriented boxes."""
-    c, s = np.cos(heading), np.sin(heading)
-    dx = np.stack([c, s], -1) * (np.asarray(length) / 2)[..., None]
-    dy = np.stack([-s, c], -1) * (np.asarray(width) / 2)[..., None]
-    xy = np.asarray(xy)
-    return np.stack([xy + dx + dy, xy - dx + dy, xy - dx - dy, xy + dx - dy], -2)
 
 
 def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -108,7 +96,7 @@ class Collision:
     box: bool
 
 
-def path_headings(path: np.ndarray, heading0: float, min_speed: float = 0.5, dt: float = DT) -> np.ndarray:
+def path_headings(path: np.ndarray, heading0: float, min_speed: float = PAPER_LIMITS.min_speed, dt: float = DT) -> np.ndarray:
     """(T,) heading at each planned point from its incoming segment; segments slower than
     min_speed keep the previous heading (starting from ``heading0``)."""
     seg = np.diff(np.asarray(path, np.float64), axis=0)
@@ -163,8 +151,8 @@ def miss(plans: np.ndarray, truth: np.ndarray, truth_heading: np.ndarray, truth_
     return float(not np.any((lat <= lat_t * s) & (lon <= lon_t * s)))
 
 
-def plan_quality(plan: np.ndarray, goal: np.ndarray, *, a_lim: float = 6.0, w_lim: float = 0.3,
-                 min_speed: float = 0.5, dt: float = DT) -> dict[str, float]:
+def plan_quality(plan: np.ndarray, goal: np.ndarray, *, a_lim: float = PAPER_LIMITS.a_lim,
+                 w_lim: float = PAPER_LIMITS.w_lim, min_speed: float = PAPER_LIMITS.min_speed, dt: float = DT) -> dict[str, float]:
     """Quality and constraint metrics of one (T, 2) plan after p_0 = (0, 0)."""
     path = np.vstack([np.zeros(2), np.asarray(plan, np.float64)])
     v = violations(path, dt, a_lim, w_lim, min_speed=min_speed)

@@ -1,5 +1,7 @@
-"""Deployment: ONNX graphs of the encoder and of one velocity+variance step."""
+"""Deployment: ONNX graphs of the encoder and of one velocity+variance step, and the
+onnxruntime backend that runs them."""
 
 from flowplan.export.onnx import export_onnx
+from flowplan.export.runtime import OnnxBackend
 
-__all__ = ["export_onnx"]
+__all__ = ["OnnxBackend", "export_onnx"]

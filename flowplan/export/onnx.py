@@ -15,19 +15,22 @@ PointNet pooling).
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import warnings
 from pathlib import Path
 
 import numpy as np
+import onnx
 import torch
 from torch import nn
 
+from flowplan.checkpoint import build_net, load_checkpoint
+from flowplan.checkpoint.io import ONNX_FORMAT, VERSION
+from flowplan.core.errors import FlowplanError
+from flowplan.core.io import atomic_path
 from flowplan.data.dataset import collate
-from flowplan.data.features import FEATURE_PRESETS, FeatureConfig, sample_spec
-from flowplan.errors import FlowplanError
-from flowplan.planner.backends import ENCODER_INPUTS, EncoderInputs
+from flowplan.data.features import FeatureConfig, sample_spec
+from flowplan.export.runtime import OnnxBackend
+from flowplan.model.inputs import ENCODER_INPUTS, EncoderInputs
 
 OPSET = 18
 
@@ -60,10 +63,10 @@ class VelocityGraph(nn.Module):
         return self.unet(z, t, c)
 
 
-def example_inputs(features: FeatureConfig | str, batch: int = 2, seed: int = 0) -> EncoderInputs:
-    """Random but plausible encoder inputs of a feature layout (or preset name), some padding."""
+def example_inputs(features: FeatureConfig, batch: int = 2, seed: int = 0) -> EncoderInputs:
+    """Random but plausible encoder inputs of a feature layout, some padding."""
     rng = np.random.default_rng(seed)
-    spec = sample_spec(FEATURE_PRESETS[features] if isinstance(features, str) else features)
+    spec = sample_spec(features)
     items = []
     for _ in range(batch):
         it = {}
@@ -80,28 +83,24 @@ def example_inputs(features: FeatureConfig | str, batch: int = 2, seed: int = 0)
     return EncoderInputs.of(collate(items))
 
 
-def _load(checkpoint: Path):
-    from flowplan.train.trainer import load_model
-
-    ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    return load_model(checkpoint), ck
-
-
 def export_onnx(checkpoint: str | Path, out: str | Path, *, check: bool = True) -> Path:
     """Write encoder.onnx, velocity.onnx and meta.json to ``out`` (atomically: a
     temporary folder renamed at the end). Returns ``out``."""
-    import onnx
+    out = Path(out)
+    ck = load_checkpoint(checkpoint)
+    if ck.kind == "onnx":
+        raise FlowplanError(f"{checkpoint}: already an ONNX export")
+    if ck.method != "flow":
+        raise FlowplanError(f"{checkpoint}: a {ck.method} baseline; only the flow planner is exported")
+    net = build_net(ck)
+    with atomic_path(out) as tmp:
+        tmp.mkdir()
+        _write(net, ck, tmp, check)
+    return out
 
-    checkpoint, out = Path(checkpoint), Path(out)
-    if not checkpoint.is_file():
-        raise FlowplanError(f"{checkpoint}: no such checkpoint")
-    net, ck = _load(checkpoint)
-    if ck["config"].get("method", "flow") != "flow":
-        raise FlowplanError(f"{checkpoint}: a {ck['config']['method']} baseline; only the flow planner is exported")
-    features = FeatureConfig(**ck["features"]) if ck.get("features") else FEATURE_PRESETS[ck["config"]["preset"]]
-    tmp = out.with_name(out.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+
+def _write(net, ck, tmp: Path, check: bool) -> None:
+    features = ck.features
     enc, vel = EncoderGraph(net).eval(), VelocityGraph(net).eval()
     inp = example_inputs(features)
     args = tuple(getattr(inp, k) for k in ENCODER_INPUTS)
@@ -124,35 +123,30 @@ def export_onnx(checkpoint: str | Path, out: str | Path, *, check: bool = True) 
                           opset_version=OPSET, dynamo=False)
     for name in ("encoder.onnx", "velocity.onnx"):
         onnx.checker.check_model(str(tmp / name))
-    meta = {"format": "flowplan-onnx/1", "encoder": "encoder.onnx", "velocity": "velocity.onnx",
-            "config": ck["config"], "checkpoint": str(checkpoint), "step": ck.get("step"),
-            "norm_mean": net.norm_mean.tolist(), "norm_std": net.norm_std.tolist(), "sampler": ck.get("sampler"),
-            "features": ck.get("features"), "opset": OPSET, "torch": torch.__version__}
+    meta = {"format": ONNX_FORMAT, "version": VERSION, "encoder": "encoder.onnx", "velocity": "velocity.onnx",
+            "checkpoint": ck.source, "norm_mean": net.norm_mean.tolist(), "norm_std": net.norm_std.tolist(),
+            "opset": OPSET, "torch": torch.__version__, "checkpoint_meta": ck.meta}
     (tmp / "meta.json").write_text(json.dumps(meta))
     if check:
-        meta["parity"] = parity(net, tmp)
+        meta["parity"] = parity(net, tmp, features)
         (tmp / "meta.json").write_text(json.dumps(meta))
-    if out.exists():
-        shutil.rmtree(out)
-    os.replace(tmp, out)
-    return out
 
 
-def parity(net, directory: str | Path, batch: int = 3, seed: int = 1) -> dict[str, float]:
+@torch.no_grad()
+def parity(net, directory: str | Path, features: FeatureConfig, batch: int = 3, seed: int = 1) -> dict[str, float]:
     """Largest |onnxruntime - eager| of c, v and log_sigma on random inputs of batch ``batch``
     (a batch size the export never saw, so the dynamic axis is exercised)."""
-    from flowplan.planner.backends import OnnxBackend, TorchBackend
-
-    ob = OnnxBackend(directory, threads=1)
-    tb = TorchBackend(net)
-    feats = ob.meta.get("features")
-    inp = example_inputs(FeatureConfig(**feats) if feats else ob.meta["config"]["preset"], batch=batch, seed=seed)
-    c_t = tb.encode(inp, inp.goal)
+    threads = torch.get_num_threads()
+    ob = OnnxBackend(directory, threads=1)  # sets torch to one thread (one runtime per process)
+    torch.set_num_threads(threads)
+    net = net.eval()
+    inp = example_inputs(features, batch=batch, seed=seed)
+    c_t = net.encoder(inp, inp.goal)[0]
     c_o = ob.encode(inp, inp.goal)
     g = torch.Generator().manual_seed(seed)
     z = torch.randn(batch, 1 + net.cfg.num_agents, net.cfg.future, net.cfg.state_dim, generator=g)
     t = torch.rand(batch, generator=g)
-    v_t, s_t = tb.velocity(z, t, c_t)
+    v_t, s_t = net.velocity(z, t, c_t)
     v_o, s_o = ob.velocity(z, t, c_t)
     return {"c": float((c_t - c_o).abs().max()), "v": float((v_t - v_o).abs().max()),
             "log_sigma": float((s_t - s_o).abs().max()), "c_scale": float(c_t.abs().max()),

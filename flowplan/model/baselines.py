@@ -26,10 +26,10 @@ from flowplan.data.dataset import SceneBatch
 from flowplan.data.normalize import Normalizer
 from flowplan.model.config import ModelConfig
 from flowplan.model.encoder import mlp
-from flowplan.model.flow import FlowPlannerNet, LossTerms, SceneNet, masked_error
-from flowplan.refine.spline import bspline_basis
-from flowplan.sampling.consistency import boundary_scales, flow_time as cm_time, pair_sigma
-from flowplan.sampling.diffusion import alpha_bar, flow_time as diffusion_time
+from flowplan.model.flow import FlowPlannerNet, LossTerms, SceneNet, count_parameters, masked_error
+from flowplan.paths.spline import bspline_basis
+from flowplan.paths.consistency import boundary_scales, flow_time as cm_time, pair_sigma
+from flowplan.paths.diffusion import alpha_bar, flow_time as diffusion_time
 
 
 class DiffusionNet(FlowPlannerNet):
@@ -42,7 +42,7 @@ class DiffusionNet(FlowPlannerNet):
         x0, _ = self.unet(x, diffusion_time(tau).to(x.dtype), c)
         return x0
 
-    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:
+    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None, step: int = 0) -> LossTerms:
         lc = self.cfg.loss
         c, tokens, _ = self.encode(batch)
         x0, valid = self.normalized_target(batch)
@@ -59,7 +59,7 @@ class DiffusionNet(FlowPlannerNet):
 
 class ConsistencyNet(FlowPlannerNet):
     """f(x, sigma) = c_skip x + c_out G(x / sqrt(1 + sigma^2), t(sigma), c), G the U-Net as an
-    x0-predictor on the diffusion baseline's inputs (see :mod:`flowplan.sampling.consistency`)."""
+    x0-predictor on the diffusion baseline's inputs (see :mod:`flowplan.paths.consistency`)."""
 
     method = "consistency"
 
@@ -71,11 +71,12 @@ class ConsistencyNet(FlowPlannerNet):
         g, _ = self.unet(c_in * x, t, c)
         return c_skip * x + c_out * g
 
-    def stage(self) -> int:
+    def stage(self, step: int) -> int:
+        """The pair schedule's stage at optimiser step ``step``."""
         cc = self.cfg.consistency
-        return cc.first_stage + self.train_step // cc.halve_every
+        return cc.first_stage + step // cc.halve_every
 
-    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:
+    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None, step: int = 0) -> LossTerms:
         """Pseudo-Huber distance between f at (x0 + sigma z, sigma) and the same network under
         stop-gradient at (x0 + r z, r), same z, r = pair_sigma(sigma, stage). Uniform weight over
         sigma: Adam is blind to a constant factor, and 1 / (sigma - r) on a fixed grid (tried
@@ -86,7 +87,7 @@ class ConsistencyNet(FlowPlannerNet):
         b = x0.shape[0]
         ln = torch.randn(b, generator=generator, device=x0.device, dtype=torch.float64)
         s_hi = (cc.p_mean + cc.p_std * ln).exp().clamp(2 * cc.sigma_min, cc.sigma_max)
-        s_lo = pair_sigma(s_hi, self.stage(), cc.sigma_min, cc.q, cc.ratio_k)
+        s_lo = pair_sigma(s_hi, self.stage(step), cc.sigma_min, cc.q, cc.ratio_k)
         z = torch.randn(x0.shape, generator=generator, device=x0.device, dtype=x0.dtype)
         x_hi = x0 + s_hi.to(x0.dtype).view(b, 1, 1, 1) * z
         x_lo = x0 + s_lo.to(x0.dtype).view(b, 1, 1, 1) * z
@@ -180,7 +181,7 @@ class TransformerNet(SceneNet):
             raise ValueError(f"transformer loss_space {tc.loss_space!r}: metric | normalized")
         return wta_loss(traj, x1, valid, scores, tc.score_weight)
 
-    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:
+    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None, step: int = 0) -> LossTerms:
         lc = self.cfg.loss
         _, tokens, valid_tok = self.encode(batch)
         traj, scores = self.decode(tokens, valid_tok)
@@ -194,6 +195,15 @@ NETS = {"flow": FlowPlannerNet, "diffusion": DiffusionNet, "consistency": Consis
 
 
 def build_net(method: str, cfg: ModelConfig, normalizer: Normalizer | None = None) -> SceneNet:
+    """The network of a training method (``RunConfig.method``: flow, diffusion, consistency, transformer)."""
     if method not in NETS:
         raise ValueError(f"method {method!r}: one of {', '.join(NETS)}")
     return NETS[method](cfg, normalizer)
+
+
+def parameter_counts(cfg: ModelConfig, method: str = "flow") -> dict[str, int]:
+    """Parameters in total, in the encoder, the decoder (the U-Net with its variance head, or
+    the transformer decoder) and the dense head."""
+    net = build_net(method, cfg)
+    total, enc, dense = count_parameters(net), count_parameters(net.encoder), count_parameters(net.dense)
+    return {"total": total, "encoder": enc, "decoder": total - enc - dense, "dense_head": dense}

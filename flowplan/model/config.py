@@ -1,8 +1,21 @@
-"""Model configuration: frozen dataclasses with named presets (DESIGN.md section 3)."""
+"""Model and run configuration: frozen dataclasses with named presets (DESIGN.md section 3).
+
+A :class:`RunConfig` (model + training settings + preset + method) is what a
+YAML file configures, what a run saves, and what a checkpoint records, so the
+network of any checkpoint can be rebuilt from plain data.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from importlib import resources
+from pathlib import Path
+
+import yaml
+
+from flowplan.core.constants import FUTURE, NUM_AGENTS, STATE_DIM
+from flowplan.core.errors import FlowplanError
+from flowplan.core.methods import FAMILIES
 
 
 @dataclass(frozen=True)
@@ -55,7 +68,7 @@ class ConsistencyConfig:
 
     Training follows easy consistency tuning (Geng et al. 2024): start from the diffusion
     baseline's weights (``flowplan train --init-from DIFFUSION.pt --init-scope all``), draw
-    sigma log-normally, and pair it with r = :func:`~flowplan.sampling.consistency.pair_sigma`,
+    sigma log-normally, and pair it with r = :func:`~flowplan.paths.consistency.pair_sigma`,
     whose gap halves every ``halve_every`` steps from stage ``first_stage``."""
 
     sigma_min: float = 0.002
@@ -94,8 +107,8 @@ class TransformerConfig:
     loss_space: str = "metric"
 
 
-#: what ``flowplan train --method`` can train
-METHODS = ("flow", "diffusion", "consistency", "transformer")
+#: what ``flowplan train --method`` can train: the checkpoint families
+METHODS = FAMILIES
 
 
 @dataclass(frozen=True)
@@ -103,9 +116,9 @@ class ModelConfig:
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     unet: UNetConfig = field(default_factory=UNetConfig)
     loss: LossConfig = field(default_factory=LossConfig)
-    num_agents: int = 5
-    future: int = 80
-    state_dim: int = 4
+    num_agents: int = NUM_AGENTS
+    future: int = FUTURE
+    state_dim: int = STATE_DIM
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
     transformer: TransformerConfig = field(default_factory=TransformerConfig)
@@ -121,3 +134,111 @@ MODEL_PRESETS = {
         unet=UNetConfig(base=128, mults=(1, 2, 4), blocks_per_level=2, kernel=5, time_dim=128, variance_hidden=512),
     ),
 }
+
+
+# ------------------------------------------------------------------------------ runs
+@dataclass(frozen=True)
+class TrainConfig:
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 100
+    max_steps: int = 2000
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999
+    val_every: int = 200
+    val_batches: int = 8
+    val_fraction: float = 0.05  # held out from the training cache when no --val cache is given
+    checkpoint_every: int = 200
+    seed: int = 0
+    amp: str = "auto"  # "auto": bf16/fp16 autocast on CUDA, off on CPU; "off"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    preset: str = "cpu-small"
+    method: str = "flow"  # flow | diffusion | consistency | transformer (model.baselines)
+
+
+def apply_overrides(obj, overrides: dict, where: str):
+    """A copy of the frozen dataclass ``obj`` with (nested) ``overrides``; unknown keys are an error."""
+    known = {f.name for f in fields(obj)}
+    unknown = set(overrides) - known
+    if unknown:
+        raise FlowplanError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+    new = {}
+    for k, v in overrides.items():
+        cur = getattr(obj, k)
+        if is_dataclass(cur):
+            if not isinstance(v, dict):
+                raise FlowplanError(f"{where}.{k}: expected a mapping")
+            v = apply_overrides(cur, v, f"{where}.{k}")
+        elif isinstance(cur, tuple):
+            v = tuple(v)
+        new[k] = v
+    return replace(obj, **new)
+
+
+def shipped_configs() -> dict[str, Path]:
+    """The run configs shipped with the package (``flowplan/configs/*.yaml``): name -> file."""
+    root = resources.files("flowplan") / "configs"
+    return {Path(str(p)).stem: Path(str(p)) for p in root.iterdir() if str(p).endswith(".yaml")}
+
+
+def load_run_config(path: str | Path | None, preset: str | None = None) -> RunConfig:
+    """YAML ``{preset, method, model: {...overrides of the preset}, train: {...}}`` -> RunConfig.
+    ``path``: a file, or the name of a shipped config (``cpu-small``, ``paper``, ...)."""
+    d = {}
+    if path is not None and not Path(path).exists() and str(path) in shipped_configs():
+        path = shipped_configs()[str(path)]
+    if path is not None:
+        try:
+            d = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError) as e:
+            raise FlowplanError(f"{path}: cannot read config ({e})") from None
+    unknown = set(d) - {"preset", "model", "train", "method"}
+    if unknown:
+        raise FlowplanError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}")
+    name = preset or d.get("preset", "cpu-small")
+    if name not in MODEL_PRESETS:
+        raise FlowplanError(f"preset {name!r}: choose from {', '.join(MODEL_PRESETS)}")
+    model = apply_overrides(MODEL_PRESETS[name], d.get("model") or {}, f"{path}: model")
+    train = apply_overrides(TrainConfig(), d.get("train") or {}, f"{path}: train")
+    method = d.get("method", "flow")
+    if method not in METHODS:
+        raise FlowplanError(f"{path}: method {method!r}: choose from {', '.join(METHODS)}")
+    return RunConfig(model=model, train=train, preset=name, method=method)
+
+
+def dataclass_from_dict(cls, d: dict, where: str = "config"):
+    """``cls`` (a frozen config dataclass) from plain data: nested dataclasses recursively, lists
+    to tuples where the default is a tuple, missing keys at their defaults; an unknown key is an
+    error naming where it was (a checkpoint's config from a newer flowplan, a typo)."""
+    if not isinstance(d, dict):
+        raise FlowplanError(f"{where}: expected a mapping, got {type(d).__name__}")
+    known = {f.name: f for f in fields(cls)}
+    unknown = set(d) - set(known)
+    if unknown:
+        raise FlowplanError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+    defaults = cls()
+    kw = {}
+    for k, v in d.items():
+        cur = getattr(defaults, k)
+        if is_dataclass(cur):
+            v = dataclass_from_dict(type(cur), v, f"{where}.{k}")
+        elif isinstance(cur, tuple):
+            v = tuple(v)
+        kw[k] = v
+    return cls(**kw)
+
+
+def run_config_from_dict(d: dict, where: str = "config") -> RunConfig:
+    """Inverse of :func:`run_config_to_dict` (older layouts are migrated by :mod:`flowplan.checkpoint`)."""
+    return dataclass_from_dict(RunConfig, d, where)
+
+
+def run_config_to_dict(cfg: RunConfig) -> dict:
+    """Plain data (JSON-ready) of a run config; :func:`run_config_from_dict` inverts it."""
+    return {"model": asdict(cfg.model), "train": asdict(cfg.train), "preset": cfg.preset, "method": cfg.method}

@@ -19,6 +19,7 @@ from flowplan.data.normalize import Normalizer
 from flowplan.model.config import LossConfig, ModelConfig
 from flowplan.model.encoder import SceneEncoder, mlp
 from flowplan.model.unet import VelocityUNet
+from flowplan.paths.flow import interpolate, target_velocity
 
 
 @dataclass(frozen=True)
@@ -65,9 +66,6 @@ class SceneNet(nn.Module):
     def __init__(self, cfg: ModelConfig, normalizer: Normalizer | None = None):
         super().__init__()
         self.cfg = cfg
-        #: the optimiser step being trained (set by the trainer): losses with a schedule over
-        #: training, such as consistency training's pair gap, read it
-        self.train_step = 0
         self.encoder = SceneEncoder(cfg.encoder)
         d = cfg.encoder.d_model
         self.dense = mlp([d, 2 * d, cfg.future * 5])
@@ -112,11 +110,14 @@ class SceneNet(nn.Module):
         l1 = (batch.ctx_future[..., 2:] / scale - pred[..., 3:]).abs().sum(-1)
         return ((nll + l1) * valid).sum() / valid.sum().clamp_min(1)
 
-    def forward(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:
-        """Training forward pass = :meth:`loss` (so DistributedDataParallel can wrap it)."""
-        return self.loss(batch, generator)
+    def forward(self, batch: SceneBatch, generator: torch.Generator | None = None, step: int = 0) -> LossTerms:
+        """Training forward pass = :meth:`loss` (so DistributedDataParallel can wrap it). ``step``:
+        the optimiser step, for losses with a schedule over training (consistency training's pair
+        gap); passed in, never stored, so the model holds no loop state."""
+        return self.loss(batch, generator, step)
 
-    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:  # pragma: no cover
+    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None,
+             step: int = 0) -> LossTerms:  # pragma: no cover
         raise NotImplementedError
 
 
@@ -134,7 +135,7 @@ class FlowPlannerNet(SceneNet):
         """(v (B, 1 + N_o, Tf, 4), log_sigma (B,)) in normalised units."""
         return self.unet(z, t, c)
 
-    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None) -> LossTerms:
+    def loss(self, batch: SceneBatch, generator: torch.Generator | None = None, step: int = 0) -> LossTerms:
         """Total loss beta_1 * L_encoder + beta_2 * L_flow on one batch."""
         lc = self.cfg.loss
         c, tokens, _ = self.encode(batch)
@@ -142,9 +143,9 @@ class FlowPlannerNet(SceneNet):
         b = z1.shape[0]
         z0 = torch.randn(z1.shape, generator=generator, device=z1.device, dtype=z1.dtype)
         t = torch.rand(b, generator=generator, device=z1.device, dtype=z1.dtype)
-        zt = (1 - t[:, None, None, None]) * z0 + t[:, None, None, None] * z1
+        zt = interpolate(z0, z1, t)
         v, log_sigma = self.velocity(zt, t, c)
-        err = masked_error(z1 - z0, v, valid)
+        err = masked_error(target_velocity(z0, z1), v, valid)
         lf = flow_loss(err, log_sigma, lc)
         le = self.encoder_loss(batch, tokens)
         return LossTerms(lc.beta_encoder * le + lc.beta_flow * lf, lf, le, err.detach(), log_sigma.detach())

@@ -8,15 +8,15 @@ each trial eta re-runs only the sampler, with the same noise.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
+from flowplan.checkpoint import load_checkpoint, save_checkpoint
+from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import CacheDataset, collate
-from flowplan.errors import FlowplanError
-from flowplan.planner.backends import EncoderInputs
+from flowplan.model.inputs import EncoderInputs
 from flowplan.sampling import adaptive_euler
 
 
@@ -77,17 +77,15 @@ def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int
 
 
 def write_calibration(checkpoint: str | Path, cal: Calibration) -> Path:
-    """Store the calibrated sampler in the checkpoint (key ``sampler``; atomic rewrite):
-    ``FlowPlanner.from_checkpoint`` then uses it unless told otherwise."""
-    path = Path(checkpoint)
-    ck = torch.load(path, map_location="cpu", weights_only=False)
-    ck["sampler"] = {"method": "adaptive", "eta": cal.eta, "eps_min": cal.eps_min, "max_nfe": cal.max_nfe}
-    ck["calibration"] = {"target_nfe": cal.target_nfe, "mean_nfe": cal.mean_nfe, "samples": cal.samples,
-                         "trials": cal.trials}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(ck, tmp)
-    os.replace(tmp, path)
-    return path
+    """Store the calibrated sampler in the checkpoint file (``sampler`` and ``calibration`` in its
+    metadata; atomic rewrite): the ``flow-adaptive`` method then uses it unless told otherwise."""
+    ck = load_checkpoint(checkpoint)
+    if ck.kind == "onnx":
+        raise FlowplanError(f"{checkpoint}: calibrate the checkpoint file, then export it again")
+    ck = ck.with_meta(sampler={"method": "adaptive", "eta": cal.eta, "eps_min": cal.eps_min, "max_nfe": cal.max_nfe},
+                      calibration={"target_nfe": cal.target_nfe, "mean_nfe": cal.mean_nfe, "samples": cal.samples,
+                                   "trials": [list(t) for t in cal.trials]})
+    return save_checkpoint(ck, ck.source)
 
 
 __all__ = ["Calibration", "calibrate_eta", "write_calibration"]

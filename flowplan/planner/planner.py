@@ -1,6 +1,7 @@
-"""The flow planner: scene -> encoder (once) -> K samples of the joint future
-(ego plan + N_o agent predictions) with the chosen sampler -> QP refinement of
-the ego plans -> world frame (paper Fig. 2, DESIGN.md section 4).
+"""The planner interface and the generative planner behind every method: scene ->
+encoder (once) -> K samples of the joint future (ego plan + N_o agent
+predictions) -> refinement of the ego plans -> world frame (paper Fig. 2,
+DESIGN.md section 4).
 
 Shapes: K samples, N_o predicted agents, Tf future steps (dt = 0.1 s).
 """
@@ -8,39 +9,21 @@ Shapes: K samples, N_o predicted agents, Tf future steps (dt = 0.1 s).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 import torch
 
+from flowplan.core.constants import FUTURE, NUM_AGENTS
+from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
-from flowplan.data.features import FEATURE_PRESETS, FeatureConfig, GoalChannel, Sample, State, SkipCounter, \
-    from_ego_frame, make_sample, to_ego_frame
+from flowplan.data.normalize import Normalizer
+from flowplan.data.features import (FeatureConfig, GoalChannel, Sample, SkipCounter, State, from_ego_frame,
+                                    make_sample, to_ego_frame)
 from flowplan.data.types import Scenario
-from flowplan.errors import FlowplanError
-from flowplan.planner.backends import EncoderInputs, OnnxBackend, TorchBackend
-from flowplan.refine import QPConfig, QPRefiner
-from flowplan.sampling import SampleResult, adaptive_euler, euler, heun
-
-SAMPLERS = ("adaptive", "euler", "heun")
-
-
-@dataclass(frozen=True)
-class SamplerConfig:
-    """``adaptive``: the paper's variance-adaptive Euler (eta, eps_min, max_nfe);
-    ``euler`` / ``heun``: ``steps`` equal steps."""
-
-    method: str = "adaptive"
-    steps: int = 5
-    eta: float = 0.1
-    eps_min: float = 0.01
-    max_nfe: int = 100
-
-    def __post_init__(self):
-        if self.method not in SAMPLERS:
-            raise FlowplanError(f"sampler {self.method!r}: one of {', '.join(SAMPLERS)}")
-
+from flowplan.model.inputs import EncoderInputs
+from flowplan.planner.refiners import NoRefinement
 
 @dataclass(frozen=True)
 class Goal:
@@ -108,73 +91,38 @@ class Plan:
         }
 
 
-def read_checkpoint(path: Path) -> dict:
-    """The checkpoint's dict, or a one-line error naming the file."""
-    try:
-        return torch.load(path, map_location="cpu", weights_only=False)
-    except (OSError, RuntimeError) as e:
-        raise FlowplanError(f"{path}: cannot read checkpoint ({e})") from None
+@runtime_checkable
+class Planner(Protocol):
+    """What every method offers (after nuPlan's planner interface): one call from a scene
+    (a :class:`~flowplan.data.types.Scenario`, whose SDC is planned at its current step, or a
+    prepared :class:`~flowplan.data.features.Sample`) and an optional goal to a :class:`Plan`.
+    ``name`` is the method's registry name; ``describe()`` its generator and refinement as plain
+    values. The same seed gives the same plan, bit for bit."""
+
+    name: str
+
+    def plan(self, scene: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
+             seed: int | None = None) -> Plan: ...
+
+    def describe(self) -> dict: ...
 
 
-class FlowPlanner:
-    """Plans with a trained flow model. Build with :meth:`from_checkpoint`."""
+class ScenePlanner:
+    """A generative planner: features -> the backend's encoder (once per plan) -> K samples of
+    the joint future from the ``generator`` -> ``refiner`` on the ego samples -> world frame
+    (paper Fig. 2). Every registered method is one of these with its own generator and
+    refiner (:mod:`flowplan.planner.registry`); build one with :func:`~flowplan.planner.build_planner`."""
 
-    def __init__(self, backend, features: FeatureConfig, *, sampler: SamplerConfig = SamplerConfig(),
-                 qp: QPConfig | None = QPConfig(), future: int = 80, num_agents: int = 5):
+    def __init__(self, backend, features: FeatureConfig, normalizer: Normalizer, generator, refiner=None, *,
+                 future: int = FUTURE, num_agents: int = NUM_AGENTS, name: str = "custom"):
         self.backend = backend
         self.features = features
-        self.sampler = sampler
+        self.generator = generator
+        self.refiner = refiner if refiner is not None else NoRefinement()
         self.future = future
         self.num_agents = num_agents
-        self.qp = qp
-        self.refiner = QPRefiner(qp, future) if qp is not None else None
-        self.norm_mean = torch.from_numpy(np.asarray(backend.norm_mean, np.float32))
-        self.norm_std = torch.from_numpy(np.asarray(backend.norm_std, np.float32))
-
-    @staticmethod
-    def from_checkpoint(path: str | Path, backend: str = "torch", *, sampler: SamplerConfig | None = None,
-                        qp: QPConfig | None = QPConfig(), threads: int | None = None,
-                        onnx_dir: str | Path | None = None, precision: str = "fp32",
-                        device: str = "cpu") -> "FlowPlanner":
-        """``path``: a training or slim checkpoint (.pt), or a ``flowplan export`` directory
-        (then ``backend`` must be "onnx"). ``sampler`` None: the checkpoint's calibrated
-        sampler if it has one, else the defaults. ``qp`` None: no refinement.
-        ``precision`` / ``device``: of the torch backend (see :class:`TorchBackend`)."""
-        from flowplan.train.trainer import load_model, run_config_from_dict
-
-        path = Path(path)
-        if not path.exists():
-            raise FlowplanError(f"{path}: no such checkpoint")
-        if path.is_dir():
-            if backend != "onnx":
-                raise FlowplanError(f"{path}: an export directory needs backend='onnx'")
-            be = OnnxBackend(path, threads)
-            meta = be.meta
-            cfg = run_config_from_dict(meta["config"])
-            cal = meta.get("sampler")
-            feats = meta.get("features")
-        else:
-            ck = read_checkpoint(path)
-            cfg = run_config_from_dict(ck["config"])
-            cal = ck.get("sampler")
-            feats = ck.get("features")
-            if backend == "torch":
-                be = TorchBackend(load_model(path), threads, precision=precision, device=device)
-            elif backend == "onnx":
-                from flowplan.export.onnx import export_onnx
-
-                out = Path(onnx_dir) if onnx_dir else path.with_suffix(".onnx.d")
-                if not (out / "meta.json").exists():
-                    export_onnx(path, out)
-                be = OnnxBackend(out, threads)
-            else:
-                raise FlowplanError(f"backend {backend!r}: torch | onnx")
-        if sampler is None:
-            sampler = SamplerConfig(**cal) if cal else SamplerConfig()
-        # the sample layout of the training cache (older checkpoints: the preset's)
-        features = FeatureConfig(**feats) if feats else FEATURE_PRESETS[cfg.preset]
-        return FlowPlanner(be, features, sampler=sampler, qp=qp, future=cfg.model.future,
-                           num_agents=cfg.model.num_agents)
+        self.name = name
+        self.normalizer = normalizer
 
     # ------------------------------------------------------------------ inputs
     def sample_of(self, scenario: Scenario, ego: int | None = None) -> Sample:
@@ -201,76 +149,47 @@ class FlowPlanner:
         g[GoalChannel.VX], g[GoalChannel.VY] = speed * np.cos(heading), speed * np.sin(heading)
         return g
 
-    # ------------------------------------------------------- method-specific steps
-    def _encode(self, inputs: EncoderInputs, goal: torch.Tensor):
-        """What the generator needs of the scene: here the context vector c (1, C)."""
-        return self.backend.encode(inputs, goal)
-
-    def _noise(self, k: int, gen, device) -> torch.Tensor:
-        shape = (k, 1 + self.num_agents, self.future, 4)
-        return torch.randn(shape, generator=gen).to(device)  # drawn on the CPU: the same noise on every device
-
-    def _sample(self, c: torch.Tensor, k: int, gen) -> SampleResult:
-        """K samples of the normalised joint future with the configured flow sampler."""
-        ck = c.expand(k, -1).contiguous()
-        z0 = self._noise(k, gen, c.device)
-
-        def field_(z, t, index):
-            return self.backend.velocity(z, t, ck[index] if len(index) != k else ck)
-
-        sc = self.sampler
-        if sc.method == "adaptive":
-            return adaptive_euler(field_, z0, eta=sc.eta, eps_min=sc.eps_min, max_nfe=sc.max_nfe)
-        if sc.method == "euler":
-            return euler(field_, z0, sc.steps)
-        return heun(field_, z0, sc.steps)
-
-    def _refine(self, ego_xy: np.ndarray, goal_xy: np.ndarray) -> tuple[np.ndarray, list[str]]:
-        """(refined (K, Tf, 2), status per sample): the QP, or nothing."""
-        refined = ego_xy.copy()
-        status = ["not_refined"] * len(ego_xy)
-        if self.refiner is not None:
-            for i in range(len(ego_xy)):
-                r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=goal_xy, heading=0.0)  # ego frame: faces +x
-                refined[i] = r.positions
-                status[i] = r.status
-        return refined, status
+    def noise(self, k: int, gen) -> torch.Tensor:
+        """(K, 1 + N_o, Tf, 4) standard normal, drawn on the CPU: the same noise on every device."""
+        return torch.randn((k, 1 + self.num_agents, self.future, 4), generator=gen)
 
     def describe(self) -> dict:
         """The generator and refinement in plain values (for benchmark and evaluation records)."""
-        return {**asdict(self.sampler), "refine": "qp" if self.refiner is not None else "none"}
+        return {"name": self.name, **self.generator.describe(), "refine": self.refiner.describe()}
 
     # -------------------------------------------------------------------- plan
-    def plan(self, scenario_or_sample: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
+    def plan(self, scene: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
              seed: int | None = None) -> Plan:
         """Plan for the SDC of a scenario (or a prepared sample). ``goal`` replaces the
         sample's goal (paper Fig. 3); ``seed`` fixes the sampler noise (bit-identical plans)."""
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
         t_start = time.perf_counter()
-        sample = scenario_or_sample if isinstance(scenario_or_sample, Sample) else self.sample_of(scenario_or_sample)
+        sample = scene if isinstance(scene, Sample) else self.sample_of(scene)
         g = sample.goal if goal is None else self.goal_vector(sample, goal)
         batch = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t_feat = time.perf_counter()
-        ctx = self._encode(EncoderInputs.of(batch), torch.from_numpy(np.asarray(g, np.float32))[None])
+        ctx = self.generator.context(self.backend, EncoderInputs.of(batch),
+                                     torch.from_numpy(np.asarray(g, np.float32))[None])
         t_enc = time.perf_counter()
         k = num_samples
         gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
-        res = self._sample(ctx, k, gen)
-        states = (res.z.cpu() * self.norm_std + self.norm_mean).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
+        device = getattr(self.backend, "device", torch.device("cpu"))
+        res = self.generator.generate(self.backend, ctx, self.noise(k, gen).to(device), gen)
+        states = self.normalizer.denormalize(res.z.cpu()).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
         t_samp = time.perf_counter()
         ego = states[:, 0]
-        refined, status = self._refine(ego[..., :2], np.asarray(g[:2], np.float64))
+        goal_xy = np.asarray(g[:2], np.float64)
+        refined, status = self.refiner.refine(ego[..., :2], goal_xy)
         t_qp = time.perf_counter()
-        goal_err = np.linalg.norm(refined[:, -1] - np.asarray(g[:2], np.float64), axis=1)
+        goal_err = np.linalg.norm(refined[:, -1] - goal_xy, axis=1)
         sel = int(np.argmin(goal_err))
         origin = sample.origin
         agents = states[:, 1:]
-        agents_world = from_ego_frame(agents[..., :2], origin)
         timings = {"features": (t_feat - t_start) * 1e3, "encode": (t_enc - t_feat) * 1e3,
                    "sample": (t_samp - t_enc) * 1e3, "qp": (t_qp - t_samp) * 1e3,
                    "total": (time.perf_counter() - t_start) * 1e3}
-        goal_world = np.array([*from_ego_frame(np.asarray(g[:2], np.float64), origin),
+        goal_world = np.array([*from_ego_frame(goal_xy, origin),
                                np.arctan2(g[GoalChannel.SIN_H], g[GoalChannel.COS_H]) + origin[2]])
         return Plan(
             scenario_id=sample.scenario_id, ego_track=int(sample.ego_track), origin=origin.copy(),
@@ -280,9 +199,9 @@ class FlowPlanner:
             ego_samples_world=from_ego_frame(refined, origin),
             ego_samples_unrefined_world=from_ego_frame(ego[..., :2], origin), ego_samples_ego=refined,
             ego_states_ego=ego,
-            agents_pred_world=agents_world, agents_pred_ego=agents, agents_valid=sample.agents_valid.astype(bool),
-            nfe=res.nfe.numpy(),
+            agents_pred_world=from_ego_frame(agents[..., :2], origin), agents_pred_ego=agents,
+            agents_valid=sample.agents_valid.astype(bool), nfe=res.nfe.numpy(),
             step_times=[t.numpy() for t in res.times], qp_status=status, timings_ms=timings)
 
 
-__all__ = ["FlowPlanner", "Goal", "Plan", "SamplerConfig", "SAMPLERS"]
+__all__ = ["Goal", "Plan", "Planner", "ScenePlanner"]

@@ -14,12 +14,14 @@ from functools import lru_cache
 import numpy as np
 import torch
 
+from flowplan.core.constants import DT, PAPER_LIMITS
+
 
 @dataclass(frozen=True)
 class GuidanceConfig:
-    dt: float = 0.1
-    a_lim: float = 6.0
-    w_lim: float = 0.3
+    dt: float = DT
+    a_lim: float = PAPER_LIMITS.a_lim
+    w_lim: float = PAPER_LIMITS.w_lim
     w_goal: float = 100.0
     w_acc: float = 1.0
     w_omega: float = 1.0
@@ -39,7 +41,7 @@ class GuidanceConfig:
     #: spend the same time after sampling (the paper's time-matching)
     max_iters: int = 3
     time_budget_ms: float | None = None  # stop early when spent
-    min_speed: float = 0.5
+    min_speed: float = PAPER_LIMITS.min_speed
 
 
 def constraint_cost(p: torch.Tensor, goal: torch.Tensor | None, cfg: GuidanceConfig,

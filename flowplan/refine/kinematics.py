@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flowplan.core.constants import DT, PAPER_LIMITS
+
 
 @dataclass(frozen=True)
 class Kinematics:
@@ -71,7 +73,7 @@ def fill_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray) -> 
     return out
 
 
-def kinematics(positions: np.ndarray, dt: float = 0.1, *, min_speed: float = 0.5,
+def kinematics(positions: np.ndarray, dt: float = DT, *, min_speed: float = PAPER_LIMITS.min_speed,
                fallback_heading: float = 0.0) -> Kinematics:
     """Kinematics of a (T + 1, 2) path; see the module docstring for the definitions."""
     p = np.asarray(positions, dtype=np.float64)
@@ -100,7 +102,7 @@ class Violations:
     omega_max: float
 
 
-def violations(positions: np.ndarray, dt: float, a_lim: float, w_lim: float, *, min_speed: float = 0.5,
+def violations(positions: np.ndarray, dt: float, a_lim: float, w_lim: float, *, min_speed: float = PAPER_LIMITS.min_speed,
                fallback_heading: float = 0.0) -> Violations:
     """:class:`Violations` of a (T + 1, 2) path."""
     k = kinematics(positions, dt, min_speed=min_speed, fallback_heading=fallback_heading)

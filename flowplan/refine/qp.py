@@ -46,8 +46,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import piqp
 import scipy.sparse as sp
 
+from flowplan.core.constants import DT, PAPER_LIMITS
 from flowplan.refine.kinematics import Violations, fill_directions, violations
 
 SOLVERS = ("piqp", "osqp", "clarabel")
@@ -57,17 +59,17 @@ SOLVERS = ("piqp", "osqp", "clarabel")
 class QPConfig:
     """Weights, limits and solver settings of the refinement (units: m, s, rad)."""
 
-    dt: float = 0.1
+    dt: float = DT
     w_track: float = 1.0
     w_terminal: float = 1.0  # w_T: quadratic pull of p_T to the goal
     w_smooth: float = 10.0
     w_acc: float = 100.0  # linear slack penalties (exact penalties above the multipliers)
     w_omega: float = 100.0
     w_goal: float = 100.0
-    a_lim: float = 6.0  # m/s^2, |tangential acceleration|
-    w_lim: float = 0.3  # rad/s, |yaw rate|
+    a_lim: float = PAPER_LIMITS.a_lim  # m/s^2, |tangential acceleration|
+    w_lim: float = PAPER_LIMITS.w_lim  # rad/s, |yaw rate|
     goal_radius: float = 0.1  # r, metres per axis (the paper's r = 0.1 m, section V-B)
-    min_speed: float = 0.5  # m/s: below it alpha/omega rows bound the acceleration along/across the car
+    min_speed: float = PAPER_LIMITS.min_speed  # m/s: below it alpha/omega rows bound the acceleration along/across the car
     passes: int = 2  # 1 = the paper's single linearisation; 2 = re-linearised at the first solution
     #: optional bound (metres per coordinate) on how far a pass may move the path from its
     #: linearisation point. Off by default: the merit line search already rejects steps the
@@ -126,8 +128,6 @@ class _Piqp(_Backend):
     updates the values in place (same pattern, no new symbolic factorisation)."""
 
     def setup(self, P, c, G, h_l, h_u, x_l, x_u, cfg):
-        import piqp
-
         self._piqp = piqp
         self.P, self.G, self.cfg = P, G.copy(), cfg
         self.s = None
@@ -505,9 +505,4 @@ class QPRefiner:
         viol_w = np.maximum(np.abs(omega) - w_bound, 0).sum()
         viol_g = np.maximum(np.abs(path[-1] - goal) - cfg.goal_radius, 0).sum()
         return float(cost + cfg.w_acc * viol_a + cfg.w_omega * viol_w + cfg.w_goal * viol_g)
-
-    def refine_many(self, refs: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
-                    heading: float = 0.0) -> list[RefineResult]:
-        """refs (K, T, 2): each sample refined with the same current position and goal."""
-        return [self.refine(r, current, goal, heading) for r in np.asarray(refs)]
 

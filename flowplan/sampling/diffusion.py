@@ -1,13 +1,9 @@
-"""DDPM (ancestral) and DDIM samplers on a continuous cosine schedule.
+"""DDPM (ancestral) and DDIM samplers on the cosine schedule of
+:mod:`flowplan.paths.diffusion`.
 
-Diffusion time tau runs from 1 (pure noise) to 0 (data), the reverse of the
-flow time used everywhere else; the conversion happens only here and at the
-network boundary (:func:`flow_time`). A *denoiser* is ``denoise(x, tau, index)
--> x0_hat`` (the baselines predict the clean sample x0, see
-:class:`flowplan.model.baselines.DiffusionNet`). Every call is one NFE.
-
-    x_tau = sqrt(abar(tau)) x0 + sqrt(1 - abar(tau)) eps,
-    abar(tau) = cos^2(pi/2 (tau + s) / (1 + s)) / cos^2(pi/2 s / (1 + s))   (Nichol & Dhariwal)
+A *denoiser* is ``denoise(x, tau, index) -> x0_hat`` (the baselines predict the
+clean sample x0, see :class:`flowplan.model.baselines.DiffusionNet`); tau is
+diffusion time (1 noise, 0 data). Every call is one NFE.
 """
 
 from __future__ import annotations
@@ -17,33 +13,10 @@ from typing import Callable
 
 import torch
 
+from flowplan.paths.diffusion import alpha_bar
 from flowplan.sampling.flow import SampleResult
 
 Denoiser = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
-COSINE_S = 0.008
-
-
-def alpha_bar(tau: torch.Tensor, s: float = COSINE_S) -> torch.Tensor:
-    """abar(tau) of the cosine schedule: 1 at tau = 0 (data), 0 at tau = 1 (noise)."""
-    tau = tau.double() if isinstance(tau, torch.Tensor) else torch.tensor(tau, dtype=torch.float64)
-    f = torch.cos((tau + s) / (1 + s) * math.pi / 2) ** 2
-    return (f / math.cos(s / (1 + s) * math.pi / 2) ** 2).clamp(0.0, 1.0)
-
-
-def tau_of_alpha_bar(abar: torch.Tensor, s: float = COSINE_S) -> torch.Tensor:
-    """Inverse of :func:`alpha_bar`: the diffusion time whose abar is ``abar`` (float64)."""
-    a = torch.as_tensor(abar, dtype=torch.float64).clamp(0.0, 1.0)
-    c = math.cos(s / (1 + s) * math.pi / 2)
-    return ((1 + s) * 2 / math.pi * torch.acos((a.sqrt() * c).clamp(-1.0, 1.0)) - s).clamp(0.0, 1.0)
-
-
-def flow_time(tau: torch.Tensor) -> torch.Tensor:
-    """The U-Net's time input (flow convention: 0 noise, 1 data) for diffusion time tau."""
-    return 1.0 - tau
-
-
-def _expand(a: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
-    return a.to(like.dtype).view(-1, *([1] * (like.dim() - 1)))
 
 
 def _run(denoise: Denoiser, x_t: torch.Tensor, steps: int, eta: float, generator, noise=None) -> SampleResult:

@@ -14,6 +14,8 @@ from typing import Callable
 
 import torch
 
+from flowplan.paths.flow import expand_time
+
 Field = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], object]
 
 
@@ -31,10 +33,6 @@ def _velocity(out) -> tuple[torch.Tensor, torch.Tensor | None]:
     if isinstance(out, tuple):
         return out[0], out[1]
     return out, None
-
-
-def _expand(t: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    return t.view(-1, *([1] * (z.dim() - 1))).to(z.dtype)
 
 
 def _fixed_steps(field: Field, z0: torch.Tensor, steps: int, heun_step: bool) -> SampleResult:
@@ -89,7 +87,7 @@ def adaptive_euler(field: Field, z0: torch.Tensor, *, eta: float = 0.1, eps_min:
         eps = torch.minimum(torch.clamp(eta / sigma, min=eps_min), 1.0 - t[active])
         last = nfe[active.cpu()] + 1 >= max_nfe
         eps = torch.where(last.to(eps.device), 1.0 - t[active], eps)
-        z[active] = z[active] + _expand(eps, v) * v
+        z[active] = z[active] + expand_time(eps, v) * v
         t[active] = t[active] + eps
         nfe[active.cpu()] += 1
         done = t[active] >= 1.0 - 1e-12

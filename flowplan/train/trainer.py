@@ -20,101 +20,23 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
+from torch.utils.tensorboard import SummaryWriter
 
+from flowplan.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from flowplan.checkpoint.io import make_checkpoint
+from flowplan.checkpoint.migrate import numpy_state_from_plain, numpy_state_to_plain
+from flowplan.core.errors import FlowplanError
+from flowplan.core.io import write_atomic
+from flowplan.core.progress import progress
 from flowplan.data.dataset import CacheDataset, collate
 from flowplan.data.normalize import Normalizer
-from flowplan.errors import FlowplanError
 from flowplan.model.baselines import build_net
-from flowplan.model.config import (METHODS, MODEL_PRESETS, ConsistencyConfig, DiffusionConfig, EncoderConfig,
-                                   LossConfig, ModelConfig, TransformerConfig, UNetConfig)
-from flowplan.model.flow import FlowPlannerNet, SceneNet, count_parameters
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    batch_size: int = 32
-    lr: float = 1e-3
-    weight_decay: float = 1e-4
-    warmup_steps: int = 100
-    max_steps: int = 2000
-    grad_clip: float = 1.0
-    ema_decay: float = 0.999
-    val_every: int = 200
-    val_batches: int = 8
-    val_fraction: float = 0.05  # held out from the training cache when no --val cache is given
-    checkpoint_every: int = 200
-    seed: int = 0
-    amp: str = "auto"  # "auto": bf16/fp16 autocast on CUDA, off on CPU; "off"
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    model: ModelConfig = field(default_factory=ModelConfig)
-    train: TrainConfig = field(default_factory=TrainConfig)
-    preset: str = "cpu-small"
-    method: str = "flow"  # flow | diffusion | consistency | transformer (model.baselines)
-
-
-def apply_overrides(obj, overrides: dict, where: str):
-    """A copy of the frozen dataclass ``obj`` with (nested) ``overrides``; unknown keys are an error."""
-    known = {f.name for f in fields(obj)}
-    unknown = set(overrides) - known
-    if unknown:
-        raise FlowplanError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
-    new = {}
-    for k, v in overrides.items():
-        cur = getattr(obj, k)
-        if is_dataclass(cur):
-            if not isinstance(v, dict):
-                raise FlowplanError(f"{where}.{k}: expected a mapping")
-            v = apply_overrides(cur, v, f"{where}.{k}")
-        elif isinstance(cur, tuple):
-            v = tuple(v)
-        new[k] = v
-    return replace(obj, **new)
-
-
-def load_run_config(path: str | Path | None, preset: str | None = None) -> RunConfig:
-    """YAML ``{preset, model: {...overrides of the preset}, train: {...}}`` -> RunConfig."""
-    import yaml
-
-    d = {}
-    if path is not None:
-        try:
-            d = yaml.safe_load(Path(path).read_text()) or {}
-        except (OSError, yaml.YAMLError) as e:
-            raise FlowplanError(f"{path}: cannot read config ({e})") from None
-    unknown = set(d) - {"preset", "model", "train", "method"}
-    if unknown:
-        raise FlowplanError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}")
-    name = preset or d.get("preset", "cpu-small")
-    if name not in MODEL_PRESETS:
-        raise FlowplanError(f"preset {name!r}: choose from {', '.join(MODEL_PRESETS)}")
-    model = apply_overrides(MODEL_PRESETS[name], d.get("model") or {}, f"{path}: model")
-    train = apply_overrides(TrainConfig(), d.get("train") or {}, f"{path}: train")
-    method = d.get("method", "flow")
-    if method not in METHODS:
-        raise FlowplanError(f"{path}: method {method!r}: choose from {', '.join(METHODS)}")
-    return RunConfig(model=model, train=train, preset=name, method=method)
-
-
-def run_config_from_dict(d: dict) -> RunConfig:
-    m = d["model"]
-    model = ModelConfig(encoder=EncoderConfig(**m["encoder"]),
-                        unet=UNetConfig(**{**m["unet"], "mults": tuple(m["unet"]["mults"])}),
-                        loss=LossConfig(**m["loss"]), num_agents=m["num_agents"], future=m["future"],
-                        state_dim=m["state_dim"], diffusion=DiffusionConfig(**m.get("diffusion", {})),
-                        consistency=ConsistencyConfig(**m.get("consistency", {})),
-                        # older checkpoints regressed directly (basis 0) in normalised units
-                        transformer=TransformerConfig(**{"basis": 0, "loss_space": "normalized",
-                                                         **m.get("transformer", {})}))
-    return RunConfig(model=model, train=TrainConfig(**d["train"]), preset=d["preset"], method=d.get("method", "flow"))
+from flowplan.model.config import RunConfig, run_config_to_dict
 
 
 def lr_factor(step: int, warmup: int, total: int, floor: float = 0.1) -> float:
@@ -210,9 +132,8 @@ class Trainer:
     def train_step(self) -> dict:
         self.model.train()
         batch = self.next_batch()
-        self.model.train_step = self.step
         with torch.autocast(self.device.type, dtype=self.amp_dtype, enabled=self.amp_dtype is not None):
-            terms = self.net(batch, self._noise(self.step))
+            terms = self.net(batch, self._noise(self.step), self.step)
         self.opt.zero_grad(set_to_none=True)
         self.scaler.scale(terms.total).backward()
         self.scaler.unscale_(self.opt)
@@ -255,41 +176,31 @@ class Trainer:
         return self.last_val["loss"]
 
     # ----------------------------------------------------------- checkpoints
-    def state(self) -> dict:
-        return {
-            "format": "flowplan-checkpoint/1",
-            "model": self.model.state_dict(), "ema": self.ema.state_dict(), "optimizer": self.opt.state_dict(),
-            "scheduler": self.sched.state_dict(), "scaler": self.scaler.state_dict(),
-            "step": self.step, "epoch": self.epoch, "pos": self.pos, "best_val": self.best_val,
-            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
-            "normalizer": self.normalizer.to_dict(),
-            "config": {"model": asdict(self.cfg.model), "train": asdict(self.cfg.train), "preset": self.cfg.preset,
-                       "method": self.cfg.method},
-            # the sample layout the model was trained on: the planner builds its inputs with it
-            "features": asdict(self.train_set.features),
-        }
+    def checkpoint(self) -> Checkpoint:
+        """The run now as a training checkpoint: EMA weights for inference, the raw model,
+        optimiser, scheduler, scaler and RNG states to resume exactly."""
+        training = {"model": self.model.state_dict(), "optimizer": self.opt.state_dict(),
+                    "scheduler": self.sched.state_dict(), "scaler": self.scaler.state_dict(),
+                    "rng_torch": torch.get_rng_state(), "rng_numpy": numpy_state_to_plain(np.random.get_state())}
+        return make_checkpoint(self.cfg, self.train_set.features, self.normalizer, self.ema.state_dict(),
+                               kind="training", training=training, step=self.step, epoch=self.epoch, pos=self.pos,
+                               best_val=None if math.isinf(self.best_val) else self.best_val)
 
     def save(self, name: str) -> Path:
-        path = self.out / "checkpoints" / name
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        torch.save(self.state(), tmp)
-        os.replace(tmp, path)
-        return path
+        return save_checkpoint(self.checkpoint(), self.out / "checkpoints" / name)
 
     def init_from(self, path: str | Path, scope: str = "encoder") -> tuple[int, list[str]]:
-        """Start from another checkpoint's weights (its EMA weights when present).
+        """Start from another checkpoint's inference (EMA) weights.
         ``scope="encoder"``: the encoder and dense head only (the baselines share the flow model's
         encoder this way); ``"all"``: every tensor whose name and shape match (the consistency
         model from the diffusion model; a model whose head changed from its older run).
         Returns (tensors copied, own tensors left at their initial values)."""
         if scope not in ("encoder", "all"):
             raise FlowplanError(f"init scope {scope!r}: encoder | all")
-        try:
-            ck = torch.load(path, map_location="cpu", weights_only=False)
-        except (OSError, RuntimeError) as e:
-            raise FlowplanError(f"{path}: cannot read checkpoint ({e})") from None
-        src = ck["ema"] if "ema" in ck else ck["model"]
+        ck = load_checkpoint(path)
+        if ck.kind == "onnx":
+            raise FlowplanError(f"{path}: an ONNX export holds no PyTorch weights to start from")
+        src = ck.weights
         own = self.model.state_dict()
         if scope == "encoder":
             take = {k: v for k, v in src.items() if k.startswith(("encoder.", "dense.")) and k in own}
@@ -305,18 +216,21 @@ class Trainer:
         return len(take), sorted(k for k in own if k not in take)
 
     def load(self, path: str | Path) -> None:
-        try:
-            ck = torch.load(path, map_location=self.device, weights_only=False)
-        except (OSError, RuntimeError) as e:
-            raise FlowplanError(f"{path}: cannot read checkpoint ({e})") from None
-        self.model.load_state_dict(ck["model"])
-        self.ema.load_state_dict(ck["ema"])
-        self.opt.load_state_dict(ck["optimizer"])
-        self.sched.load_state_dict(ck["scheduler"])
-        self.scaler.load_state_dict(ck["scaler"])
-        self.step, self.epoch, self.pos, self.best_val = ck["step"], ck["epoch"], ck["pos"], ck["best_val"]
-        torch.set_rng_state(ck["rng"]["torch"])
-        np.random.set_state(ck["rng"]["numpy"])
+        """Resume from a training checkpoint of this run."""
+        ck = load_checkpoint(path, map_location=self.device)
+        if ck.training is None:
+            raise FlowplanError(f"{path}: a {ck.kind} checkpoint has no training state to resume from")
+        st = ck.training
+        self.model.load_state_dict(st["model"])
+        self.ema.load_state_dict(ck.weights)
+        self.opt.load_state_dict(st["optimizer"])
+        self.sched.load_state_dict(st["scheduler"])
+        self.scaler.load_state_dict(st["scaler"])
+        m = ck.meta
+        self.step, self.epoch, self.pos = m["step"], m["epoch"], m["pos"]
+        self.best_val = float("inf") if m.get("best_val") is None else m["best_val"]
+        torch.set_rng_state(st["rng_torch"].cpu())
+        np.random.set_state(numpy_state_from_plain(st["rng_numpy"]))
 
     # ------------------------------------------------------------------ loop
     def fit(self, max_steps: int | None = None) -> dict:
@@ -324,17 +238,13 @@ class Trainer:
         total = max_steps or t.max_steps
         if self.rank == 0:
             self.out.mkdir(parents=True, exist_ok=True)
-            (self.out / "config.json").write_text(json.dumps(self.state()["config"], indent=1))
+            write_atomic(self.out / "config.json", json.dumps(run_config_to_dict(self.cfg), indent=1))
         log_path = self.out / "train_log.csv"
         new_log = not log_path.exists()
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, initial=self.step, desc="train", disable=not self.progress, unit="step")
+        bar = progress(total, "train", "step", initial=self.step, disable=not self.progress)
         last = {}
         tb = None
         if self.rank == 0:
-            from torch.utils.tensorboard import SummaryWriter
-
             tb = SummaryWriter(str(self.out / "tensorboard"), purge_step=self.step or None)
         with open(log_path, "a", newline="") if self.rank == 0 else open(os.devnull, "w") as fh:
             writer = csv.writer(fh)
@@ -374,56 +284,7 @@ class Trainer:
         return last
 
 
-def export_weights(checkpoint: str | Path, out: str | Path, *, use_ema: bool = True) -> Path:
-    """A slim inference checkpoint: (EMA) weights, normalisation stats and the
-    resolved config, without optimiser state (about a third of the size)."""
-    ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    slim = {"format": "flowplan-weights/1", "model": ck["ema" if use_ema else "model"],
-            "normalizer": ck["normalizer"], "config": ck["config"], "step": ck["step"],
-            "best_val": ck["best_val"], **({"features": ck["features"]} if "features" in ck else {})}
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    torch.save(slim, tmp)
-    os.replace(tmp, out)
-    return out
-
-
-def load_model(path: str | Path, map_location="cpu") -> SceneNet:
-    """The network of a full or slim checkpoint (EMA weights when present), in eval mode."""
-    try:
-        ck = torch.load(path, map_location=map_location, weights_only=False)
-    except (OSError, RuntimeError) as e:
-        raise FlowplanError(f"{path}: cannot read checkpoint ({e})") from None
-    cfg = run_config_from_dict(ck["config"])
-    net = build_net(cfg.method, cfg.model, Normalizer.from_dict(ck["normalizer"]))
-    net.load_state_dict(ck["ema"] if "ema" in ck else ck["model"])
-    return net.eval()
-
-
-@torch.no_grad()
-def evaluate_cache(net: FlowPlannerNet, cache: str | Path, *, batch_size: int = 64, seed: int = 12345,
-                   split: str = "all") -> dict[str, float]:
-    """Mean loss terms of ``net`` over every sample of a cache, with fixed noise per batch."""
-    ds = CacheDataset(cache, split)
-    sums = np.zeros(5)
-    n = 0
-    device = next(net.parameters()).device
-    for k in range(0, len(ds), batch_size):
-        b = collate([ds[i] for i in range(k, min(k + batch_size, len(ds)))]).to(device)
-        terms = net(b, torch.Generator(device=device).manual_seed(seed + k))
-        w = b.batch_size
-        sums += w * np.array([terms.total.item(), terms.flow.item(), terms.encoder.item(),
-                              terms.error.mean().item(), terms.log_sigma.exp().mean().item()])
-        n += w
-    return dict(zip(("loss", "flow", "encoder", "velocity_mse", "sigma"), (sums / max(n, 1)).tolist())) | {
-        "samples": n}
-
-
-def parameter_counts(cfg: ModelConfig, method: str = "flow") -> dict[str, int]:
-    """Parameters in total, in the encoder, the decoder (U-Net + variance head, or the
-    transformer decoder) and the dense head."""
-    net = build_net(method, cfg)
-    total, enc, dense = count_parameters(net), count_parameters(net.encoder), count_parameters(net.dense)
-    return {"total": total, "encoder": enc, "decoder": total - enc - dense, "unet": total - enc - dense,
-            "dense_head": dense}
+def export_weights(checkpoint: str | Path, out: str | Path) -> Path:
+    """A slim inference checkpoint of a training checkpoint: the EMA weights and the metadata,
+    without optimiser and RNG state (about a third of the size)."""
+    return save_checkpoint(load_checkpoint(checkpoint).slim(), out)

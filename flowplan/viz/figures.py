@@ -11,13 +11,16 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
 from flowplan.data.types import Scenario  # noqa: E402
 from flowplan.viz.plan import draw_plan  # noqa: E402
-from flowplan.viz.scene import SDC_COLOR, TYPE_COLOR, box_corners, draw_map  # noqa: E402
+from flowplan.viz.scene import SDC_COLOR, TYPE_COLOR, draw_map  # noqa: E402
+from flowplan.core.constants import DT
+from flowplan.core.geometry import box_corners
+from flowplan.core.io import atomic_path
 
-DT = 0.1
 
 
 def _save(fig, out) -> Path:
@@ -83,7 +86,7 @@ def _agents_at(ax, scenario: Scenario, step: int, history: int = 10) -> None:
         v = tr.valid[i, lo:step + 1]
         xy = tr.xyz[i, lo:step + 1, :2][v]
         ax.plot(xy[:, 0], xy[:, 1], color=color, lw=0.8, alpha=0.8, zorder=5)
-        c = box_corners(*tr.xyz[i, step, :2], tr.heading[i, step], *tr.size[i, step, :2])
+        c = box_corners(tr.xyz[i, step, :2], tr.heading[i, step], *tr.size[i, step, :2])
         ax.add_patch(MplPolygon(c, closed=True, facecolor=color, edgecolor="k", lw=0.4, alpha=0.7, zorder=6))
 
 
@@ -117,7 +120,7 @@ def _frame(ax, scenario: Scenario, plan, k: int, radius: float, *, predictions: 
     ax.plot(path[k:, 0], path[k:, 1], color=SDC_COLOR, lw=1, ls="--", alpha=0.6, zorder=8)
     xy, h = _ego_pose(plan, k)
     sz = scenario.tracks.size[scenario.sdc_index, cur]
-    ax.add_patch(MplPolygon(box_corners(*xy, h, sz[0], sz[1]), closed=True, facecolor=SDC_COLOR,
+    ax.add_patch(MplPolygon(box_corners(np.asarray(xy), h, sz[0], sz[1]), closed=True, facecolor=SDC_COLOR,
                             edgecolor="k", lw=0.6, zorder=9))
     g = plan.goal_world
     ax.plot(g[0], g[1], marker="*", ms=13, color="gold", mec="k", zorder=10)
@@ -159,7 +162,6 @@ def snapshots_figure(scenario: Scenario, plan, out, *, times=(0.0, 5.0, 8.0), ra
 def animate_plan(scenario: Scenario, plan, out, *, radius: float = 40.0, every: int = 2, fps: int = 10) -> Path:
     """An animated GIF: the ego driving its plan, the agents their recordings and (faint)
     their predicted futures, one frame per ``every`` steps."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
 
     fig, ax = plt.subplots(figsize=(6, 6))
     frames = list(range(0, len(plan.ego_plan_world) + 1, every))
@@ -171,9 +173,7 @@ def animate_plan(scenario: Scenario, plan, out, *, radius: float = 40.0, every: 
 
     anim = FuncAnimation(fig, draw, frames=frames)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.stem + ".tmp.gif")
-    anim.save(tmp, writer=PillowWriter(fps=fps))
+    with atomic_path(out) as tmp:
+        anim.save(tmp, writer=PillowWriter(fps=fps))
     plt.close(fig)
-    tmp.replace(out)
     return out

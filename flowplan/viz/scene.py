@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
+from flowplan.core.geometry import box_corners  # noqa: E402
 from flowplan.data.types import ObjectType, RoadLineType, Scenario, SignalState  # noqa: E402
 
 TYPE_COLOR = {
@@ -29,14 +30,6 @@ _SIGNAL_COLOR = {
     SignalState.CAUTION: "orange", SignalState.ARROW_CAUTION: "orange", SignalState.FLASHING_CAUTION: "orange",
     SignalState.GO: "limegreen", SignalState.ARROW_GO: "limegreen",
 }
-
-
-def box_corners(x: float, y: float, heading: float, length: float, width: float) -> np.ndarray:
-    """(4, 2) corners of an oriented box centred at (x, y)."""
-    c, s = np.cos(heading), np.sin(heading)
-    dx = np.array([length, length, -length, -length]) / 2
-    dy = np.array([width, -width, -width, width]) / 2
-    return np.stack([x + c * dx - s * dy, y + s * dx + c * dy], axis=1)
 
 
 def draw_map(ax, scenario: Scenario, step: int | None = None) -> None:
@@ -87,7 +80,7 @@ def draw_tracks(ax, scenario: Scenario, step: int | None = None, *, future: bool
             ax.plot(xy[~past, 0], xy[~past, 1], color=color, lw=1.6 if sdc else 0.8, ls="--",
                     zorder=8 if sdc else 5, alpha=0.9)
         if v[now]:
-            corners = box_corners(*tr.xyz[i, now, :2], tr.heading[i, now], *tr.size[i, now, :2])
+            corners = box_corners(tr.xyz[i, now, :2], tr.heading[i, now], *tr.size[i, now, :2])
             ax.add_patch(MplPolygon(corners, closed=True, facecolor=color, edgecolor="black", lw=0.5,
                                     alpha=0.9 if sdc else 0.7, zorder=9 if sdc else 7))
 

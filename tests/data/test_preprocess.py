@@ -18,7 +18,7 @@ from flowplan.data.features import FeatureConfig, make_sample
 from flowplan.data.normalize import Normalizer
 from flowplan.data.preprocess import plan_units, preprocess
 from flowplan.data.womd import write_scenarios
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
 
 SMALL = FeatureConfig(num_context=8, num_polylines=16)
 

@@ -3,7 +3,7 @@ import struct
 import pytest
 
 from flowplan.data.womd.tfrecord import TFRecordWriter, frame, iter_records, masked_crc32c
-from flowplan.errors import RecordError
+from flowplan.core.errors import RecordError
 
 
 def test_masked_crc_known_value():

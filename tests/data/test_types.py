@@ -5,7 +5,7 @@ import pytest
 
 from conftest import make_scenario
 from flowplan.data.types import Ragged, SignalState
-from flowplan.errors import ScenarioValidationError
+from flowplan.core.errors import ScenarioValidationError
 
 
 def test_valid_scenario_passes(scenario):

@@ -11,7 +11,7 @@ from flowplan.data.womd.decode import decode_scenario, decode_scenario_reference
 from flowplan.data.womd.reader import expand_paths
 from flowplan.data.womd.tfrecord import TFRecordWriter, frame, iter_records
 from flowplan.data.womd.writer import _field
-from flowplan.errors import InputPathError, RecordError
+from flowplan.core.errors import InputPathError, RecordError
 
 
 def assert_same(a, b, valid=None, path="scenario"):

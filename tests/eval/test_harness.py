@@ -6,13 +6,11 @@ import numpy as np
 import pytest
 
 from flowplan.cli.main import main
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
 from flowplan.eval.harness import collision_curve, evaluate, summarise
 
-from planner.test_planner import tiny  # noqa: F401  (the module-scoped tiny model + cache fixture)
 
-
-def test_evaluate_writes_tables_and_resumes(tiny, tmp_path):  # noqa: F811
+def test_evaluate_writes_tables_and_resumes(tiny, tmp_path):
     ck, cache, tfrecord = tiny
     out = tmp_path / "ev"
     rep = evaluate([cache], ["flow-adaptive", "flow-euler-5", "ddim"], out, checkpoints={"flow": str(ck)},
@@ -55,10 +53,10 @@ def test_evaluate_writes_tables_and_resumes(tiny, tmp_path):  # noqa: F811
     assert rep2["scenes"] == 8
 
 
-def test_evaluate_rejects_unknown_methods_and_missing_checkpoints(tiny, tmp_path):  # noqa: F811
+def test_evaluate_rejects_unknown_methods_and_missing_checkpoints(tiny, tmp_path):
     with pytest.raises(FlowplanError, match="unknown method"):
         evaluate([tiny[1]], ["flow-magic"], tmp_path, checkpoints={"flow": str(tiny[0])})
-    with pytest.raises(FlowplanError, match="does not exist"):
+    with pytest.raises(FlowplanError, match="no such checkpoint"):
         evaluate([tiny[1]], ["flow-adaptive"], tmp_path, checkpoints={"flow": "/nope.pt"})
 
 

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from flowplan.eval.metrics import (angle_change, box_corners, boxes_overlap, collision, curvature, min_ade_fde, miss,
-                                   path_length, plan_quality, speed_scale, wrap)
+from flowplan.core.geometry import box_corners
+from flowplan.eval.metrics import (angle_change, boxes_overlap, collision, curvature, min_ade_fde, miss, path_length,
+                                   plan_quality, speed_scale)
 
 T = 80
 t = np.arange(1, T + 1) * 0.1
@@ -24,8 +25,7 @@ def test_min_ade_fde_picks_the_best_sample_and_the_last_valid_point():
     assert ade == pytest.approx(np.linspace(0, 2, T)[:40].mean())
 
 
-def test_wrap_and_angle_change():
-    assert wrap(np.deg2rad(358)) == pytest.approx(np.deg2rad(-2))
+def test_angle_change():
     # 10 segments along +x, then 10 along +y: one change of pi/2 among 19 consecutive pairs
     p = np.vstack([np.stack([np.arange(11.0), np.zeros(11)], 1),
                    np.stack([np.full(10, 10.0), np.arange(1.0, 11.0)], 1)])

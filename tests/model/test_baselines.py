@@ -3,10 +3,11 @@
 import pytest
 import torch
 
+from conftest import TINY
+from flowplan.checkpoint import build_net, load_checkpoint
 from flowplan.model.baselines import ConsistencyNet, DiffusionNet, TransformerNet, wta_loss
-from flowplan.train.trainer import RunConfig, TrainConfig, Trainer, export_weights, load_model
-
-from train.test_trainer import TINY, cache  # noqa: F401
+from flowplan.model.config import RunConfig, TrainConfig
+from flowplan.train.trainer import Trainer, export_weights
 
 
 def test_wta_loss_picks_the_nearest_mode():
@@ -28,43 +29,43 @@ def test_wta_loss_picks_the_nearest_mode():
 
 
 @pytest.mark.parametrize("method", ["diffusion", "consistency", "transformer"])
-def test_each_baseline_trains_and_reloads(method, cache, tmp_path):  # noqa: F811
+def test_each_baseline_trains_and_reloads(method, train_cache, tmp_path):
     cfg = RunConfig(model=TINY, train=TrainConfig(batch_size=4, warmup_steps=1, max_steps=3, val_every=3,
                                                   checkpoint_every=3, val_fraction=0.2), preset="cpu-small",
                     method=method)
-    tr = Trainer(cfg, cache, tmp_path / "run", progress=False)
+    tr = Trainer(cfg, train_cache, tmp_path / "run", progress=False)
     out = tr.fit()
     assert torch.isfinite(torch.tensor(out["loss"]))
     slim = export_weights(tmp_path / "run" / "checkpoints" / "last.pt", tmp_path / "w.pt")
-    net = load_model(slim)
+    net = build_net(load_checkpoint(slim))
     assert type(net) is {"diffusion": DiffusionNet, "consistency": ConsistencyNet,
                          "transformer": TransformerNet}[method]
 
 
-def test_encoder_can_start_from_another_checkpoint(cache, tmp_path):  # noqa: F811
+def test_encoder_can_start_from_another_checkpoint(train_cache, tmp_path):
     base = RunConfig(model=TINY, train=TrainConfig(batch_size=4, warmup_steps=1, max_steps=2, val_every=2,
                                                    checkpoint_every=2, val_fraction=0.2), preset="cpu-small")
-    Trainer(base, cache, tmp_path / "flow", progress=False).fit()
-    tr = Trainer(RunConfig(model=TINY, train=base.train, method="transformer"), cache, tmp_path / "tf",
+    Trainer(base, train_cache, tmp_path / "flow", progress=False).fit()
+    tr = Trainer(RunConfig(model=TINY, train=base.train, method="transformer"), train_cache, tmp_path / "tf",
                  progress=False)
     n, fresh = tr.init_from(tmp_path / "flow" / "checkpoints" / "last.pt")
-    src = torch.load(tmp_path / "flow" / "checkpoints" / "last.pt", weights_only=False)["ema"]
+    src = load_checkpoint(tmp_path / "flow" / "checkpoints" / "last.pt").weights
     assert n > 0 and torch.equal(tr.model.state_dict()["encoder.goal.0.weight"], src["encoder.goal.0.weight"])
     assert any(k.startswith("queries") for k in fresh) and not any(k.startswith("encoder.") for k in fresh)
     # scope "all": the consistency model takes the diffusion model's U-Net too
-    Trainer(RunConfig(model=TINY, train=base.train, method="diffusion"), cache, tmp_path / "dm", progress=False).fit()
-    cm = Trainer(RunConfig(model=TINY, train=base.train, method="consistency"), cache, tmp_path / "cm",
+    Trainer(RunConfig(model=TINY, train=base.train, method="diffusion"), train_cache, tmp_path / "dm", progress=False).fit()
+    cm = Trainer(RunConfig(model=TINY, train=base.train, method="consistency"), train_cache, tmp_path / "cm",
                  progress=False)
     n, fresh = cm.init_from(tmp_path / "dm" / "checkpoints" / "last.pt", "all")
-    dm = torch.load(tmp_path / "dm" / "checkpoints" / "last.pt", weights_only=False)["ema"]
+    dm = load_checkpoint(tmp_path / "dm" / "checkpoints" / "last.pt").weights
     assert fresh == [] and all(torch.equal(v, dm[k]) for k, v in cm.model.state_dict().items())
 
 
 def test_consistency_model_from_diffusion_weights_is_that_denoiser():
     """Same weights: f(x, sigma) = c_skip x + (1 - c_skip) D(x / sqrt(1 + sigma^2), tau(sigma)), the
     VP/VE change of variables with abar = 1 / (1 + sigma^2), so consistency tuning starts at the denoiser."""
-    from flowplan.sampling.consistency import boundary_scales
-    from flowplan.sampling.diffusion import tau_of_alpha_bar
+    from flowplan.paths.consistency import boundary_scales
+    from flowplan.paths.diffusion import tau_of_alpha_bar
 
     torch.manual_seed(0)
     dm = DiffusionNet(TINY)
@@ -83,7 +84,7 @@ def test_consistency_model_from_diffusion_weights_is_that_denoiser():
 
 
 def test_spline_head_is_smooth_and_exact_at_the_end():
-    from flowplan.refine.spline import bspline_basis
+    from flowplan.paths.spline import bspline_basis
 
     b = bspline_basis(16, 80)
     assert b.shape == (80, 16) and torch.allclose(b.sum(1), torch.ones(80, dtype=torch.float64))
@@ -97,7 +98,7 @@ def test_spline_head_is_smooth_and_exact_at_the_end():
         bspline_basis(3, 80)
 
 
-def test_transformer_wta_in_metres_picks_the_mode_nearest_in_metres(cache):  # noqa: F811
+def test_transformer_wta_in_metres_picks_the_mode_nearest_in_metres(train_cache):
     """Per-step normalisation makes a 0.3 m error at 0.1 s (std 0.05 m) count more than 5 m at 8 s
     (std 20 m): the normalised WTA picks the mode that is exact early and 5 m off late; the metric
     one picks the mode 0.3 m off everywhere, as minADE would."""
@@ -109,7 +110,7 @@ def test_transformer_wta_in_metres_picks_the_mode_nearest_in_metres(cache):  # n
     from flowplan.data.normalize import Normalizer
     from flowplan.model.config import TransformerConfig
 
-    ds = CacheDataset(cache)
+    ds = CacheDataset(train_cache)
     batch = collate([ds[0]])
     std = np.broadcast_to(np.linspace(0.05, 20.0, TINY.future)[None, :, None], (2, TINY.future, 4)).copy()
     norm = Normalizer(np.zeros((2, TINY.future, 4)), std)

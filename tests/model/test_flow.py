@@ -7,15 +7,13 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import make_scenario
+from conftest import TINY, make_scenario
 from flowplan.data.dataset import collate
 from flowplan.data.features import FeatureConfig, make_sample, sample_spec
-from flowplan.model.config import EncoderConfig, LossConfig, ModelConfig, UNetConfig
+from flowplan.model.config import LossConfig
 from flowplan.model.flow import FlowPlannerNet, flow_loss, masked_error
 
 FEAT = FeatureConfig(num_context=8, num_polylines=12)
-TINY = ModelConfig(encoder=EncoderConfig(d_model=32, layers=1, heads=2, context_dim=32),
-                   unet=UNetConfig(base=16, mults=(1, 2), time_dim=16, variance_hidden=32, groups=4))
 
 
 def batch(n=3, seed=0, feat=FEAT):

@@ -5,25 +5,16 @@ import sys
 import pytest
 import torch
 
-from conftest import make_scenario
-from flowplan.data.features import FeatureConfig
-from flowplan.data.preprocess import preprocess
-from flowplan.data.womd import write_scenarios
-from flowplan.errors import FlowplanError
-from flowplan.model.config import EncoderConfig, ModelConfig, UNetConfig
-from flowplan.train.trainer import RunConfig, TrainConfig, Trainer, lr_factor, load_run_config
-
-TINY = ModelConfig(encoder=EncoderConfig(d_model=32, layers=1, heads=2, context_dim=32),
-                   unet=UNetConfig(base=16, mults=(1, 2), time_dim=16, variance_hidden=32, groups=4))
+from conftest import TINY
+from flowplan.checkpoint import build_net, load_checkpoint
+from flowplan.core.errors import FlowplanError
+from flowplan.model.config import RunConfig, TrainConfig, load_run_config
+from flowplan.train.trainer import Trainer, export_weights, lr_factor
 
 
-@pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    root = tmp_path_factory.mktemp("train")
-    write_scenarios(root / "in.tfrecord", [make_scenario(seed=i, num_agents=3 + i % 3) for i in range(12)])
-    preprocess([root / "in.tfrecord"], root / "cache", FeatureConfig(num_context=8, num_polylines=16),
-               progress=False)
-    return root / "cache"
+@pytest.fixture
+def cache(train_cache):
+    return train_cache
 
 
 def cfg(**train):
@@ -81,15 +72,16 @@ def test_config_unknown_keys(tmp_path):
     assert c.model.encoder.d_model == 256  # the rest of the paper preset is kept
 
 
-def test_shipped_configs_load():
-    root = os.path.join(os.path.dirname(__file__), "..", "..", "configs")
+def test_shipped_configs_load_by_name():
     for name in ("cpu-small", "paper"):
-        assert load_run_config(os.path.join(root, f"{name}.yaml")).preset == name
+        assert load_run_config(name).preset == name
+    assert load_run_config("consistency-cpu-small").method == "consistency"
 
 
 DDP_SCRIPT = """
 import sys, torch
-from flowplan.train.trainer import Trainer, RunConfig, TrainConfig
+from flowplan.model.config import RunConfig, TrainConfig
+from flowplan.train.trainer import Trainer
 from flowplan.model.config import EncoderConfig, ModelConfig, UNetConfig
 m = ModelConfig(encoder=EncoderConfig(d_model=32, layers=1, heads=2, context_dim=32),
                 unet=UNetConfig(base=16, mults=(1, 2), time_dim=16, variance_hidden=32, groups=4))
@@ -118,13 +110,11 @@ def test_ddp_two_gloo_processes(cache, tmp_path):
 
 
 def test_slim_export_loads_the_ema_weights(cache, tmp_path):
-    from flowplan.train.trainer import export_weights, load_model
-
     tr = Trainer(cfg(max_steps=3), cache, tmp_path / "s", progress=False)
     tr.fit()
     slim = export_weights(tmp_path / "s" / "checkpoints" / "last.pt", tmp_path / "model.pt")
     assert slim.stat().st_size < (tmp_path / "s" / "checkpoints" / "last.pt").stat().st_size / 2
-    net = load_model(slim)
+    net = build_net(load_checkpoint(slim))
     for a, b in zip(net.state_dict().values(), tr.ema.state_dict().values()):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     assert (tmp_path / "s" / "tensorboard").is_dir()

@@ -3,17 +3,15 @@
 import numpy as np
 
 from conftest import make_scenario
-from flowplan.planner import FlowPlanner, Goal
+from flowplan.planner import Goal, load_planner
 from flowplan.viz.figures import (animate_plan, collision_curve_figure, goal_change_figure, integration_time_figure,
                                   snapshots_figure)
 from flowplan.viz.plan import render_plan
 
-from planner.test_planner import tiny  # noqa: F401
 
-
-def test_every_figure_is_written(tiny, tmp_path):  # noqa: F811
+def test_every_figure_is_written(tiny, tmp_path):
     sc = make_scenario(seed=2)
-    p = FlowPlanner.from_checkpoint(tiny[0])
+    p = load_planner(tiny[0])
     plan = p.plan(sc, num_samples=3, seed=0)
     other = p.plan(sc, goal=Goal(float(plan.goal_world[0]), float(plan.goal_world[1]) + 3.5), seed=0)
     outs = [render_plan(sc, plan, tmp_path / "plan.png"),

@@ -11,14 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from flowplan.core.geometry import wrap_angle
+
 from flowplan.data.types import SignalState
 
 MPS_TO_MPH = 2.2369362920544
-
-
-def wrap_angle(a):
-    """Wrap radians to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 def sumo_angle_to_heading(angle_deg):

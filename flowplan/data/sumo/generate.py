@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
-import os
 import shutil
 import tempfile
 import time
@@ -24,18 +23,22 @@ from pathlib import Path
 
 import numpy as np
 
+from flowplan.core.constants import DT
 from flowplan.data.sumo.network import KINDS, NetworkSpec, SumoError, build, extract_map
 from flowplan.data.sumo.scenes import WINDOW, SceneConfig, build_scenario, choose_egos, window
 from flowplan.data.sumo.simulate import DemandSpec, make_demand, simulate
 from flowplan.data.womd.tfrecord import TFRecordWriter
 from flowplan.data.womd.writer import encode_scenario
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
+from flowplan.core.progress import progress as progress_bar
+from flowplan.core.io import cache_dir, write_atomic
 
 WARMUP_S = 60.0
 
 
 def default_cache() -> Path:
-    return Path(os.environ.get("FLOWPLAN_CACHE", Path.home() / ".cache" / "flowplan")) / "sumo-networks"
+    """Where built SUMO networks are kept between runs."""
+    return cache_dir() / "sumo-networks"
 
 
 @dataclass(frozen=True)
@@ -102,7 +105,7 @@ def _run_job_once(job: Job, cfg: GenerateConfig, shard: Path, seed: int, density
     netmap = extract_map(net)
     sc = cfg.scene
     n_windows = math.ceil(length * job.quota / max(sc.egos_per_window * 0.5, 1)) + 2
-    end_s = WARMUP_S + (n_windows * sc.window_stride + WINDOW) * 0.1 + 1
+    end_s = WARMUP_S + (n_windows * sc.window_stride + WINDOW) * DT + 1
     rng = np.random.default_rng([seed, job.index])
     offset = np.array([rng.uniform(-8000, 8000), rng.uniform(-8000, 8000), 0.0]).round(1)
     work = Path(tempfile.mkdtemp(prefix=f"flowplan-job{job.index}-"))
@@ -115,7 +118,7 @@ def _run_job_once(job: Job, cfg: GenerateConfig, shard: Path, seed: int, density
     stats: dict = {}
     stationary_budget = sc.max_stationary_share * job.quota
     with TFRecordWriter(shard) as writer:
-        t0 = int(WARMUP_S / 0.1)
+        t0 = int(round(WARMUP_S / DT))
         while t0 + WINDOW <= log.num_steps and len(entries) < job.quota:
             w = window(log, t0)
             for ego in choose_egos(log, w, sc, rng, stationary_budget, stats):
@@ -151,9 +154,7 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
         if int(stale.stem.split("-")[1]) >= len(jobs):
             stale.unlink()  # from an earlier, larger run into the same folder
     results = []
-    from tqdm import tqdm
-
-    bar = tqdm(total=cfg.scenarios, unit="scen", desc="generate", disable=not progress, smoothing=0.1)
+    bar = progress_bar(cfg.scenarios, "generate", "scen", disable=not progress)
     if cfg.workers <= 1:
         for job in jobs:
             results.append(_worker((job, cfg)))
@@ -185,9 +186,7 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
         "summary": summary,
         "scenarios": entries,
     }
-    tmp = out / ".manifest.json.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))
-    os.replace(tmp, out / "manifest.json")
+    write_atomic(out / "manifest.json", json.dumps(manifest, indent=1, sort_keys=True))
     summary["wall_s_per_job"] = [round(r["wall_s"], 2) for r in results]
     return summary
 

@@ -35,7 +35,7 @@ from flowplan.data.types import (
     RoadLineType,
     StopSigns,
 )
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
 
 KINDS = ("grid", "spider", "random", "town")
 #: real OSM-derived networks inside the eclipse-sumo wheel (tools/game)

@@ -15,14 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flowplan.data.sumo.convert import SIGNAL_TABLE, wrap_angle
+from flowplan.core.constants import CURRENT_INDEX, DT
+from flowplan.core.geometry import wrap_angle
+from flowplan.data.sumo.convert import SIGNAL_TABLE
 from flowplan.data.sumo.network import NetworkMap
 from flowplan.data.sumo.simulate import SimLog
 from flowplan.data.types import MapKind, Scenario, SignalStates, Tracks
 
 WINDOW = 91
-CURRENT = 10
-DT = 0.1
+CURRENT = CURRENT_INDEX
 
 
 @dataclass(frozen=True)

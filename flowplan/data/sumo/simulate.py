@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flowplan.core.constants import DT
 from flowplan.data.sumo.convert import front_to_centre, sumo_angle_to_heading
 from flowplan.data.sumo.network import NetworkMap, SumoError
 from flowplan.data.types import ObjectType
@@ -155,7 +156,7 @@ def simulate(net: Path, demand_files: list[Path], netmap: NetworkMap, *, seed: i
     from traci import constants as tc
 
     vtypes, *routes = demand_files
-    cmd = ["sumo", "-n", str(net), "-a", str(vtypes), "-r", ",".join(map(str, routes)), "--step-length", "0.1",
+    cmd = ["sumo", "-n", str(net), "-a", str(vtypes), "-r", ",".join(map(str, routes)), "--step-length", str(DT),
            "--seed", str(seed), "--no-step-log", "true", "--no-warnings", "true", "--lanechange.duration",
            str(lane_change_s), "--ignore-route-errors", "true", "--time-to-teleport", "45", "--end", str(end_s),
            "--collision.action", "warn", "--pedestrian.model", "striping", "--threads", "1",
@@ -175,7 +176,7 @@ def simulate(net: Path, demand_files: list[Path], netmap: NetworkMap, *, seed: i
     teleports = 0
     tls_len: list[int] = []
     stand_since = None
-    n_steps = int(round(end_s / 0.1))
+    n_steps = int(round(end_s / DT))
     type_of = {"pedestrian": ObjectType.PEDESTRIAN, "bicycle": ObjectType.CYCLIST}
 
     def register(name: str, vtype: str, vclass: str, dims) -> int:
@@ -222,7 +223,7 @@ def simulate(net: Path, demand_files: list[Path], netmap: NetworkMap, *, seed: i
             tls_rows.append("".join(row))
             if len(vres) > 20 and standing > 0.85 * len(vres):
                 stand_since = step if stand_since is None else stand_since
-                if (step - stand_since) * 0.1 > gridlock_s:
+                if (step - stand_since) * DT > gridlock_s:
                     raise SumoError(f"gridlock on {net.parent.name}: {standing} of {len(vres)} vehicles "
                                     f"standing for {gridlock_s:.0f} s at t={step / 10:.0f} s")
             else:

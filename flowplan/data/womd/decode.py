@@ -27,7 +27,7 @@ from flowplan.data.types import (
 )
 from flowplan.data.womd import schema
 from flowplan.data.womd.fastdecode import FieldSpec, decode_messages
-from flowplan.errors import FlowplanError
+from flowplan.core.errors import FlowplanError
 
 STATE_FIELDS = (
     FieldSpec(2, "center_x", "f64"),

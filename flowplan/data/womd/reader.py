@@ -1,7 +1,7 @@
 """Read WOMD Scenario records from files, globs or directories, lazily.
 
 ``read_scenarios`` streams one scenario at a time. Every problem is a
-:class:`~flowplan.errors.RecordError` naming the file and the 0-based record
+:class:`~flowplan.core.errors.RecordError` naming the file and the 0-based record
 index; with ``skip_bad=True`` the record is skipped and counted by reason in
 a :class:`ReadSummary` instead (framing errors skip the rest of that file,
 since no later record boundary can be trusted). A record whose CRC fails is
@@ -20,7 +20,7 @@ from typing import Iterable, Iterator
 from flowplan.data.types import Scenario
 from flowplan.data.womd.decode import NotAScenarioError, decode_scenario
 from flowplan.data.womd.tfrecord import iter_records
-from flowplan.errors import InputPathError, RecordError, ScenarioValidationError
+from flowplan.core.errors import InputPathError, RecordError, ScenarioValidationError
 
 #: Names accepted inside a directory: WOMD shards look like
 #: ``training.tfrecord-00000-of-01000``; ours end in ``.tfrecord``.

@@ -26,7 +26,7 @@ from typing import BinaryIO, Iterator
 
 import google_crc32c
 
-from flowplan.errors import RecordError
+from flowplan.core.errors import RecordError
 
 _MASK_DELTA = 0xA282EAD8
 _HEADER = struct.Struct("<QI")

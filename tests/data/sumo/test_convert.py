@@ -7,8 +7,8 @@ from flowplan.data.sumo.convert import (
     resample_polyline,
     signal_states,
     sumo_angle_to_heading,
-    wrap_angle,
 )
+from flowplan.core.geometry import wrap_angle
 from flowplan.data.types import SignalState
 
 

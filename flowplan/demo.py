@@ -15,10 +15,22 @@ from pathlib import Path
 
 import numpy as np
 
-from flowplan.errors import FlowplanError
+from flowplan.checkpoint import shipped
+from flowplan.core.errors import FlowplanError
+from flowplan.core.progress import progress as progress_bar
+from flowplan.data.features import FEATURE_PRESETS, GoalChannel, State, from_ego_frame
+from flowplan.data.preprocess import preprocess
+from flowplan.data.sumo.generate import GenerateConfig, default_cache, generate
+from flowplan.data.womd.reader import read_scenarios
+from flowplan.eval.harness import ALL_METHODS, default_checkpoints, evaluate, load_scenes
+from flowplan.model.config import load_run_config, shipped_configs
+from flowplan.planner import Goal, build_planner
+from flowplan.planner.calibrate import calibrate_eta, write_calibration
+from flowplan.train.trainer import Trainer, export_weights
+from flowplan.viz.figures import (animate_plan, collision_curve_figure, goal_change_figure, integration_time_figure,
+                                  snapshots_figure)
+from flowplan.viz.plan import render_plan
 
-REPO = Path(__file__).resolve().parents[2]
-SHIPPED = REPO / "checkpoints" / "cpu-small.pt"
 
 
 def _stage(msg: str) -> float:
@@ -27,8 +39,6 @@ def _stage(msg: str) -> float:
 
 
 def _generated(out: Path, scenarios: int, seed: int, workers: int) -> Path:
-    from flowplan.data.sumo.generate import GenerateConfig, default_cache, generate
-
     man = out / "manifest.json"
     if man.exists():
         cfg = json.loads(man.read_text())["config"]
@@ -40,8 +50,6 @@ def _generated(out: Path, scenarios: int, seed: int, workers: int) -> Path:
 
 
 def _cache(src: Path, out: Path, workers: int, features) -> Path:
-    from flowplan.data.preprocess import preprocess
-
     summary = preprocess([src], out, features, workers=workers)  # resumes: finished shards are kept
     print(f"   {summary.get('samples', '?')} samples in {out}")
     return out
@@ -50,8 +58,6 @@ def _cache(src: Path, out: Path, workers: int, features) -> Path:
 def pick_scene(scenes, min_speed: float = 5.0) -> int:
     """Index of the first scene whose ego moves at >= min_speed now and turns least
     (a goal change is then clearly visible); 0 if none does."""
-    from flowplan.data.features import State
-
     best, best_turn = 0, np.inf
     for i, sc in enumerate(scenes):
         s = sc.sample
@@ -66,14 +72,6 @@ def pick_scene(scenes, min_speed: float = 5.0) -> int:
 
 def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int = 100, train_scenes: int = 2000,
              train_steps: int = 1500, samples: int = 6, workers: int = 2, seed: int = 0) -> Path:
-    from flowplan.data.features import FEATURE_PRESETS, GoalChannel
-    from flowplan.data.womd.reader import read_scenarios
-    from flowplan.eval.harness import ALL_METHODS, evaluate, load_scenes
-    from flowplan.planner import FlowPlanner, Goal
-    from flowplan.viz.figures import (animate_plan, collision_curve_figure, goal_change_figure,
-                                      integration_time_figure, snapshots_figure)
-    from flowplan.viz.plan import render_plan
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
@@ -84,23 +82,18 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
     cache = _cache(data, out / "cache", workers, features)
     print(f"   {time.perf_counter() - t:.1f} s")
 
-    from flowplan.cli.evaluate import default_checkpoints
-
     cks = default_checkpoints()
     if train:
-        from flowplan.planner.calibrate import calibrate_eta, write_calibration
-        from flowplan.train.trainer import Trainer, export_weights, load_run_config
-
         t = _stage(f"2/5 training the cpu-small flow model and the baselines from scratch ({train_scenes} scenes, "
                    f"{train_steps} steps each)")
         tdata = _generated(out / "train-data", train_scenes, 100, workers)
         tcache = _cache(tdata, out / "train-cache", workers, features)
-        base = load_run_config(REPO / "configs" / "cpu-small.yaml")
+        base = load_run_config("cpu-small")
         cks = {}
         for method in ("flow", "transformer", "diffusion", "consistency"):
             print(f"   -- {method}", flush=True)
-            own = REPO / "configs" / f"{method}-cpu-small.yaml"  # the consistency tuning run has its own lr
-            mbase = load_run_config(own) if own.exists() else base
+            own = f"{method}-cpu-small"  # the consistency tuning run has its own lr
+            mbase = load_run_config(own) if own in shipped_configs() else base
             cfg = replace(mbase, method=method, train=replace(mbase.train, max_steps=train_steps))
             run = out / "train" / method
             trainer = Trainer(cfg, tcache, run, val=cache)
@@ -115,14 +108,14 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
             name = "cpu-small-demo.pt" if method == "flow" else f"{method}-cpu-small-demo.pt"
             cks[method] = str(export_weights(run / "checkpoints" / "best.pt", out / name))
         checkpoint = Path(cks["flow"])
-        cal = calibrate_eta(FlowPlanner.from_checkpoint(checkpoint, qp=None), cache, 5.0, samples=128)
+        cal = calibrate_eta(build_planner("flow-adaptive-noqp", checkpoint), cache, 5.0, samples=128)
         write_calibration(checkpoint, cal)
         print(f"   eta {cal.eta:.4g} -> mean NFE {cal.mean_nfe:.2f}; {time.perf_counter() - t:.1f} s")
     else:
         _stage("2/5 checkpoints: the shipped cpu-small models (flowplan demo --train trains them instead)")
-        checkpoint = SHIPPED
-        if not checkpoint.exists():
-            raise FlowplanError(f"{checkpoint} is missing; run `flowplan demo --train`")
+        if "cpu-small" not in shipped():
+            raise FlowplanError("the shipped cpu-small model is missing; run `flowplan demo --train`")
+        checkpoint = shipped()["cpu-small"]
         print("   " + ", ".join(f"{k}: {v}" for k, v in cks.items()))
 
     t = _stage(f"3/5 evaluating {', '.join(ALL_METHODS)} (K = {samples})")
@@ -137,13 +130,12 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
     k = pick_scene(loaded)
     sample = loaded[k].sample
     scenario = _scenario_of(read_scenarios, data, sample.scenario_id)
-    planner = FlowPlanner.from_checkpoint(checkpoint)
+    planner = build_planner("flow-adaptive", checkpoint)
     plan = planner.plan(scenario, num_samples=samples, seed=seed)
     render_plan(scenario, plan, figs / "plan.png")
     g = sample.goal.astype(np.float64)
     gh = float(np.arctan2(g[GoalChannel.SIN_H], g[GoalChannel.COS_H]))
     left = np.array([-np.sin(gh), np.cos(gh)]) * 3.5  # one lane to the left of the recorded goal
-    from flowplan.data.features import from_ego_frame
 
     def world_goal(xy_ego, heading_ego):
         w = from_ego_frame(np.asarray(xy_ego, np.float64), sample.origin)
@@ -197,12 +189,10 @@ def _scenario_of(read_scenarios, data: Path, scenario_id: str):
 
 
 def _progress(method, total, skipped=False):
-    from tqdm import tqdm
-
     if skipped:
         print(f"   {method}: already evaluated (resumed)")
         return None
-    bar = tqdm(total=total, desc=f"   {method}", unit="scene")
+    bar = progress_bar(total, f"   {method}", "scene")
 
     def tick():
         bar.update(1)

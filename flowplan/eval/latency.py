@@ -1,6 +1,6 @@
 """Planner latency per stage (``flowplan bench``).
 
-Times :meth:`FlowPlanner.plan` end to end (features excluded: they come from
+Times :meth:`ScenePlanner.plan` end to end (features excluded: they come from
 the perception stack in deployment) for each backend on the same weights and
 the same input, at K = 1 and K samples, after warm-up. Untrained weights of a
 preset are fine for timing (they are seeded; the normalisation of the shipped
@@ -10,16 +10,22 @@ checkpoint is borrowed so the plans have realistic scale for the QP).
 from __future__ import annotations
 
 import tempfile
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from flowplan.checkpoint import load_checkpoint, save_checkpoint, shipped
+from flowplan.checkpoint.io import make_checkpoint
+from flowplan.core.constants import DT
+from flowplan.core.errors import FlowplanError
+from flowplan.data.dataset import CacheDataset
 from flowplan.data.features import FEATURE_PRESETS, FeatureConfig, GoalChannel, Sample, sample_spec
-from flowplan.errors import FlowplanError
+from flowplan.data.normalize import Normalizer
+from flowplan.model.config import MODEL_PRESETS, RunConfig
+from flowplan.model.flow import FlowPlannerNet
+from flowplan.planner import DEFAULT_METHOD, SamplerConfig, build_planner
 
-REPO_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "cpu-small.pt"
 STAGES = ("encode", "sample", "qp", "total")
 
 
@@ -36,7 +42,7 @@ def random_sample(features: FeatureConfig, seed: int = 0) -> Sample:
         else:
             arrays[name] = rng.normal(0, 25, shape).astype(dtype)
     th = features.history
-    t = (np.arange(th) - th + 1) * 0.1
+    t = (np.arange(th) - th + 1) * DT
     arrays["ego_history"][:] = np.stack([10 * t, 0 * t, 10 + 0 * t, 0 * t], 1)
     arrays["ego_history_valid"][:] = True
     arrays["ctx_valid"][0] = True
@@ -50,26 +56,19 @@ def random_sample(features: FeatureConfig, seed: int = 0) -> Sample:
 
 
 def untrained_checkpoint(preset: str, out: Path, seed: int = 0) -> Path:
-    """A slim checkpoint of seeded random weights of ``preset``."""
-    from flowplan.data.normalize import Normalizer
-    from flowplan.model.config import MODEL_PRESETS
-    from flowplan.model.flow import FlowPlannerNet
-    from flowplan.train.trainer import TrainConfig
-
+    """A slim checkpoint of seeded random weights of ``preset`` (the normalisation of the shipped
+    cpu-small model, so plans have realistic scale for the QP)."""
     if preset not in MODEL_PRESETS:
         raise FlowplanError(f"preset {preset!r}: one of {', '.join(MODEL_PRESETS)}")
     torch.manual_seed(seed)
-    if REPO_CHECKPOINT.exists():
-        norm = torch.load(REPO_CHECKPOINT, map_location="cpu", weights_only=False)["normalizer"]
-    else:
-        norm = Normalizer(np.zeros((2, 80, 4)), np.ones((2, 80, 4))).to_dict()
+    ships = shipped()
+    norm = (load_checkpoint(ships["cpu-small"]).normalizer if "cpu-small" in ships
+            else Normalizer(np.zeros((2, 80, 4)), np.ones((2, 80, 4))))
     cfg = MODEL_PRESETS[preset]
-    net = FlowPlannerNet(cfg, Normalizer.from_dict(norm))
-    ck = {"format": "flowplan-weights/1", "model": net.state_dict(), "normalizer": norm,
-          "config": {"model": asdict(cfg), "train": asdict(TrainConfig()), "preset": preset}, "step": 0,
-          "best_val": None}
-    torch.save(ck, out)
-    return out
+    net = FlowPlannerNet(cfg, norm)
+    ck = make_checkpoint(RunConfig(model=cfg, preset=preset), FEATURE_PRESETS[preset], norm, net.state_dict(),
+                         step=0)
+    return save_checkpoint(ck, out)
 
 
 def _stats(xs: list[float]) -> dict[str, float]:
@@ -83,12 +82,10 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
           precision: str = "fp32", device: str = "cpu", data: str | Path | None = None, variant: str | None = None,
           progress=None) -> dict:
     """Latency table: for each backend and K in (1, samples), per-stage mean / median /
-    p90 (ms) and the NFE. ``data``: a sample cache whose first sample is planned
-    (default: :func:`random_sample`; a trained model's adaptive NFE is only meaningful on
-    real input). Returns a JSON-ready dict."""
-    from flowplan.export.onnx import export_onnx
-    from flowplan.planner.planner import FlowPlanner, SamplerConfig
-
+    p90 (ms) and the NFE. ``variant``: the method (default: the checkpoint family's default,
+    flow-adaptive for a trained flow checkpoint; an untrained one runs Euler-5). ``data``: a
+    sample cache whose first sample is planned (default: :func:`random_sample`; a trained
+    model's adaptive NFE is only meaningful on real input). Returns a JSON-ready dict."""
     threads = threads or torch.get_num_threads()
     with tempfile.TemporaryDirectory(prefix="flowplan-bench-") as tmp:
         tmp = Path(tmp)
@@ -97,37 +94,27 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
             trained = False
         else:
             trained = True
-        ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
-        preset = ck["config"]["preset"]
-        sampler = sampler or (SamplerConfig(**ck["sampler"]) if ck.get("sampler") and trained
-                              else SamplerConfig(method="euler", steps=5))
+        ck = load_checkpoint(checkpoint)
+        preset = ck.preset
+        name = variant or DEFAULT_METHOD[ck.method]
+        if ck.method == "flow" and sampler is None and not (trained and ck.sampler):
+            sampler = SamplerConfig(method="euler", steps=5)
         if data is not None:
-            from flowplan.data.dataset import CacheDataset
-
             ds = CacheDataset(data)
             if len(ds) == 0:
                 raise FlowplanError(f"{data}: empty cache")
             sample = ds.sample(0)
         else:
-            sample = random_sample(FeatureConfig(**ck["features"]) if ck.get("features") else FEATURE_PRESETS[preset])
+            sample = random_sample(ck.features)
         rows = []
-        described = asdict(sampler)
-        baseline = ck["config"].get("method", "flow") != "flow"
+        described = {}
         for be in backends:
-            if baseline and be != "torch":
+            if ck.method != "flow" and be != "torch":
                 continue  # the baselines run on the torch backend only
-            kw = {}
-            if be == "onnx":
-                kw["onnx_dir"] = export_onnx(checkpoint, tmp / "onnx")
-            else:
-                kw.update(precision=precision, device=device)
-            if baseline:
-                from flowplan.planner.baselines import load_planner
-
-                planner = load_planner(checkpoint, variant, threads=threads, **kw)
-                described = planner.describe()
-            else:
-                planner = FlowPlanner.from_checkpoint(checkpoint, backend=be, sampler=sampler, threads=threads, **kw)
+            kw = {"onnx_dir": tmp / "onnx"} if be == "onnx" else {"precision": precision, "device": device}
+            planner = build_planner(name, ck, backend=be, sampler=sampler if ck.method == "flow" else None,
+                                    threads=threads, **kw)
+            described = planner.describe()
             for k in sorted({1, samples}):
                 for i in range(warmup):
                     planner.plan(sample, num_samples=k, seed=i)
@@ -145,7 +132,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
             del planner
     return {"preset": preset, "trained": trained, "sampler": described, "threads": threads,
             "precision": precision, "device": device, "input": str(data) if data else "synthetic",
-            "method": ck["config"].get("method", "flow") + (f" ({variant})" if variant else ""),
+            "method": name,
             "repeats": repeats, "rows": rows, "torch": torch.__version__}
 
 

@@ -1,0 +1,37 @@
+"""Named constants of the problem (DESIGN.md section 2) and the vehicle limits
+of the paper (section V-A). One home, so a literal 0.1 or 6.0 never drifts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: seconds per step of WOMD (and of every plan)
+DT = 0.1
+#: history steps the model sees, the current one included (WOMD indices 1..10; 10 = now)
+HISTORY = 10
+#: index of the current step in a 91-step WOMD scenario
+CURRENT_INDEX = 10
+#: future steps planned and predicted (8 s)
+FUTURE = 80
+#: predicted agents besides the ego (the N_o nearest within ``AGENT_RADIUS``)
+NUM_AGENTS = 5
+#: metres: predicted agents are chosen within this distance of the ego now
+AGENT_RADIUS = 10.0
+#: channels of a planned / predicted state: x, y, vx, vy
+STATE_DIM = 4
+
+
+@dataclass(frozen=True)
+class VehicleLimits:
+    """Kinematic limits a plan is held to (QP constraints, violation metrics).
+
+    a_lim: m/s^2 on |tangential acceleration|; w_lim: rad/s on |yaw rate|;
+    min_speed: m/s below which yaw rate and curvature are ill-posed and skipped."""
+
+    a_lim: float = 6.0
+    w_lim: float = 0.3
+    min_speed: float = 0.5
+
+
+#: the paper's limits (section V-A): a_lim = 6.0 m/s^2, w_lim = 0.3 rad/s
+PAPER_LIMITS = VehicleLimits()

@@ -1,0 +1,21 @@
+"""Plane geometry shared by features, metrics and drawing (numpy, float64)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def wrap_angle(a):
+    """Radians to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def box_corners(xy, heading, length, width) -> np.ndarray:
+    """(..., 4, 2) corners of oriented boxes centred at ``xy`` (..., 2), counter-clockwise
+    from the front left: front left, rear left, rear right, front right."""
+    heading = np.asarray(heading, np.float64)
+    c, s = np.cos(heading), np.sin(heading)
+    dx = np.stack([c, s], -1) * (np.asarray(length, np.float64) / 2)[..., None]
+    dy = np.stack([-s, c], -1) * (np.asarray(width, np.float64) / 2)[..., None]
+    xy = np.asarray(xy, np.float64)
+    return np.stack([xy + dx + dy, xy - dx + dy, xy - dx - dy, xy + dx - dy], -2)

@@ -1,0 +1,67 @@
+"""Every planning method by name, as plain data: the checkpoint family it needs, the
+shipped model it uses by default, its generator and its refinement. The one list
+the CLI's choices, ``flowplan evaluate``, the demo, the latency bench and the
+conformance tests read; :func:`flowplan.planner.build_planner` turns a name into a
+planner. Plain data so that reading it loads no torch (``flowplan --help`` stays fast).
+
+Methods are named as in the paper's tables (section V-C).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from flowplan.core.errors import FlowplanError
+
+#: the checkpoint families (a run config's ``method``: the network that is trained)
+FAMILIES = ("flow", "diffusion", "consistency", "transformer")
+#: generators: "flow-calibrated" (variance-adaptive Euler at the checkpoint's eta), "euler" /
+#: "ddpm" / "ddim" with ``steps``, "consistency" (the checkpoint's Karras levels), "transformer"
+GENERATORS = ("flow-calibrated", "euler", "ddpm", "ddim", "consistency", "transformer")
+#: refinements: the QP, capped gradient guidance, nothing
+REFINEMENTS = ("qp", "guidance", "none")
+
+
+@dataclass(frozen=True)
+class Method:
+    """One registered method."""
+
+    name: str
+    family: str
+    checkpoint: str  # the shipped model used when no checkpoint is given
+    generator: str
+    steps: int  # function evaluations of fixed-step generators (0: set by the generator or the checkpoint)
+    refine: str
+    summary: str
+
+    def __post_init__(self):
+        if self.family not in FAMILIES or self.generator not in GENERATORS or self.refine not in REFINEMENTS:
+            raise ValueError(f"method {self.name}: bad family, generator or refinement")
+
+
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("flow-adaptive", "flow", "cpu-small", "flow-calibrated", 0, "qp",
+           "variance-adaptive Euler at the checkpoint's calibrated eta, then the QP (the paper's method)"),
+    Method("flow-euler-5", "flow", "cpu-small", "euler", 5, "qp", "5 equal Euler steps, then the QP"),
+    Method("flow-euler-50", "flow", "cpu-small", "euler", 50, "qp", "50 equal Euler steps, then the QP"),
+    Method("flow-adaptive-noqp", "flow", "cpu-small", "flow-calibrated", 0, "none",
+           "variance-adaptive Euler, no QP"),
+    Method("transformer", "transformer", "transformer-cpu-small", "transformer", 0, "none",
+           "MTR-style decoder: one pass, the K best-scored joint modes (does not see the goal)"),
+    Method("ddpm-10", "diffusion", "diffusion-cpu-small", "ddpm", 10, "none", "ancestral DDPM, 10 steps"),
+    Method("ddpm-20", "diffusion", "diffusion-cpu-small", "ddpm", 20, "none", "ancestral DDPM, 20 steps"),
+    Method("ddim", "diffusion", "diffusion-cpu-small", "ddim", 4, "none", "deterministic DDIM, 4 steps"),
+    Method("consistency-guided", "consistency", "consistency-cpu-small", "consistency", 0, "guidance",
+           "4-step consistency sampling, then capped gradient guidance"),
+)}
+
+#: the method a checkpoint of each family plans with when none is named
+DEFAULT_METHOD = {"flow": "flow-adaptive", "diffusion": "ddpm-10", "consistency": "consistency-guided",
+                  "transformer": "transformer"}
+
+
+def method(name: str) -> Method:
+    """The registered method ``name``, or a one-line error listing the names."""
+    if name not in METHODS:
+        raise FlowplanError(f"unknown method {name!r}: choose from {', '.join(METHODS)}")
+    return METHODS[name]

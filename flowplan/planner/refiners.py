@@ -1,0 +1,60 @@
+"""What a method does to its ego samples after generation: the refinement QP (the
+flow methods, paper section IV-C), capped gradient guidance (consistency-guided),
+or nothing. One call per plan on all K samples, in the ego frame (the ego sits at
+the origin facing +x)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import numpy as np
+
+from flowplan.refine import QPConfig, QPRefiner
+from flowplan.refine.guidance import GuidanceConfig, guide
+
+
+class NoRefinement:
+    def describe(self) -> str:
+        return "none"
+
+    def refine(self, ego_xy: np.ndarray, goal_xy: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        return ego_xy.copy(), ["not_refined"] * len(ego_xy)
+
+
+class QPRefinement:
+    """The QP of :mod:`flowplan.refine.qp` on each sample (set up once per horizon)."""
+
+    def __init__(self, cfg: QPConfig = QPConfig(), horizon: int = 80):
+        self.cfg = cfg
+        self.refiner = QPRefiner(cfg, horizon)
+
+    def describe(self) -> str:
+        return "qp"
+
+    def config(self) -> dict:
+        return asdict(self.cfg)
+
+    def refine(self, ego_xy, goal_xy):
+        out, status = ego_xy.copy(), []
+        for i in range(len(ego_xy)):
+            r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=goal_xy, heading=0.0)
+            out[i] = r.positions
+            status.append(r.status)
+        return out, status
+
+
+class GuidanceRefinement:
+    """Covariant gradient steps on the constraint cost (:func:`flowplan.refine.guidance.guide`)."""
+
+    def __init__(self, cfg: GuidanceConfig = GuidanceConfig()):
+        self.cfg = cfg
+
+    def describe(self) -> str:
+        return f"guidance ({self.cfg.optimizer}, {self.cfg.max_iters} iterations)"
+
+    def refine(self, ego_xy, goal_xy):
+        out, status = ego_xy.copy(), []
+        for i in range(len(ego_xy)):
+            out[i], iters, _ = guide(ego_xy[i], np.zeros(2), goal_xy, self.cfg)
+            status.append(f"guided: {iters} iterations")
+        return out, status

@@ -1,0 +1,99 @@
+"""Building a planner from a registered method (:mod:`flowplan.core.methods`) and a
+checkpoint: the backend, the generator and the refinement the method names."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+from flowplan.checkpoint import Checkpoint, build_net, load_checkpoint, shipped
+from flowplan.core.errors import FlowplanError
+from flowplan.core.io import cache_dir
+from flowplan.core.methods import DEFAULT_METHOD, METHODS, Method, method
+from flowplan.export import OnnxBackend, export_onnx
+from flowplan.planner.backends import TorchBackend
+from flowplan.planner.generators import (ConsistencyGenerator, DiffusionGenerator, FlowGenerator, SamplerConfig,
+                                         TransformerGenerator)
+from flowplan.planner.planner import ScenePlanner
+from flowplan.planner.refiners import GuidanceRefinement, NoRefinement, QPRefinement
+from flowplan.refine import QPConfig
+
+#: the value of ``qp`` that keeps the method's own refinement
+METHOD_QP = "method"
+BACKENDS = ("torch", "onnx")
+
+
+def make_generator(spec: Method, ck: Checkpoint, sampler: SamplerConfig | None = None):
+    """The generator of a method on a checkpoint; ``sampler`` overrides a flow method's."""
+    if sampler is not None:
+        if spec.family != "flow":
+            raise FlowplanError(f"method {spec.name}: a sampler override applies to the flow methods only")
+        return FlowGenerator(sampler)
+    g = spec.generator
+    if g == "flow-calibrated":
+        return FlowGenerator(SamplerConfig(**ck.sampler) if ck.sampler else SamplerConfig())
+    if g == "euler":
+        return FlowGenerator(SamplerConfig(method="euler", steps=spec.steps))
+    if g in ("ddpm", "ddim"):
+        return DiffusionGenerator(g, spec.steps)
+    if g == "consistency":
+        return ConsistencyGenerator.of(ck.run.model)
+    return TransformerGenerator()
+
+
+def _onnx_dir(ck: Checkpoint) -> Path:
+    """Where a checkpoint's ONNX export is kept: the user cache, keyed by the file's content
+    (a shipped model may live in a read-only site-packages)."""
+    h = hashlib.sha256(Path(ck.source).read_bytes()).hexdigest()[:16]
+    return cache_dir() / "onnx" / f"{Path(ck.source).stem}-{h}"
+
+
+def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, *, backend: str = "torch",
+                  sampler: SamplerConfig | None = None, qp: QPConfig | None | str = METHOD_QP,
+                  threads: int | None = None, precision: str = "fp32", device: str = "cpu",
+                  onnx_dir: str | Path | None = None) -> ScenePlanner:
+    """The planner of method ``name`` on ``checkpoint`` (a path, an export folder, a shipped
+    model's name, a loaded :class:`Checkpoint`; default: the method's shipped model).
+    ``sampler`` overrides a flow method's sampler; ``qp`` a QPConfig, None (no refinement) or
+    "method" (the method's own). ``backend="onnx"`` (flow methods) runs onnxruntime on the
+    graphs of ``onnx_dir``, exported there first if missing (default: the user cache)."""
+    spec = method(name)
+    ck = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint or spec.checkpoint)
+    if ck.method != spec.family:
+        raise FlowplanError(f"{ck.source}: a {ck.method} checkpoint; method {name} needs a {spec.family} one")
+    if backend not in BACKENDS:
+        raise FlowplanError(f"backend {backend!r}: one of {', '.join(BACKENDS)}")
+    if ck.kind == "onnx" or backend == "onnx":
+        if spec.family != "flow":
+            raise FlowplanError(f"{ck.source}: method {name} runs on the torch backend only")
+        if ck.kind == "onnx":
+            out = Path(ck.source)
+        else:
+            out = Path(onnx_dir) if onnx_dir else _onnx_dir(ck)
+            if not (out / "meta.json").exists():
+                export_onnx(ck.source, out)
+        be = OnnxBackend(out, threads)
+    else:
+        be = TorchBackend(build_net(ck), threads, precision=precision, device=device)
+    run = ck.run
+    if qp == METHOD_QP:
+        refiner = {"qp": lambda: QPRefinement(QPConfig(), run.model.future),
+                   "guidance": GuidanceRefinement, "none": NoRefinement}[spec.refine]()
+    else:
+        refiner = NoRefinement() if qp is None else QPRefinement(qp, run.model.future)
+    generator = make_generator(spec, ck, sampler)
+    return ScenePlanner(be, ck.features, ck.normalizer, generator, refiner, future=run.model.future,
+                        num_agents=run.model.num_agents, name=name)
+
+
+def load_planner(checkpoint: str | Path, method_name: str | None = None, **kw) -> ScenePlanner:
+    """The planner of any checkpoint: ``method_name``, else its family's default method
+    (flow -> flow-adaptive, diffusion -> ddpm-10, consistency -> consistency-guided)."""
+    ck = load_checkpoint(checkpoint)
+    return build_planner(method_name or DEFAULT_METHOD[ck.method], ck, **kw)
+
+
+def shipped_methods() -> list[str]:
+    """The methods whose default checkpoint ships with the package (all of them, normally)."""
+    have = shipped()
+    return [m.name for m in METHODS.values() if m.checkpoint in have]

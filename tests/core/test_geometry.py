@@ -1,0 +1,19 @@
+"""Angle wrapping and box corners, by hand."""
+
+import numpy as np
+import pytest
+
+from flowplan.core.geometry import box_corners, wrap_angle
+
+
+def test_wrap_angle():
+    assert wrap_angle(np.deg2rad(358)) == pytest.approx(np.deg2rad(-2))
+    assert wrap_angle(np.pi) == pytest.approx(-np.pi)  # [-pi, pi)
+    assert np.allclose(wrap_angle(np.array([0.1, 2 * np.pi + 0.1, -2 * np.pi + 0.1])), 0.1)
+
+
+def test_box_corners_counter_clockwise_from_the_front_left():
+    c = box_corners(np.array([10.0, 5.0]), np.pi / 2, 4.0, 2.0)  # facing +y
+    assert np.allclose(c, [[9.0, 7.0], [9.0, 3.0], [11.0, 3.0], [11.0, 7.0]])
+    many = box_corners(np.zeros((3, 7, 2)), np.zeros((3, 7)), np.full((3, 7), 4.0), np.full((3, 7), 2.0))
+    assert many.shape == (3, 7, 4, 2)

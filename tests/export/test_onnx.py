@@ -1,0 +1,30 @@
+"""ONNX export: parity with eager PyTorch, and the onnxruntime backend's plans."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import make_scenario
+from flowplan.core.errors import FlowplanError
+from flowplan.export import export_onnx
+from flowplan.planner import SamplerConfig, build_planner
+
+
+def test_onnx_export_parity_and_backend(tiny, tmp_path, tiny_checkpoints):
+    out = export_onnx(tiny[0], tmp_path / "onnx")
+    meta = json.loads((out / "meta.json").read_text())
+    par = meta["parity"]
+    assert par["c"] <= 1e-4 * max(1.0, par["c_scale"]) and par["v"] <= 1e-4 * max(1.0, par["v_scale"])
+    assert par["log_sigma"] < 1e-4
+    sc = make_scenario(seed=4)
+    euler4 = SamplerConfig(method="euler", steps=4)
+    t = build_planner("flow-adaptive", tiny[0], sampler=euler4)
+    o = build_planner("flow-adaptive", out, sampler=euler4)  # an export folder runs on onnxruntime
+    o2 = build_planner("flow-adaptive", tiny[0], backend="onnx", onnx_dir=tmp_path / "o2", sampler=euler4)
+    pt, po, po2 = (p.plan(sc, num_samples=2, seed=3) for p in (t, o, o2))
+    assert np.abs(pt.ego_samples_unrefined_world - po.ego_samples_unrefined_world).max() < 1e-3
+    assert np.abs(pt.agents_pred_world - po.agents_pred_world).max() < 1e-3
+    assert np.array_equal(po.ego_samples_unrefined_world, po2.ego_samples_unrefined_world)
+    with pytest.raises(FlowplanError, match="only the flow planner is exported"):
+        export_onnx(tiny_checkpoints["transformer"], tmp_path / "t")
