@@ -3,7 +3,9 @@
 Generate a small SUMO set (kept between runs), preprocess it, plan with the
 shipped checkpoint (or train a cpu-small model first with ``train=True``),
 evaluate every method, draw the paper's figures and write ``report.md``.
-Every stage is skipped when its output is already there, so a rerun is fast.
+Generation, preprocessing and each method's evaluation are skipped when their
+outputs are already there (a rerun rewrites none of their files); the pictures
+and the report are drawn again (seconds).
 """
 
 from __future__ import annotations

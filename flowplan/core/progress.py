@@ -22,6 +22,7 @@ class LineProgress:
         self._postfix = ""
         self._t0 = time.perf_counter()
         self._closed = False
+        self._printed = None
 
     def _after(self, n: int) -> int:
         if not self.total:
@@ -33,6 +34,7 @@ class LineProgress:
         of = f"/{self.total}" if self.total else ""
         pct = f" {100 * self.n / self.total:3.0f}%" if self.total else ""
         post = f" {self._postfix}" if self._postfix else ""
+        self._printed = self.n
         print(f"{self.desc}:{pct} {self.n}{of} {self.unit} [{el:.0f} s]{post}", file=self.file, flush=True)
 
     def update(self, n: int = 1) -> None:
@@ -47,7 +49,7 @@ class LineProgress:
         self._postfix = ", ".join(f"{k}={v}" for k, v in kw.items())
 
     def close(self) -> None:
-        if not self._closed and not self.disable and self.total and self.n < self.total:
+        if not self._closed and not self.disable and self.total and self._printed != self.n:
             self._line()
         self._closed = True
 

@@ -28,12 +28,14 @@ import multiprocessing as mp
 import os
 import shutil
 import socket
+import sys
 from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from flowplan.core.io import write_atomic
 from flowplan.core.progress import progress as progress_bar
 from flowplan.data.features import FeatureConfig, Sample, SkipCounter, make_samples, sample_spec
 from flowplan.data.womd.reader import decode_record, expand_paths
@@ -137,10 +139,18 @@ def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_
         if old != meta:
             raise FlowplanError(f"{cache}: cache was built with other settings ({meta_path}); use a new --out")
     (cache / "shards").mkdir(parents=True, exist_ok=True)
-    meta_path.write_text(json.dumps(meta, indent=1, sort_keys=True))
+    if not meta_path.exists():
+        write_atomic(meta_path, json.dumps(meta, indent=1, sort_keys=True))
     _remove_stale_tmp(cache / "shards")
     units = plan_units(paths, records_per_unit, shard)
     todo = [u for u in units if not (cache / "shards" / u.name).exists()]
+    if not todo and (cache / "summary.json").exists() and (cache / "stats.json").exists():
+        done = json.loads((cache / "summary.json").read_text())
+        present = sum(1 for d in (cache / "shards").iterdir() if not d.name.startswith("."))
+        if done.get("shards") == present:  # finished and no shard added since (--shard runs elsewhere)
+            if progress:
+                print(f"preprocess: {cache} is complete ({present} shards); nothing to do", file=sys.stderr)
+            return done
     bar = progress_bar(sum(u.stop - u.start for u in units), "preprocess", "scen", disable=not progress)
     bar.update(sum(u.stop - u.start for u in units) - sum(u.stop - u.start for u in todo))
     args = [(u, cache / "shards" / u.name, cfg, ego_mode, skip_bad) for u in todo]
@@ -203,5 +213,5 @@ def summarize(cache: Path) -> dict:
         interactive += int(np.load(d / "interactive.npy").sum())
     summary = {"shards": shards, "samples": written, "interactive_samples": interactive,
                "skipped_samples": dict(sorted(skipped.items())), "bad_records": dict(sorted(bad.items()))}
-    (Path(cache) / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True))
+    write_atomic(Path(cache) / "summary.json", json.dumps(summary, indent=1, sort_keys=True))
     return summary

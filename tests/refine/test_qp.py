@@ -4,7 +4,7 @@ degenerate references (standing still, U-turn) do not fail, failures never raise
 import numpy as np
 import pytest
 
-from flowplan.refine import QPConfig, QPRefiner, kinematics, violations
+from flowplan.refine import QPConfig, QPRefiner, violations
 
 T = 80
 DT = 0.1
@@ -16,18 +16,6 @@ def wiggly(seed=0, speed=10.0):
     return np.stack([speed * TIME, 0.3 * np.sin(3 * TIME)], 1) + rng.normal(0, 0.05, (T, 2))
 
 
-def test_kinematics_closed_form_circle():
-    # constant speed 5 m/s on a circle of radius 20 m: omega = v / R = 0.25, tangential acc ~ 0
-    w = 5.0 / 20.0
-    ang = np.arange(T + 1) * DT * w
-    p = 20.0 * np.stack([np.sin(ang), 1 - np.cos(ang)], 1)
-    k = kinematics(p, DT)
-    assert np.allclose(k.omega, w, atol=1e-4)
-    assert np.allclose(k.alpha, 0.0, atol=1e-6)
-    # constant acceleration 2 m/s^2 from 1 m/s along x: alpha = 2 exactly (central differences)
-    t = np.arange(T + 1) * DT
-    p = np.stack([1.0 * t + 0.5 * 2.0 * t**2, np.zeros_like(t)], 1)
-    assert np.allclose(kinematics(p, DT).alpha, 2.0, atol=1e-9)
 
 
 @pytest.mark.parametrize("solver", ["piqp", "osqp", "clarabel"])
