@@ -6,7 +6,7 @@ iteration cap and cost weighting, and the flow planner's QP for reference. Print
 acceleration / yaw-rate excess over 6 m/s^2 / 0.3 rad/s and the median time per
 trajectory; writes JSON. Used to choose ``GuidanceConfig``'s defaults.
 
-    python benchmarks/bench_guidance.py --checkpoint checkpoints/consistency-cpu-small.pt \\
+    python benchmarks/bench_guidance.py --checkpoint consistency-cpu-small \\
         --data runs/val-data/cache [--samples 100] [--json OUT]
 """
 
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from flowplan.data.dataset import CacheDataset
-from flowplan.planner.baselines import load_planner
+from flowplan.planner import build_planner
 from flowplan.refine import QPConfig, QPRefiner, violations
 from flowplan.refine.guidance import GuidanceConfig, guide
 
@@ -29,15 +29,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--checkpoint", default=str(REPO / "checkpoints" / "consistency-cpu-small.pt"))
+    ap.add_argument("--checkpoint", default="consistency-cpu-small", help="path or shipped name")
     ap.add_argument("--data", required=True)
     ap.add_argument("--samples", type=int, default=100)
     ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "guidance.json")
     args = ap.parse_args()
     ds = CacheDataset(args.data)
     n = min(args.samples, len(ds))
-    planner = load_planner(args.checkpoint)
-    planner.guidance = None
+    planner = build_planner("consistency-guided", args.checkpoint, qp=None)  # raw samples: refinement below
     raw, truth, goals = [], [], []
     for i in range(n):
         s = ds.sample(i)

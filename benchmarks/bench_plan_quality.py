@@ -5,7 +5,7 @@ in the paper), mean NFE, and the mean acceleration / yaw-rate excess over 6 m/s^
 and 0.3 rad/s of the returned plan; median plan time. A quick check for the
 planner; the full harness with the paper's tables is ``flowplan evaluate``.
 
-    python benchmarks/bench_plan_quality.py --checkpoint checkpoints/cpu-small.pt \\
+    python benchmarks/bench_plan_quality.py --checkpoint cpu-small \\
         --data runs/val-data/cache [--samples 200] [--json OUT]
 """
 
@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from flowplan.data.dataset import CacheDataset
-from flowplan.planner import FlowPlanner, SamplerConfig
+from flowplan.core.constants import DT, PAPER_LIMITS
+from flowplan.planner import SamplerConfig, build_planner
 from flowplan.refine import QPConfig, violations
 
 REPO = Path(__file__).resolve().parents[1]
@@ -26,7 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--checkpoint", default=str(REPO / "checkpoints" / "cpu-small.pt"))
+    ap.add_argument("--checkpoint", default="cpu-small", help="flow checkpoint: path or shipped name")
     ap.add_argument("--data", required=True)
     ap.add_argument("--samples", type=int, default=200)
     ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "plan_quality.json")
@@ -39,7 +40,7 @@ def main() -> None:
                "euler-50 + QP": (euler(50), QPConfig())}
     rows = []
     for name, (sampler, qp) in configs.items():
-        planner = FlowPlanner.from_checkpoint(args.checkpoint, sampler=sampler, qp=qp)
+        planner = build_planner("flow-adaptive", args.checkpoint, sampler=sampler, qp=qp)
         ade, fde, nfe, acc, om, ms = [], [], [], [], [], []
         for i, s in enumerate(samples):
             plan = planner.plan(s, num_samples=1, seed=i)
@@ -48,7 +49,7 @@ def main() -> None:
             fde.append(err[-1])
             nfe.append(plan.nfe.mean())
             ms.append(plan.timings_ms["total"])
-            v = violations(np.vstack([np.zeros(2), plan.ego_plan_ego]), 0.1, 6.0, 0.3)
+            v = violations(np.vstack([np.zeros(2), plan.ego_plan_ego]), DT, PAPER_LIMITS.a_lim, PAPER_LIMITS.w_lim)
             acc.append(v.acc_mean)
             om.append(v.omega_mean)
         rows.append({"method": name, "ade": float(np.mean(ade)), "fde": float(np.mean(fde)),

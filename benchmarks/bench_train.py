@@ -36,7 +36,9 @@ def main() -> None:
     from flowplan.data.features import FEATURE_PRESETS
     from flowplan.data.preprocess import preprocess
     from flowplan.data.sumo.generate import GenerateConfig, generate
-    from flowplan.train.trainer import Trainer, load_run_config, parameter_counts
+    from flowplan.model.baselines import parameter_counts
+    from flowplan.model.config import load_run_config
+    from flowplan.train.trainer import Trainer
 
     root = Path(tempfile.mkdtemp(prefix="bench-train-"))
     rows = []

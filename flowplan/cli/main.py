@@ -132,7 +132,8 @@ def _cmd_train(args) -> int:
 
 def _add_planner_options(p) -> None:
     p.add_argument("--backend", default="torch", choices=("torch", "onnx"),
-                   help="torch (eager) or onnx (onnxruntime; the checkpoint is exported once next to it)")
+                   help="torch (eager) or onnx (onnxruntime, flow methods; a .pt checkpoint is exported once into "
+                        "the user cache, ~/.cache/flowplan/onnx, or $FLOWPLAN_CACHE)")
     p.add_argument("--sampler", default=None, choices=("adaptive", "euler", "heun"),
                    help="default: the checkpoint's calibrated adaptive sampler (else adaptive, eta 0.1)")
     p.add_argument("--eta", type=float, default=None, help="adaptive step-size scale (paper eq. step_size)")

@@ -19,7 +19,8 @@ from flowplan.core.errors import FlowplanError
 from flowplan.data.features import FeatureConfig
 from flowplan.data.features import Sample
 
-SPLITS = ("all", "interactive", "non_interactive")
+#: the evaluation splits (paper Tables I-IV), in table order
+SPLITS = ("interactive", "non_interactive", "all")
 
 
 class CacheDataset(torch.utils.data.Dataset):

@@ -23,14 +23,13 @@ import numpy as np
 from flowplan.checkpoint import load_checkpoint, resolve, shipped
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
-from flowplan.data.dataset import CacheDataset
+from flowplan.data.dataset import SPLITS, CacheDataset
 from flowplan.data.features import AgentChannel, Sample, SkipCounter, State, make_sample
 from flowplan.data.womd.reader import iter_scenario_records
 from flowplan.eval.metrics import collision, min_ade_fde, miss, plan_quality
 from flowplan.planner import METHODS, build_planner, method as method_spec
 
 ALL_METHODS = tuple(METHODS)
-SPLITS = ("interactive", "non_interactive", "all")
 #: per-scene metrics, in table order
 SCENE_METRICS = ("minade_1", "minfde_1", "minade_k", "minfde_k", "angle_change", "path_length", "curvature",
                  "collision", "collision_box", "goal_error", "acc_violation", "omega_violation", "miss_3s", "miss_5s",
