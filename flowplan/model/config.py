@@ -213,25 +213,12 @@ def load_run_config(path: str | Path | None, preset: str | None = None) -> RunCo
 
 
 def dataclass_from_dict(cls, d: dict, where: str = "config"):
-    """``cls`` (a frozen config dataclass) from plain data: nested dataclasses recursively, lists
-    to tuples where the default is a tuple, missing keys at their defaults; an unknown key is an
-    error naming where it was (a checkpoint's config from a newer flowplan, a typo)."""
+    """``cls`` (a frozen config dataclass) from plain data: the defaults with ``d`` applied by
+    :func:`apply_overrides` (nested mappings, lists to tuples; an unknown key is an error naming
+    where it was: a checkpoint's config from a newer flowplan, a typo)."""
     if not isinstance(d, dict):
         raise FlowplanError(f"{where}: expected a mapping, got {type(d).__name__}")
-    known = {f.name: f for f in fields(cls)}
-    unknown = set(d) - set(known)
-    if unknown:
-        raise FlowplanError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
-    defaults = cls()
-    kw = {}
-    for k, v in d.items():
-        cur = getattr(defaults, k)
-        if is_dataclass(cur):
-            v = dataclass_from_dict(type(cur), v, f"{where}.{k}")
-        elif isinstance(cur, tuple):
-            v = tuple(v)
-        kw[k] = v
-    return cls(**kw)
+    return apply_overrides(cls(), d, where)
 
 
 def run_config_from_dict(d: dict, where: str = "config") -> RunConfig:
