@@ -19,7 +19,7 @@ def test_demo_end_to_end_small_and_resumes(tmp_path, capsys):
                    "collision_curve.png", "plan.gif"):
         assert needle in report
     for method in ("flow-adaptive", "flow-euler-5", "flow-euler-50", "flow-adaptive-noqp", "transformer", "ddpm-10",
-                   "ddpm-20", "ddim", "consistency-guided"):
+                   "ddpm-20", "ddim", "consistency-guided", "goal-spline", "constant-velocity"):
         assert f"| {method} |" in report
     for f in ("plan.png", "goal_change.png", "snapshots.png", "plan.gif", "integration_time.png",
               "collision_curve.png"):
@@ -31,4 +31,4 @@ def test_demo_end_to_end_small_and_resumes(tmp_path, capsys):
     assert main(args) == 0
     assert _stamps(out) == before
     said = capsys.readouterr().out
-    assert "already generated" in said and said.count("already evaluated (resumed)") == 9
+    assert "already generated" in said and said.count("already evaluated (resumed)") == 11

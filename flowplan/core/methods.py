@@ -15,9 +15,12 @@ from flowplan.core.errors import FlowplanError
 
 #: the checkpoint families (a run config's ``method``: the network that is trained)
 FAMILIES = ("flow", "diffusion", "consistency", "transformer")
+#: methods of this family need no checkpoint (closed-form reference planners)
+REFERENCE = "reference"
 #: generators: "flow-calibrated" (variance-adaptive Euler at the checkpoint's eta), "euler" /
 #: "ddpm" / "ddim" with ``steps``, "consistency" (the checkpoint's Karras levels), "transformer"
-GENERATORS = ("flow-calibrated", "euler", "ddpm", "ddim", "consistency", "transformer")
+GENERATORS = ("flow-calibrated", "euler", "ddpm", "ddim", "consistency", "transformer", "goal-spline",
+              "constant-velocity")
 #: refinements: the QP, capped gradient guidance, nothing
 REFINEMENTS = ("qp", "guidance", "none")
 
@@ -28,14 +31,15 @@ class Method:
 
     name: str
     family: str
-    checkpoint: str  # the shipped model used when no checkpoint is given
+    checkpoint: str  # the shipped model used when no checkpoint is given ("" for a reference planner)
     generator: str
     steps: int  # function evaluations of fixed-step generators (0: set by the generator or the checkpoint)
     refine: str
     summary: str
 
     def __post_init__(self):
-        if self.family not in FAMILIES or self.generator not in GENERATORS or self.refine not in REFINEMENTS:
+        if self.family not in FAMILIES + (REFERENCE,) or self.generator not in GENERATORS \
+                or self.refine not in REFINEMENTS:
             raise ValueError(f"method {self.name}: bad family, generator or refinement")
 
 
@@ -53,6 +57,10 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("ddim", "diffusion", "diffusion-cpu-small", "ddim", 4, "none", "deterministic DDIM, 4 steps"),
     Method("consistency-guided", "consistency", "consistency-cpu-small", "consistency", 0, "guidance",
            "4-step consistency sampling, then capped gradient guidance"),
+    Method("goal-spline", REFERENCE, "", "goal-spline", 0, "none",
+           "reference: the ego's cubic Hermite curve to the goal state, agents at constant velocity"),
+    Method("constant-velocity", REFERENCE, "", "constant-velocity", 0, "none",
+           "reference: the ego and every agent keep their current velocity"),
 )}
 
 #: the method a checkpoint of each family plans with when none is named

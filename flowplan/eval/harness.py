@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from flowplan.checkpoint import load_checkpoint, resolve, shipped
+from flowplan.core.methods import REFERENCE
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
 from flowplan.data.dataset import SPLITS, CacheDataset
@@ -202,7 +203,8 @@ def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 
     unknown = [m for m in methods if m not in ALL_METHODS]
     if unknown:
         raise FlowplanError(f"unknown method(s) {', '.join(unknown)}: choose from {', '.join(ALL_METHODS)}")
-    layout_family = "flow" if "flow" in checkpoints else (family(methods[0]) if methods else "flow")
+    learned = [m for m in methods if family(m) != REFERENCE]
+    layout_family = "flow" if "flow" in checkpoints else (family(learned[0]) if learned else "flow")
     layout_ck = checkpoints.get(layout_family)
     if layout_ck is None:
         raise FlowplanError(f"no {layout_family} checkpoint given (it fixes the sample layout)")
@@ -213,7 +215,8 @@ def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 
         raise FlowplanError(f"no plannable scenes in {', '.join(map(str, data))} (skipped: {info.get('skipped')})")
     results: dict[str, dict] = {}
     for method in methods:
-        ck = checkpoints.get(family(method))
+        # a reference planner needs no checkpoint; the layout checkpoint fixes its sample layout
+        ck = layout_ck if family(method) == REFERENCE else checkpoints.get(family(method))
         path = out / "methods" / f"{method}.json"
         try:
             ck = None if ck is None else str(resolve(ck))

@@ -28,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import savgol_filter
 
 from flowplan.core.constants import DT, PAPER_LIMITS
 from flowplan.core.geometry import box_corners, wrap_angle
@@ -160,3 +161,62 @@ def plan_quality(plan: np.ndarray, goal: np.ndarray, *, a_lim: float = PAPER_LIM
             "curvature": curvature(path, min_speed=min_speed, dt=dt),
             "goal_error": float(np.linalg.norm(path[-1] - np.asarray(goal[:2], np.float64))),
             "acc_violation": v.acc_mean, "omega_violation": v.omega_mean}
+
+
+#: nuPlan's comfort bounds (closed_loop.md): lon. accel [-4.05, 2.40] m/s^2, |lat. accel| <= 4.89
+#: m/s^2, |jerk| <= 8.37 m/s^3, |lon. jerk| <= 4.13 m/s^3, |yaw rate| <= 0.95 rad/s, |yaw accel| <=
+#: 1.93 rad/s^2
+COMFORT_BOUNDS = {"lon_accel": (-4.05, 2.40), "lat_accel": 4.89, "jerk": 8.37, "lon_jerk": 4.13, "yaw_rate": 0.95,
+                  "yaw_accel": 1.93}
+
+
+@dataclass(frozen=True)
+class Comfort:
+    """Per-plan comfort after nuPlan: the extreme value of each signal over the plan and whether
+    all six stay within :data:`COMFORT_BOUNDS`; ``median_jerk`` m/s^3 (unsmoothed third
+    differences, the number the model-quality targets use)."""
+
+    lon_accel_min: float
+    lon_accel_max: float
+    lat_accel: float
+    jerk: float
+    lon_jerk: float
+    yaw_rate: float
+    yaw_accel: float
+    median_jerk: float
+
+    @property
+    def ok(self) -> bool:
+        b = COMFORT_BOUNDS
+        return (b["lon_accel"][0] <= self.lon_accel_min and self.lon_accel_max <= b["lon_accel"][1]
+                and self.lat_accel <= b["lat_accel"] and self.jerk <= b["jerk"] and self.lon_jerk <= b["lon_jerk"]
+                and self.yaw_rate <= b["yaw_rate"] and self.yaw_accel <= b["yaw_accel"])
+
+
+def comfort(path: np.ndarray, *, dt: float = DT, heading0: float = 0.0,
+            min_speed: float = PAPER_LIMITS.min_speed) -> Comfort:
+    """Comfort of a (T + 1, 2) path (the current position first). Signals are Savitzky-Golay
+    derivatives as nuPlan smooths them (order 2; window 8 for acceleration, 15 for jerk and the
+    yaw signals); heading from the velocity direction, held while slower than ``min_speed``."""
+    p = np.asarray(path, np.float64)
+    n = len(p)
+    w8, w15 = min(8, n - (1 - n % 2)), min(15, n - (1 - n % 2))
+    vel = savgol_filter(p, w15, 2, deriv=1, delta=dt, axis=0)
+    acc = savgol_filter(p, w8, 2, deriv=2, delta=dt, axis=0)
+    speed = np.linalg.norm(vel, axis=1)
+    heading = path_headings(p, heading0, min_speed, dt)
+    heading = np.unwrap(np.concatenate([[heading0], heading]))[: n]
+    u = np.stack([np.cos(heading), np.sin(heading)], 1)
+    lon = (acc * u).sum(1)
+    lat = u[:, 0] * acc[:, 1] - u[:, 1] * acc[:, 0]
+    jerk_vec = savgol_filter(acc, w15, 2, deriv=1, delta=dt, axis=0)
+    lon_jerk = savgol_filter(lon, w15, 2, deriv=1, delta=dt)
+    yaw_rate = savgol_filter(heading, w15, 2, deriv=1, delta=dt)
+    yaw_accel = savgol_filter(heading, w15, 2, deriv=2, delta=dt)
+    moving = speed >= min_speed
+    yr = np.abs(yaw_rate[moving]).max() if moving.any() else 0.0
+    ya = np.abs(yaw_accel[moving]).max() if moving.any() else 0.0
+    raw_jerk = np.linalg.norm(np.diff(p, n=3, axis=0), axis=1) / dt**3
+    return Comfort(float(lon.min()), float(lon.max()), float(np.abs(lat).max()),
+                   float(np.linalg.norm(jerk_vec, axis=1).max()), float(np.abs(lon_jerk).max()), float(yr), float(ya),
+                   float(np.median(raw_jerk)) if len(raw_jerk) else 0.0)

@@ -46,11 +46,11 @@ class EncoderGraph(nn.Module):
         for layer in self.encoder.layers:
             layer.explicit = True  # masked softmax without exp(-inf): onnxruntime's slow path
 
-    def forward(self, ctx_history, ctx_history_valid, ctx_type, ctx_valid, map_points, map_points_valid, map_type,
-                map_light, map_valid, goal):
-        inp = EncoderInputs(ctx_history, ctx_history_valid, ctx_type, ctx_valid, map_points, map_points_valid,
-                            map_type, map_light, map_valid, goal)
-        c, _, _ = self.encoder(inp, goal)
+    def forward(self, *tensors):
+        """The :data:`ENCODER_INPUTS` in order (an encoder that ignores one, such as the slot
+        index of a pooled context, leaves it out of the graph)."""
+        inp = EncoderInputs(*tensors)
+        c, _, _ = self.encoder(inp, inp.goal)
         return c
 
 
@@ -114,7 +114,7 @@ def _write(net, ck, tmp: Path, check: bool) -> None:
                           dynamic_axes={**batch_axis, "c": {0: "batch"}}, opset_version=OPSET, dynamo=False)
         c = enc(*args)
         slots = 1 + net.cfg.num_agents
-        z = torch.randn(2, slots, net.cfg.future, net.cfg.state_dim)
+        z = torch.randn(2, slots, net.space.length, net.cfg.state_dim)
         t = torch.rand(2)
         torch.onnx.export(vel, (z, t, c), tmp / "velocity.onnx", input_names=["z", "t", "c"],
                           output_names=["v", "log_sigma"],
@@ -125,7 +125,9 @@ def _write(net, ck, tmp: Path, check: bool) -> None:
         onnx.checker.check_model(str(tmp / name))
     meta = {"format": ONNX_FORMAT, "version": VERSION, "encoder": "encoder.onnx", "velocity": "velocity.onnx",
             "checkpoint": ck.source, "norm_mean": net.norm_mean.tolist(), "norm_std": net.norm_std.tolist(),
-            "opset": OPSET, "torch": torch.__version__, "checkpoint_meta": ck.meta}
+            "opset": OPSET, "torch": torch.__version__, "checkpoint_meta": ck.meta,
+            # the trajectory space's fitted scales: the planner decodes the velocity graph's samples with them
+            "space": {k: v.tolist() for k, v in net.space.state_dict().items()}}
     (tmp / "meta.json").write_text(json.dumps(meta))
     if check:
         meta["parity"] = parity(net, tmp, features)
@@ -144,7 +146,7 @@ def parity(net, directory: str | Path, features: FeatureConfig, batch: int = 3, 
     c_t = net.encoder(inp, inp.goal)[0]
     c_o = ob.encode(inp, inp.goal)
     g = torch.Generator().manual_seed(seed)
-    z = torch.randn(batch, 1 + net.cfg.num_agents, net.cfg.future, net.cfg.state_dim, generator=g)
+    z = torch.randn(batch, 1 + net.cfg.num_agents, net.space.length, net.cfg.state_dim, generator=g)
     t = torch.rand(batch, generator=g)
     v_t, s_t = net.velocity(z, t, c_t)
     v_o, s_o = ob.velocity(z, t, c_t)

@@ -10,7 +10,7 @@ import onnxruntime as ort
 import torch
 
 from flowplan.core.errors import FlowplanError
-from flowplan.model.inputs import ENCODER_INPUTS, EncoderInputs
+from flowplan.model.inputs import EncoderInputs
 
 
 class OnnxBackend:
@@ -45,13 +45,15 @@ class OnnxBackend:
         try:
             self.encoder = ort.InferenceSession(str(d / self.meta["encoder"]), so, providers=providers)
             self.unet = ort.InferenceSession(str(d / self.meta["velocity"]), so, providers=providers)
+            # the inputs the exporter kept (one the encoder never reads is dropped from the graph)
+            self._encoder_inputs = [i.name for i in self.encoder.get_inputs()]
         except Exception as e:  # onnxruntime raises its own exception types
             raise FlowplanError(f"{d}: cannot load the ONNX graphs ({e})") from None
 
     def encode(self, inputs: EncoderInputs, goal: torch.Tensor) -> torch.Tensor:
         """c (B, C) of the encoder graph (ONNX exports only c, not the tokens)."""
         feed = {}
-        for k in ENCODER_INPUTS:
+        for k in self._encoder_inputs:
             v = goal if k == "goal" else getattr(inputs, k)
             feed[k] = v.cpu().numpy()
         (c,) = self.encoder.run(["c"], feed)

@@ -140,6 +140,8 @@ class TransformerNet(SceneNet):
 
     def __init__(self, cfg: ModelConfig, normalizer: Normalizer | None = None):
         super().__init__(cfg, normalizer)
+        if cfg.space.kind != "states":
+            raise ValueError("the transformer baseline has its own spline head: use space kind 'states'")
         tc, d = cfg.transformer, cfg.encoder.d_model
         self.queries = nn.Parameter(torch.randn(tc.modes, d) * 0.02)
         self.layers = nn.ModuleList([_DecoderLayer(d, tc.heads) for _ in range(tc.layers)])

@@ -29,6 +29,10 @@ class EncoderConfig:
     k_nearest: int = 16
     context_dim: int = 128  # size of the context vector c
     dropout: float = 0.0
+    #: how c sees the agents: "pooled" (the mean over all context-agent tokens: the slots'
+    #: identities are lost; files that do not name one) or "slots" (the predicted slots' own
+    #: tokens, flattened in slot order, as in the paper)
+    context: str = "pooled"
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,21 @@ class LossConfig:
     min_log_sigma: float = -7.0
     max_log_sigma: float = 5.0
     dense_scale: float = 10.0  # metres (and m/s) per unit in the dense future loss
+    #: the error sigma is trained on: "joint" (ego and agents, the paper) or "ego" (what the
+    #: planner's step size should follow; needs the "detached" coupling)
+    variance_target: str = "joint"
+
+
+@dataclass(frozen=True)
+class SpaceConfig:
+    """The trajectory space of the generator (:mod:`flowplan.model.space`): ``states`` (the
+    paper's per-step normalised states; the default of files that do not name one) or
+    ``residual-spline`` (B-spline coefficients of the residual from the reference futures)."""
+
+    kind: str = "states"
+    basis: int = 16  # control points per slot and channel (residual-spline)
+    ridge: float = 1e-3  # of the coefficient fit
+    min_scale: float = 1e-3  # floor of a coefficient's std (metres or m/s)
 
 
 @dataclass(frozen=True)
@@ -119,6 +138,7 @@ class ModelConfig:
     num_agents: int = NUM_AGENTS
     future: int = FUTURE
     state_dim: int = STATE_DIM
+    space: SpaceConfig = field(default_factory=SpaceConfig)
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
     transformer: TransformerConfig = field(default_factory=TransformerConfig)

@@ -16,6 +16,7 @@ import math
 import torch
 from torch import nn
 
+from flowplan.core.constants import NUM_AGENTS
 from flowplan.data.dataset import SceneBatch
 from flowplan.data.features import AgentChannel, MapType
 from flowplan.data.types import ObjectType
@@ -178,11 +179,19 @@ def _masked_softmax(score: torch.Tensor, ok: torch.Tensor, dim: int) -> torch.Te
 
 
 class SceneEncoder(nn.Module):
-    """SceneBatch -> (c (B, context_dim), tokens (B, C + M, d), token_valid (B, C + M))."""
+    """SceneBatch -> (c (B, context_dim), tokens (B, C + M, d), token_valid (B, C + M)).
 
-    def __init__(self, cfg: EncoderConfig):
+    ``cfg.context="slots"``: c is projected from the ego token, the tokens of the N_o
+    predicted agents in slot order (zeros for an empty slot), the map max-pool and the goal,
+    so the generator knows which agent sits in which predicted slot; ``"pooled"``: from the
+    ego token, the mean of all context-agent tokens, the map max-pool and the goal."""
+
+    def __init__(self, cfg: EncoderConfig, num_agents: int = NUM_AGENTS):
         super().__init__()
+        if cfg.context not in ("pooled", "slots"):
+            raise ValueError(f"encoder context {cfg.context!r}: pooled | slots")
         self.cfg = cfg
+        self.num_agents = num_agents
         d = cfg.d_model
         self.agent_net = PointNet(len(AgentChannel) + 1, NUM_OBJECT_TYPES, d, cfg.pointnet_layers)
         self.map_net = PointNet(6, len(MapType) + NUM_LIGHTS, d, cfg.pointnet_layers)
@@ -190,7 +199,8 @@ class SceneEncoder(nn.Module):
         self.layers = nn.ModuleList([EncoderLayer(cfg) for _ in range(cfg.layers)])
         self.norm = nn.LayerNorm(d)
         self.goal = mlp([6, d, d])
-        self.project = mlp([4 * d, 2 * d, cfg.context_dim])
+        parts = 4 if cfg.context == "pooled" else 3 + num_agents
+        self.project = mlp([parts * d, 2 * d, cfg.context_dim])
 
     def tokens(self, b: SceneBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(tokens (B, N, d), valid (B, N), positions (B, N, 2)) before the transformer."""
@@ -250,11 +260,16 @@ class SceneEncoder(nn.Module):
         tok = self.norm(tok) * valid[..., None]
         c_ctx = b.ctx_valid.shape[1]
         ego = tok[:, 0]
-        av = valid[:, :c_ctx, None].float()
-        agents_mean = (tok[:, :c_ctx] * av).sum(1) / av.sum(1).clamp_min(1)
+        if self.cfg.context == "slots":
+            idx = b.agents_ctx_index.long()  # (B, A), -1: empty slot
+            slot = torch.gather(tok[:, :c_ctx], 1, idx.clamp_min(0)[..., None].expand(-1, -1, tok.shape[-1]))
+            agents = (slot * (idx >= 0)[..., None].to(slot.dtype)).flatten(1)
+        else:
+            av = valid[:, :c_ctx, None].float()
+            agents = (tok[:, :c_ctx] * av).sum(1) / av.sum(1).clamp_min(1)
         mv = valid[:, c_ctx:, None]
         map_max = torch.where(mv, tok[:, c_ctx:], torch.finfo(tok.dtype).min).amax(1)
         map_max = torch.where(mv.any(1), map_max, torch.zeros_like(map_max))
         g = self.goal(b.goal if goal is None else goal)
-        c = self.project(torch.cat([ego, agents_mean, map_max, g], -1))
+        c = self.project(torch.cat([ego, agents, map_max, g], -1))
         return c, tok, valid

@@ -18,6 +18,7 @@ from flowplan.data.dataset import SceneBatch
 from flowplan.data.normalize import Normalizer
 from flowplan.model.config import LossConfig, ModelConfig
 from flowplan.model.encoder import SceneEncoder, mlp
+from flowplan.model.space import TrajectorySpace
 from flowplan.model.unet import VelocityUNet
 from flowplan.paths.flow import interpolate, target_velocity
 
@@ -31,22 +32,27 @@ class LossTerms:
     log_sigma: torch.Tensor  # (B,)
 
 
-def flow_loss(error: torch.Tensor, log_sigma: torch.Tensor, cfg: LossConfig) -> torch.Tensor:
+def flow_loss(error: torch.Tensor, log_sigma: torch.Tensor, cfg: LossConfig,
+              sigma_error: torch.Tensor | None = None) -> torch.Tensor:
     """Paper eq. 1: mean over the batch of e / (2 sigma) + log sigma.
 
     ``variance_coupling="coupled"``: exactly eq. 1 (the velocity gradient is
     weighted by 1 / sigma, as in AdaFlow). ``"detached"``: the velocity is
     trained on e itself and the variance term sees e without gradient, so a
-    large predicted sigma cannot switch off learning in hard scenes.
+    large predicted sigma cannot switch off learning in hard scenes. ``sigma_error``: the
+    error sigma models when it is not e (``LossConfig.variance_target="ego"``; detached only).
     """
     log_sigma = log_sigma.clamp(cfg.min_log_sigma, cfg.max_log_sigma)
     inv = torch.exp(-log_sigma)
     if cfg.variance_coupling == "coupled":
         per = error * inv / 2 + log_sigma
     elif cfg.variance_coupling == "detached":
-        per = error + error.detach() * inv / 2 + log_sigma
+        target = error if sigma_error is None else sigma_error
+        per = error + target.detach() * inv / 2 + log_sigma
     else:
         raise ValueError(f"variance_coupling {cfg.variance_coupling!r}: coupled | detached")
+    if sigma_error is not None and cfg.variance_coupling == "coupled":
+        raise ValueError("variance_target 'ego' needs variance_coupling 'detached'")
     return per.mean()
 
 
@@ -66,13 +72,15 @@ class SceneNet(nn.Module):
     def __init__(self, cfg: ModelConfig, normalizer: Normalizer | None = None):
         super().__init__()
         self.cfg = cfg
-        self.encoder = SceneEncoder(cfg.encoder)
+        self.encoder = SceneEncoder(cfg.encoder, cfg.num_agents)
         d = cfg.encoder.d_model
         self.dense = mlp([d, 2 * d, cfg.future * 5])
         norm = normalizer or Normalizer(np.zeros((2, cfg.future, 4)), np.ones((2, cfg.future, 4)))
         idx = [0] + [1] * cfg.num_agents
         self.register_buffer("norm_mean", torch.tensor(norm.mean[idx], dtype=torch.float32))
         self.register_buffer("norm_std", torch.tensor(norm.std[idx], dtype=torch.float32))
+        #: the generator's trajectory space (the network's input and output layout)
+        self.space = TrajectorySpace(cfg.space, cfg.num_agents, cfg.future, norm)
 
     # ---------------------------------------------------------------- pieces
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
@@ -86,9 +94,9 @@ class SceneNet(nn.Module):
         return self.encoder(batch, goal)
 
     def normalized_target(self, batch: SceneBatch) -> tuple[torch.Tensor, torch.Tensor]:
-        """(x1 (B, 1 + N_o, Tf, 4) normalised joint future, zero where invalid; valid (B, 1 + N_o, Tf))."""
-        valid = batch.target_valid
-        return torch.where(valid[..., None], self.normalize(batch.target), torch.zeros_like(batch.target)), valid
+        """(x1 (B, 1 + N_o, L, 4) the joint future in the trajectory space, zero where invalid;
+        valid (B, 1 + N_o, L)); L = Tf in the paper's ``states`` layout."""
+        return self.space.encode(batch.target, batch.target_valid, self.space.reference_of(batch))
 
     def dense_future(self, tokens: torch.Tensor, num_ctx: int) -> torch.Tensor:
         """(B, C, Tf, 5): dx, dy (from the current position), log std, vx, vy."""
@@ -129,7 +137,7 @@ class FlowPlannerNet(SceneNet):
     def __init__(self, cfg: ModelConfig, normalizer: Normalizer | None = None):
         super().__init__(cfg, normalizer)
         slots = 1 + cfg.num_agents
-        self.unet = VelocityUNet(cfg.unet, slots, cfg.state_dim, cfg.encoder.context_dim, cfg.future)
+        self.unet = VelocityUNet(cfg.unet, slots, cfg.state_dim, cfg.encoder.context_dim, self.space.length)
 
     def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
         """(v (B, 1 + N_o, Tf, 4), log_sigma (B,)) in normalised units."""
@@ -146,7 +154,11 @@ class FlowPlannerNet(SceneNet):
         zt = interpolate(z0, z1, t)
         v, log_sigma = self.velocity(zt, t, c)
         err = masked_error(target_velocity(z0, z1), v, valid)
-        lf = flow_loss(err, log_sigma, lc)
+        if lc.variance_target == "ego":  # sigma follows the ego's error; the velocity is trained on the joint one
+            ego = masked_error(target_velocity(z0, z1)[:, :1], v[:, :1], valid[:, :1])
+            lf = flow_loss(err, log_sigma, lc, sigma_error=ego)
+        else:
+            lf = flow_loss(err, log_sigma, lc)
         le = self.encoder_loss(batch, tokens)
         return LossTerms(lc.beta_encoder * le + lc.beta_flow * lf, lf, le, err.detach(), log_sigma.detach())
 

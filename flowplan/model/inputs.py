@@ -23,6 +23,7 @@ class EncoderInputs:
     map_type: torch.Tensor
     map_light: torch.Tensor
     map_valid: torch.Tensor
+    agents_ctx_index: torch.Tensor
     goal: torch.Tensor
 
     map_point_features = SceneBatch.map_point_features

@@ -50,7 +50,7 @@ def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int
     for k in range(0, n, batch_size):
         b = collate([ds[i] for i in range(k, min(n, k + batch_size))])
         cs.append(be.encode(EncoderInputs.of(b), b.goal))
-        zs.append(torch.randn((b.batch_size, 1 + planner.num_agents, planner.future, 4), generator=gen))
+        zs.append(torch.randn((b.batch_size, 1 + planner.num_agents, planner.space.length, 4), generator=gen))
 
     def mean_nfe(eta: float) -> float:
         total = 0

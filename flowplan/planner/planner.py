@@ -18,11 +18,11 @@ import torch
 from flowplan.core.constants import FUTURE, NUM_AGENTS
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
-from flowplan.data.normalize import Normalizer
 from flowplan.data.features import (FeatureConfig, GoalChannel, Sample, SkipCounter, State, from_ego_frame,
                                     make_sample, to_ego_frame)
 from flowplan.data.types import Scenario
 from flowplan.model.inputs import EncoderInputs
+from flowplan.model.space import TrajectorySpace
 from flowplan.planner.refiners import NoRefinement
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ class ScenePlanner:
     (paper Fig. 2). Every registered method is one of these with its own generator and
     refiner (:mod:`flowplan.planner.registry`); build one with :func:`~flowplan.planner.build_planner`."""
 
-    def __init__(self, backend, features: FeatureConfig, normalizer: Normalizer, generator, refiner=None, *,
+    def __init__(self, backend, features: FeatureConfig, space: TrajectorySpace, generator, refiner=None, *,
                  future: int = FUTURE, num_agents: int = NUM_AGENTS, name: str = "custom"):
         self.backend = backend
         self.features = features
@@ -122,36 +122,22 @@ class ScenePlanner:
         self.future = future
         self.num_agents = num_agents
         self.name = name
-        self.normalizer = normalizer
+        self.space = space.eval()
 
     # ------------------------------------------------------------------ inputs
     def sample_of(self, scenario: Scenario, ego: int | None = None) -> Sample:
         """The model input for ``ego`` (default: the SDC) of a scenario."""
-        ego = scenario.sdc_index if ego is None else ego
-        skips = SkipCounter()
-        s = make_sample(scenario, ego, self.features, skips)
-        if s is None:
-            reason = ", ".join(skips.counts) or "unknown"
-            raise FlowplanError(f"scenario {scenario.scenario_id}: cannot plan for track {ego} ({reason})")
-        return s
+        return sample_of(scenario, self.features, ego)
 
     @staticmethod
     def goal_vector(sample: Sample, goal: Goal) -> np.ndarray:
-        """(6,) ego-frame :class:`GoalChannel` vector of a world-frame :class:`Goal`."""
-        origin = sample.origin
-        xy = to_ego_frame(np.array([goal.x, goal.y], np.float64), origin)
-        heading = np.arctan2(xy[1], xy[0]) if goal.heading is None else goal.heading - origin[2]
-        now = sample.ego_history[-1]
-        speed = float(np.hypot(now[State.VX], now[State.VY])) if goal.speed is None else goal.speed
-        g = np.zeros(len(GoalChannel), np.float32)
-        g[GoalChannel.X], g[GoalChannel.Y] = xy
-        g[GoalChannel.COS_H], g[GoalChannel.SIN_H] = np.cos(heading), np.sin(heading)
-        g[GoalChannel.VX], g[GoalChannel.VY] = speed * np.cos(heading), speed * np.sin(heading)
-        return g
+        """(6,) ego-frame goal vector of a world-frame :class:`Goal` (:func:`goal_vector`)."""
+        return goal_vector(sample, goal)
 
     def noise(self, k: int, gen) -> torch.Tensor:
-        """(K, 1 + N_o, Tf, 4) standard normal, drawn on the CPU: the same noise on every device."""
-        return torch.randn((k, 1 + self.num_agents, self.future, 4), generator=gen)
+        """(K, 1 + N_o, L, 4) standard normal in the trajectory space (L = Tf for the paper's
+        layout), drawn on the CPU: the same noise on every device."""
+        return torch.randn((k, 1 + self.num_agents, self.space.length, 4), generator=gen)
 
     def describe(self) -> dict:
         """The generator and refinement in plain values (for benchmark and evaluation records)."""
@@ -169,39 +155,78 @@ class ScenePlanner:
         g = sample.goal if goal is None else self.goal_vector(sample, goal)
         batch = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t_feat = time.perf_counter()
-        ctx = self.generator.context(self.backend, EncoderInputs.of(batch),
-                                     torch.from_numpy(np.asarray(g, np.float32))[None])
+        goal_t = torch.from_numpy(np.asarray(g, np.float32))[None]
+        ctx = self.generator.context(self.backend, EncoderInputs.of(batch), goal_t)
+        reference = self.space.reference_of(batch, goal_t)  # (1, S, Tf, 4), or None
         t_enc = time.perf_counter()
         k = num_samples
         gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
         device = getattr(self.backend, "device", torch.device("cpu"))
         res = self.generator.generate(self.backend, ctx, self.noise(k, gen).to(device), gen)
-        states = self.normalizer.denormalize(res.z.cpu()).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
+        ref = None if reference is None else reference.expand(k, -1, -1, -1)
+        with torch.no_grad():
+            states = self.space.decode(res.z.cpu(), ref).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
         t_samp = time.perf_counter()
         ego = states[:, 0]
         goal_xy = np.asarray(g[:2], np.float64)
-        refined, status = self.refiner.refine(ego[..., :2], goal_xy)
+        v_now = sample.ego_history[-1, [State.VX, State.VY]].astype(np.float64)
+        refined, status = self.refiner.refine(ego[..., :2], goal_xy, v_now)
         t_qp = time.perf_counter()
-        goal_err = np.linalg.norm(refined[:, -1] - goal_xy, axis=1)
-        sel = int(np.argmin(goal_err))
-        origin = sample.origin
-        agents = states[:, 1:]
         timings = {"features": (t_feat - t_start) * 1e3, "encode": (t_enc - t_feat) * 1e3,
                    "sample": (t_samp - t_enc) * 1e3, "qp": (t_qp - t_samp) * 1e3,
                    "total": (time.perf_counter() - t_start) * 1e3}
-        goal_world = np.array([*from_ego_frame(goal_xy, origin),
-                               np.arctan2(g[GoalChannel.SIN_H], g[GoalChannel.COS_H]) + origin[2]])
-        return Plan(
-            scenario_id=sample.scenario_id, ego_track=int(sample.ego_track), origin=origin.copy(),
-            goal_world=goal_world, goal_ego=np.asarray(g, np.float64), selected=sel,
-            ego_plan_world=from_ego_frame(refined[sel], origin), ego_plan_ego=refined[sel],
-            ego_plan_unrefined_world=from_ego_frame(ego[sel, :, :2], origin), ego_plan_unrefined_ego=ego[sel, :, :2],
-            ego_samples_world=from_ego_frame(refined, origin),
-            ego_samples_unrefined_world=from_ego_frame(ego[..., :2], origin), ego_samples_ego=refined,
-            ego_states_ego=ego,
-            agents_pred_world=from_ego_frame(agents[..., :2], origin), agents_pred_ego=agents,
-            agents_valid=sample.agents_valid.astype(bool), nfe=res.nfe.numpy(),
-            step_times=[t.numpy() for t in res.times], qp_status=status, timings_ms=timings)
+        return assemble_plan(sample, g, states, refined, status, res.nfe.numpy(), [t.numpy() for t in res.times],
+                             timings)
 
 
-__all__ = ["Goal", "Plan", "Planner", "ScenePlanner"]
+def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = None) -> Sample:
+    """The model input for track ``ego`` (default: the SDC) of a scenario, or a one-line error saying why not."""
+    ego = scenario.sdc_index if ego is None else ego
+    skips = SkipCounter()
+    s = make_sample(scenario, ego, features, skips)
+    if s is None:
+        reason = ", ".join(skips.counts) or "unknown"
+        raise FlowplanError(f"scenario {scenario.scenario_id}: cannot plan for track {ego} ({reason})")
+    return s
+
+
+def goal_vector(sample: Sample, goal: Goal) -> np.ndarray:
+    """(6,) ego-frame :class:`GoalChannel` vector of a world-frame :class:`Goal`."""
+    origin = sample.origin
+    xy = to_ego_frame(np.array([goal.x, goal.y], np.float64), origin)
+    heading = np.arctan2(xy[1], xy[0]) if goal.heading is None else goal.heading - origin[2]
+    now = sample.ego_history[-1]
+    speed = float(np.hypot(now[State.VX], now[State.VY])) if goal.speed is None else goal.speed
+    g = np.zeros(len(GoalChannel), np.float32)
+    g[GoalChannel.X], g[GoalChannel.Y] = xy
+    g[GoalChannel.COS_H], g[GoalChannel.SIN_H] = np.cos(heading), np.sin(heading)
+    g[GoalChannel.VX], g[GoalChannel.VY] = speed * np.cos(heading), speed * np.sin(heading)
+    return g
+
+
+def assemble_plan(sample: Sample, g: np.ndarray, states: np.ndarray, refined: np.ndarray, status: list[str],
+                  nfe: np.ndarray, times: list[np.ndarray], timings: dict[str, float]) -> Plan:
+    """The :class:`Plan` of K samples: states (K, 1 + N_o, Tf, 4) as generated (ego frame),
+    refined (K, Tf, 2) ego positions, the goal vector ``g`` used; the selected sample is the one
+    whose refined end is nearest the goal."""
+    ego = states[:, 0]
+    goal_xy = np.asarray(g[:2], np.float64)
+    sel = int(np.argmin(np.linalg.norm(refined[:, -1] - goal_xy, axis=1)))
+    origin = sample.origin
+    agents = states[:, 1:]
+    goal_world = np.array([*from_ego_frame(goal_xy, origin),
+                           np.arctan2(g[GoalChannel.SIN_H], g[GoalChannel.COS_H]) + origin[2]])
+    return Plan(
+        scenario_id=sample.scenario_id, ego_track=int(sample.ego_track), origin=origin.copy(),
+        goal_world=goal_world, goal_ego=np.asarray(g, np.float64), selected=sel,
+        ego_plan_world=from_ego_frame(refined[sel], origin), ego_plan_ego=refined[sel],
+        ego_plan_unrefined_world=from_ego_frame(ego[sel, :, :2], origin), ego_plan_unrefined_ego=ego[sel, :, :2],
+        ego_samples_world=from_ego_frame(refined, origin),
+        ego_samples_unrefined_world=from_ego_frame(ego[..., :2], origin), ego_samples_ego=refined,
+        ego_states_ego=ego,
+        agents_pred_world=from_ego_frame(agents[..., :2], origin), agents_pred_ego=agents,
+        agents_valid=sample.agents_valid.astype(bool), nfe=nfe, step_times=times, qp_status=status,
+        timings_ms=timings)
+
+
+__all__ = ["Goal", "Plan", "Planner", "ScenePlanner", "assemble_plan", "goal_vector", "sample_of"]

@@ -17,7 +17,9 @@ class NoRefinement:
     def describe(self) -> str:
         return "none"
 
-    def refine(self, ego_xy: np.ndarray, goal_xy: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    def refine(self, ego_xy: np.ndarray, goal_xy: np.ndarray, velocity: np.ndarray | None = None):
+        """(refined (K, Tf, 2), status per sample) of ego samples (K, Tf, 2), the goal (2,) and the
+        ego's velocity now (2,), all in the ego frame."""
         return ego_xy.copy(), ["not_refined"] * len(ego_xy)
 
 
@@ -34,10 +36,10 @@ class QPRefinement:
     def config(self) -> dict:
         return asdict(self.cfg)
 
-    def refine(self, ego_xy, goal_xy):
+    def refine(self, ego_xy, goal_xy, velocity=None):
         out, status = ego_xy.copy(), []
         for i in range(len(ego_xy)):
-            r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=goal_xy, heading=0.0)
+            r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=goal_xy, heading=0.0, velocity=velocity)
             out[i] = r.positions
             status.append(r.status)
         return out, status
@@ -52,7 +54,7 @@ class GuidanceRefinement:
     def describe(self) -> str:
         return f"guidance ({self.cfg.optimizer}, {self.cfg.max_iters} iterations)"
 
-    def refine(self, ego_xy, goal_xy):
+    def refine(self, ego_xy, goal_xy, velocity=None):
         out, status = ego_xy.copy(), []
         for i in range(len(ego_xy)):
             out[i], iters, _ = guide(ego_xy[i], np.zeros(2), goal_xy, self.cfg)

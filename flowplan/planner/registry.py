@@ -6,15 +6,20 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+import torch
+
 from flowplan.checkpoint import Checkpoint, build_net, load_checkpoint, shipped
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import cache_dir
-from flowplan.core.methods import DEFAULT_METHOD, METHODS, Method, method
+from flowplan.core.methods import DEFAULT_METHOD, METHODS, REFERENCE, Method, method
+from flowplan.data.features import FEATURE_PRESETS
 from flowplan.export import OnnxBackend, export_onnx
+from flowplan.model.space import TrajectorySpace
 from flowplan.planner.backends import TorchBackend
 from flowplan.planner.generators import (ConsistencyGenerator, DiffusionGenerator, FlowGenerator, SamplerConfig,
                                          TransformerGenerator)
 from flowplan.planner.planner import ScenePlanner
+from flowplan.planner.reference import ReferencePlanner
 from flowplan.planner.refiners import GuidanceRefinement, NoRefinement, QPRefinement
 from flowplan.refine import QPConfig
 
@@ -41,6 +46,18 @@ def make_generator(spec: Method, ck: Checkpoint, sampler: SamplerConfig | None =
     return TransformerGenerator()
 
 
+def space_of(ck: Checkpoint) -> TrajectorySpace:
+    """The trajectory space of a checkpoint, with its fitted scales (from the weights, or from
+    an export's meta.json)."""
+    run = ck.run
+    space = TrajectorySpace(run.model.space, run.model.num_agents, run.model.future, ck.normalizer)
+    state = {k.removeprefix("space."): v for k, v in ck.weights.items() if k.startswith("space.")}
+    if ck.kind == "onnx":
+        state = {k: torch.tensor(v) for k, v in ck.meta["onnx"].get("space", {}).items()}
+    space.load_state_dict(state)
+    return space
+
+
 def _onnx_dir(ck: Checkpoint) -> Path:
     """Where a checkpoint's ONNX export is kept: the user cache, keyed by the file's content
     (a shipped model may live in a read-only site-packages)."""
@@ -51,13 +68,16 @@ def _onnx_dir(ck: Checkpoint) -> Path:
 def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, *, backend: str = "torch",
                   sampler: SamplerConfig | None = None, qp: QPConfig | None | str = METHOD_QP,
                   threads: int | None = None, precision: str = "fp32", device: str = "cpu",
-                  onnx_dir: str | Path | None = None) -> ScenePlanner:
+                  onnx_dir: str | Path | None = None) -> ScenePlanner | ReferencePlanner:
     """The planner of method ``name`` on ``checkpoint`` (a path, an export folder, a shipped
     model's name, a loaded :class:`Checkpoint`; default: the method's shipped model).
     ``sampler`` overrides a flow method's sampler; ``qp`` a QPConfig, None (no refinement) or
     "method" (the method's own). ``backend="onnx"`` (flow methods) runs onnxruntime on the
     graphs of ``onnx_dir``, exported there first if missing (default: the user cache)."""
     spec = method(name)
+    if spec.family == REFERENCE:  # no network: a checkpoint, if given, only fixes the sample layout
+        ck = checkpoint if isinstance(checkpoint, Checkpoint) or checkpoint is None else load_checkpoint(checkpoint)
+        return ReferencePlanner(spec.generator, ck.features if ck is not None else FEATURE_PRESETS["cpu-small"], name)
     ck = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint or spec.checkpoint)
     if ck.method != spec.family:
         raise FlowplanError(f"{ck.source}: a {ck.method} checkpoint; method {name} needs a {spec.family} one")
@@ -82,7 +102,7 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     else:
         refiner = NoRefinement() if qp is None else QPRefinement(qp, run.model.future)
     generator = make_generator(spec, ck, sampler)
-    return ScenePlanner(be, ck.features, ck.normalizer, generator, refiner, future=run.model.future,
+    return ScenePlanner(be, ck.features, space_of(ck), generator, refiner, future=run.model.future,
                         num_agents=run.model.num_agents, name=name)
 
 
@@ -96,4 +116,4 @@ def load_planner(checkpoint: str | Path, method_name: str | None = None, **kw) -
 def shipped_methods() -> list[str]:
     """The methods whose default checkpoint ships with the package (all of them, normally)."""
     have = shipped()
-    return [m.name for m in METHODS.values() if m.checkpoint in have]
+    return [m.name for m in METHODS.values() if m.checkpoint in have or m.family == REFERENCE]

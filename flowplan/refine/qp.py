@@ -8,12 +8,19 @@ positions a solver can report "solved" at 1e-3 relative accuracy while the
 limits are visibly violated).
 
     min   w_track sum_{k<T} |d_k|^2 + w_T |p_T - g|^2 + w_smooth sum_{k<=T} |d_k - d_{k-1}|^2
+          + w_jerk sum_{k=1..T} |j_k|^2
           + w_acc sum s_acc + w_omega sum s_omega + w_goal (s_gx + s_gy)
     s.t.  |alpha_lin_k| <= a_lim + s_acc_k,  |omega_lin_k| <= w_lim + s_omega_k,
           |p_T - g| <= r + s_g  (per axis),   s >= 0
 
 (d_0 = 0; the smoothing term is the paper's reference-centred velocity
-smoothing, here including the last step.) alpha and omega use the central
+smoothing, here including the last step.) The comfort term (not in the paper) is the
+squared jerk j_k = (p_k - 3 p_{k-1} + 3 p_{k-2} - p_{k-3}) / dt^3 of the *absolute* path,
+extended backwards by two points at the ego's current velocity (p_{-1} = p_0 - v_0 dt,
+p_{-2} = p_0 - 2 v_0 dt): the plan's first steps then continue the current motion instead of
+jumping to the sampled speed, and the speed profile has no zig-zag left for the comfort
+bounds to catch. Without a current velocity the backward points follow the reference's
+first step (no tie). alpha and omega use the central
 differences of :mod:`flowplan.refine.kinematics` and are linearised around a
 path Q: pass 1 around the flow output -- or around its Gaussian low-pass filter
 when that scores better on the merit below (on the shipped checkpoint's jittery
@@ -49,7 +56,7 @@ import numpy as np
 import piqp
 import scipy.sparse as sp
 
-from flowplan.core.constants import DT, PAPER_LIMITS
+from flowplan.core.constants import DT, PAPER_LIMITS, VEHICLE_LIMITS
 from flowplan.refine.kinematics import Violations, fill_directions, violations
 
 SOLVERS = ("piqp", "osqp", "clarabel")
@@ -66,8 +73,14 @@ class QPConfig:
     w_acc: float = 100.0  # linear slack penalties (exact penalties above the multipliers)
     w_omega: float = 100.0
     w_goal: float = 100.0
-    a_lim: float = PAPER_LIMITS.a_lim  # m/s^2, |tangential acceleration|
-    w_lim: float = PAPER_LIMITS.w_lim  # rad/s, |yaw rate|
+    #: m/s^2 on braking (and on speeding up unless ``accel_lim``), rad/s on |yaw rate|, m/s^2 on
+    #: speeding up, m/s^2 on |lateral acceleration| (None: none); see core.constants.VEHICLE_LIMITS
+    a_lim: float = VEHICLE_LIMITS["default"].a_lim
+    w_lim: float = VEHICLE_LIMITS["default"].w_lim
+    accel_lim: float | None = VEHICLE_LIMITS["default"].accel_lim
+    lat_lim: float | None = VEHICLE_LIMITS["default"].lat_lim
+    #: weight of the squared jerk (m/s^3) of the absolute path (0: the paper's QP, no comfort term)
+    w_jerk: float = 0.05
     goal_radius: float = 0.1  # r, metres per axis (the paper's r = 0.1 m, section V-B)
     min_speed: float = PAPER_LIMITS.min_speed  # m/s: below it alpha/omega rows bound the acceleration along/across the car
     passes: int = 2  # 1 = the paper's single linearisation; 2 = re-linearised at the first solution
@@ -86,7 +99,9 @@ class QPConfig:
 QP_PRESETS = {
     "default": QPConfig(),
     "fast": QPConfig(passes=1),  # one pass around the filtered plan: ~half the time, a little less exact
-    "paper": QPConfig(passes=1, smooth_start=0.0, solver="osqp"),  # the paper's single linearisation
+    # the paper's single linearisation around the raw plan, its limits, no comfort term
+    "paper": QPConfig(passes=1, smooth_start=0.0, solver="osqp", a_lim=PAPER_LIMITS.a_lim, w_lim=PAPER_LIMITS.w_lim,
+                      accel_lim=None, lat_lim=None, w_jerk=0.0),
 }
 
 
@@ -271,6 +286,13 @@ class QPRefiner:
         self._sa = 2 * T  # first alpha slack column
         self._sw = 2 * T + R
         self._sg = 2 * T + 2 * R
+        # jerk rows over [p_-2, p_-1, p_0, p_1 .. p_T]: the fixed three points' part and the variables'
+        d3 = np.array([-1.0, 3.0, -3.0, 1.0]) / cfg.dt**3
+        full = np.zeros((T, T + 3))
+        for k in range(T):
+            full[k, k:k + 4] = d3
+        self._J_fixed, self._J_var = full[:, :3], full[:, 3:]
+        self._ghost = np.zeros((3, 2))
         self._build_pattern()
         self._build_cost()
         x_l = np.full(self.n, -1.0)
@@ -341,6 +363,9 @@ class QPRefiner:
         last = np.zeros(T)
         last[-1] = 1.0
         Pa = 2 * (cfg.w_track * sp.diags(track) + cfg.w_terminal * sp.diags(last) + cfg.w_smooth * (D.T @ D))
+        if cfg.w_jerk > 0:
+            J = sp.csc_matrix(self._J_var)
+            Pa = Pa + 2 * cfg.w_jerk * (J.T @ J)
         P = sp.block_diag([Pa, Pa, sp.csc_matrix((self.n - 2 * T, self.n - 2 * T))], format="csc")
         self._P = sp.triu(P, format="csc")
         c = np.zeros(self.n)
@@ -401,9 +426,9 @@ class QPRefiner:
         inf = np.inf
         h_l = np.empty(self.m)
         h_u = np.empty(self.m)
-        h_l[0:R], h_u[0:R] = -inf, cfg.a_lim - ca0
+        h_l[0:R], h_u[0:R] = -inf, self._accel_up - ca0
         h_l[R:2 * R], h_u[R:2 * R] = -cfg.a_lim - ca0, inf
-        w_bound = np.where(moving, cfg.w_lim, cfg.w_lim * cfg.min_speed)  # rad/s, or m/s^2 at low speed
+        w_bound = self._w_bound(speed, moving)
         h_l[2 * R:3 * R], h_u[2 * R:3 * R] = -inf, w_bound - cw0
         h_l[3 * R:4 * R], h_u[3 * R:4 * R] = -w_bound - cw0, inf
         g = 4 * R
@@ -415,10 +440,11 @@ class QPRefiner:
         return self._to_csc(vals), h_l, h_u
 
     def refine(self, ref: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
-               heading: float = 0.0) -> RefineResult:
+               heading: float = 0.0, velocity: np.ndarray | None = None) -> RefineResult:
         """Refine one plan: ref (T, 2) planned points after the current position ``current``
         (2,), ``goal`` (2,) (None: the plan's own end), ``heading`` the ego's heading now
-        (direction used while the whole plan stands still)."""
+        (direction used while the whole plan stands still), ``velocity`` (2,) the ego's
+        velocity now, which the comfort term's first steps continue (None: the plan's own)."""
         cfg, T = self.cfg, self.T
         ref = np.asarray(ref, dtype=np.float64)
         current = np.asarray(current, dtype=np.float64).reshape(2)
@@ -436,6 +462,14 @@ class QPRefiner:
         goal_dev = g_rel - full_rel[-1]
         c[T - 1] = -2 * cfg.w_terminal * goal_dev[0]
         c[2 * T - 1] = -2 * cfg.w_terminal * goal_dev[1]
+        v0 = full_rel[1] / cfg.dt if velocity is None or not np.isfinite(velocity).all() else \
+            np.asarray(velocity, np.float64).reshape(2)
+        self._ghost = np.stack([-2 * v0 * cfg.dt, -v0 * cfg.dt, np.zeros(2)])
+        if cfg.w_jerk > 0:  # the jerk of the reference itself (with the ghost points) enters linearly
+            const = self._J_fixed @ self._ghost + self._J_var @ full_rel[1:]
+            lin = 2 * cfg.w_jerk * (self._J_var.T @ const)
+            c[:T] += lin[:, 0]
+            c[T:2 * T] += lin[:, 1]
         E = np.zeros_like(full_rel)
         merit = self.merit(full_rel, full_rel, g_rel, fallback)
         if cfg.smooth_start > 0:
@@ -482,6 +516,19 @@ class QPRefiner:
         after = violations(best, cfg.dt, cfg.a_lim, cfg.w_lim, min_speed=cfg.min_speed, fallback_heading=heading)
         return RefineResult(best[1:] + current, status, passes, ms, before, after)
 
+    @property
+    def _accel_up(self) -> float:
+        return self.cfg.a_lim if self.cfg.accel_lim is None else self.cfg.accel_lim
+
+    def _w_bound(self, speed: np.ndarray, moving: np.ndarray) -> np.ndarray:
+        """Bound of each omega row: the yaw rate (rad/s), tightened to lat_lim / speed where a
+        lateral-acceleration limit is set; below min_speed a lateral acceleration (m/s^2)."""
+        cfg = self.cfg
+        w = np.full(len(speed), cfg.w_lim)
+        if cfg.lat_lim is not None:
+            w = np.minimum(w, cfg.lat_lim / np.maximum(speed, 1e-9))
+        return np.where(moving, w, cfg.w_lim * cfg.min_speed)
+
     def merit(self, path: np.ndarray, ref: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> float:
         """The QP's objective with the slacks replaced by the true violations of ``path``
         (T + 1, 2) -- an exact-penalty merit function; ``ref`` the reference, ``goal`` (2,)."""
@@ -490,6 +537,9 @@ class QPRefiner:
         dd = np.diff(path - ref, axis=0)
         cost = cfg.w_track * (d[:-1] ** 2).sum() + cfg.w_terminal * ((path[-1] - goal) ** 2).sum() \
             + cfg.w_smooth * (dd ** 2).sum()
+        if cfg.w_jerk > 0:
+            jerk = self._J_fixed @ self._ghost + self._J_var @ path[1:]
+            cost += cfg.w_jerk * (jerk ** 2).sum()
         dt = cfg.dt
         v = (path[2:] - path[:-2]) / (2 * dt)
         a = (path[2:] - 2 * path[1:-1] + path[:-2]) / dt**2
@@ -500,8 +550,8 @@ class QPRefiner:
         alpha = (a * u).sum(1)
         lat = u[:, 0] * a[:, 1] - u[:, 1] * a[:, 0]
         omega = np.where(moving, lat / sp_, lat)
-        w_bound = np.where(moving, cfg.w_lim, cfg.w_lim * cfg.min_speed)
-        viol_a = np.maximum(np.abs(alpha) - cfg.a_lim, 0).sum()
+        w_bound = self._w_bound(speed, moving)
+        viol_a = (np.maximum(alpha - self._accel_up, 0) + np.maximum(-alpha - cfg.a_lim, 0)).sum()
         viol_w = np.maximum(np.abs(omega) - w_bound, 0).sum()
         viol_g = np.maximum(np.abs(path[-1] - goal) - cfg.goal_radius, 0).sum()
         return float(cost + cfg.w_acc * viol_a + cfg.w_omega * viol_w + cfg.w_goal * viol_g)

@@ -86,7 +86,10 @@ class Trainer:
             k = max(1, int(round(n * t.val_fraction))) if n > 1 else 0
             self.val_set, self.val_idx, self.train_idx = self.train_set, np.sort(perm[:k]), np.sort(perm[k:])
         torch.manual_seed(t.seed)
-        self.model = build_net(cfg.method, cfg.model, self.normalizer).to(self.device)
+        self.model = build_net(cfg.method, cfg.model, self.normalizer)
+        # the trajectory space's coefficient scales, from the training samples (a resume reloads them)
+        self.model.space.fit_scale(self._scale_batches())
+        self.model = self.model.to(self.device)
         self.ema = copy.deepcopy(self.model).eval()
         for p in self.ema.parameters():
             p.requires_grad_(False)
@@ -107,6 +110,12 @@ class Trainer:
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16)
 
     # --------------------------------------------------------------- batches
+    def _scale_batches(self, most: int = 4096, size: int = 256):
+        """The first ``most`` training samples in batches (for :meth:`TrajectorySpace.fit_scale`)."""
+        idx = self.train_idx[:most]
+        for k in range(0, len(idx), size):
+            yield collate([self.train_set[int(i)] for i in idx[k:k + size]])
+
     def _epoch_order(self, epoch: int) -> np.ndarray:
         rng = np.random.default_rng([self.cfg.train.seed, epoch])
         return self.train_idx[rng.permutation(len(self.train_idx))]

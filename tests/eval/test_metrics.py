@@ -94,3 +94,24 @@ def test_miss_rate_thresholds_scale_with_speed():
     valid = np.ones(T, bool)
     valid[79] = False
     assert np.isnan(miss(near[None], truth, heading, speed, 8, valid))
+
+
+def test_comfort_bounds_on_hand_made_paths():
+    from flowplan.eval.metrics import comfort
+
+    t = np.arange(T + 1) * 0.1
+    cruise = np.stack([10.0 * t, np.zeros_like(t)], 1)
+    c = comfort(cruise)
+    assert c.ok and abs(c.lon_accel_max) < 1e-6 and c.jerk < 1e-6 and c.yaw_rate < 1e-6 and c.median_jerk < 1e-6
+    brake = np.stack([15.0 * t - 0.5 * 3.0 * t**2, np.zeros_like(t)], 1)  # -3 m/s^2 until it stands at 5 s
+    brake[t >= 5.0, 0] = 37.5
+    c = comfort(brake)
+    assert -3.3 < c.lon_accel_min < -2.5 and c.ok  # firm but within nuPlan's -4.05 m/s^2
+    hard = np.stack([15.0 * t - 0.5 * 6.0 * t**2, np.zeros_like(t)], 1)  # -6 m/s^2 until it stands at 2.5 s
+    hard[t >= 2.5, 0] = 18.75
+    assert comfort(hard).lon_accel_min < -4.05 and not comfort(hard).ok
+    # a circle at 10 m/s of radius 20 m: yaw rate 0.5 rad/s, lateral acceleration 5 m/s^2 > 4.89
+    ang = 0.5 * t
+    circle = 20.0 * np.stack([np.sin(ang), 1 - np.cos(ang)], 1)
+    c = comfort(circle)
+    assert abs(c.yaw_rate - 0.5) < 0.02 and abs(c.lat_accel - 5.0) < 0.2 and not c.ok

@@ -45,7 +45,7 @@ def expected_nfe(name: str, ck) -> int | None:
         return None
     if spec.generator == "consistency":
         return ck.run.model.consistency.steps
-    if spec.generator == "transformer":
+    if spec.generator in ("transformer", "goal-spline", "constant-velocity"):
         return 0
     return spec.steps
 
@@ -54,7 +54,7 @@ def expected_nfe(name: str, ck) -> int | None:
 def planners(tiny_checkpoints):
     out = {}
     for name, spec in METHODS.items():
-        ck = load_checkpoint(tiny_checkpoints[spec.family])
+        ck = load_checkpoint(tiny_checkpoints["flow" if spec.family == "reference" else spec.family])
         out[name] = (build_planner(name, ck), ck)
     return out
 
@@ -83,7 +83,7 @@ def test_method_conforms(name, planners):
             assert all(t[0] == 0 and abs(t[-1] - 1) < 1e-9 for t in a.step_times), label
         else:
             assert a.nfe.tolist() == [want] * K, label
-    if name != "transformer":  # the transformer's modes are its K best-scored, not drawn from noise
+    if METHODS[name].family not in ("transformer", "reference"):  # those are not drawn from noise
         sc = SCENES["normal"]()
         c, d = planner.plan(sc, num_samples=K, seed=5), planner.plan(sc, num_samples=K, seed=6)
         assert not np.array_equal(c.ego_samples_unrefined_world, d.ego_samples_unrefined_world)

@@ -7,6 +7,12 @@ import pytest
 from flowplan.refine import QPConfig, QPRefiner, violations
 
 T = 80
+
+
+def paper_qp(**kw) -> QPConfig:
+    """The mechanics tested here (limits, passes, linearisation) at the paper's limits, without
+    the comfort term (tested on its own below)."""
+    return QPConfig(**{"a_lim": 6.0, "w_lim": 0.3, "accel_lim": None, "lat_lim": None, "w_jerk": 0.0, **kw})
 DT = 0.1
 TIME = np.arange(1, T + 1) * DT
 
@@ -21,7 +27,7 @@ def wiggly(seed=0, speed=10.0):
 @pytest.mark.parametrize("solver", ["piqp", "osqp", "clarabel"])
 def test_constraints_hold_after_two_passes(solver):
     ref = wiggly()
-    cfg = QPConfig(solver=solver)
+    cfg = paper_qp(solver=solver)
     before = violations(np.vstack([np.zeros(2), ref]), DT, cfg.a_lim, cfg.w_lim)
     assert before.acc_max > 10 and before.omega_max > 1  # the noisy plan is far outside the limits
     res = QPRefiner(cfg, T).refine(ref, np.zeros(2), goal=ref[-1])
@@ -37,8 +43,8 @@ def test_constraints_hold_after_two_passes(solver):
 def test_single_pass_leaves_residual_violation_second_pass_removes_it():
     # linearised around the raw plan, as in the paper
     ref = wiggly(1)
-    one = QPRefiner(QPConfig(passes=1, smooth_start=0), T).refine(ref, np.zeros(2), goal=ref[-1])
-    two = QPRefiner(QPConfig(passes=2, smooth_start=0), T).refine(ref, np.zeros(2), goal=ref[-1])
+    one = QPRefiner(paper_qp(passes=1, smooth_start=0), T).refine(ref, np.zeros(2), goal=ref[-1])
+    two = QPRefiner(paper_qp(passes=2, smooth_start=0), T).refine(ref, np.zeros(2), goal=ref[-1])
     assert one.after.acc_max > 0.1
     assert two.after.acc_max < 0.1 * one.after.acc_max
 
@@ -48,8 +54,8 @@ def test_smoothed_linearisation_point_rescues_a_jittery_plan():
     # linearised rows point every which way; around its low-pass filter one pass nearly suffices
     rng = np.random.default_rng(5)
     ref = np.stack([10 * TIME, np.zeros(T)], 1) + rng.normal(0, 0.3, (T, 2))
-    raw = QPRefiner(QPConfig(passes=2, smooth_start=0), T).refine(ref, np.zeros(2), goal=ref[-1])
-    smooth = QPRefiner(QPConfig(passes=2), T).refine(ref, np.zeros(2), goal=ref[-1])
+    raw = QPRefiner(paper_qp(passes=2, smooth_start=0), T).refine(ref, np.zeros(2), goal=ref[-1])
+    smooth = QPRefiner(paper_qp(passes=2), T).refine(ref, np.zeros(2), goal=ref[-1])
     assert smooth.after.acc_mean < 0.1 * raw.after.acc_mean
     assert smooth.after.acc_mean < 0.05 * smooth.before.acc_mean
 
@@ -70,20 +76,20 @@ def test_feasible_smooth_plan_is_left_almost_unchanged():
     p = np.stack([np.interp(t, fine, xs), np.interp(t, fine, ys)], 1)
     assert len(ang) == len(s)
     ref = p[1:]
-    res = QPRefiner(QPConfig(), T).refine(ref, p[0], goal=ref[-1])
+    res = QPRefiner(paper_qp(), T).refine(ref, p[0], goal=ref[-1])
     assert res.ok and res.before.acc_max == 0 and res.before.omega_max == 0
     assert np.abs(res.positions - ref).max() < 1e-4
 
 
 def test_stationary_ego_is_fine():
     ref = np.zeros((T, 2)) + np.array([3.0, -2.0])
-    res = QPRefiner(QPConfig(), T).refine(ref, np.array([3.0, -2.0]), goal=np.array([3.0, -2.0]), heading=1.0)
+    res = QPRefiner(paper_qp(), T).refine(ref, np.array([3.0, -2.0]), goal=np.array([3.0, -2.0]), heading=1.0)
     assert res.status == "solved"
     assert np.abs(res.positions - ref).max() < 1e-5
     # creeping start from rest: low-speed rows use the heading now, no NaN
     t = TIME
     creep = np.stack([0.5 * 0.3 * t**2, np.zeros(T)], 1)
-    res = QPRefiner(QPConfig(), T).refine(creep, np.zeros(2), goal=creep[-1])
+    res = QPRefiner(paper_qp(), T).refine(creep, np.zeros(2), goal=creep[-1])
     assert res.ok and np.isfinite(res.positions).all()
 
 
@@ -102,21 +108,21 @@ def test_u_turn_reference_does_not_fail():
     # 4 m/s on a 6 m radius: 0.67 rad/s, more than twice the limit -- infeasible to track, so
     # the slacks carry it; the refined path must stay finite and bend the violation down
     p = u_turn()
-    res = QPRefiner(QPConfig(), T).refine(p[1:], p[0], goal=p[-1])
+    res = QPRefiner(paper_qp(), T).refine(p[1:], p[0], goal=p[-1])
     assert res.ok and np.isfinite(res.positions).all()
     assert res.after.omega_mean < 0.8 * res.before.omega_mean
     assert res.after.acc_mean <= res.before.acc_mean + 0.01
     # and a U-turn that stops half-way (abrupt stop: the reference stands still afterwards)
     q = p.copy()
     q[45:] = q[45]
-    res = QPRefiner(QPConfig(), T).refine(q[1:], q[0], goal=q[-1])
+    res = QPRefiner(paper_qp(), T).refine(q[1:], q[0], goal=q[-1])
     assert res.ok and np.isfinite(res.positions).all()
     assert res.after.acc_mean < 0.2 * res.before.acc_mean
     assert res.after.omega_mean < res.before.omega_mean
 
 
 def test_line_search_never_raises_the_true_merit():
-    q = QPRefiner(QPConfig(), T)
+    q = QPRefiner(paper_qp(), T)
     fallback = np.array([1.0, 0.0])
     p = u_turn()
     stop = p.copy()
@@ -132,18 +138,37 @@ def test_bad_input_and_failed_solve_return_the_plan_with_a_status():
     ref = wiggly()
     bad = ref.copy()
     bad[10, 0] = np.nan
-    res = QPRefiner(QPConfig(), T).refine(bad, np.zeros(2))
+    res = QPRefiner(paper_qp(), T).refine(bad, np.zeros(2))
     assert res.status == "invalid_input" and np.array_equal(res.positions, bad, equal_nan=True)
-    starved = QPRefiner(QPConfig(max_iter=1), T).refine(ref, np.zeros(2), goal=ref[-1])
+    starved = QPRefiner(paper_qp(max_iter=1), T).refine(ref, np.zeros(2), goal=ref[-1])
     assert starved.status.startswith("failed") and np.array_equal(starved.positions, ref)
     with pytest.raises(ValueError):
-        QPRefiner(QPConfig(), T).refine(ref[:10], np.zeros(2))
+        QPRefiner(paper_qp(), T).refine(ref[:10], np.zeros(2))
 
 
 def test_world_coordinates_far_from_origin_match_local():
     ref = wiggly(2)
     off = np.array([4.0e5, -3.0e6])
-    q = QPRefiner(QPConfig(), T)
+    q = QPRefiner(paper_qp(), T)
     a = q.refine(ref, np.zeros(2), goal=ref[-1])
     b = q.refine(ref + off, off, goal=ref[-1] + off)
     assert np.abs((b.positions - off) - a.positions).max() < 1e-6
+
+
+def test_comfort_term_removes_jerk_and_continues_the_current_velocity():
+    # 10 m/s with a speed zig-zag of +-1 m/s every 0.3 s: jerk far above nuPlan's 8.37 m/s^3
+    speed = 10.0 + np.where((np.arange(T) // 3) % 2 == 0, 1.0, -1.0)
+    ref = np.stack([np.cumsum(speed) * DT, np.zeros(T)], 1)
+    jerk = lambda p: np.linalg.norm(np.diff(np.vstack([np.zeros(2), p]), n=3, axis=0), axis=1) / DT**3  # noqa: E731
+    plain = QPRefiner(QPConfig(w_jerk=0.0), T).refine(ref, np.zeros(2), goal=ref[-1])
+    comfy = QPRefiner(QPConfig(), T).refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]))
+    p90 = lambda p: np.percentile(jerk(p), 90)  # noqa: E731
+    assert p90(ref) > 100 and p90(plain.positions) > 3 * 8.37  # without the jerk term, spikes stay
+    assert p90(comfy.positions) < 8.37 and np.median(jerk(comfy.positions)) < 4.0 and comfy.ok
+    assert abs(comfy.positions[0, 0] / DT - 10.0) < 0.5  # the first step continues 10 m/s
+    # a stale first step in the plan (it starts at 5 m/s) is pulled to the ego's real speed
+    slow = ref.copy()
+    slow[0, 0] = 0.5
+    tied = QPRefiner(QPConfig(), T).refine(slow, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]))
+    free = QPRefiner(QPConfig(), T).refine(slow, np.zeros(2), goal=ref[-1])
+    assert abs(tied.positions[0, 0] / DT - 10.0) < abs(free.positions[0, 0] / DT - 10.0)

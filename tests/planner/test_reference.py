@@ -1,0 +1,28 @@
+"""The reference planners in closed form."""
+
+import numpy as np
+
+from conftest import FEATURES, make_scenario
+from flowplan.data.features import GoalChannel, make_sample
+from flowplan.planner import Goal, build_planner
+
+
+def test_goal_spline_ends_at_the_goal_state_and_constant_velocity_goes_straight():
+    sc = make_scenario(seed=3)
+    sample = make_sample(sc, 0, FEATURES)
+    spline = build_planner("goal-spline").plan(sample, num_samples=2)
+    g = sample.goal
+    assert np.allclose(spline.ego_plan_ego[-1], g[[GoalChannel.X, GoalChannel.Y]], atol=1e-4)
+    assert np.allclose(spline.ego_states_ego[0, -1, 2:], g[[GoalChannel.VX, GoalChannel.VY]], atol=1e-4)
+    assert spline.nfe.tolist() == [0, 0] and np.array_equal(spline.ego_samples_ego[0], spline.ego_samples_ego[1])
+    cv = build_planner("constant-velocity").plan(sample)
+    v = sample.ego_history[-1, 2:4].astype(np.float64)
+    assert np.allclose(cv.ego_plan_ego, np.arange(1, 81)[:, None] * 0.1 * v, atol=1e-4)
+    # agents keep their velocity in both
+    a = sample.agents_valid.nonzero()[0][0]
+    now = sample.agents_history[a, -1].astype(np.float64)
+    assert np.allclose(cv.agents_pred_ego[0, a, -1, :2], now[:2] + 8.0 * now[2:4], atol=1e-3)
+    assert np.allclose(spline.agents_pred_ego[0, a], cv.agents_pred_ego[0, a])
+    # a user goal re-targets the spline
+    moved = build_planner("goal-spline").plan(sc, goal=Goal(float(sample.origin[0]) + 40, float(sample.origin[1])))
+    assert np.allclose(moved.ego_plan_world[-1], moved.goal_world[:2], atol=1e-4)
