@@ -147,6 +147,9 @@ def _add_planner_options(p) -> None:
                    help="torch backend: bf16 autocast of both networks or of the encoder only (fast on "
                         "AVX512-BF16/AMX CPUs and GPUs)")
     p.add_argument("--device", default="cpu", help="torch backend: cpu, cuda, cuda:1")
+    p.add_argument("--first-sample", default="mode", choices=("mode", "random"),
+                   help="the first of the K samples starts at zero noise, the planner's best guess (default), "
+                        "or is a random draw like the others (the paper's K = 1 protocol)")
 
 
 def _add_plan(sub) -> None:

@@ -65,7 +65,8 @@ def planner_from_args(args):
     if sampler is not None and method(name).family != "flow":
         raise FlowplanError(f"--sampler/--eta/--steps apply to the flow methods, not {name}")
     return build_planner(name, ck, backend=args.backend, sampler=sampler, qp=qp_from_args(args),
-                         threads=args.threads, precision=args.precision, device=args.device)
+                         threads=args.threads, precision=args.precision, device=args.device,
+                         first_sample=args.first_sample)
 
 
 def run_plan(args) -> int:

@@ -36,6 +36,9 @@ SCENE_METRICS = ("minade_1", "minfde_1", "minade_k", "minfde_k", "angle_change",
                  "collision", "collision_box", "goal_error", "acc_violation", "omega_violation", "miss_3s", "miss_5s",
                  "miss_8s", "time_ms", "nfe")
 FORMAT = "flowplan-eval/1"
+#: bumped when planning changes what the same checkpoint and seed produce (2: the first sample
+#: starts at the noise's mode; the comfort QP), so earlier saved results are not reused
+PLANNING_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -148,7 +151,7 @@ def fingerprint(scenes: list[Scene], k: int, seed: int, checkpoint: str | None) 
     """What a method's saved result depends on: K, seed, the checkpoint's path *and content*, the scenes."""
     h = hashlib.sha256()
     digest = checkpoint_digest(checkpoint) if checkpoint and Path(checkpoint).exists() else ""
-    h.update(f"{k}:{seed}:{checkpoint}:{digest}:{len(scenes)}".encode())
+    h.update(f"{PLANNING_VERSION}:{k}:{seed}:{checkpoint}:{digest}:{len(scenes)}".encode())
     for sc in scenes:
         h.update(sc.source.encode())
         h.update(np.ascontiguousarray(sc.sample.ego_future).tobytes())

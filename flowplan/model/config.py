@@ -144,13 +144,23 @@ class ModelConfig:
     transformer: TransformerConfig = field(default_factory=TransformerConfig)
 
 
+#: cpu-small: per-slot context, the residual B-spline space, a U-Net of base width 64 and sigma
+#: trained on the ego's error (docs/training.md measures it against the paper's layout). The
+#: dataclass defaults stay the older layout, so every checkpoint that does not name these keys
+#: loads as it was trained.
+CPU_SMALL = ModelConfig(encoder=EncoderConfig(context="slots"), space=SpaceConfig(kind="residual-spline"),
+                        unet=UNetConfig(base=64),
+                        loss=LossConfig(variance_coupling="detached", variance_target="ego"))
+
 MODEL_PRESETS = {
-    "cpu-small": ModelConfig(),
+    "cpu-small": CPU_SMALL,
+    # the paper's sizes and layout: per-step normalised states, the slots' tokens flattened into c
     "paper": ModelConfig(
         # MTR's local attention over the 16 nearest tokens: at the paper's 896 tokens (128 agents +
         # 768 polylines) the gathered kNN layers cost 113 ms vs 142 ms (eager) and 137 vs 650 ms
         # (onnxruntime) for full attention at batch 1 on the 2-core machine
-        encoder=EncoderConfig(d_model=256, layers=6, heads=8, context_dim=512, attention="knn", k_nearest=16),
+        encoder=EncoderConfig(d_model=256, layers=6, heads=8, context_dim=512, attention="knn", k_nearest=16,
+                              context="slots"),
         unet=UNetConfig(base=128, mults=(1, 2, 4), blocks_per_level=2, kernel=5, time_dim=128, variance_hidden=512),
     ),
 }
@@ -244,6 +254,14 @@ def dataclass_from_dict(cls, d: dict, where: str = "config"):
 def run_config_from_dict(d: dict, where: str = "config") -> RunConfig:
     """Inverse of :func:`run_config_to_dict` (older layouts are migrated by :mod:`flowplan.checkpoint`)."""
     return dataclass_from_dict(RunConfig, d, where)
+
+
+def for_method(cfg: RunConfig) -> RunConfig:
+    """The run config a method actually trains: the transformer baseline has its own spline
+    head over the paper's state layout, so its trajectory space is always ``states``."""
+    if cfg.method == "transformer" and cfg.model.space.kind != "states":
+        return replace(cfg, model=replace(cfg.model, space=SpaceConfig()))
+    return cfg
 
 
 def run_config_to_dict(cfg: RunConfig) -> dict:

@@ -91,6 +91,10 @@ class Plan:
         }
 
 
+#: how the first of the K samples starts: at the noise's mode (zero), or a random draw as the others
+FIRST_SAMPLE = ("mode", "random")
+
+
 @runtime_checkable
 class Planner(Protocol):
     """What every method offers (after nuPlan's planner interface): one call from a scene
@@ -114,7 +118,10 @@ class ScenePlanner:
     refiner (:mod:`flowplan.planner.registry`); build one with :func:`~flowplan.planner.build_planner`."""
 
     def __init__(self, backend, features: FeatureConfig, space: TrajectorySpace, generator, refiner=None, *,
-                 future: int = FUTURE, num_agents: int = NUM_AGENTS, name: str = "custom"):
+                 future: int = FUTURE, num_agents: int = NUM_AGENTS, name: str = "custom", first_sample: str = "mode"):
+        if first_sample not in FIRST_SAMPLE:
+            raise FlowplanError(f"first_sample {first_sample!r}: one of {', '.join(FIRST_SAMPLE)}")
+        self.first_sample = first_sample
         self.backend = backend
         self.features = features
         self.generator = generator
@@ -136,12 +143,19 @@ class ScenePlanner:
 
     def noise(self, k: int, gen) -> torch.Tensor:
         """(K, 1 + N_o, L, 4) standard normal in the trajectory space (L = Tf for the paper's
-        layout), drawn on the CPU: the same noise on every device."""
-        return torch.randn((k, 1 + self.num_agents, self.space.length, 4), generator=gen)
+        layout), drawn on the CPU: the same noise on every device. ``first_sample="mode"``: the
+        first sample starts at the noise's mode (zero), the planner's single best guess -- at K = 1
+        a random draw from even a perfect model is about sqrt(2) times as far from the truth as the
+        distribution's centre; the other K - 1 samples are the same random draws either way."""
+        z = torch.randn((k, 1 + self.num_agents, self.space.length, 4), generator=gen)
+        if self.first_sample == "mode":
+            z[0] = 0.0
+        return z
 
     def describe(self) -> dict:
         """The generator and refinement in plain values (for benchmark and evaluation records)."""
-        return {"name": self.name, **self.generator.describe(), "refine": self.refiner.describe()}
+        return {"name": self.name, **self.generator.describe(), "refine": self.refiner.describe(),
+                "first_sample": self.first_sample}
 
     # -------------------------------------------------------------------- plan
     def plan(self, scene: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,

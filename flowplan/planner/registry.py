@@ -68,12 +68,13 @@ def _onnx_dir(ck: Checkpoint) -> Path:
 def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, *, backend: str = "torch",
                   sampler: SamplerConfig | None = None, qp: QPConfig | None | str = METHOD_QP,
                   threads: int | None = None, precision: str = "fp32", device: str = "cpu",
-                  onnx_dir: str | Path | None = None) -> ScenePlanner | ReferencePlanner:
+                  onnx_dir: str | Path | None = None, first_sample: str = "mode") -> ScenePlanner | ReferencePlanner:
     """The planner of method ``name`` on ``checkpoint`` (a path, an export folder, a shipped
     model's name, a loaded :class:`Checkpoint`; default: the method's shipped model).
     ``sampler`` overrides a flow method's sampler; ``qp`` a QPConfig, None (no refinement) or
     "method" (the method's own). ``backend="onnx"`` (flow methods) runs onnxruntime on the
-    graphs of ``onnx_dir``, exported there first if missing (default: the user cache)."""
+    graphs of ``onnx_dir``, exported there first if missing (default: the user cache).
+    ``first_sample``: "mode" (the first sample starts at zero noise) or "random"."""
     spec = method(name)
     if spec.family == REFERENCE:  # no network: a checkpoint, if given, only fixes the sample layout
         ck = checkpoint if isinstance(checkpoint, Checkpoint) or checkpoint is None else load_checkpoint(checkpoint)
@@ -103,7 +104,7 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
         refiner = NoRefinement() if qp is None else QPRefinement(qp, run.model.future)
     generator = make_generator(spec, ck, sampler)
     return ScenePlanner(be, ck.features, space_of(ck), generator, refiner, future=run.model.future,
-                        num_agents=run.model.num_agents, name=name)
+                        num_agents=run.model.num_agents, name=name, first_sample=first_sample)
 
 
 def load_planner(checkpoint: str | Path, method_name: str | None = None, **kw) -> ScenePlanner:

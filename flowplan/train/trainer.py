@@ -36,7 +36,7 @@ from flowplan.core.progress import progress
 from flowplan.data.dataset import CacheDataset, collate
 from flowplan.data.normalize import Normalizer
 from flowplan.model.baselines import build_net
-from flowplan.model.config import RunConfig, run_config_to_dict
+from flowplan.model.config import RunConfig, for_method, run_config_to_dict
 
 
 def lr_factor(step: int, warmup: int, total: int, floor: float = 0.1) -> float:
@@ -56,7 +56,7 @@ def _dist():
 class Trainer:
     def __init__(self, cfg: RunConfig, data: str | Path, out: str | Path, *, val: str | Path | None = None,
                  device: str | None = None, progress: bool = True):
-        self.cfg = cfg
+        self.cfg = cfg = for_method(cfg)
         self.out = Path(out)
         self.world, self.rank = _dist()
         if self.world > 1 and not torch.distributed.is_initialized():

@@ -82,5 +82,6 @@ def test_residual_model_trains_and_plans(train_cache, tmp_path):
     p = build_planner("flow-euler-5", ck)
     plan = p.plan(make_scenario(seed=3), num_samples=2, seed=0)
     assert plan.ego_plan_world.shape == (80, 2) and torch.isfinite(torch.tensor(plan.agents_pred_world)).all()
-    with pytest.raises(ValueError, match="own spline head"):
-        Trainer(dataclasses.replace(run, method="transformer"), train_cache, tmp_path / "t", progress=False)
+    # the transformer has its own spline head: it trains on the states layout whatever the preset says
+    tf = Trainer(dataclasses.replace(run, method="transformer"), train_cache, tmp_path / "t", progress=False)
+    assert tf.cfg.model.space.kind == "states" and tf.cfg.model.encoder.context == "slots"
