@@ -3,7 +3,6 @@ residual model plans the reference, and fitted scales."""
 
 import dataclasses
 
-import pytest
 import torch
 
 from conftest import TINY, make_scenario
