@@ -33,7 +33,7 @@ def run_train(args) -> int:
         print(f"{what} initialised from {args.init_from} ({n} tensors"
               + (f"; {len(fresh)} left fresh, e.g. {', '.join(fresh[:3])})" if fresh else ")"))
     if trainer.rank == 0:
-        counts = parameter_counts(cfg.model, cfg.method)
+        counts = parameter_counts(trainer.cfg.model, trainer.cfg.method)
         print(f"{cfg.method}, preset {cfg.preset}: {counts['total']:,} parameters (encoder {counts['encoder']:,}, "
               f"decoder {counts['decoder']:,}, dense head {counts['dense_head']:,}); "
               f"{len(trainer.train_idx)} training samples on {trainer.device}, world size {trainer.world}")
