@@ -134,9 +134,9 @@ def _torch_load(path: Path, map_location) -> dict:
                                 f"({reason[:160]}); flowplan loads only tensors and plain data") from None
         raise FlowplanError(f"{path}: cannot read checkpoint (not a torch.save file of tensors and plain data, "
                             f"or corrupt: {reason[:120]})") from None
-    except (OSError, RuntimeError, EOFError, ValueError) as e:
+    except Exception as e:  # noqa: BLE001 -- a corrupt file makes the unpickler raise anything (IndexError, ...)
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
-        raise FlowplanError(f"{path}: cannot read checkpoint ({first[:200]})") from None
+        raise FlowplanError(f"{path}: cannot read checkpoint ({type(e).__name__}: {first[:200]})") from None
 
 
 def load_checkpoint(name_or_path: str | Path, map_location="cpu") -> Checkpoint:

@@ -50,7 +50,11 @@ def test_a_checkpoint_whose_pickle_runs_a_command_is_refused_and_runs_nothing(tm
 
 
 def test_bad_files_get_one_line_errors(tmp_path, tiny):
-    cases = {"random.pt": os.urandom(1000), "empty.pt": b"", "truncated.pt": tiny[0].read_bytes()[:5000]}
+    # seeded random files: about 1 in 20 made torch's unpickler raise a bare IndexError before
+    # the loader caught every exception (found when os.urandom made this test flaky)
+    rng = np.random.default_rng(0)
+    cases = {f"random{i}.pt": rng.bytes(1000) for i in range(60)}
+    cases.update({"empty.pt": b"", "truncated.pt": tiny[0].read_bytes()[:5000]})
     for name, data in cases.items():
         (tmp_path / name).write_bytes(data)
         with pytest.raises(FlowplanError, match=f"{name}: cannot read checkpoint") as e:
