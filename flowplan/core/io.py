@@ -5,6 +5,7 @@ then ``os.replace``."""
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import shutil
 from pathlib import Path
@@ -49,6 +50,21 @@ def _remove(p: Path) -> None:
         shutil.rmtree(p, ignore_errors=True)
     elif p.exists():
         p.unlink()
+
+
+def content_digest(path: str | Path) -> str:
+    """16 hex digits of the sha256 of a file (or of every file under a folder, names included):
+    what identifies a checkpoint by content, so one replaced at the same path is never taken for
+    the one seen before."""
+    p = Path(path)
+    files = sorted(f for f in p.rglob("*") if f.is_file()) if p.is_dir() else [p]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode())
+        with f.open("rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    return h.hexdigest()[:16]
 
 
 def cache_dir() -> Path:

@@ -23,7 +23,7 @@ import numpy as np
 from flowplan.checkpoint import load_checkpoint, resolve, shipped
 from flowplan.core.methods import REFERENCE
 from flowplan.core.errors import FlowplanError
-from flowplan.core.io import write_atomic
+from flowplan.core.io import content_digest, write_atomic
 from flowplan.data.dataset import SPLITS, CacheDataset
 from flowplan.data.features import AgentChannel, Sample, SkipCounter, State, make_sample
 from flowplan.data.womd.reader import iter_scenario_records
@@ -133,24 +133,10 @@ def scene_metrics(plan, sample: Sample) -> dict[str, float]:
     return out
 
 
-def checkpoint_digest(path: str | Path) -> str:
-    """sha256 of a checkpoint file (or of every file under an export directory), so a
-    checkpoint replaced at the same path is never mistaken for the one evaluated before."""
-    p = Path(path)
-    files = sorted(f for f in p.rglob("*") if f.is_file()) if p.is_dir() else [p]
-    h = hashlib.sha256()
-    for f in files:
-        h.update(f.name.encode())
-        with f.open("rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
-    return h.hexdigest()[:16]
-
-
 def fingerprint(scenes: list[Scene], k: int, seed: int, checkpoint: str | None) -> str:
     """What a method's saved result depends on: K, seed, the checkpoint's path *and content*, the scenes."""
     h = hashlib.sha256()
-    digest = checkpoint_digest(checkpoint) if checkpoint and Path(checkpoint).exists() else ""
+    digest = content_digest(checkpoint) if checkpoint and Path(checkpoint).exists() else ""
     h.update(f"{PLANNING_VERSION}:{k}:{seed}:{checkpoint}:{digest}:{len(scenes)}".encode())
     for sc in scenes:
         h.update(sc.source.encode())

@@ -177,7 +177,7 @@ class TransformerNet(SceneNet):
             sd = self.norm_std.mean(-2, keepdim=True)  # (S, 1, 4) time-mean std
             scale = torch.cat([sd[..., :2].mean(-1, keepdim=True).expand_as(sd[..., :2]),
                                sd[..., 2:].mean(-1, keepdim=True).expand_as(sd[..., 2:])], -1)
-            traj = self.denormalize(traj) / scale
+            traj = self.space.decode(traj, None) / scale  # the transformer's space is always 'states'
             x1 = torch.where(valid[..., None], batch.target, torch.zeros_like(batch.target)) / scale
         elif tc.loss_space != "normalized":
             raise ValueError(f"transformer loss_space {tc.loss_space!r}: metric | normalized")

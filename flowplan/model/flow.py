@@ -83,12 +83,6 @@ class SceneNet(nn.Module):
         self.space = TrajectorySpace(cfg.space, cfg.num_agents, cfg.future, norm)
 
     # ---------------------------------------------------------------- pieces
-    def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - self.norm_mean) / self.norm_std
-
-    def denormalize(self, z: torch.Tensor) -> torch.Tensor:
-        return z * self.norm_std + self.norm_mean
-
     def encode(self, batch: SceneBatch, goal: torch.Tensor | None = None):
         """(c (B, C), tokens, token_valid); ``goal`` (B, 6) replaces the batch's goal."""
         return self.encoder(batch, goal)

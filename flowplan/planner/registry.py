@@ -3,14 +3,13 @@ checkpoint: the backend, the generator and the refinement the method names."""
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import torch
 
 from flowplan.checkpoint import Checkpoint, build_net, load_checkpoint, shipped
 from flowplan.core.errors import FlowplanError
-from flowplan.core.io import cache_dir
+from flowplan.core.io import cache_dir, content_digest
 from flowplan.core.methods import DEFAULT_METHOD, METHODS, REFERENCE, Method, method
 from flowplan.data.features import FEATURE_PRESETS
 from flowplan.export import OnnxBackend, export_onnx
@@ -61,8 +60,7 @@ def space_of(ck: Checkpoint) -> TrajectorySpace:
 def _onnx_dir(ck: Checkpoint) -> Path:
     """Where a checkpoint's ONNX export is kept: the user cache, keyed by the file's content
     (a shipped model may live in a read-only site-packages)."""
-    h = hashlib.sha256(Path(ck.source).read_bytes()).hexdigest()[:16]
-    return cache_dir() / "onnx" / f"{Path(ck.source).stem}-{h}"
+    return cache_dir() / "onnx" / f"{Path(ck.source).stem}-{content_digest(ck.source)}"
 
 
 def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, *, backend: str = "torch",

@@ -122,7 +122,7 @@ def test_transformer_wta_in_metres_picks_the_mode_nearest_in_metres(train_cache)
     for space in ("normalized", "metric"):
         cfg = replace(TINY, transformer=TransformerConfig(modes=2, loss_space=space))
         net = TransformerNet(cfg, norm)
-        traj = net.normalize(torch.stack([late, near], 1))  # (1, 2, S, Tf, 4)
+        traj = norm.normalize(torch.stack([late, near], 1).float()).float()  # (1, 2, S, Tf, 4), the net's normaliser
         _, b, _ = net.wta(traj, torch.zeros(1, 2), batch)
         best[space] = int(b[0])
     assert best == {"normalized": 0, "metric": 1}
