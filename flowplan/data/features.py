@@ -128,8 +128,9 @@ class Sample:
     """One training/eval sample. Shapes use Th, Tf, N_o (A), N_ctx (C), N_m (M), L (P).
 
     ego_history (Th, 4) float32 :class:`State`, ego_history_valid (Th,) bool;
-    ego_future (Tf, 4), ego_future_valid (Tf,) (always all True: incomplete
-    futures are skipped).
+    ego_future (Tf, 4), ego_future_valid (Tf,) (all True in training samples:
+    incomplete futures are skipped; online samples, planned towards a given
+    goal, hold what is recorded, often nothing).
     agents_history (A, Th, 4), agents_history_valid (A, Th); agents_future
     (A, Tf, 4), agents_future_valid (A, Tf); agents_valid (A,) slot filled;
     agents_type (A,) int8 :class:`ObjectType`; agents_ctx_index (A,) int16
@@ -376,8 +377,15 @@ def ego_candidates(scenario: Scenario, mode: str) -> list[int]:
     raise ValueError(f"unknown ego mode {mode!r} (sdc | tracks_to_predict)")
 
 
-def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCounter | None = None) -> Sample | None:
-    """The sample for ``ego`` (a track index), or None (reason counted in ``skips``)."""
+def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCounter | None = None, *,
+                goal: np.ndarray | None = None) -> Sample | None:
+    """The sample for ``ego`` (a track index) at the scenario's current step, or None (reason
+    counted in ``skips``). The one feature function of training, evaluation and driving.
+
+    ``goal`` None (training, open-loop evaluation): the goal is the ego's logged state at the
+    last future step, and the ego's whole future must be recorded. ``goal`` given (online
+    planning, closed loop): a world-frame pose (x, y, heading, vx, vy); no future is needed,
+    and the future arrays hold whatever the scenario records (their masks say what)."""
     tr = scenario.tracks
     cur = scenario.current_time_index
     skips = skips if skips is not None else SkipCounter()
@@ -385,12 +393,13 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
         skips.add("ego_invalid_now")
         return None
     fut = np.arange(cur + 1, cur + 1 + cfg.future)
-    if fut[-1] >= scenario.num_steps:
-        skips.add("scenario_too_short")
-        return None
-    if not tr.valid[ego, fut].all():
-        skips.add("ego_future_incomplete")
-        return None
+    if goal is None:
+        if fut[-1] >= scenario.num_steps:
+            skips.add("scenario_too_short")
+            return None
+        if not tr.valid[ego, fut].all():
+            skips.add("ego_future_incomplete")
+            return None
     hist = np.arange(cur - cfg.history + 1, cur + 1)
     origin = np.array([tr.xyz[ego, cur, 0], tr.xyz[ego, cur, 1], float(tr.heading[ego, cur])], np.float64)
 
@@ -446,10 +455,15 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
             return None
     mp, mpv, mt, ml, mv = map_polylines(scenario, origin, cfg)
 
-    last = fut[-1]
-    g_xy = to_ego_frame(tr.xyz[ego, last, :2], origin)
-    g_v = rotate_to_ego(tr.velocity[ego, last], origin[2])
-    g_h = float(wrap_angle(float(tr.heading[ego, last]) - origin[2]))
+    if goal is None:
+        last = fut[-1]
+        g_pos, g_vel, g_head = tr.xyz[ego, last, :2], tr.velocity[ego, last], float(tr.heading[ego, last])
+    else:
+        goal = np.asarray(goal, np.float64)
+        g_pos, g_vel, g_head = goal[:2], goal[3:5], float(goal[2])
+    g_xy = to_ego_frame(g_pos, origin)
+    g_v = rotate_to_ego(g_vel, origin[2])
+    g_h = float(wrap_angle(g_head - origin[2]))
     goal = np.array([g_xy[0], g_xy[1], np.cos(g_h), np.sin(g_h), g_v[0], g_v[1]], np.float32)
 
     ooi = set(scenario.objects_of_interest.tolist())

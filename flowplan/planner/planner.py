@@ -34,6 +34,15 @@ class Goal:
     y: float
     heading: float | None = None
     speed: float | None = None
+    #: (R, 2) world-frame centre line of the route the goal lies on (the ego's lane sequence),
+    #: for planners that follow lanes (``idm``); the learned planners see only the goal pose
+    route: np.ndarray | None = field(default=None, compare=False)
+
+    def pose(self, ego_xy: np.ndarray, ego_speed: float) -> np.ndarray:
+        """(5,) world pose x, y, heading, vx, vy, filling a missing heading / speed from the ego now."""
+        heading = float(np.arctan2(self.y - ego_xy[1], self.x - ego_xy[0])) if self.heading is None else self.heading
+        speed = float(ego_speed) if self.speed is None else float(self.speed)
+        return np.array([self.x, self.y, heading, speed * np.cos(heading), speed * np.sin(heading)], np.float64)
 
 
 @dataclass(frozen=True)
@@ -165,7 +174,7 @@ class ScenePlanner:
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
         t_start = time.perf_counter()
-        sample = scene if isinstance(scene, Sample) else self.sample_of(scene)
+        sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal)
         g = sample.goal if goal is None else self.goal_vector(sample, goal)
         batch = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t_feat = time.perf_counter()
@@ -193,11 +202,18 @@ class ScenePlanner:
                              timings)
 
 
-def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = None) -> Sample:
-    """The model input for track ``ego`` (default: the SDC) of a scenario, or a one-line error saying why not."""
+def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = None, goal: Goal | None = None) -> Sample:
+    """The model input for track ``ego`` (default: the SDC) of a scenario at its current step, or
+    a one-line error saying why not. With a ``goal`` the scene needs no recorded future (online
+    planning: the closed loop plans from history, map and signals only)."""
     ego = scenario.sdc_index if ego is None else ego
     skips = SkipCounter()
-    s = make_sample(scenario, ego, features, skips)
+    pose = None
+    if goal is not None:
+        cur = scenario.current_time_index
+        pose = goal.pose(scenario.tracks.xyz[ego, cur, :2],
+                         float(np.hypot(*scenario.tracks.velocity[ego, cur].astype(np.float64))))
+    s = make_sample(scenario, ego, features, skips, goal=pose)
     if s is None:
         reason = ", ".join(skips.counts) or "unknown"
         raise FlowplanError(f"scenario {scenario.scenario_id}: cannot plan for track {ego} ({reason})")

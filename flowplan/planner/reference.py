@@ -43,7 +43,7 @@ class ReferencePlanner:
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
         t0 = time.perf_counter()
-        sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features)
+        sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal)
         g = sample.goal if goal is None else goal_vector(sample, goal)
         b = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t1 = time.perf_counter()

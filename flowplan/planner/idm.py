@@ -1,0 +1,212 @@
+"""The Intelligent Driver Model along a route: the classic strong baseline (nuPlan's IDM
+planner, PDM's centre line + IDM) and the reactive agents of log replay.
+
+IDM (Treiber et al. 2000): a = a_max [1 - (v / v0)^delta - (s* / s)^2], with the desired gap
+s* = s0 + v T + v (v - v_lead) / (2 sqrt(a_max b)). Leaders on the route are found by
+projecting agents onto its centre line; a red light is a standing leader at its stop line.
+
+Shapes: Tf future steps (dt = 0.1 s), R route points, N agents.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from flowplan.core.constants import DT
+from flowplan.core.errors import FlowplanError
+from flowplan.data.dataset import collate
+from flowplan.data.features import FeatureConfig, Sample, rotate_to_ego, to_ego_frame
+from flowplan.data.lanes import LaneIndex, Polyline
+from flowplan.data.types import Scenario, SignalState
+from flowplan.paths.reference import constant_velocity
+from flowplan.planner.planner import Goal, Plan, assemble_plan, sample_of
+
+
+@dataclass(frozen=True)
+class IdmParams:
+    """IDM parameters. Presets: :data:`IDM_PRESETS` (closed_loop.md)."""
+
+    desired_speed: float = 15.0  # v0, m/s (the route's speed limit when known)
+    min_gap: float = 2.0  # s0, m
+    headway: float = 1.5  # T, s
+    max_accel: float = 1.0  # a_max, m/s^2
+    decel: float = 3.0  # b, comfortable deceleration, m/s^2
+    exponent: float = 4.0  # delta
+    max_brake: float = 6.0  # the hardest braking applied, m/s^2
+
+
+IDM_PRESETS = {
+    # the ego planner: nuPlan's IDM planner (headway 1.5 s, decel 3.0) with a livelier 1.5 m/s^2
+    # start (nuPlan's 1.0 left it 30% behind the expert's progress on SUMO scenes)
+    "planner": IdmParams(desired_speed=15.0, min_gap=2.0, headway=1.5, max_accel=1.5, decel=3.0),
+    # Waymax's route-following IDM agents (the desired speed comes from the agent's log)
+    "waymax": IdmParams(desired_speed=30.0, min_gap=2.0, headway=2.0, max_accel=2.0, decel=4.0),
+    # nuPlan's reactive IDM agents
+    "nuplan": IdmParams(desired_speed=10.0, min_gap=1.0, headway=1.5, max_accel=1.0, decel=2.0),
+}
+
+
+def idm_accel(v, gap, v_lead, p: IdmParams, v0=None):
+    """IDM acceleration (vectorised). ``gap`` bumper-to-bumper metres (inf: free road)."""
+    v = np.asarray(v, np.float64)
+    v0 = np.maximum(np.asarray(p.desired_speed if v0 is None else v0, np.float64), 0.1)
+    gap = np.maximum(np.asarray(gap, np.float64), 0.1)
+    s_star = p.min_gap + np.maximum(0.0, v * p.headway + v * (v - v_lead) / (2 * np.sqrt(p.max_accel * p.decel)))
+    a = p.max_accel * (1 - (v / v0) ** p.exponent - np.where(np.isfinite(gap), (s_star / gap) ** 2, 0.0))
+    return np.clip(a, -p.max_brake, p.max_accel)
+
+
+def idm_profile(v: float, gap: float, v_lead: float, p: IdmParams, v0: float, steps: int, dt: float = DT):
+    """Arc lengths (steps,) travelled and speeds (steps,) of an IDM driver for ``steps`` steps
+    behind a leader ``gap`` metres ahead moving at constant ``v_lead`` (inf gap: none)."""
+    s = np.zeros(steps)
+    speed = np.zeros(steps)
+    x, vv, lead = 0.0, float(v), float(gap)
+    for k in range(steps):
+        a = float(idm_accel(vv, lead - x if np.isfinite(lead) else np.inf, v_lead, p, v0))
+        nv = max(0.0, vv + a * dt)
+        x += 0.5 * (vv + nv) * dt
+        vv = nv
+        if np.isfinite(lead):
+            lead += v_lead * dt
+        s[k], speed[k] = x, vv
+    return s, speed
+
+
+@dataclass(frozen=True)
+class Leader:
+    """What the ego follows on its route: bumper gap (m; inf: nothing) and the leader's speed along it."""
+
+    gap: float
+    speed: float
+    kind: str  # "agent", "light", "none"
+
+
+def route_leader(route: Polyline, scenario: Scenario, ego: int, *, lateral: float = 1.3,
+                 horizon: float = 120.0) -> Leader:
+    """The nearest obstacle ahead of the ego on ``route`` at the scenario's current step: agents
+    whose centre lies within ``lateral`` metres (plus half their width) of the centre line, and
+    red lights (a standing leader at the stop line, ignored once the ego could not stop before it
+    at 6 m/s^2)."""
+    tr, cur = scenario.tracks, scenario.current_time_index
+    ego_xy = tr.xyz[ego, cur, :2]
+    s_ego, _ = route.project(ego_xy)
+    half_len = float(tr.size[ego, cur, 0]) / 2
+    best = Leader(np.inf, 0.0, "none")
+    ok = tr.valid[:, cur].copy()
+    ok[ego] = False
+    idx = np.nonzero(ok & (np.linalg.norm(tr.xyz[:, cur, :2] - ego_xy, axis=1) < horizon))[0]
+    if len(idx):
+        s, d = route.project(tr.xyz[idx, cur, :2])
+        width = tr.size[idx, cur, 1].astype(np.float64)
+        # centres ahead of the ego's (beside it is not ahead) and within the lane
+        ahead = (s > s_ego + 1.0) & (np.abs(d) < lateral + width / 2) & (s < route.length - 0.5)
+        if ahead.any():
+            j = np.nonzero(ahead)[0][np.argmin(s[ahead])]
+            gap = float(s[j] - s_ego - half_len - tr.size[idx[j], cur, 0] / 2)
+            _, h = route.at(s[j])
+            vel = tr.velocity[idx[j], cur].astype(np.float64)
+            v_along = max(0.0, float(vel[0] * np.cos(h) + vel[1] * np.sin(h)))
+            best = Leader(gap, v_along, "agent")
+    sig = scenario.signals
+    now = (sig.step == cur) & np.isin(sig.state, [SignalState.STOP, SignalState.ARROW_STOP, SignalState.FLASHING_STOP,
+                                                  SignalState.CAUTION, SignalState.ARROW_CAUTION])
+    if now.any():
+        v_ego = float(np.hypot(*tr.velocity[ego, cur].astype(np.float64)))
+        s, d = route.project(sig.stop_point[now, :2])
+        gap = s - s_ego - half_len
+        red = (np.abs(d) < 2.0) & (gap > -0.5) & (gap > v_ego ** 2 / (2 * 6.0) - 1.0) & (s < route.length - 0.5)
+        if red.any() and float(gap[red].min()) < best.gap:
+            best = Leader(float(gap[red].min()), 0.0, "light")
+    return best
+
+
+def route_speed_limit(index: LaneIndex | None, xy: np.ndarray, default: float) -> float:
+    """The speed limit (m/s) of the lane nearest ``xy``, or ``default`` where unknown."""
+    if index is None or index.empty:
+        return default
+    d, i = index.distance(np.asarray(xy, np.float64))
+    lim = float(index.speed_limit(np.array(i))) if np.isfinite(d) and d < 5.0 else 0.0
+    return lim if lim > 0.5 else default
+
+
+def route_goal(route: Polyline, scenario: Scenario, ego: int, index: LaneIndex | None = None,
+               params: IdmParams = IDM_PRESETS["planner"], steps: int = 80) -> tuple[Goal, np.ndarray, np.ndarray]:
+    """Where an IDM driver on ``route`` would be after ``steps`` steps (the closed loop's goal
+    from a route: the distance follows the leader and the lights, the speed limit caps the
+    speed). Returns the :class:`Goal` (with the route) and the profile's arc lengths and speeds
+    (steps,) measured from the ego's projection."""
+    tr, cur = scenario.tracks, scenario.current_time_index
+    ego_xy = tr.xyz[ego, cur, :2]
+    v = float(np.hypot(*tr.velocity[ego, cur].astype(np.float64)))
+    lead = route_leader(route, scenario, ego)
+    s_ego, _ = route.project(ego_xy)
+    ahead, _ = route.at(np.array(s_ego + 20.0))  # the limit where the ego is about to be (not a junction's)
+    v0 = route_speed_limit(index, ahead, params.desired_speed)
+    s_rel, speed = idm_profile(v, lead.gap, lead.speed, params, v0, steps)
+    xy, h = route.at(np.array(s_ego + s_rel[-1]), extrapolate=True)
+    return Goal(float(xy[0]), float(xy[1]), float(h), float(speed[-1]), route=route.xy), s_rel, speed
+
+
+class IdmPlanner:
+    """Route centre line + IDM speed (the ``idm`` method): the ego's plan runs along the goal's
+    ``route`` at the speeds of :func:`route_goal`; agents keep their velocity. Needs a scene
+    (map, agents, signals), not a prepared sample; without a route in the goal it follows the
+    lane graph from the ego's lane."""
+
+    name = "idm"
+
+    def __init__(self, features: FeatureConfig, params: IdmParams = IDM_PRESETS["planner"], name: str = "idm"):
+        self.features, self.params, self.name = features, params, name
+        self._index: tuple[int, LaneIndex] | None = None
+
+    def describe(self) -> dict:
+        return {"name": self.name, "method": "idm", "steps": 0, "refine": "none",
+                "idm": {k: getattr(self.params, k) for k in IdmParams.__dataclass_fields__}}
+
+    def index_of(self, scenario: Scenario) -> LaneIndex:
+        """The lane index of the scenario's map (built once per map object)."""
+        if self._index is None or self._index[0] != id(scenario.map):
+            self._index = (id(scenario.map), LaneIndex(scenario.map))
+        return self._index[1]
+
+    def plan(self, scene: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
+             seed: int | None = None) -> Plan:
+        if isinstance(scene, Sample):
+            raise FlowplanError("the idm planner needs a scene (map, agents, lights), not a prepared sample")
+        if num_samples < 1:
+            raise FlowplanError("num_samples must be >= 1")
+        t0 = time.perf_counter()
+        tr, cur, ego = scene.tracks, scene.current_time_index, scene.sdc_index
+        index = self.index_of(scene)
+        if goal is not None and goal.route is not None and len(goal.route) >= 2:
+            route = Polyline.of(goal.route)
+        else:
+            i = index.nearest(tr.xyz[ego, cur, :2], float(tr.heading[ego, cur]))
+            if i < 0:
+                raise FlowplanError(f"scenario {scene.scenario_id}: no lane near the ego for the idm planner")
+            toward = None if goal is None else np.array([goal.x, goal.y])
+            route = Polyline.of(index.extend(i, 200.0, toward))
+        tf = self.features.future
+        g, s_rel, speed = route_goal(route, scene, ego, index, self.params, tf)
+        sample = sample_of(scene, self.features, goal=g if goal is None else goal)
+        s_ego, _ = route.project(tr.xyz[ego, cur, :2])
+        xy, h = route.at(s_ego + s_rel, extrapolate=True)
+        origin = sample.origin
+        ego_states = np.concatenate([to_ego_frame(xy, origin),
+                                     rotate_to_ego(np.stack([speed * np.cos(h), speed * np.sin(h)], -1), origin[2])], -1)
+        b = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
+        agents_now = b.agents_history[:, :, -1].double()
+        agents = constant_velocity(agents_now[..., :2], agents_now[..., 2:4], tf)[0].numpy()
+        states = np.concatenate([ego_states[None], agents], 0)[None].repeat(num_samples, 0)
+        t1 = time.perf_counter()
+        timings = {"features": 0.0, "encode": 0.0, "sample": (t1 - t0) * 1e3, "qp": 0.0, "total": (t1 - t0) * 1e3}
+        return assemble_plan(sample, sample.goal, states, states[:, 0, :, :2].copy(), ["not_refined"] * num_samples,
+                             np.zeros(num_samples, np.int64), [np.zeros(1)] * num_samples, timings)
+
+
+__all__ = ["IDM_PRESETS", "IdmParams", "IdmPlanner", "Leader", "idm_accel", "idm_profile", "route_goal",
+           "route_leader", "route_speed_limit"]
