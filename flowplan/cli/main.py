@@ -309,6 +309,40 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _add_drive(sub) -> None:
+    p = sub.add_parser("drive", help="closed loop: methods drive in SUMO or WOMD log replay; nuPlan/Waymax metrics",
+                       description="Every method drives every scene: --sim sumo (seeded catalogue scenes: unprotected "
+                                   "left, merge, crosswalk, stop-and-go, signalised; SUMO's traffic reacts) or "
+                                   "--sim replay (WOMD files; other agents replay the log or follow it with IDM). "
+                                   "The planner replans every --replan-every steps; its plan is tracked on a "
+                                   "kinematic bicycle. Each rollout is saved (DIR/rollouts/); a rerun resumes. "
+                                   "Writes DIR/metrics.json and DIR/closed_loop.md.")
+    p.add_argument("--sim", required=True, choices=["sumo", "replay"])
+    p.add_argument("--methods", required=True, help=f"comma-separated from: {', '.join(METHODS)}")
+    p.add_argument("--out", required=True)
+    p.add_argument("--data", nargs="+", default=None, help="replay: WOMD Scenario files, globs or directories")
+    p.add_argument("--agents", default="log", choices=["log", "idm"], help="replay: log playback or IDM agents")
+    p.add_argument("--goal", default="log", choices=["log", "route"],
+                   help="replay: the logged pose 8 s ahead (the paper's) or an IDM driver's 8 s along the route")
+    p.add_argument("--scenes", type=int, default=None, help="sumo: catalogue scenes (default 10); replay: at most")
+    p.add_argument("--kinds", default=None, help="sumo: comma-separated catalogue kinds (default: all five)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ticks", type=int, default=80, help="steps driven (0.1 s each)")
+    p.add_argument("--replan-every", type=int, default=1, help="steps between replans (1: 10 Hz)")
+    p.add_argument("--samples", type=int, default=1, help="K samples per plan (the one nearest the goal is driven)")
+    p.add_argument("--checkpoints", default=None, help="family=PATH,... (default: the shipped models)")
+    p.add_argument("--video", action="store_true", help="also write a GIF per rollout (DIR/videos/)")
+    p.add_argument("--skip-bad", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_drive)
+
+
+def _cmd_drive(args) -> int:
+    from flowplan.cli.drive import run_drive
+
+    return run_drive(args)
+
+
 def _add_checkpoint(sub) -> None:
     p = sub.add_parser("checkpoint", help="list the shipped models, show a checkpoint, upgrade an old one",
                        description="list: the models shipped with flowplan (usable by name). info PATH: what a "
@@ -330,7 +364,7 @@ def _cmd_checkpoint(args) -> int:
 
 
 _COMMANDS = [_add_inspect, _add_render, _add_generate, _add_preprocess, _add_train, _add_plan, _add_calibrate,
-             _add_export, _add_bench, _add_evaluate, _add_demo, _add_checkpoint]
+             _add_export, _add_bench, _add_evaluate, _add_drive, _add_demo, _add_checkpoint]
 
 
 def build_parser() -> argparse.ArgumentParser:

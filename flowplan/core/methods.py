@@ -20,9 +20,12 @@ REFERENCE = "reference"
 #: generators: "flow-calibrated" (variance-adaptive Euler at the checkpoint's eta), "euler" /
 #: "ddpm" / "ddim" with ``steps``, "consistency" (the checkpoint's Karras levels), "transformer"
 GENERATORS = ("flow-calibrated", "euler", "ddpm", "ddim", "consistency", "transformer", "goal-spline",
-              "constant-velocity")
+              "constant-velocity", "idm", "log")
+#: what a method plans from: a prepared sample (every learned method, the closed-form references),
+#: a scene with its map (``idm`` follows lane centre lines), or a simulator (``log``: the expert drives)
+INPUTS = ("sample", "scene", "simulator")
 #: refinements: the QP, capped gradient guidance, nothing
-REFINEMENTS = ("qp", "guidance", "none")
+REFINEMENTS = ("qp", "guidance", "none", "route+qp")
 
 
 @dataclass(frozen=True)
@@ -36,10 +39,11 @@ class Method:
     steps: int  # function evaluations of fixed-step generators (0: set by the generator or the checkpoint)
     refine: str
     summary: str
+    inputs: str = "sample"
 
     def __post_init__(self):
         if self.family not in FAMILIES + (REFERENCE,) or self.generator not in GENERATORS \
-                or self.refine not in REFINEMENTS:
+                or self.refine not in REFINEMENTS or self.inputs not in INPUTS:
             raise ValueError(f"method {self.name}: bad family, generator or refinement")
 
 
@@ -48,6 +52,10 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "variance-adaptive Euler at the checkpoint's calibrated eta, then the QP (the paper's method)"),
     Method("flow-euler-5", "flow", "cpu-small", "euler", 5, "qp", "5 equal Euler steps, then the QP"),
     Method("flow-euler-50", "flow", "cpu-small", "euler", 50, "qp", "50 equal Euler steps, then the QP"),
+    Method("flow-adaptive-route", "flow", "cpu-small", "flow-calibrated", 0, "route+qp",
+           "variance-adaptive Euler; its speed profile along the route's centre line (lateral offset within "
+           "+-0.5 m), then the QP (needs a goal with a route, as the closed loop gives; without one it is "
+           "flow-adaptive)", inputs="scene"),
     Method("flow-adaptive-noqp", "flow", "cpu-small", "flow-calibrated", 0, "none",
            "variance-adaptive Euler, no QP"),
     Method("transformer", "transformer", "transformer-cpu-small", "transformer", 0, "none",
@@ -61,7 +69,16 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "reference: the ego's cubic Hermite curve to the goal state, agents at constant velocity"),
     Method("constant-velocity", REFERENCE, "", "constant-velocity", 0, "none",
            "reference: the ego and every agent keep their current velocity"),
+    Method("idm", REFERENCE, "", "idm", 0, "none",
+           "reference: the route's lane centre line at IDM speed behind the leader and red lights "
+           "(the closed loop's strong baseline; needs a scene with its map)", inputs="scene"),
+    Method("log", REFERENCE, "", "log", 0, "none",
+           "reference: the expert drives (log replay: the logged ego; SUMO: SUMO's driver model); "
+           "closed loop only", inputs="simulator"),
 )}
+
+#: the methods that plan from a prepared sample (open-loop evaluation, the demo's tables)
+SAMPLE_METHODS = tuple(m.name for m in METHODS.values() if m.inputs == "sample")
 
 #: the method a checkpoint of each family plans with when none is named
 DEFAULT_METHOD = {"flow": "flow-adaptive", "diffusion": "ddpm-10", "consistency": "consistency-guided",

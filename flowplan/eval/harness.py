@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from flowplan.checkpoint import load_checkpoint, resolve, shipped
-from flowplan.core.methods import REFERENCE
+from flowplan.core.methods import REFERENCE, SAMPLE_METHODS
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import content_digest, write_atomic
 from flowplan.data.dataset import SPLITS, CacheDataset
@@ -30,7 +30,7 @@ from flowplan.data.womd.reader import iter_scenario_records
 from flowplan.eval.metrics import collision, min_ade_fde, miss, plan_quality
 from flowplan.planner import METHODS, build_planner, method as method_spec
 
-ALL_METHODS = tuple(METHODS)
+ALL_METHODS = SAMPLE_METHODS  # idm needs a scene's map, log a simulator: they drive in flowplan drive
 #: per-scene metrics, in table order
 SCENE_METRICS = ("minade_1", "minfde_1", "minade_k", "minfde_k", "angle_change", "path_length", "curvature",
                  "collision", "collision_box", "goal_error", "acc_violation", "omega_violation", "miss_3s", "miss_5s",

@@ -59,14 +59,17 @@ def idm_accel(v, gap, v_lead, p: IdmParams, v0=None):
     return np.clip(a, -p.max_brake, p.max_accel)
 
 
-def idm_profile(v: float, gap: float, v_lead: float, p: IdmParams, v0: float, steps: int, dt: float = DT):
+def idm_profile(v: float, gap: float, v_lead: float, p: IdmParams, v0, steps: int, dt: float = DT):
     """Arc lengths (steps,) travelled and speeds (steps,) of an IDM driver for ``steps`` steps
-    behind a leader ``gap`` metres ahead moving at constant ``v_lead`` (inf gap: none)."""
+    behind a leader ``gap`` metres ahead moving at constant ``v_lead`` (inf gap: none). ``v0``:
+    the desired speed, a number or an array over the distance ahead at 1 m steps (a curve's cap)."""
     s = np.zeros(steps)
     speed = np.zeros(steps)
     x, vv, lead = 0.0, float(v), float(gap)
+    cap = np.atleast_1d(np.asarray(v0, np.float64))
     for k in range(steps):
-        a = float(idm_accel(vv, lead - x if np.isfinite(lead) else np.inf, v_lead, p, v0))
+        v0_here = float(cap[min(int(x), len(cap) - 1)])
+        a = float(idm_accel(vv, lead - x if np.isfinite(lead) else np.inf, v_lead, p, v0_here))
         nv = max(0.0, vv + a * dt)
         x += 0.5 * (vv + nv) * dt
         vv = nv
@@ -133,11 +136,30 @@ def route_speed_limit(index: LaneIndex | None, xy: np.ndarray, default: float) -
     return lim if lim > 0.5 else default
 
 
+def curve_speed_cap(route: Polyline, s_from: float, v_max: float, *, length: float = 250.0, lat_accel: float = 2.5,
+                    decel: float = 2.0) -> np.ndarray:
+    """(M,) the speed cap at 1 m steps ahead of arc length ``s_from``: the speed at which each
+    curve of the route stays within ``lat_accel`` (v = sqrt(a / curvature), curvature over 5 m),
+    reached from behind at ``decel`` (v^2 = v_c^2 + 2 b d), never above ``v_max``."""
+    q = s_from + np.arange(0.0, length + 1.0)
+    if route.length < 2.0:
+        return np.full(len(q), v_max)
+    _, h = route.at(np.clip(q, 0.0, route.length))
+    h = np.unwrap(h)
+    kappa = np.abs(np.gradient(h)) if len(h) > 1 else np.zeros(len(h))
+    kappa = np.convolve(kappa, np.ones(5) / 5, mode="same")
+    kappa[q > route.length] = 0.0
+    cap = np.minimum(v_max, np.sqrt(lat_accel / np.maximum(kappa, 1e-6)))
+    for i in range(len(cap) - 2, -1, -1):
+        cap[i] = min(cap[i], np.sqrt(cap[i + 1] ** 2 + 2 * decel))
+    return cap
+
+
 def route_goal(route: Polyline, scenario: Scenario, ego: int, index: LaneIndex | None = None,
                params: IdmParams = IDM_PRESETS["planner"], steps: int = 80) -> tuple[Goal, np.ndarray, np.ndarray]:
     """Where an IDM driver on ``route`` would be after ``steps`` steps (the closed loop's goal
-    from a route: the distance follows the leader and the lights, the speed limit caps the
-    speed). Returns the :class:`Goal` (with the route) and the profile's arc lengths and speeds
+    from a route: the distance follows the leader and the lights; the speed limit and the
+    curves (:func:`curve_speed_cap`) cap the speed). Returns the :class:`Goal` (with the route) and the profile's arc lengths and speeds
     (steps,) measured from the ego's projection."""
     tr, cur = scenario.tracks, scenario.current_time_index
     ego_xy = tr.xyz[ego, cur, :2]
@@ -145,7 +167,7 @@ def route_goal(route: Polyline, scenario: Scenario, ego: int, index: LaneIndex |
     lead = route_leader(route, scenario, ego)
     s_ego, _ = route.project(ego_xy)
     ahead, _ = route.at(np.array(s_ego + 20.0))  # the limit where the ego is about to be (not a junction's)
-    v0 = route_speed_limit(index, ahead, params.desired_speed)
+    v0 = curve_speed_cap(route, s_ego, route_speed_limit(index, ahead, params.desired_speed))
     s_rel, speed = idm_profile(v, lead.gap, lead.speed, params, v0, steps)
     xy, h = route.at(np.array(s_ego + s_rel[-1]), extrapolate=True)
     return Goal(float(xy[0]), float(xy[1]), float(h), float(speed[-1]), route=route.xy), s_rel, speed
@@ -186,10 +208,12 @@ class IdmPlanner:
             route = Polyline.of(goal.route)
         else:
             i = index.nearest(tr.xyz[ego, cur, :2], float(tr.heading[ego, cur]))
-            if i < 0:
-                raise FlowplanError(f"scenario {scene.scenario_id}: no lane near the ego for the idm planner")
-            toward = None if goal is None else np.array([goal.x, goal.y])
-            route = Polyline.of(index.extend(i, 200.0, toward))
+            if i >= 0:
+                toward = None if goal is None else np.array([goal.x, goal.y])
+                route = Polyline.of(index.extend(i, 200.0, toward))
+            else:  # no lane here: straight ahead along the ego's heading
+                h = float(tr.heading[ego, cur])
+                route = Polyline.of(tr.xyz[ego, cur, :2] + np.arange(0, 201)[:, None] * [np.cos(h), np.sin(h)])
         tf = self.features.future
         g, s_rel, speed = route_goal(route, scene, ego, index, self.params, tf)
         sample = sample_of(scene, self.features, goal=g if goal is None else goal)
@@ -208,5 +232,5 @@ class IdmPlanner:
                              np.zeros(num_samples, np.int64), [np.zeros(1)] * num_samples, timings)
 
 
-__all__ = ["IDM_PRESETS", "IdmParams", "IdmPlanner", "Leader", "idm_accel", "idm_profile", "route_goal",
+__all__ = ["IDM_PRESETS", "IdmParams", "IdmPlanner", "Leader", "curve_speed_cap", "idm_accel", "idm_profile", "route_goal",
            "route_leader", "route_speed_limit"]

@@ -193,7 +193,11 @@ class ScenePlanner:
         ego = states[:, 0]
         goal_xy = np.asarray(g[:2], np.float64)
         v_now = sample.ego_history[-1, [State.VX, State.VY]].astype(np.float64)
-        refined, status = self.refiner.refine(ego[..., :2], goal_xy, v_now)
+        if getattr(self.refiner, "uses_route", False):
+            route = None if goal is None or goal.route is None else to_ego_frame(goal.route, sample.origin)
+            refined, status = self.refiner.refine(ego[..., :2], goal_xy, v_now, route=route)
+        else:
+            refined, status = self.refiner.refine(ego[..., :2], goal_xy, v_now)
         t_qp = time.perf_counter()
         timings = {"features": (t_feat - t_start) * 1e3, "encode": (t_enc - t_feat) * 1e3,
                    "sample": (t_samp - t_enc) * 1e3, "qp": (t_qp - t_samp) * 1e3,

@@ -61,3 +61,21 @@ class ReferencePlanner:
                    "total": (time.perf_counter() - t0) * 1e3}
         return assemble_plan(sample, g, states, states[:, 0, :, :2].copy(), ["not_refined"] * num_samples,
                              np.zeros(num_samples, np.int64), [np.zeros(1)] * num_samples, timings)
+
+
+class LogPlanner:
+    """The ``log`` method: the expert drives (log replay: the logged ego; SUMO: SUMO's own driver
+    model in the ego's seat). The simulator moves the ego itself (``expert = True``), so it has no
+    plan of its own to give outside the closed loop."""
+
+    expert = True
+
+    def __init__(self, name: str = "log"):
+        self.name = name
+
+    def describe(self) -> dict:
+        return {"name": self.name, "method": "log", "steps": 0, "refine": "none"}
+
+    def plan(self, scene, goal=None, num_samples: int = 1, seed: int | None = None) -> Plan:
+        raise FlowplanError("the log method is the simulator's expert: it drives only in the closed loop "
+                            "(flowplan drive)")

@@ -9,6 +9,7 @@ from dataclasses import asdict
 
 import numpy as np
 
+from flowplan.data.lanes import Polyline
 from flowplan.refine import QPConfig, QPRefiner
 from flowplan.refine.guidance import GuidanceConfig, guide
 
@@ -60,3 +61,39 @@ class GuidanceRefinement:
             out[i], iters, _ = guide(ego_xy[i], np.zeros(2), goal_xy, self.cfg)
             status.append(f"guided: {iters} iterations")
         return out, status
+
+
+class RouteRefinement:
+    """The sample's speed profile along the route's centre line, then ``inner`` (the QP): each
+    plan point k moves to the route point as far along the route as the plan has travelled by
+    step k, plus the plan's own lateral offset from the route clipped to +-``half_width``. The
+    network keeps the longitudinal decisions (when to yield, stop, go) and the lane geometry
+    comes from the map: the closed loop's answer to goal-conditioned plans that cut corners
+    (the network never sees the route). Without a route it is ``inner`` alone."""
+
+    uses_route = True
+
+    def __init__(self, inner, half_width: float = 0.5):
+        self.inner, self.half_width = inner, half_width
+
+    def describe(self) -> str:
+        return f"route corridor (+-{self.half_width:g} m), then {self.inner.describe()}"
+
+    def config(self) -> dict:
+        return {"half_width": self.half_width, **(self.inner.config() if hasattr(self.inner, "config") else {})}
+
+    def refine(self, ego_xy, goal_xy, velocity=None, route: np.ndarray | None = None):
+        if route is None or len(route) < 2:
+            return self.inner.refine(ego_xy, goal_xy, velocity)
+        line = Polyline.of(route)
+        s0, _ = line.project(np.zeros(2))
+        out = ego_xy.copy()
+        for i in range(len(ego_xy)):
+            path = np.concatenate([np.zeros((1, 2)), ego_xy[i]])
+            travelled = np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))
+            _, d = line.project(ego_xy[i])
+            xy, h = line.at(s0 + travelled, extrapolate=True)
+            off = np.clip(d, -self.half_width, self.half_width)
+            out[i] = xy + off[:, None] * np.stack([-np.sin(h), np.cos(h)], -1)
+        g = goal_xy
+        return self.inner.refine(out, g, velocity)

@@ -18,8 +18,9 @@ from flowplan.planner.backends import TorchBackend
 from flowplan.planner.generators import (ConsistencyGenerator, DiffusionGenerator, FlowGenerator, SamplerConfig,
                                          TransformerGenerator)
 from flowplan.planner.planner import ScenePlanner
-from flowplan.planner.reference import ReferencePlanner
-from flowplan.planner.refiners import GuidanceRefinement, NoRefinement, QPRefinement
+from flowplan.planner.idm import IdmPlanner
+from flowplan.planner.reference import LogPlanner, ReferencePlanner
+from flowplan.planner.refiners import GuidanceRefinement, NoRefinement, QPRefinement, RouteRefinement
 from flowplan.refine import QPConfig
 
 #: the value of ``qp`` that keeps the method's own refinement
@@ -76,7 +77,12 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     spec = method(name)
     if spec.family == REFERENCE:  # no network: a checkpoint, if given, only fixes the sample layout
         ck = checkpoint if isinstance(checkpoint, Checkpoint) or checkpoint is None else load_checkpoint(checkpoint)
-        return ReferencePlanner(spec.generator, ck.features if ck is not None else FEATURE_PRESETS["cpu-small"], name)
+        features = ck.features if ck is not None else FEATURE_PRESETS["cpu-small"]
+        if spec.generator == "idm":
+            return IdmPlanner(features, name=name)
+        if spec.generator == "log":
+            return LogPlanner(name)
+        return ReferencePlanner(spec.generator, features, name)
     ck = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint or spec.checkpoint)
     if ck.method != spec.family:
         raise FlowplanError(f"{ck.source}: a {ck.method} checkpoint; method {name} needs a {spec.family} one")
@@ -97,6 +103,7 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     run = ck.run
     if qp == METHOD_QP:
         refiner = {"qp": lambda: QPRefinement(QPConfig(), run.model.future),
+                   "route+qp": lambda: RouteRefinement(QPRefinement(QPConfig(), run.model.future)),
                    "guidance": GuidanceRefinement, "none": NoRefinement}[spec.refine]()
     else:
         refiner = NoRefinement() if qp is None else QPRefinement(qp, run.model.future)
@@ -113,6 +120,7 @@ def load_planner(checkpoint: str | Path, method_name: str | None = None, **kw) -
 
 
 def shipped_methods() -> list[str]:
-    """The methods whose default checkpoint ships with the package (all of them, normally)."""
+    """The methods that plan from a prepared sample and whose default checkpoint ships with the
+    package (open-loop evaluation's default)."""
     have = shipped()
-    return [m.name for m in METHODS.values() if m.checkpoint in have or m.family == REFERENCE]
+    return [m.name for m in METHODS.values() if m.inputs == "sample" and (m.checkpoint in have or m.family == REFERENCE)]

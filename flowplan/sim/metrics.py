@@ -100,15 +100,21 @@ def offroad_steps(r: Rollout, margin: float) -> np.ndarray:
     if lanes.tree is None:
         return np.zeros(r.num_steps, bool)
     corners = _ego_boxes(r)  # (T, 4, 2)
-    _, i = lanes.query(corners)
-    rel = corners - lanes.xy[i]
+    k = min(8, len(lanes.xy))
+    d, i = lanes.tree.query(corners, k=k)
+    d, i = d.reshape(corners.shape[:2] + (k,)), i.reshape(corners.shape[:2] + (k,))
+    rel = corners[..., None, :] - lanes.xy[i]
     tan = lanes.tangent[i]
-    # the distance across the nearest lane point's direction: past the last point of a lane
+    # the distance across each nearby lane point's direction (where lanes fork or cross, any of
+    # them); with no lane point within 4 m, across the nearest one's: past the last point of a lane
     # (where a cropped map ends) a corner is still on that lane
     lateral = np.abs(tan[..., 0] * rel[..., 1] - tan[..., 1] * rel[..., 0])
+    limit = LANE_HALF_WIDTH + margin
+    on_near = ((lateral <= limit) & (d <= 4.0)).any(-1)
+    on_far = (d[..., 0] > 4.0) & (lateral[..., 0] <= limit)
     dc, _ = lanes.query(r.ego_xy)
     mapped = dc < 30.0
-    return mapped & (lateral > LANE_HALF_WIDTH + margin).any(axis=1)
+    return mapped & ~(on_near | on_far).all(axis=1)
 
 
 def straddling(r: Rollout) -> np.ndarray:

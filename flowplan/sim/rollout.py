@@ -59,17 +59,6 @@ class EgoLost(FlowplanError):
     """The simulator lost the ego (SUMO removed it at the network's border)."""
 
 
-class ExpertPlanner:
-    """The ``log`` method: the expert drives (log replay: the logged ego; SUMO: SUMO's own driver
-    model). Its plans are not tracked; the simulator moves the ego itself."""
-
-    name = "log"
-    expert = True
-
-    def describe(self) -> dict:
-        return {"name": "log", "method": "log", "steps": 0, "refine": "none"}
-
-
 @dataclass
 class Rollout:
     """One closed-loop drive (world frame, SI units, dt = 0.1 s).
@@ -174,7 +163,7 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
             tracker: Tracker = Tracker(), model: VehicleModel = VehicleModel(), meta: dict | None = None,
             on_tick=None) -> Rollout:
     """Drive ``sim`` for its ``ticks`` steps with ``planner`` (any :class:`Planner`, the IDM
-    planner, or :class:`ExpertPlanner`). The planner sees only :meth:`World.observe` and the
+    planner, or the ``log`` method's :class:`~flowplan.planner.reference.LogPlanner`). The planner sees only :meth:`World.observe` and the
     simulator's goal; its plan is tracked on the bicycle model. A lost ego or a non-finite
     state ends the drive early with that status (the metrics count it)."""
     if replan_every < 1:
@@ -250,4 +239,4 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
                    pred_valid=pred_valid[:done], nfe=nfe[:done], latency_ms=latency[:done], meta=info)
 
 
-__all__ = ["EgoLost", "ExpertPlanner", "Rollout", "Simulator", "rollout"]
+__all__ = ["EgoLost", "Rollout", "Simulator", "rollout"]

@@ -34,6 +34,9 @@ def no_map_near_the_ego():
     return dataclasses.replace(sc, tracks=dataclasses.replace(tr, xyz=tr.xyz + np.array([3000.0, 3000.0, 0.0])))
 
 
+#: every method that plans outside a simulator (``log`` is the simulator's expert)
+PLANNING = {n: m for n, m in METHODS.items() if m.inputs != "simulator"}
+
 SCENES = {"normal": lambda: make_scenario(seed=10), "stationary ego": stationary_ego, "no agents": no_agents,
           "no map near the ego": no_map_near_the_ego}
 
@@ -45,7 +48,7 @@ def expected_nfe(name: str, ck) -> int | None:
         return None
     if spec.generator == "consistency":
         return ck.run.model.consistency.steps
-    if spec.generator in ("transformer", "goal-spline", "constant-velocity"):
+    if spec.generator in ("transformer", "goal-spline", "constant-velocity", "idm"):
         return 0
     return spec.steps
 
@@ -53,13 +56,13 @@ def expected_nfe(name: str, ck) -> int | None:
 @pytest.fixture(scope="module")
 def planners(tiny_checkpoints):
     out = {}
-    for name, spec in METHODS.items():
+    for name, spec in PLANNING.items():
         ck = load_checkpoint(tiny_checkpoints["flow" if spec.family == "reference" else spec.family])
         out[name] = (build_planner(name, ck), ck)
     return out
 
 
-@pytest.mark.parametrize("name", list(METHODS))
+@pytest.mark.parametrize("name", list(PLANNING))
 def test_method_conforms(name, planners):
     planner, ck = planners[name]
     assert isinstance(planner, Planner) and planner.name == name
@@ -93,3 +96,11 @@ def test_degenerate_scenes_are_what_they_say():
     assert make_scenario(seed=12, num_agents=1).tracks.num_agents == 1
     st = stationary_ego()
     assert np.allclose(st.tracks.xyz[0, 0], st.tracks.xyz[0, -1])
+
+
+def test_log_method_drives_only_in_the_closed_loop():
+    from flowplan.core.errors import FlowplanError
+    planner = build_planner("log")
+    assert getattr(planner, "expert", False) and planner.name == "log"
+    with pytest.raises(FlowplanError, match="closed loop"):
+        planner.plan(make_scenario(seed=10))

@@ -1,0 +1,267 @@
+"""``flowplan drive``: many rollouts of many methods on one simulator, saved one file per
+(scene, method) so a killed run resumes where it stopped; then the metrics of every rollout,
+aggregated per method, as ``metrics.json`` and the ``closed_loop.md`` tables.
+
+Layout of ``out``: ``rollouts/<group>/<scene>/<method>.npz`` (group: ``sumo``,
+``replay-log`` or ``replay-idm``), ``metrics.json``, ``closed_loop.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flowplan.core.constants import FUTURE
+from flowplan.core.errors import FlowplanError
+from flowplan.core.io import write_atomic
+from flowplan.core.methods import METHODS
+from flowplan.core.progress import progress as progress_bar
+from flowplan.data.sumo.network import SumoError
+from flowplan.data.womd.reader import read_scenarios
+from flowplan.planner.registry import build_planner
+from flowplan.sim.metrics import aggregate, rollout_metrics
+from flowplan.sim.replay import AGENT_MODES, GOAL_MODES, NotDrivable, ReplaySim
+from flowplan.sim.rollout import Rollout, rollout
+
+SIMS = ("sumo", "replay")
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """One ``flowplan drive`` run (see the CLI's help for each field)."""
+
+    sim: str
+    methods: tuple[str, ...]
+    out: Path
+    data: tuple[str, ...] = ()
+    agents: str = "log"
+    goal: str = "log"
+    scenes: int | None = None
+    seed: int = 0
+    ticks: int = FUTURE
+    replan_every: int = 1
+    samples: int = 1
+    checkpoints: dict = field(default_factory=dict)  # family -> checkpoint (default: the shipped models)
+    kinds: tuple[str, ...] = ()
+    skip_bad: bool = False
+
+    @property
+    def group(self) -> str:
+        return "sumo" if self.sim == "sumo" else f"replay-{self.agents}"
+
+    def check(self) -> None:
+        if self.sim not in SIMS:
+            raise FlowplanError(f"--sim {self.sim!r}: one of {', '.join(SIMS)}")
+        if self.agents not in AGENT_MODES:
+            raise FlowplanError(f"--agents {self.agents!r}: one of {', '.join(AGENT_MODES)}")
+        if self.goal not in GOAL_MODES:
+            raise FlowplanError(f"--goal {self.goal!r}: one of {', '.join(GOAL_MODES)}")
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown or not self.methods:
+            raise FlowplanError(f"--methods: unknown {', '.join(unknown) or '(none given)'}; choose from "
+                                f"{', '.join(METHODS)}")
+        if self.sim == "replay" and not self.data:
+            raise FlowplanError("--sim replay needs --data (WOMD Scenario files, globs or directories)")
+        if self.ticks < 1 or self.replan_every < 1 or self.samples < 1:
+            raise FlowplanError("--ticks, --replan-every and --samples must be >= 1")
+        if self.scenes is not None and self.scenes < 1:
+            raise FlowplanError("--scenes must be >= 1")
+
+
+class _Planners:
+    """Each method's planner, built once."""
+
+    def __init__(self, cfg: DriveConfig):
+        self.cfg, self._built = cfg, {}
+
+    def __getitem__(self, name: str):
+        if name not in self._built:
+            spec = METHODS[name]
+            self._built[name] = build_planner(name, self.cfg.checkpoints.get(spec.family))
+        return self._built[name]
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def _drive_one(sim, planner, cfg: DriveConfig, path: Path, errors: Counter) -> Rollout | None:
+    try:
+        r = rollout(sim, planner, replan_every=cfg.replan_every, num_samples=cfg.samples, seed=cfg.seed)
+    except FlowplanError as e:  # a planner that cannot plan a tick: counted, shown, never silent
+        errors[f"{getattr(planner, 'name', '?')}: {e}"[:160]] += 1
+        return None
+    r.save(path)
+    return r
+
+
+def _replay(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, errors: Counter, bar) -> None:
+    scenarios = read_scenarios(list(cfg.data), skip_bad=cfg.skip_bad)
+    n = 0
+    for sc in scenarios:
+        if cfg.scenes is not None and n >= cfg.scenes:
+            break
+        n += 1
+        folder = root / _safe(sc.scenario_id)
+        try:
+            ReplaySim(sc, agents=cfg.agents, goal=cfg.goal, ticks=cfg.ticks)
+        except NotDrivable as e:
+            skips[e.reason] += 1
+            bar.update(len(cfg.methods))
+            continue
+        for m in cfg.methods:
+            path = folder / f"{m}.npz"
+            if not path.exists():
+                sim = ReplaySim(sc, agents=cfg.agents, goal=cfg.goal, ticks=cfg.ticks)
+                _drive_one(sim, planners[m], cfg, path, errors)
+            bar.update(1)
+
+
+def _sumo(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, errors: Counter, bar) -> None:
+    from flowplan.sim.sumo import SumoSession, catalogue
+
+    for scene in catalogue(cfg.scenes or 10, cfg.seed, cfg.kinds or None):
+        folder = root / scene.name
+        expert_path = folder / "log.npz"
+        todo = [m for m in cfg.methods if not (folder / f"{m}.npz").exists()]
+        skip_file = folder / "skipped.json"
+        if not todo or skip_file.exists():
+            if skip_file.exists():
+                skips[json.loads(skip_file.read_text())["reason"]] += 1
+            bar.update(len(cfg.methods))
+            continue
+        try:
+            session = SumoSession(scene, ticks=cfg.ticks)
+        except (NotDrivable, SumoError) as e:
+            reason = e.reason if isinstance(e, NotDrivable) else "sumo_error"
+            skips[reason] += 1
+            write_atomic(skip_file, json.dumps({"reason": reason, "detail": str(e)}))
+            bar.update(len(cfg.methods))
+            continue
+        with session:
+            if expert_path.exists():
+                expert = Rollout.load(expert_path)
+            else:  # the expert first: every method's progress is measured against it
+                expert = rollout(session.sim(expert=True), planners["log"], seed=cfg.seed)
+                expert.save(expert_path)
+            session.set_expert(expert.ego_xy)
+            for m in cfg.methods:
+                if m != "log" and not (folder / f"{m}.npz").exists():
+                    _drive_one(session.sim(expert=m == "log"), planners[m], cfg, folder / f"{m}.npz", errors)
+                bar.update(1)
+
+
+def drive(cfg: DriveConfig, progress: bool = True) -> dict:
+    """Run (or resume) every rollout, then write ``metrics.json`` and ``closed_loop.md``; returns the report."""
+    cfg.check()
+    out = Path(cfg.out)
+    root = out / "rollouts" / cfg.group
+    root.mkdir(parents=True, exist_ok=True)
+    planners = _Planners(cfg)
+    skips, errors = Counter(), Counter()
+    total = len(cfg.methods) * (cfg.scenes or (10 if cfg.sim == "sumo" else 0))
+    bar = progress_bar(total or None, f"drive {cfg.group}", "rollout", disable=not progress)
+    try:
+        (_sumo if cfg.sim == "sumo" else _replay)(cfg, planners, root, skips, errors, bar)
+    finally:
+        bar.close()
+    report = collect(out, cfg.group, cfg.methods)
+    report["skipped"] = dict(skips)
+    report["planner_errors"] = dict(errors)
+    report["config"] = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()}
+    write_report(out, cfg.group, report)
+    return report
+
+
+def collect(out: Path, group: str, methods) -> dict:
+    """Metrics of every saved rollout of ``group``, per method (in ``methods`` order)."""
+    root = Path(out) / "rollouts" / group
+    per: dict[str, dict] = {}
+    summary: dict[str, dict] = {}
+    for m in methods:
+        rows, lat = {}, []
+        for path in sorted(root.glob(f"*/{m}.npz")):
+            r = Rollout.load(path)
+            rows[path.parent.name] = rollout_metrics(r)
+            lat.append(r.latency_ms)
+        per[m] = rows
+        summary[m] = aggregate(list(rows.values()), lat)
+    return {"group": group, "methods": list(methods), "summary": summary, "per_rollout": per}
+
+
+#: the closed_loop.md columns: (header, summary key, scale, digits)
+COLUMNS = (
+    ("nuPlan-style score", "score", 100, 1),
+    ("at-fault coll. %", "at_fault_collision_rate", 100, 1),
+    ("drivable %", "drivable_area", 100, 1),
+    ("direction %", "driving_direction", 100, 1),
+    ("making progress %", "making_progress", 100, 1),
+    ("progress %", "progress", 100, 1),
+    ("TTC %", "ttc", 100, 1),
+    ("speed limit %", "speed_limit", 100, 1),
+    ("comfort %", "comfort", 100, 1),
+    ("overlap %", "overlap", 100, 1),
+    ("offroad %", "offroad", 100, 1),
+    ("wrong way %", "wrong_way", 100, 1),
+    ("log div. m", "log_divergence_m", 1, 2),
+    ("infeasible %", "kinematic_infeasible", 100, 1),
+    ("latency p50 ms", "latency_p50_ms", 1, 1),
+    ("latency p99 ms", "latency_p99_ms", 1, 1),
+    ("rollouts", "rollouts", 1, 0),
+)
+
+TITLES = {"sumo": "SUMO closed loop (reactive SUMO traffic)", "replay-log": "WOMD log replay, log agents (non-reactive)",
+          "replay-idm": "WOMD log replay, IDM agents (reactive)"}
+
+
+def table_markdown(report: dict) -> str:
+    """One table: a row per method, named as in ``--methods``."""
+    head = "| method | " + " | ".join(c[0] for c in COLUMNS) + " |"
+    lines = [f"### {TITLES.get(report['group'], report['group'])}", "", head, "|" + " --- |" * (len(COLUMNS) + 1)]
+    for m in report["methods"]:
+        s = report["summary"].get(m, {})
+        cells = []
+        for _, key, scale, digits in COLUMNS:
+            v = s.get(key)
+            cells.append("-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v * scale:.{digits}f}")
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    if report.get("skipped"):
+        lines += ["", "Scenes skipped: " + ", ".join(f"{k} {v}" for k, v in sorted(report["skipped"].items()))]
+    if report.get("planner_errors"):
+        lines += ["", "Planner errors: " + "; ".join(f"{k} ({v})" for k, v in report["planner_errors"].items())]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(out: Path, group: str, report: dict) -> None:
+    """Merge ``report`` into ``out/metrics.json`` (one entry per group) and rewrite closed_loop.md."""
+    out = Path(out)
+    path = out / "metrics.json"
+    allr = json.loads(path.read_text()) if path.exists() else {"groups": {}}
+    allr["groups"][group] = report
+    write_atomic(path, json.dumps(allr, indent=1, default=_json_default))
+    parts = ["# Closed loop", "", "Columns: the nuPlan-style score (x100, mean over rollouts) and its parts as "
+             "shares of rollouts that pass; Waymax-style overlap / offroad / wrong way / kinematic infeasibility "
+             "as shares of rollouts with one; log divergence (mean distance to the expert at the same step); "
+             "planner latency per tick over all ticks. Definitions: flowplan/sim/metrics.py.", ""]
+    for g in ("sumo", "replay-log", "replay-idm"):
+        if g in allr["groups"]:
+            parts.append(table_markdown(allr["groups"][g]))
+    write_atomic(out / "closed_loop.md", "\n".join(parts))
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+__all__ = ["COLUMNS", "DriveConfig", "SIMS", "collect", "drive", "table_markdown", "write_report"]
