@@ -27,6 +27,7 @@ from flowplan.planner.registry import build_planner
 from flowplan.sim.metrics import aggregate, rollout_metrics
 from flowplan.sim.replay import AGENT_MODES, GOAL_MODES, NotDrivable, ReplaySim
 from flowplan.sim.rollout import Rollout, rollout
+from flowplan.sim.sumo import SumoSession, catalogue
 
 SIMS = ("sumo", "replay")
 
@@ -123,8 +124,6 @@ def _replay(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, e
 
 
 def _sumo(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, errors: Counter, bar) -> None:
-    from flowplan.sim.sumo import SumoSession, catalogue
-
     for scene in catalogue(cfg.scenes or 10, cfg.seed, cfg.kinds or None):
         folder = root / scene.name
         expert_path = folder / "log.npz"

@@ -1,0 +1,60 @@
+"""Lane routes, the IDM law and the IDM planner."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowplan.data.features import FEATURE_PRESETS
+from flowplan.data.lanes import LaneIndex, Polyline, route_along
+from flowplan.planner.idm import IDM_PRESETS, IdmParams, IdmPlanner, curve_speed_cap, idm_accel, idm_profile, route_leader
+
+from tests.sim.conftest import road_scene, straight_road
+
+
+def test_polyline_projection_round_trip():
+    line = Polyline.of(np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]))
+    assert line.length == pytest.approx(20.0)
+    s, d = line.project(np.array([[5.0, 1.0], [11.0, 5.0]]))
+    assert s == pytest.approx([5.0, 15.0]) and d == pytest.approx([1.0, -1.0])  # left of the first leg, right of the second
+    xy, h = line.at(np.array([15.0, 25.0]), extrapolate=True)
+    assert xy[0] == pytest.approx([10.0, 5.0]) and xy[1] == pytest.approx([10.0, 15.0])
+    assert h[1] == pytest.approx(np.pi / 2)
+
+
+def test_route_follows_exit_lanes():
+    index = LaneIndex(straight_road())
+    path = np.stack([np.arange(0.0, 50.0, 5.0), np.full(10, 0.4)], 1)
+    route = route_along(index, path, np.zeros(10), extend_m=250.0)
+    assert route is not None and route.xy[-1, 0] == pytest.approx(399.0)  # through lane 1 into lane 2
+    assert np.abs(route.xy[:, 1]).max() == 0.0
+    assert route_along(index, path + [0.0, 20.0], np.zeros(10)) is None  # no lane within 4 m
+
+
+def test_idm_law_closed_forms():
+    p = IdmParams(desired_speed=10.0, min_gap=2.0, headway=1.5, max_accel=1.0, decel=2.0)
+    assert float(idm_accel(10.0, np.inf, 0.0, p)) == pytest.approx(0.0)  # at the desired speed, free road
+    assert float(idm_accel(0.0, 2.0, 0.0, p)) == pytest.approx(0.0)  # standing at the minimum gap
+    assert float(idm_accel(0.0, np.inf, 0.0, p)) == pytest.approx(1.0)  # free start
+    s, v = idm_profile(10.0, 30.0, 0.0, p, 10.0, 150)  # brake for a standing car 30 m ahead
+    assert v[-1] < 0.05 and 30.0 - 2.0 - 1.0 < s[-1] < 30.0
+
+
+def test_curve_cap():
+    theta = np.linspace(0, np.pi / 2, 40)  # a quarter circle of radius 10 m after 100 m straight
+    arc = np.stack([100 + 10 * np.sin(theta), 10 - 10 * np.cos(theta)], 1)
+    line = Polyline.of(np.concatenate([np.stack([np.arange(0.0, 100.0), np.zeros(100)], 1), arc]))
+    cap = curve_speed_cap(line, 0.0, 20.0, lat_accel=2.5, decel=2.0)
+    assert cap[108] == pytest.approx(np.sqrt(2.5 * 10), rel=0.1)  # sqrt(a R) = 5 m/s in the curve
+    assert cap[0] == 20.0 and np.all(np.diff(cap[:100]) <= 1e-9)  # slows down towards it
+
+
+def test_leader_on_route_and_idm_plan_stops_behind_it():
+    sc = road_scene(agents=[(30.0, 0.3, 0.0, 1), (15.0, 3.6, 0.0, 1)], ego_speed=10.0)  # one ahead, one beside
+    route = Polyline.of(np.stack([np.arange(-50.0, 400.0), np.zeros(450)], 1))
+    lead = route_leader(route, sc, 0)
+    assert lead.kind == "agent" and lead.gap == pytest.approx(30.0 - 4.6) and lead.speed == 0.0
+    plan = IdmPlanner(FEATURE_PRESETS["cpu-small"]).plan(sc)
+    end = plan.ego_plan_world[-1]
+    assert 30.0 - 4.6 - 2.5 < end[0] < 30.0 - 4.6 and abs(end[1]) < 1e-6
+    assert IDM_PRESETS["waymax"].desired_speed == 30.0 and IDM_PRESETS["nuplan"].min_gap == 1.0

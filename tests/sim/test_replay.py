@@ -1,0 +1,81 @@
+"""Log replay: the expert replays exactly, the planner sees no future, IDM agents react,
+undrivable scenes are refused with a reason; the shared real WOMD scenes drive."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from flowplan.data.womd.reader import read_scenarios
+from flowplan.planner.registry import build_planner
+from flowplan.sim.metrics import rollout_metrics
+from flowplan.sim.replay import NotDrivable, ReplaySim
+from flowplan.sim.rollout import rollout
+
+from tests.conftest import shared_file
+from tests.sim.conftest import road_scene
+
+
+def test_expert_replays_the_log_exactly():
+    sc = road_scene(agents=[(20.0, 0.0, 8.0, 1)])
+    r = rollout(ReplaySim(sc), build_planner("log"))
+    assert r.meta["status"] == "ok" and r.num_steps == 81
+    assert np.allclose(r.ego_xy, sc.tracks.xyz[0, 10:, :2]) and rollout_metrics(r)["log_divergence_m"] == 0.0
+
+
+def test_planner_sees_nothing_after_now():
+    sim = ReplaySim(road_scene(agents=[(20.0, 0.0, 8.0, 1)]))
+    assert not sim.world.valid[sim.ego, 11:].any()  # the ego's logged future is the expert's, not the world's
+    for _ in range(5):
+        sim.advance(None)
+    obs = sim.world.observe(15)
+    assert obs.current_time_index == 15 and not obs.tracks.valid[:, 16:].any() and obs.tracks.valid[:, 15].all()
+
+
+def test_cv_planner_drives_on_and_idm_agents_react():
+    # a car 25 m ahead drives 4 m/s in the log; the ego stands: log agents keep going, IDM agents too
+    # (nothing ahead of them); a standing ego in front of an IDM agent makes it stop
+    sc = road_scene(agents=[(-25.0, 0.0, 8.0, 1)], ego_speed=0.0)
+    log = rollout(ReplaySim(sc, agents="log"), build_planner("constant-velocity"))
+    idm = rollout(ReplaySim(sc, agents="idm"), build_planner("constant-velocity"))
+    assert rollout_metrics(log)["collisions"] == 1  # the logged car drives through the standing ego
+    m = rollout_metrics(idm)
+    assert m["collisions"] == 0
+    gap = idm.ego_xy[-1, 0] - idm.agent_xy[0, -1, 0]
+    assert 4.6 < gap < 4.6 + 6.0  # stopped behind the ego (IDM: 2 m minimum gap)
+
+
+def test_undrivable_scenes_say_why():
+    sc = road_scene()
+    off = dataclasses.replace(sc, tracks=dataclasses.replace(sc.tracks, xyz=sc.tracks.xyz + [0.0, 30.0, 0.0]))
+    with pytest.raises(NotDrivable) as e:
+        ReplaySim(off)
+    assert e.value.reason == "no_lane_near_ego"
+    gone = dataclasses.replace(sc, tracks=dataclasses.replace(sc.tracks, valid=np.zeros_like(sc.tracks.valid)))
+    with pytest.raises(NotDrivable) as e:
+        ReplaySim(gone)
+    assert e.value.reason == "no_valid_sdc"
+
+
+def test_goal_modes():
+    sc = road_scene(ego_speed=8.0)
+    g = ReplaySim(sc, goal="log").goal()
+    assert (g.x, g.y, g.speed) == pytest.approx((64.0, 0.0, 8.0))  # the logged pose 8 s ahead
+    sim = ReplaySim(sc, goal="log")
+    for _ in range(20):
+        sim.advance(None)
+    assert sim.goal().x == pytest.approx(8.0 * 10.0)  # past the log's end: on along the route at 8 m/s
+    assert ReplaySim(sc, goal="route").goal().route is not None
+
+
+@pytest.mark.parametrize("agents", ["log", "idm"])
+def test_shared_real_scenes_drive(agents):
+    path = shared_file("motion_data_one_scenario.tfrecord")
+    sc = next(iter(read_scenarios(path)))
+    for name in ("idm", "constant-velocity"):
+        sim = ReplaySim(sc, agents=agents, ticks=20)
+        r = rollout(sim, build_planner(name))
+        assert r.meta["status"] == "ok" and np.isfinite(r.ego_xy).all() and r.num_steps == 21
+        assert np.isfinite(rollout_metrics(r)["score"])
