@@ -2,7 +2,8 @@
 
 Generate a small SUMO set (kept between runs), preprocess it, plan with the
 shipped checkpoint (or train a cpu-small model first with ``train=True``),
-evaluate every method, draw the paper's figures and write ``report.md``.
+evaluate every method, draw the paper's figures, drive a few SUMO catalogue scenes in
+closed loop and write ``report.md``.
 Generation, preprocessing and each method's evaluation are skipped when their
 outputs are already there (a rerun rewrites none of their files); the pictures
 and the report are drawn again (seconds).
@@ -28,10 +29,16 @@ from flowplan.eval.harness import ALL_METHODS, default_checkpoints, evaluate, lo
 from flowplan.model.config import load_run_config, shipped_configs
 from flowplan.planner import Goal, build_planner
 from flowplan.planner.calibrate import calibrate_eta, write_calibration
+from flowplan.sim.drive import DriveConfig, drive
+from flowplan.sim.rollout import Rollout
 from flowplan.train.trainer import Trainer, export_weights
 from flowplan.viz.figures import (animate_plan, collision_curve_figure, goal_change_figure, integration_time_figure,
                                   snapshots_figure)
 from flowplan.viz.plan import render_plan
+from flowplan.viz.rollout import render_rollout
+
+#: the closed-loop stage's methods: the expert, the strong baseline, the paper's planner, its route variant
+DRIVE_METHODS = ("log", "idm", "flow-adaptive", "flow-adaptive-route")
 
 
 
@@ -73,20 +80,21 @@ def pick_scene(scenes, min_speed: float = 5.0) -> int:
 
 
 def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int = 100, train_scenes: int = 2000,
-             train_steps: int = 1500, samples: int = 6, workers: int = 2, seed: int = 0) -> Path:
+             train_steps: int = 1500, samples: int = 6, workers: int = 2, seed: int = 0,
+             drive_scenes: int = 5) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
     features = FEATURE_PRESETS["cpu-small"]
 
-    t = _stage(f"1/5 SUMO scenes for evaluation ({scenes}, seed 101)")
+    t = _stage(f"1/6 SUMO scenes for evaluation ({scenes}, seed 101)")
     data = _generated(out / "data", scenes, 101, workers)
     cache = _cache(data, out / "cache", workers, features)
     print(f"   {time.perf_counter() - t:.1f} s")
 
     cks = default_checkpoints()
     if train:
-        t = _stage(f"2/5 training the cpu-small flow model and the baselines from scratch ({train_scenes} scenes, "
+        t = _stage(f"2/6 training the cpu-small flow model and the baselines from scratch ({train_scenes} scenes, "
                    f"{train_steps} steps each)")
         tdata = _generated(out / "train-data", train_scenes, 100, workers)
         tcache = _cache(tdata, out / "train-cache", workers, features)
@@ -114,19 +122,19 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
         write_calibration(checkpoint, cal)
         print(f"   eta {cal.eta:.4g} -> mean NFE {cal.mean_nfe:.2f}; {time.perf_counter() - t:.1f} s")
     else:
-        _stage("2/5 checkpoints: the shipped cpu-small models (flowplan demo --train trains them instead)")
+        _stage("2/6 checkpoints: the shipped cpu-small models (flowplan demo --train trains them instead)")
         if "cpu-small" not in shipped():
             raise FlowplanError("the shipped cpu-small model is missing; run `flowplan demo --train`")
         checkpoint = shipped()["cpu-small"]
         print("   " + ", ".join(f"{k}: {v}" for k, v in cks.items()))
 
-    t = _stage(f"3/5 evaluating {', '.join(ALL_METHODS)} (K = {samples})")
+    t = _stage(f"3/6 evaluating {', '.join(ALL_METHODS)} (K = {samples})")
     cks["flow"] = str(checkpoint)
     report = evaluate([cache], list(ALL_METHODS), out / "eval", checkpoints=cks,
                       samples=samples, seed=seed, progress=_progress)
     print(f"   {time.perf_counter() - t:.1f} s")
 
-    t = _stage("4/5 pictures")
+    t = _stage("4/6 pictures")
     figs = out / "figures"
     loaded = load_scenes([cache], features)
     k = pick_scene(loaded)
@@ -158,7 +166,21 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
     print(f"   {figs}: plan.png, goal_change.png, snapshots.png, plan.gif, integration_time.png, "
           f"collision_curve.png; {time.perf_counter() - t:.1f} s")
 
-    _stage("5/5 report")
+    drive_md = ""
+    if drive_scenes > 0:
+        t = _stage(f"5/6 closed loop: {', '.join(DRIVE_METHODS)} drive {drive_scenes} SUMO catalogue scenes")
+        cfg = DriveConfig(sim="sumo", methods=DRIVE_METHODS, out=out / "drive", scenes=drive_scenes, seed=seed,
+                          checkpoints={"flow": str(checkpoint)})
+        rep = drive(cfg)
+        shown = sorted((out / "drive" / "rollouts" / "sumo").glob("*/flow-adaptive-route.npz"))[:1]
+        for f in shown:
+            render_rollout(Rollout.load(f), figs / "drive.gif")
+        drive_md = (out / "drive" / "closed_loop.md").read_text().replace("# Closed loop", "## Closed loop")
+        if shown:
+            drive_md += f"\nOne drive ({shown[0].parent.name}, flow-adaptive-route): [drive.gif](figures/drive.gif).\n"
+        print(f"   {rep['summary']['flow-adaptive']['rollouts']} rollouts per method; {time.perf_counter() - t:.1f} s")
+
+    _stage("6/6 report")
     tables = (out / "eval" / "tables.md").read_text()
     md = ["# flowplan demo report", "",
           f"Checkpoints{' (trained by this demo)' if train else ' (shipped)'}: "
@@ -175,7 +197,7 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
           "Normalised integration time per step for NFE 4, 5, 6 (paper Fig. 5).", "",
           "![integration time](figures/integration_time.png)", "",
           "Cumulative collision rate along the horizon (paper Fig. 4).", "",
-          "![collision curve](figures/collision_curve.png)", "",
+          "![collision curve](figures/collision_curve.png)", "", drive_md,
           f"Total demo time: {time.perf_counter() - t_all:.0f} s."]
     path = out / "report.md"
     path.write_text("\n".join(md) + "\n")

@@ -18,7 +18,8 @@ def run_drive(args) -> int:
     cfg = DriveConfig(sim=args.sim, methods=methods, out=Path(args.out), data=tuple(args.data or ()),
                       agents=args.agents, goal=args.goal, scenes=args.scenes, seed=args.seed, ticks=args.ticks,
                       replan_every=args.replan_every, samples=args.samples,
-                      checkpoints=parse_checkpoints(args.checkpoints), kinds=kinds, skip_bad=args.skip_bad)
+                      checkpoints=parse_checkpoints(args.checkpoints), kinds=kinds, skip_bad=args.skip_bad,
+                      workers=args.workers)
     if cfg.sim == "sumo" and cfg.scenes is None:
         cfg = DriveConfig(**{**cfg.__dict__, "scenes": 10})
     report = drive(cfg, progress=not args.quiet)

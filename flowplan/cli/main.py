@@ -298,6 +298,8 @@ def _add_demo(sub) -> None:
     p.add_argument("--train-steps", type=int, default=1500)
     p.add_argument("--samples", type=int, default=6)
     p.add_argument("--workers", type=int, default=max(1, min(os.cpu_count() or 1, 8)))
+    p.add_argument("--drive-scenes", type=int, default=5,
+                   help="SUMO catalogue scenes of the closed-loop stage (0: skip it)")
     p.set_defaults(func=_cmd_demo)
 
 
@@ -305,7 +307,8 @@ def _cmd_demo(args) -> int:
     from flowplan.demo import run_demo
 
     run_demo(args.out, train=args.train, scenes=args.scenes, train_scenes=args.train_scenes,
-             train_steps=args.train_steps, samples=args.samples, workers=args.workers)
+             train_steps=args.train_steps, samples=args.samples, workers=args.workers,
+             drive_scenes=args.drive_scenes)
     return 0
 
 
@@ -331,6 +334,8 @@ def _add_drive(sub) -> None:
     p.add_argument("--replan-every", type=int, default=1, help="steps between replans (1: 10 Hz)")
     p.add_argument("--samples", type=int, default=1, help="K samples per plan (the one nearest the goal is driven)")
     p.add_argument("--checkpoints", default=None, help="family=PATH,... (default: the shipped models)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="sumo: scenes driven in parallel, each in its own process (set OMP_NUM_THREADS=1 with > 1)")
     p.add_argument("--video", action="store_true", help="also write a GIF per rollout (DIR/videos/)")
     p.add_argument("--skip-bad", action="store_true")
     p.add_argument("--quiet", action="store_true")

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing as mp
 from collections import Counter
 from dataclasses import asdict, dataclass, field
+from multiprocessing.connection import wait
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +52,7 @@ class DriveConfig:
     checkpoints: dict = field(default_factory=dict)  # family -> checkpoint (default: the shipped models)
     kinds: tuple[str, ...] = ()
     skip_bad: bool = False
+    workers: int = 1  # sumo: scenes driven in parallel (each in its own process)
 
     @property
     def group(self) -> str:
@@ -123,36 +126,104 @@ def _replay(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, e
             bar.update(1)
 
 
+def _sumo_scene(scene, cfg: DriveConfig, planners: _Planners, root: Path) -> dict:
+    """Every method on one catalogue scene (the expert first); returns its skip reason and errors."""
+    folder = root / scene.name
+    expert_path = folder / "log.npz"
+    skip_file = folder / "skipped.json"
+    errors: Counter = Counter()
+    if skip_file.exists():
+        return {"skip": json.loads(skip_file.read_text())["reason"], "errors": {}}
+    if all((folder / f"{m}.npz").exists() for m in cfg.methods):
+        return {"skip": None, "errors": {}}
+    try:
+        session = SumoSession(scene, ticks=cfg.ticks)
+    except (NotDrivable, SumoError) as e:
+        reason = e.reason if isinstance(e, NotDrivable) else "sumo_error"
+        write_atomic(skip_file, json.dumps({"reason": reason, "detail": str(e)}))
+        return {"skip": reason, "errors": {}}
+    with session:
+        if expert_path.exists():
+            expert = Rollout.load(expert_path)
+        else:  # the expert first: every method's progress is measured against it
+            expert = rollout(session.sim(expert=True), planners["log"], seed=cfg.seed)
+            expert.save(expert_path)
+        session.set_expert(expert.ego_xy)
+        for m in cfg.methods:
+            if m != "log" and not (folder / f"{m}.npz").exists():
+                try:
+                    sim = session.sim()
+                except SumoError as e:
+                    errors[f"{scene.name}: {e}"[:160]] += 1
+                    break
+                _drive_one(sim, planners[m], cfg, folder / f"{m}.npz", errors)
+    return {"skip": None, "errors": dict(errors)}
+
+
+def _scene_worker(conn, cfg: DriveConfig, root: Path) -> None:
+    """A child process: drive the scenes the parent sends until it sends None."""
+    planners = _Planners(cfg)
+    while True:
+        scene = conn.recv()
+        if scene is None:
+            return
+        conn.send(_sumo_scene(scene, cfg, planners, root))
+
+
 def _sumo(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, errors: Counter, bar) -> None:
-    for scene in catalogue(cfg.scenes or 10, cfg.seed, cfg.kinds or None):
-        folder = root / scene.name
-        expert_path = folder / "log.npz"
-        todo = [m for m in cfg.methods if not (folder / f"{m}.npz").exists()]
-        skip_file = folder / "skipped.json"
-        if not todo or skip_file.exists():
-            if skip_file.exists():
-                skips[json.loads(skip_file.read_text())["reason"]] += 1
-            bar.update(len(cfg.methods))
-            continue
-        try:
-            session = SumoSession(scene, ticks=cfg.ticks)
-        except (NotDrivable, SumoError) as e:
-            reason = e.reason if isinstance(e, NotDrivable) else "sumo_error"
-            skips[reason] += 1
-            write_atomic(skip_file, json.dumps({"reason": reason, "detail": str(e)}))
-            bar.update(len(cfg.methods))
-            continue
-        with session:
-            if expert_path.exists():
-                expert = Rollout.load(expert_path)
-            else:  # the expert first: every method's progress is measured against it
-                expert = rollout(session.sim(expert=True), planners["log"], seed=cfg.seed)
-                expert.save(expert_path)
-            session.set_expert(expert.ego_xy)
-            for m in cfg.methods:
-                if m != "log" and not (folder / f"{m}.npz").exists():
-                    _drive_one(session.sim(expert=m == "log"), planners[m], cfg, folder / f"{m}.npz", errors)
-                bar.update(1)
+    """Scenes run in ``cfg.workers`` child processes (spawned: libsumo holds one simulation per
+    process). A child that dies (libsumo can segfault) costs only its current scene, counted as
+    ``sumo_crashed`` (and retried by the next resume); a new child takes the next scene."""
+    todo = list(catalogue(cfg.scenes or 10, cfg.seed, cfg.kinds or None))
+    ctx = mp.get_context("spawn")
+    running: dict = {}  # connection -> (process, scene)
+
+    def launch(scene):
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_scene_worker, args=(child, cfg, root), daemon=True)
+        proc.start()
+        child.close()
+        parent.send(scene)
+        running[parent] = (proc, scene)
+
+    def account(result):
+        if result["skip"]:
+            skips[result["skip"]] += 1
+        errors.update(result["errors"])
+        bar.update(len(cfg.methods))
+
+    try:
+        while todo or running:
+            while todo and len(running) < max(1, cfg.workers):
+                launch(todo.pop(0))
+            ready = wait(list(running) + [p.sentinel for p, _ in running.values()])
+            for conn in list(running):
+                proc, scene = running[conn]
+                if conn in ready or conn.poll():
+                    try:
+                        account(conn.recv())
+                    except EOFError:
+                        pass
+                    else:
+                        if todo:
+                            nxt = todo.pop(0)
+                            conn.send(nxt)
+                            running[conn] = (proc, nxt)
+                        else:
+                            conn.send(None)
+                            proc.join()
+                            del running[conn]
+                        continue
+                if not proc.is_alive():
+                    if proc.exitcode not in (0, None):  # counted as a skip, retried by the next resume
+                        skips["sumo_crashed"] += 1
+                        print(f"{scene.name}: the SUMO process died (exit code {proc.exitcode})", flush=True)
+                        bar.update(len(cfg.methods))
+                    conn.close()
+                    del running[conn]
+    finally:
+        for conn, (proc, _) in running.items():
+            proc.kill()
 
 
 def drive(cfg: DriveConfig, progress: bool = True) -> dict:

@@ -173,9 +173,12 @@ class _Snapshot:
 
 
 class SumoSession:
-    """One catalogue scene in one libsumo process: warm up, choose the ego, save the state; then
-    :meth:`sim` gives a fresh :class:`SumoSim` from that state for each method. libsumo runs
-    one simulation per process: close a session before opening the next."""
+    """One catalogue scene in one libsumo process: warm up and choose the ego; then :meth:`sim`
+    gives a fresh :class:`SumoSim` at that start for each method. Each drive after the first
+    restarts SUMO and replays the warm-up (seeded: the same traffic, the same ego at the same
+    step; checked) -- reloading a saved state instead crashed libsumo 1.28 inside
+    ``simulationStep`` after a few reloads of one town scene. libsumo runs one simulation per
+    process: close a session before opening the next."""
 
     def __init__(self, scene: SumoScene, *, ticks: int = FUTURE, cache_dir: Path | None = None,
                  work_dir: Path | None = None):
@@ -192,23 +195,33 @@ class SumoSession:
         files = make_demand(self.net, self._work, DemandSpec(seed=scene.seed, density=scene.density, end_s=end_s),
                             self.netmap)
         vtypes, *routes = files
-        cmd = ["sumo", "-n", str(self.net), "-a", str(vtypes), "-r", ",".join(map(str, routes)), "--step-length",
-               str(DT), "--seed", str(scene.seed), "--no-step-log", "true", "--no-warnings", "true",
-               "--lanechange.duration", "3.0", "--ignore-route-errors", "true", "--time-to-teleport", "45",
-               "--collision.action", "warn", "--pedestrian.model", "striping", "--threads", "1",
-               "--error-log", os.devnull, "--save-state.rng", "true"]
-        try:
-            ls.start(cmd)
-        except Exception as e:
-            raise SumoError(f"sumo failed to start on {self.net.parent.name}: {e}") from None
-        self._open = True
+        self._cmd = ["sumo", "-n", str(self.net), "-a", str(vtypes), "-r", ",".join(map(str, routes)),
+                     "--step-length", str(DT), "--seed", str(scene.seed), "--no-step-log", "true", "--no-warnings",
+                     "true", "--lanechange.duration", "3.0", "--ignore-route-errors", "true", "--time-to-teleport",
+                     "45", "--collision.action", "warn", "--pedestrian.model", "striping", "--threads", "1",
+                     "--error-log", os.devnull]
         self.lane_code = {str(n): i for i, n in enumerate(self.netmap.lane_names) if n}
         self.tls_ids = [str(t) for t in self.netmap.tls_ids]
+        self.expert_xy: np.ndarray | None = None
+        self.expert_valid: np.ndarray | None = None
+        self._open, self._drives = False, 0
+        self._start()
+        self._topo = _Topology(self.net)
         try:
             self._prepare()
         except BaseException:
             self.close()
             raise
+
+    def _start(self) -> None:
+        if self._open:
+            self.ls.close()
+            self._open = False
+        try:
+            self.ls.start(self._cmd)
+        except Exception as e:
+            raise SumoError(f"sumo failed to start on {self.net.parent.name}: {e}") from None
+        self._open = True
 
     # -------------------------------------------------------------- observation
     def snapshot(self, step: int) -> _Snapshot:
@@ -234,7 +247,7 @@ class SumoSession:
 
     def _prepare(self) -> None:
         ls, scene = self.ls, self.scene
-        topo = _Topology(self.net)
+        topo = self._topo
         history: deque[_Snapshot] = deque(maxlen=HISTORY + 1)
         warm, search = int(WARMUP_S / DT), int((WARMUP_S + SEARCH_S) / DT)
         rng = np.random.default_rng([scene.seed, scene.index])
@@ -253,6 +266,12 @@ class SumoSession:
         if ego is None:
             raise NotDrivable("no_ego_for_kind", f"{scene.name}: no vehicle about to do a {scene.kind} "
                               f"in {SEARCH_S:.0f} s")
+        if getattr(self, "ego_name", None) is not None:  # a replay of the warm-up for a later drive
+            if (ego, step) != (self.ego_name, self.start_step):
+                raise SumoError(f"{scene.name}: the warm-up did not repeat ({ego} at {step}, "
+                                f"first {self.ego_name} at {self.start_step})")
+            self.history = list(history)
+            return
         self.ego_name, self.start_step, self.history = ego, step, list(history)
         lens = [len(ls.trafficlight.getRedYellowGreenState(t)) for t in self.tls_ids]
         self.tls_offsets = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64) if lens else np.zeros(0, np.int64)
@@ -261,10 +280,6 @@ class SumoSession:
         x, y, *_ = history[-1].actors[ego]
         self.map = self.netmap.crop(np.array([x, y]), MAP_RADIUS, np.zeros(3))
         self.lanes = LaneIndex(self.map)
-        self.state_file = self._work / "start.state.xml.gz"
-        ls.simulation.saveState(str(self.state_file))
-        self.expert_xy: np.ndarray | None = None
-        self.expert_valid: np.ndarray | None = None
 
     def _route_polyline(self, lane: str) -> Polyline:
         """The centre line of the ego's remaining route: its lane, then through the junctions
@@ -317,10 +332,11 @@ class SumoSession:
         self.expert_xy, self.expert_valid = xy, valid
 
     def sim(self, *, expert: bool = False) -> "SumoSim":
-        """A fresh drive from the saved start (the second and later calls reload the state)."""
-        if getattr(self, "_used", False):
-            self.ls.simulation.loadState(str(self.state_file))
-        self._used = True
+        """A fresh drive from the start (the second and later calls restart SUMO and replay the warm-up)."""
+        if self._drives:
+            self._start()
+            self._prepare()
+        self._drives += 1
         return SumoSim(self, expert=expert)
 
     def close(self) -> None:
