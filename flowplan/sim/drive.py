@@ -280,6 +280,7 @@ COLUMNS = (
     ("wrong way %", "wrong_way", 100, 1),
     ("log div. m", "log_divergence_m", 1, 2),
     ("infeasible %", "kinematic_infeasible", 100, 1),
+    ("max. steer %", "curvature_saturated", 100, 1),
     ("latency p50 ms", "latency_p50_ms", 1, 1),
     ("latency p99 ms", "latency_p99_ms", 1, 1),
     ("rollouts", "rollouts", 1, 0),

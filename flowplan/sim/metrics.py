@@ -271,7 +271,9 @@ def rollout_metrics(r: Rollout) -> dict:
         "offroad": float(offroad_steps(r, 0.0).any()),
         "wrong_way": float((np.abs(lateral) > WRONG_WAY_M).any()),
         "log_divergence_m": float(div.mean()), "final_divergence_m": float(div[-1]),
-        "kinematic_infeasible": float(((np.abs(a) > MAX_ACCEL) | (np.abs(kappa) > MAX_CURVATURE)).any()),
+        # (a rounding margin: the simulated ego's curvature is clipped at exactly Waymax's bound)
+        "kinematic_infeasible": float(((np.abs(a) > MAX_ACCEL + 1e-3) | (np.abs(kappa) > MAX_CURVATURE + 1e-3)).any()),
+        "curvature_saturated": float((np.abs(r.ego_kappa) >= MAX_CURVATURE - 1e-6).any()),
         "off_route_m": prog["max_off_route_m"],
         "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else float("nan"),
         "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else float("nan"),
@@ -282,7 +284,7 @@ def rollout_metrics(r: Rollout) -> dict:
 
 #: columns averaged over rollouts (the rest are per-rollout details)
 MEAN_KEYS = ("score",) + MULTIPLIERS + ("progress", "ttc", "speed_limit", "comfort", "overlap", "offroad", "wrong_way",
-                                        "log_divergence_m", "kinematic_infeasible")
+                                        "log_divergence_m", "kinematic_infeasible", "curvature_saturated")
 
 
 def aggregate(per_rollout: list[dict], latencies: list[np.ndarray] | None = None) -> dict:

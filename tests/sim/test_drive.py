@@ -12,7 +12,7 @@ from flowplan.cli.main import main
 from flowplan.data.womd import write_scenarios
 from flowplan.sim.drive import DriveConfig, drive
 
-from tests.sim.conftest import road_scene
+from roads import road_scene
 
 
 def _scenes(tmp_path):

@@ -9,7 +9,7 @@ from flowplan.data.features import FEATURE_PRESETS
 from flowplan.data.lanes import LaneIndex, Polyline, route_along
 from flowplan.planner.idm import IDM_PRESETS, IdmParams, IdmPlanner, curve_speed_cap, idm_accel, idm_profile, route_leader
 
-from tests.sim.conftest import road_scene, straight_road
+from roads import road_scene, straight_road
 
 
 def test_polyline_projection_round_trip():

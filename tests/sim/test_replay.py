@@ -14,8 +14,8 @@ from flowplan.sim.metrics import rollout_metrics
 from flowplan.sim.replay import NotDrivable, ReplaySim
 from flowplan.sim.rollout import rollout
 
-from tests.conftest import shared_file
-from tests.sim.conftest import road_scene
+from conftest import shared_file
+from roads import road_scene
 
 
 def test_expert_replays_the_log_exactly():
@@ -79,3 +79,17 @@ def test_shared_real_scenes_drive(agents):
         r = rollout(sim, build_planner(name))
         assert r.meta["status"] == "ok" and np.isfinite(r.ego_xy).all() and r.num_steps == 21
         assert np.isfinite(rollout_metrics(r)["score"])
+
+
+def test_every_method_can_drive(tiny_checkpoints):
+    """Every registered method plans online (from history, map and a goal) and drives a few ticks."""
+    from flowplan.checkpoint import load_checkpoint
+    from flowplan.core.methods import METHODS
+
+    sc = road_scene(agents=[(20.0, 0.0, 6.0, 1), (-15.0, 0.0, 9.0, 1)])
+    for name, spec in METHODS.items():
+        ck = None if spec.family == "reference" else load_checkpoint(tiny_checkpoints[spec.family])
+        planner = build_planner(name, ck)
+        r = rollout(ReplaySim(sc, agents="idm", ticks=3), planner)
+        assert r.meta["status"] == "ok" and r.num_steps == 4 and np.isfinite(r.ego_xy).all(), name
+        assert r.meta["method"] == name and (name == "log" or r.plan_valid.all()), name

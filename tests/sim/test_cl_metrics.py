@@ -9,7 +9,7 @@ from flowplan.core.errors import FlowplanError
 from flowplan.sim.metrics import aggregate, collisions, driving_direction, progress, rollout_metrics, ttc
 from flowplan.sim.rollout import Rollout
 
-from tests.sim.conftest import make_rollout
+from roads import make_rollout
 
 T = np.arange(81) * 0.1  # 8 s at 10 Hz
 

@@ -1,9 +1,9 @@
-"""Hand-built roads, scenes and rollouts for the closed-loop tests."""
+"""Hand-built roads, scenes and rollouts for the closed-loop tests (a helper module, not a conftest:
+the package's tests import the top-level conftest by that name)."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from flowplan.data.types import Lanes, MapFeatures, Polylines, Ragged, Scenario, SignalStates, StopSigns, Tracks
 from flowplan.sim.rollout import Rollout
@@ -81,8 +81,3 @@ def make_rollout(ego_x, ego_y=None, *, speed=None, agents=(), expert_x=None, lim
         plan_xy=np.zeros((t - 1, 80, 2)), plan_valid=np.zeros(t - 1, bool), pred_xy=np.zeros((t - 1, 5, 80, 2)),
         pred_valid=np.zeros((t - 1, 5), bool), nfe=np.zeros(t - 1, np.int32), latency_ms=np.full(t - 1, 10.0),
         meta={"scenario": "hand-made", "method": "test", "status": "ok"})
-
-
-@pytest.fixture
-def road():
-    return road_scene
