@@ -25,7 +25,7 @@ GENERATORS = ("flow-calibrated", "euler", "ddpm", "ddim", "consistency", "transf
 #: a scene with its map (``idm`` follows lane centre lines), or a simulator (``log``: the expert drives)
 INPUTS = ("sample", "scene", "simulator")
 #: refinements: the QP, capped gradient guidance, nothing
-REFINEMENTS = ("qp", "guidance", "none", "route+qp")
+REFINEMENTS = ("qp", "guidance", "none", "route+qp", "guarded-route+qp")
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,10 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "variance-adaptive Euler; its speed profile along the route's centre line (lateral offset within "
            "+-0.5 m), then the QP (needs a goal with a route, as the closed loop gives; without one it is "
            "flow-adaptive)", inputs="scene"),
+    Method("flow-adaptive-guarded", "flow", "cpu-small", "flow-calibrated", 0, "guarded-route+qp",
+           "flow-adaptive-route whose progress along the route is capped by an IDM safety envelope behind the "
+           "leader and red lights (needs a goal with a route and an envelope, as the closed loop gives)",
+           inputs="scene"),
     Method("flow-adaptive-noqp", "flow", "cpu-small", "flow-calibrated", 0, "none",
            "variance-adaptive Euler, no QP"),
     Method("transformer", "transformer", "transformer-cpu-small", "transformer", 0, "none",

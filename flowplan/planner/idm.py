@@ -46,6 +46,9 @@ IDM_PRESETS = {
     "waymax": IdmParams(desired_speed=30.0, min_gap=2.0, headway=2.0, max_accel=2.0, decel=4.0),
     # nuPlan's reactive IDM agents
     "nuplan": IdmParams(desired_speed=10.0, min_gap=1.0, headway=1.5, max_accel=1.0, decel=2.0),
+    # the safety envelope of the guarded flow planner: the farthest a brisk but safe driver goes
+    # (a short headway, hard braking allowed), so it binds only behind a leader or a red light
+    "envelope": IdmParams(desired_speed=15.0, min_gap=2.0, headway=0.8, max_accel=3.0, decel=4.0, max_brake=6.0),
 }
 
 
@@ -91,8 +94,8 @@ class Leader:
 def route_leader(route: Polyline, scenario: Scenario, ego: int, *, lateral: float = 1.3,
                  horizon: float = 120.0) -> Leader:
     """The nearest obstacle ahead of the ego on ``route`` at the scenario's current step: agents
-    whose centre lies within ``lateral`` metres (plus half their width) of the centre line, and
-    red lights (a standing leader at the stop line, ignored once the ego could not stop before it
+    whose centre lies within ``lateral`` metres (plus half their width) of the centre line or of
+    the ego's heading line (up to 40 m: its own lane where the route changes lanes), and red lights (a standing leader at the stop line, ignored once the ego could not stop before it
     at 6 m/s^2)."""
     tr, cur = scenario.tracks, scenario.current_time_index
     ego_xy = tr.xyz[ego, cur, :2]
@@ -105,15 +108,29 @@ def route_leader(route: Polyline, scenario: Scenario, ego: int, *, lateral: floa
     if len(idx):
         s, d = route.project(tr.xyz[idx, cur, :2])
         width = tr.size[idx, cur, 1].astype(np.float64)
-        # centres ahead of the ego's (beside it is not ahead) and within the lane
-        ahead = (s > s_ego + 1.0) & (np.abs(d) < lateral + width / 2) & (s < route.length - 0.5)
-        if ahead.any():
-            j = np.nonzero(ahead)[0][np.argmin(s[ahead])]
-            gap = float(s[j] - s_ego - half_len - tr.size[idx[j], cur, 0] / 2)
-            _, h = route.at(s[j])
-            vel = tr.velocity[idx[j], cur].astype(np.float64)
-            v_along = max(0.0, float(vel[0] * np.cos(h) + vel[1] * np.sin(h)))
-            best = Leader(gap, v_along, "agent")
+        length = tr.size[idx, cur, 0].astype(np.float64)
+        vel = tr.velocity[idx, cur].astype(np.float64)
+        # centres ahead of the ego's (beside it is not ahead) and within the lane ...
+        on_route = (s > s_ego + 1.0) & (np.abs(d) < lateral + width / 2) & (s < route.length - 0.5)
+        gap_route = s - s_ego - half_len - length / 2
+        # ... or straight ahead of the ego in its own lane (where the route changes lanes, the ego
+        # is still behind whoever is in front of it)
+        h0 = float(tr.heading[ego, cur])
+        rel = tr.xyz[idx, cur, :2] - ego_xy
+        lon = rel[:, 0] * np.cos(h0) + rel[:, 1] * np.sin(h0)
+        lat = -rel[:, 0] * np.sin(h0) + rel[:, 1] * np.cos(h0)
+        in_lane = (lon > 1.0) & (lon < 40.0) & (np.abs(lat) < lateral + width / 2)
+        gap_lane = lon - half_len - length / 2
+        gap = np.where(on_route, gap_route, np.inf)
+        gap = np.minimum(gap, np.where(in_lane, gap_lane, np.inf))
+        if np.isfinite(gap).any():
+            j = int(np.argmin(gap))
+            if on_route[j] and gap[j] == gap_route[j]:
+                _, h = route.at(s[j])
+            else:
+                h = h0
+            v_along = max(0.0, float(vel[j, 0] * np.cos(h) + vel[j, 1] * np.sin(h)))
+            best = Leader(float(gap[j]), v_along, "agent")
     sig = scenario.signals
     now = (sig.step == cur) & np.isin(sig.state, [SignalState.STOP, SignalState.ARROW_STOP, SignalState.FLASHING_STOP,
                                                   SignalState.CAUTION, SignalState.ARROW_CAUTION])
@@ -171,6 +188,22 @@ def route_goal(route: Polyline, scenario: Scenario, ego: int, index: LaneIndex |
     s_rel, speed = idm_profile(v, lead.gap, lead.speed, params, v0, steps)
     xy, h = route.at(np.array(s_ego + s_rel[-1]), extrapolate=True)
     return Goal(float(xy[0]), float(xy[1]), float(h), float(speed[-1]), route=route.xy), s_rel, speed
+
+
+def safety_envelope(route: Polyline, scenario: Scenario, ego: int, index: LaneIndex | None = None,
+                    steps: int = 80, params: IdmParams = IDM_PRESETS["envelope"]) -> np.ndarray:
+    """(steps,) the arc length along ``route`` (from the ego's projection) a brisk IDM driver
+    (:data:`IDM_PRESETS` "envelope") reaches by each step behind the route's leader and red lights,
+    with the speed limit (x 1.1) and curves capping its speed: the most a plan may progress."""
+    tr, cur = scenario.tracks, scenario.current_time_index
+    ego_xy = tr.xyz[ego, cur, :2]
+    v = float(np.hypot(*tr.velocity[ego, cur].astype(np.float64)))
+    lead = route_leader(route, scenario, ego)
+    s_ego, _ = route.project(ego_xy)
+    ahead, _ = route.at(np.array(s_ego + 20.0))
+    v0 = curve_speed_cap(route, s_ego, 1.1 * route_speed_limit(index, ahead, params.desired_speed), lat_accel=3.5)
+    s_rel, _ = idm_profile(v, lead.gap, lead.speed, params, np.maximum(v0, v), steps)
+    return s_rel
 
 
 class IdmPlanner:
@@ -233,4 +266,4 @@ class IdmPlanner:
 
 
 __all__ = ["IDM_PRESETS", "IdmParams", "IdmPlanner", "Leader", "curve_speed_cap", "idm_accel", "idm_profile", "route_goal",
-           "route_leader", "route_speed_limit"]
+           "route_leader", "route_speed_limit", "safety_envelope"]

@@ -37,6 +37,9 @@ class Goal:
     #: (R, 2) world-frame centre line of the route the goal lies on (the ego's lane sequence),
     #: for planners that follow lanes (``idm``); the learned planners see only the goal pose
     route: np.ndarray | None = field(default=None, compare=False)
+    #: (Tf,) the most distance along ``route`` the ego may cover by each future step (a safety
+    #: envelope behind the leader and red lights, :func:`flowplan.planner.idm.safety_envelope`)
+    envelope: np.ndarray | None = field(default=None, compare=False)
 
     def pose(self, ego_xy: np.ndarray, ego_speed: float) -> np.ndarray:
         """(5,) world pose x, y, heading, vx, vy, filling a missing heading / speed from the ego now."""
@@ -195,7 +198,8 @@ class ScenePlanner:
         v_now = sample.ego_history[-1, [State.VX, State.VY]].astype(np.float64)
         if getattr(self.refiner, "uses_route", False):
             route = None if goal is None or goal.route is None else to_ego_frame(goal.route, sample.origin)
-            refined, status = self.refiner.refine(ego[..., :2], goal_xy, v_now, route=route)
+            envelope = None if goal is None else goal.envelope
+            refined, status = self.refiner.refine(ego[..., :2], goal_xy, v_now, route=route, envelope=envelope)
         else:
             refined, status = self.refiner.refine(ego[..., :2], goal_xy, v_now)
         t_qp = time.perf_counter()

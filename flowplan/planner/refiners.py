@@ -73,16 +73,20 @@ class RouteRefinement:
 
     uses_route = True
 
-    def __init__(self, inner, half_width: float = 0.5):
-        self.inner, self.half_width = inner, half_width
+    def __init__(self, inner, half_width: float = 0.5, guard: bool = False):
+        self.inner, self.half_width, self.guard = inner, half_width, guard
 
     def describe(self) -> str:
-        return f"route corridor (+-{self.half_width:g} m), then {self.inner.describe()}"
+        g = ", capped by the safety envelope" if self.guard else ""
+        return f"route corridor (+-{self.half_width:g} m){g}, then {self.inner.describe()}"
 
     def config(self) -> dict:
-        return {"half_width": self.half_width, **(self.inner.config() if hasattr(self.inner, "config") else {})}
+        return {"half_width": self.half_width, "guard": self.guard,
+                **(self.inner.config() if hasattr(self.inner, "config") else {})}
 
-    def refine(self, ego_xy, goal_xy, velocity=None, route: np.ndarray | None = None):
+    def refine(self, ego_xy, goal_xy, velocity=None, route: np.ndarray | None = None,
+               envelope: np.ndarray | None = None):
+        """``envelope`` (Tf,): with ``guard``, the most distance along the route by each step."""
         if route is None or len(route) < 2:
             return self.inner.refine(ego_xy, goal_xy, velocity)
         line = Polyline.of(route)
@@ -91,6 +95,8 @@ class RouteRefinement:
         for i in range(len(ego_xy)):
             path = np.concatenate([np.zeros((1, 2)), ego_xy[i]])
             travelled = np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))
+            if self.guard and envelope is not None and len(envelope) == len(travelled):
+                travelled = np.minimum(travelled, envelope)
             _, d = line.project(ego_xy[i])
             xy, h = line.at(s0 + travelled, extrapolate=True)
             off = np.clip(d, -self.half_width, self.half_width)

@@ -104,6 +104,7 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     if qp == METHOD_QP:
         refiner = {"qp": lambda: QPRefinement(QPConfig(), run.model.future),
                    "route+qp": lambda: RouteRefinement(QPRefinement(QPConfig(), run.model.future)),
+                   "guarded-route+qp": lambda: RouteRefinement(QPRefinement(QPConfig(), run.model.future), guard=True),
                    "guidance": GuidanceRefinement, "none": NoRefinement}[spec.refine]()
     else:
         refiner = NoRefinement() if qp is None else QPRefinement(qp, run.model.future)

@@ -6,7 +6,8 @@ making_progress x (5 progress + 5 ttc + 4 speed_limit + 2 comfort) / 16. Where o
 holds less than nuPlan's maps, we say how each part is measured:
 
 - collisions: the first step each object's box overlaps the ego's (objects already
-  overlapping at the start are not counted). At fault unless the ego stands (<= 0.05 m/s)
+  overlapping at the start are not counted, nor objects that first appear in the log on top
+  of the ego: they were not there to be seen). At fault unless the ego stands (<= 0.05 m/s)
   or is hit from behind (the object's centre more than 135 degrees off the ego's heading);
   a hit on a standing object, a front hit (within 45 degrees) and a lateral hit while the
   ego straddles lanes (centre more than 0.6 m off the nearest lane centre line) or is off the
@@ -136,11 +137,14 @@ def collisions(r: Rollout) -> dict:
             if not len(hit):
                 continue
             k = int(hit[0])
+            first_seen = int(np.argmax(r.agent_valid[a]))
             ego_v = r.ego_speed[k]
             ag_v = float(np.hypot(*r.agent_velocity[a, k]))
             rel = r.agent_xy[a, k] - r.ego_xy[k]
             bearing = abs(float(wrap_angle(np.arctan2(rel[1], rel[0]) - r.ego_heading[k])))
-            if ego_v <= STOPPED:
+            if k == first_seen:
+                kind, fault = "appeared", False  # the log brings it into being on top of the ego
+            elif ego_v <= STOPPED:
                 kind, fault = "stopped_ego", False
             elif ag_v <= STOPPED:
                 kind, fault = "stopped_track", True

@@ -16,6 +16,7 @@ lane-change control of the ego are switched off.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import tempfile
@@ -33,7 +34,7 @@ from flowplan.data.sumo.generate import default_cache
 from flowplan.data.sumo.network import NetworkSpec, SumoError, build, extract_map
 from flowplan.data.sumo.simulate import SDC_TYPES, DemandSpec, make_demand
 from flowplan.data.types import ObjectType, SignalStates
-from flowplan.planner.idm import route_goal
+from flowplan.planner.idm import route_goal, safety_envelope
 from flowplan.planner.planner import Goal
 from flowplan.sim.replay import NotDrivable
 from flowplan.sim.rollout import EgoLost
@@ -424,8 +425,9 @@ class SumoSim:
 
     def goal(self) -> Goal:
         """Where an IDM driver on the ego's SUMO route would be in 8 s (see :func:`route_goal`)."""
-        g, _, _ = route_goal(self.route, self.world.observe(self.t), self.ego, self.lanes)
-        return g
+        obs = self.world.observe(self.t)
+        g, _, _ = route_goal(self.route, obs, self.ego, self.lanes)
+        return dataclasses.replace(g, envelope=safety_envelope(self.route, obs, self.ego, self.lanes))
 
     def advance(self, ego: EgoState | None) -> None:
         ls, name = self.ls, self.session.ego_name

@@ -117,3 +117,10 @@ def test_rollout_file_round_trip(tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a rollout")
     with pytest.raises(FlowplanError, match="bad.npz"):
         Rollout.load(tmp_path / "bad.npz")
+
+
+def test_an_object_appearing_on_the_ego_is_not_its_fault():
+    r = make_rollout(10.0 * T, agents=[{"x": 10.0 * T + 2.0, "vx": 10.0}])
+    r.agent_valid[0, :40] = False  # the log has it only from step 40, already overlapping
+    col = collisions(r)
+    assert col["any"] == 1 and col["at_fault"] == 0 and col["events"][0]["kind"] == "appeared"

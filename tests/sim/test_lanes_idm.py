@@ -58,3 +58,10 @@ def test_leader_on_route_and_idm_plan_stops_behind_it():
     end = plan.ego_plan_world[-1]
     assert 30.0 - 4.6 - 2.5 < end[0] < 30.0 - 4.6 and abs(end[1]) < 1e-6
     assert IDM_PRESETS["waymax"].desired_speed == 30.0 and IDM_PRESETS["nuplan"].min_gap == 1.0
+
+
+def test_leader_in_the_egos_lane_counts_where_the_route_changes_lanes():
+    sc = road_scene(agents=[(20.0, 0.0, 2.0, 1)], ego_speed=10.0)
+    other_lane = Polyline.of(np.stack([np.arange(-50.0, 400.0), np.full(450, 3.6)], 1))  # the route 3.6 m left
+    lead = route_leader(other_lane, sc, 0)
+    assert lead.kind == "agent" and lead.gap == pytest.approx(20.0 - 4.6) and lead.speed == pytest.approx(2.0)
