@@ -328,6 +328,7 @@ def _add_drive(sub) -> None:
     p.add_argument("--goal", default="log", choices=["log", "route"],
                    help="replay: the logged pose 8 s ahead (the paper's) or an IDM driver's 8 s along the route")
     p.add_argument("--scenes", type=int, default=None, help="sumo: catalogue scenes (default 10); replay: at most")
+    p.add_argument("--stride", type=int, default=1, help="replay: every stride-th scenario of the inputs")
     p.add_argument("--kinds", default=None, help="sumo: comma-separated catalogue kinds (default: all five)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--ticks", type=int, default=80, help="steps driven (0.1 s each)")

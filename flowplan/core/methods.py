@@ -54,7 +54,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("flow-euler-50", "flow", "cpu-small", "euler", 50, "qp", "50 equal Euler steps, then the QP"),
     Method("flow-adaptive-route", "flow", "cpu-small", "flow-calibrated", 0, "route+qp",
            "variance-adaptive Euler; its speed profile along the route's centre line (lateral offset within "
-           "+-0.5 m), then the QP (needs a goal with a route, as the closed loop gives; without one it is "
+           "+-0.25 m), then the QP (needs a goal with a route, as the closed loop gives; without one it is "
            "flow-adaptive)", inputs="scene"),
     Method("flow-adaptive-guarded", "flow", "cpu-small", "flow-calibrated", 0, "guarded-route+qp",
            "flow-adaptive-route whose progress along the route is capped by an IDM safety envelope behind the "

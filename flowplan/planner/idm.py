@@ -202,7 +202,7 @@ def safety_envelope(route: Polyline, scenario: Scenario, ego: int, index: LaneIn
     s_ego, _ = route.project(ego_xy)
     ahead, _ = route.at(np.array(s_ego + 20.0))
     v0 = curve_speed_cap(route, s_ego, 1.1 * route_speed_limit(index, ahead, params.desired_speed), lat_accel=3.5)
-    s_rel, _ = idm_profile(v, lead.gap, lead.speed, params, np.maximum(v0, v), steps)
+    s_rel, _ = idm_profile(v, lead.gap, lead.speed, params, v0, steps)
     return s_rel
 
 

@@ -73,7 +73,7 @@ class RouteRefinement:
 
     uses_route = True
 
-    def __init__(self, inner, half_width: float = 0.5, guard: bool = False):
+    def __init__(self, inner, half_width: float = 0.25, guard: bool = False):
         self.inner, self.half_width, self.guard = inner, half_width, guard
 
     def describe(self) -> str:

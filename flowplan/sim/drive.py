@@ -53,6 +53,7 @@ class DriveConfig:
     kinds: tuple[str, ...] = ()
     skip_bad: bool = False
     workers: int = 1  # sumo: scenes driven in parallel (each in its own process)
+    stride: int = 1  # replay: every stride-th scenario of the inputs (spread over shards)
 
     @property
     def group(self) -> str:
@@ -71,8 +72,8 @@ class DriveConfig:
                                 f"{', '.join(METHODS)}")
         if self.sim == "replay" and not self.data:
             raise FlowplanError("--sim replay needs --data (WOMD Scenario files, globs or directories)")
-        if self.ticks < 1 or self.replan_every < 1 or self.samples < 1:
-            raise FlowplanError("--ticks, --replan-every and --samples must be >= 1")
+        if self.ticks < 1 or self.replan_every < 1 or self.samples < 1 or self.stride < 1 or self.workers < 1:
+            raise FlowplanError("--ticks, --replan-every, --samples, --stride and --workers must be >= 1")
         if self.scenes is not None and self.scenes < 1:
             raise FlowplanError("--scenes must be >= 1")
 
@@ -107,9 +108,11 @@ def _drive_one(sim, planner, cfg: DriveConfig, path: Path, errors: Counter) -> R
 def _replay(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, errors: Counter, bar) -> None:
     scenarios = read_scenarios(list(cfg.data), skip_bad=cfg.skip_bad)
     n = 0
-    for sc in scenarios:
+    for i, sc in enumerate(scenarios):
         if cfg.scenes is not None and n >= cfg.scenes:
             break
+        if i % cfg.stride:
+            continue
         n += 1
         folder = root / _safe(sc.scenario_id)
         try:

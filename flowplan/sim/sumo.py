@@ -44,7 +44,7 @@ from flowplan.sim.world import World
 #: scene kinds, the networks each is drawn on, and its demand (vehicles / h / km of lane)
 CATALOGUE = {
     "unprotected-left": (("grid", "random", "spider"), 160.0),
-    "merge": (("random", "spider", "town"), 170.0),
+    "merge": (("town",), 170.0),  # the generated networks give every road the same priority: no minor road
     "crosswalk": (("grid", "town", "random"), 150.0),
     "stop-and-go": (("grid", "spider", "random"), 260.0),
     "signalised": (("grid", "spider", "town"), 160.0),
