@@ -65,3 +65,22 @@ def test_leader_in_the_egos_lane_counts_where_the_route_changes_lanes():
     other_lane = Polyline.of(np.stack([np.arange(-50.0, 400.0), np.full(450, 3.6)], 1))  # the route 3.6 m left
     lead = route_leader(other_lane, sc, 0)
     assert lead.kind == "agent" and lead.gap == pytest.approx(20.0 - 4.6) and lead.speed == pytest.approx(2.0)
+
+
+def test_route_corridor_keeps_the_speed_profile_and_the_envelope_caps_it():
+    from flowplan.planner.refiners import NoRefinement, RouteRefinement
+
+    # an L-shaped route (east 20 m, then north); the plan cuts the corner at 10 m/s
+    route = np.concatenate([np.stack([np.arange(0.0, 20.0), np.zeros(20)], 1),
+                            np.stack([np.full(60, 20.0), np.arange(0.0, 60.0)], 1)])
+    t = np.arange(1, 81) * 0.1
+    plan = np.stack([10 * t * np.cos(0.6), 10 * t * np.sin(0.6)], 1)[None]  # straight across the corner
+    out, _ = RouteRefinement(NoRefinement(), half_width=0.25).refine(plan, plan[0, -1], None, route=route)
+    line = Polyline.of(route)
+    s, d = line.project(out[0])
+    assert s[:60] == pytest.approx(10 * t[:60], abs=0.2)  # the distance covered by each step is the plan's (0.2: the corner)
+    assert np.abs(d[:60]).max() <= 0.25 + 1e-6  # (past the route's end it goes on straight)
+    cap = np.minimum(10 * t, 15.0)  # stop 15 m along the route
+    out, _ = RouteRefinement(NoRefinement(), guard=True).refine(plan, plan[0, -1], None, route=route, envelope=cap)
+    s, _ = line.project(out[0])
+    assert s.max() == pytest.approx(15.0, abs=0.05) and s[10] == pytest.approx(11.0, abs=0.05)
