@@ -25,6 +25,8 @@ from flowplan.sim.vehicle import EgoState, Tracker, VehicleModel, step
 from flowplan.sim.world import World
 
 FORMAT = "flowplan-rollout"
+#: the planner's stages timed per tick (``Plan.timings_ms``)
+STAGES = ("features", "encode", "sample", "qp")
 VERSION = 1
 
 
@@ -72,7 +74,7 @@ class Rollout:
     points near the drive. Per tick: plan_xy (T - 1, Tf, 2) the tracked plan, plan_valid
     (T - 1,) (False where the tick reused an older plan or the expert drove), pred_xy
     (T - 1, N_o, Tf, 2), pred_valid (T - 1, N_o), nfe (T - 1,), latency_ms (T - 1,) the
-    planner's wall time. meta: scenario, simulator, method, status ("ok", "ego_lost",
+    planner's wall time, stage_ms (T - 1, 4) its features / encode / sample / qp parts. meta: scenario, simulator, method, status ("ok", "ego_lost",
     "non_finite"), steps driven.
     """
 
@@ -102,6 +104,7 @@ class Rollout:
     nfe: np.ndarray
     latency_ms: np.ndarray
     meta: dict = field(default_factory=dict)
+    stage_ms: np.ndarray | None = None  # (T - 1, 4) features, encode, sample, qp (NaN: not reported)
 
     @property
     def num_steps(self) -> int:
@@ -109,7 +112,7 @@ class Rollout:
 
     def save(self, path: Path) -> None:
         """Write atomically (a killed run never leaves half a file)."""
-        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta"}
+        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta" and getattr(self, f.name) is not None}
         meta = json.dumps({"format": FORMAT, "version": VERSION, **self.meta})
         with atomic_path(Path(path)) as tmp:
             with open(tmp, "wb") as fh:
@@ -122,7 +125,7 @@ class Rollout:
                 meta = json.loads(str(z["meta"]))
                 if meta.get("format") != FORMAT:
                     raise FlowplanError(f"{path}: not a flowplan rollout")
-                kw = {f.name: z[f.name] for f in fields(Rollout) if f.name != "meta"}
+                kw = {f.name: z[f.name] for f in fields(Rollout) if f.name != "meta" and f.name in z}
         except FlowplanError:
             raise
         except Exception as e:
@@ -177,6 +180,7 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
     pred_valid = np.zeros((ticks, NUM_AGENTS), bool)
     nfe = np.zeros(ticks, np.int32)
     latency = np.full(ticks, np.nan)
+    stages = np.full((ticks, len(STAGES)), np.nan)
     accel = np.zeros(ticks + 1)
     kappa = np.zeros(ticks + 1)
     ego = sim.ego_state()
@@ -189,6 +193,7 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
             t_start = time.perf_counter()
             plan = planner.plan(obs, goal=goal, num_samples=num_samples, seed=seed + k)
             latency[k] = (time.perf_counter() - t_start) * 1e3
+            stages[k] = [plan.timings_ms.get(name, np.nan) for name in STAGES]
             current, age = np.asarray(plan.ego_plan_world, np.float64), 0
             plan_xy[k], plan_valid[k] = current[:tf], True
             sel = plan.selected
@@ -236,7 +241,8 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
                    **_record(sim, t_end), expert_xy=sim.expert_xy[sl].copy(), expert_valid=sim.expert_valid[sl].copy(),
                    route_xy=sim.route.xy.copy(), lane_xy=lanes[0], lane_tangent=lanes[1], lane_speed_limit=lanes[2],
                    plan_xy=plan_xy[:done], plan_valid=plan_valid[:done], pred_xy=pred_xy[:done],
-                   pred_valid=pred_valid[:done], nfe=nfe[:done], latency_ms=latency[:done], meta=info)
+                   pred_valid=pred_valid[:done], nfe=nfe[:done], latency_ms=latency[:done], meta=info,
+                   stage_ms=stages[:done])
 
 
 __all__ = ["EgoLost", "Rollout", "Simulator", "rollout"]

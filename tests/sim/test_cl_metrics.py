@@ -113,7 +113,7 @@ def test_rollout_file_round_trip(tmp_path):
     r.save(tmp_path / "r.npz")
     back = Rollout.load(tmp_path / "r.npz")
     assert np.array_equal(back.ego_xy, r.ego_xy) and np.array_equal(back.agent_valid, r.agent_valid)
-    assert back.meta["method"] == "test" and back.meta["format"] == "flowplan-rollout"
+    assert back.meta["method"] == "test" and back.meta["format"] == "flowplan-rollout" and back.stage_ms is None
     (tmp_path / "bad.npz").write_bytes(b"not a rollout")
     with pytest.raises(FlowplanError, match="bad.npz"):
         Rollout.load(tmp_path / "bad.npz")

@@ -78,6 +78,7 @@ def test_shared_real_scenes_drive(agents):
         sim = ReplaySim(sc, agents=agents, ticks=20)
         r = rollout(sim, build_planner(name))
         assert r.meta["status"] == "ok" and np.isfinite(r.ego_xy).all() and r.num_steps == 21
+        assert r.stage_ms.shape == (20, 4) and np.isfinite(r.stage_ms).all()
         assert np.isfinite(rollout_metrics(r)["score"])
 
 
