@@ -25,7 +25,7 @@ GENERATORS = ("flow-calibrated", "euler", "ddpm", "ddim", "consistency", "transf
 #: a scene with its map (``idm`` follows lane centre lines), or a simulator (``log``: the expert drives)
 INPUTS = ("sample", "scene", "simulator")
 #: refinements: the QP, capped gradient guidance, nothing
-REFINEMENTS = ("qp", "guidance", "none", "route+qp", "guarded-route+qp")
+REFINEMENTS = ("qp", "guidance", "none", "route", "guarded-route")
 
 
 @dataclass(frozen=True)
@@ -52,11 +52,11 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "variance-adaptive Euler at the checkpoint's calibrated eta, then the QP (the paper's method)"),
     Method("flow-euler-5", "flow", "cpu-small", "euler", 5, "qp", "5 equal Euler steps, then the QP"),
     Method("flow-euler-50", "flow", "cpu-small", "euler", 50, "qp", "50 equal Euler steps, then the QP"),
-    Method("flow-adaptive-route", "flow", "cpu-small", "flow-calibrated", 0, "route+qp",
+    Method("flow-adaptive-route", "flow", "cpu-small", "flow-calibrated", 0, "route",
            "variance-adaptive Euler; its speed profile along the route's centre line (lateral offset within "
-           "+-0.25 m), then the QP (needs a goal with a route, as the closed loop gives; without one it is "
-           "flow-adaptive)", inputs="scene"),
-    Method("flow-adaptive-guarded", "flow", "cpu-small", "flow-calibrated", 0, "guarded-route+qp",
+           "+-0.25 m), no QP after it (needs a goal with a route, as the closed loop gives; without one it is "
+           "flow-adaptive-noqp)", inputs="scene"),
+    Method("flow-adaptive-guarded", "flow", "cpu-small", "flow-calibrated", 0, "guarded-route",
            "flow-adaptive-route whose progress along the route is capped by an IDM safety envelope behind the "
            "leader and red lights (needs a goal with a route and an envelope, as the closed loop gives)",
            inputs="scene"),

@@ -103,8 +103,9 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     run = ck.run
     if qp == METHOD_QP:
         refiner = {"qp": lambda: QPRefinement(QPConfig(), run.model.future),
-                   "route+qp": lambda: RouteRefinement(QPRefinement(QPConfig(), run.model.future)),
-                   "guarded-route+qp": lambda: RouteRefinement(QPRefinement(QPConfig(), run.model.future), guard=True),
+                   # the corridor without the QP after it: the QP pulled SUMO drives 1-1.5 m off the centre line
+                   "route": lambda: RouteRefinement(NoRefinement()),
+                   "guarded-route": lambda: RouteRefinement(NoRefinement(), guard=True),
                    "guidance": GuidanceRefinement, "none": NoRefinement}[spec.refine]()
     else:
         refiner = NoRefinement() if qp is None else QPRefinement(qp, run.model.future)
