@@ -189,6 +189,10 @@ def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 
     is the flow checkpoint's (else the first method's); a checkpoint trained on another layout
     is reported as missing, with the reason."""
     out = Path(out)
+    driving = [m for m in methods if m in METHODS and m not in ALL_METHODS]
+    if driving:
+        raise FlowplanError(f"{', '.join(driving)}: plan(s) from a scene's map or a simulator, not a prepared "
+                            f"sample; they are evaluated in closed loop (flowplan drive)")
     unknown = [m for m in methods if m not in ALL_METHODS]
     if unknown:
         raise FlowplanError(f"unknown method(s) {', '.join(unknown)}: choose from {', '.join(ALL_METHODS)}")
