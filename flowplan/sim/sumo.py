@@ -98,13 +98,9 @@ class _Topology:
         import sumolib
 
         self.net = sumolib.net.readNet(str(net_path), withInternal=True, withPedestrianConnections=True)
-        self.crossing_nodes = {e.getToNode().getID() for e in self.net.getEdges(withInternal=True)
-                               if e.getFunction() == "crossing"} | \
-            {e.getFromNode().getID() for e in self.net.getEdges(withInternal=True) if e.getFunction() == "crossing"}
-        # crossings are internal edges named ":<node>_c<k>"
-        for e in self.net.getEdges(withInternal=True):
-            if e.getFunction() == "crossing":
-                self.crossing_nodes.add(e.getID()[1:].rsplit("_", 1)[0])
+        # junctions with pedestrian crossings: crossings are internal edges named ":<junction>_c<k>"
+        self.crossing_nodes = {e.getID()[1:].rsplit("_", 1)[0] for e in self.net.getEdges(withInternal=True)
+                               if e.getFunction() == "crossing"}
 
     def manoeuvre(self, edge_id: str, next_edge_id: str):
         """(direction char, junction type, ego edge priority, the junction's top incoming priority,
