@@ -55,6 +55,15 @@ class Polyline:
         d = np.gradient(self.xy, axis=0)
         return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
 
+    def _headings(self) -> np.ndarray:
+        """(R,) unwrapped tangent headings, computed once (``at`` runs several times a tick)."""
+        h = self.__dict__.get("_heading_cache")
+        if h is None:
+            t = self.tangent()
+            h = np.unwrap(np.arctan2(t[:, 1], t[:, 0]))
+            object.__setattr__(self, "_heading_cache", h)
+        return h
+
     def project(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Arc length s (...,) and signed lateral offset d (...,) (left positive) of points
         (..., 2) on the nearest segment."""
@@ -88,8 +97,7 @@ class Polyline:
         if len(self.xy) < 2:
             return np.broadcast_to(self.xy[0], s.shape + (2,)).copy(), np.zeros(s.shape)
         xy = np.stack([np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])], -1)
-        t = self.tangent()
-        heading = np.interp(s, self.s, np.unwrap(np.arctan2(t[:, 1], t[:, 0])))
+        heading = np.interp(s, self.s, self._headings())
         xy = xy + over[..., None] * np.stack([np.cos(heading), np.sin(heading)], -1)
         return xy, heading
 

@@ -94,10 +94,10 @@ def overlaps(r: Rollout) -> np.ndarray:
     return out
 
 
-def offroad_steps(r: Rollout, margin: float) -> np.ndarray:
+def offroad_steps(r: Rollout, margin: float, lanes: _Lanes | None = None) -> np.ndarray:
     """(T,) some ego corner lies more than ``margin`` beyond the drivable area (not checked
     where no lane point lies within 30 m)."""
-    lanes = _Lanes(r)
+    lanes = lanes or _Lanes(r)
     if lanes.tree is None:
         return np.zeros(r.num_steps, bool)
     corners = _ego_boxes(r)  # (T, 4, 2)
@@ -118,18 +118,19 @@ def offroad_steps(r: Rollout, margin: float) -> np.ndarray:
     return mapped & ~(on_near | on_far).all(axis=1)
 
 
-def straddling(r: Rollout) -> np.ndarray:
+def straddling(r: Rollout, lanes: _Lanes | None = None) -> np.ndarray:
     """(T,) the ego's centre is more than 0.6 m off the nearest lane centre line (between lanes)."""
-    d, _ = _Lanes(r).query(r.ego_xy)
+    d, _ = (lanes or _Lanes(r)).query(r.ego_xy)
     return np.isfinite(d) & (d > 0.6)
 
 
-def collisions(r: Rollout) -> dict:
+def collisions(r: Rollout, lanes: _Lanes | None = None, off: np.ndarray | None = None) -> dict:
     """At-fault collisions by class, and every collision with its kind."""
     over = overlaps(r)
     events = []
     if over.size:
-        off = offroad_steps(r, 0.3) | straddling(r)
+        lanes = lanes or _Lanes(r)
+        off = (offroad_steps(r, 0.3, lanes) if off is None else off) | straddling(r, lanes)
         for a in range(over.shape[0]):
             if over[a, 0]:
                 continue  # overlapping at the start: a data artefact, not the planner's doing
@@ -163,9 +164,9 @@ def collisions(r: Rollout) -> dict:
     return {"score": score, "events": events, "at_fault": len(at_fault), "any": len(events)}
 
 
-def driving_direction(r: Rollout, window: int = 10) -> tuple[float, float]:
+def driving_direction(r: Rollout, window: int = 10, lanes: _Lanes | None = None) -> tuple[float, float]:
     """(score, worst backward metres along the lane within ``window`` steps)."""
-    lanes = _Lanes(r)
+    lanes = lanes or _Lanes(r)
     if lanes.tree is None or r.num_steps < 2:
         return 1.0, 0.0
     d, i = lanes.query(r.ego_xy[:-1])
@@ -229,9 +230,9 @@ def ttc(r: Rollout) -> tuple[float, float]:
     return (1.0 if best > TTC_BOUND else 0.0), best
 
 
-def speed_limit(r: Rollout) -> tuple[float, float]:
+def speed_limit(r: Rollout, lanes: _Lanes | None = None) -> tuple[float, float]:
     """(score, the largest overspeed in m/s)."""
-    lanes = _Lanes(r)
+    lanes = lanes or _Lanes(r)
     if lanes.tree is None or r.num_steps < 2:
         return 1.0, 0.0
     d, i = lanes.query(r.ego_xy)
@@ -244,13 +245,15 @@ def speed_limit(r: Rollout) -> tuple[float, float]:
 
 def rollout_metrics(r: Rollout) -> dict:
     """Every metric of one rollout (plain floats; see the module docstring)."""
-    col = collisions(r)
-    dac = 0.0 if offroad_steps(r, 0.3).any() else 1.0
-    ddc, backward = driving_direction(r)
+    lanes = _Lanes(r)  # one k-d tree over the lane points for every map-based part
+    off_dac = offroad_steps(r, 0.3, lanes)
+    col = collisions(r, lanes, off_dac)
+    dac = 0.0 if off_dac.any() else 1.0
+    ddc, backward = driving_direction(r, lanes=lanes)
     prog = progress(r)
     making = 1.0 if prog["ratio"] >= 0.2 else 0.0
     ttc_score, ttc_min = ttc(r)
-    sl_score, overspeed = speed_limit(r)
+    sl_score, overspeed = speed_limit(r, lanes)
     comf = comfort(r.ego_xy, heading0=float(r.ego_heading[0])) if r.num_steps >= 4 else None
     comf_ok = 1.0 if comf is None or comf.ok else 0.0
     parts = {"no_at_fault_collisions": col["score"], "drivable_area": dac, "driving_direction": ddc,
@@ -272,7 +275,7 @@ def rollout_metrics(r: Rollout) -> dict:
         "min_ttc_s": ttc_min, "max_overspeed": overspeed,
         # Waymax-style
         "overlap": float(over[:, 1:].any()) if over.size else 0.0,
-        "offroad": float(offroad_steps(r, 0.0).any()),
+        "offroad": float(offroad_steps(r, 0.0, lanes).any()),
         "wrong_way": float((np.abs(lateral) > WRONG_WAY_M).any()),
         "log_divergence_m": float(div.mean()), "final_divergence_m": float(div[-1]),
         # (a rounding margin: the simulated ego's curvature is clipped at exactly Waymax's bound)

@@ -162,10 +162,11 @@ class ReplaySim:
         w, t = self.world, self.t
         return from_track(w.xyz[self.ego, t, :2], float(w.heading[self.ego, t]), w.velocity[self.ego, t])
 
-    def goal(self) -> Goal:
+    def goal(self, obs=None) -> Goal:
         """The goal the planner is given at the current step (see the class docstring), with the
-        route and the safety envelope along it (:func:`~flowplan.planner.idm.safety_envelope`)."""
-        obs = self.world.observe(self.t)
+        route and the safety envelope along it (:func:`~flowplan.planner.idm.safety_envelope`).
+        ``obs``: the scene observed now, if the caller has it (default: observed here)."""
+        obs = self.world.observe(self.t) if obs is None else obs
         return dataclasses.replace(self._goal(obs), envelope=safety_envelope(self.route, obs, self.ego, self.lanes))
 
     def _goal(self, obs) -> Goal:

@@ -48,7 +48,7 @@ class Simulator(Protocol):
 
     def ego_state(self) -> EgoState: ...
 
-    def goal(self) -> Goal: ...
+    def goal(self, obs) -> Goal: ...
 
     def advance(self, ego: EgoState | None) -> None: ...
 
@@ -189,7 +189,7 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
     for k in range(ticks):
         if not expert and (current is None or age >= replan_every):
             obs = sim.world.observe(sim.t)
-            goal = sim.goal()
+            goal = sim.goal(obs)
             t_start = time.perf_counter()
             plan = planner.plan(obs, goal=goal, num_samples=num_samples, seed=seed + k)
             latency[k] = (time.perf_counter() - t_start) * 1e3

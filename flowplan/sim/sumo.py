@@ -277,6 +277,8 @@ class SumoSession:
         x, y, *_ = history[-1].actors[ego]
         self.map = self.netmap.crop(np.array([x, y]), MAP_RADIUS, np.zeros(3))
         self.lanes = LaneIndex(self.map)
+        #: traffic-light links that control a lane of the map (the map is fixed for the session)
+        self.signal_links = np.nonzero(np.isin(self.netmap.link_feature, self.map.lanes.feature_id))[0]
 
     def _route_polyline(self, lane: str) -> Polyline:
         """The centre line of the ego's remaining route: its lane, then through the junctions
@@ -402,9 +404,7 @@ class SumoSim:
         w.add_signals(self._signals(k, snap.tls))
 
     def _signals(self, k: int, tls: str) -> SignalStates:
-        nm = self.session.netmap
-        lane_ids = self.world.map.lanes.feature_id
-        sel = np.nonzero(np.isin(nm.link_feature, lane_ids))[0]
+        nm, sel = self.session.netmap, self.session.signal_links
         if len(sel) == 0 or not tls:
             return SignalStates.empty()
         offsets = self.session.tls_offsets
@@ -419,9 +419,9 @@ class SumoSim:
         return EgoState(float(w.xyz[self.ego, t, 0]), float(w.xyz[self.ego, t, 1]), h,
                         float(np.hypot(*w.velocity[self.ego, t].astype(np.float64))))
 
-    def goal(self) -> Goal:
+    def goal(self, obs=None) -> Goal:
         """Where an IDM driver on the ego's SUMO route would be in 8 s (see :func:`route_goal`)."""
-        obs = self.world.observe(self.t)
+        obs = self.world.observe(self.t) if obs is None else obs
         g, _, _ = route_goal(self.route, obs, self.ego, self.lanes)
         return dataclasses.replace(g, envelope=safety_envelope(self.route, obs, self.ego, self.lanes))
 
