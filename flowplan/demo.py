@@ -24,7 +24,7 @@ from flowplan.core.progress import progress as progress_bar
 from flowplan.data.features import FEATURE_PRESETS, GoalChannel, State, from_ego_frame
 from flowplan.data.preprocess import preprocess
 from flowplan.data.sumo.generate import GenerateConfig, default_cache, generate
-from flowplan.data.womd.reader import read_scenarios
+from flowplan.data.sources import read_scenarios
 from flowplan.eval.harness import ALL_METHODS, default_checkpoints, evaluate, load_scenes
 from flowplan.model.config import load_run_config, shipped_configs
 from flowplan.planner import Goal, build_planner

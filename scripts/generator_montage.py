@@ -10,7 +10,7 @@ import json
 import sys
 from pathlib import Path
 
-from flowplan.data.womd.reader import iter_scenario_records
+from flowplan.data.sources import iter_scenario_records
 from flowplan.viz.scene import montage
 
 

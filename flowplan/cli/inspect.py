@@ -1,4 +1,4 @@
-"""``flowplan inspect``: what is in a set of WOMD Scenario files."""
+"""``flowplan inspect``: what is in a set of scene files (WOMD TFRecords, ScenarioNet pickles)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,7 @@ from collections import Counter
 import numpy as np
 
 from flowplan.data.types import ObjectType, Scenario
-from flowplan.data.womd.reader import ReadSummary, iter_scenario_records
-from flowplan.data.womd.reader import expand_paths
+from flowplan.data.sources import ReadSummary, expand_sources, iter_source
 from flowplan.core.errors import RecordError
 
 _KINDS = ("lane", "road_line", "road_edge", "stop_sign", "crosswalk", "speed_bump", "driveway")
@@ -44,19 +43,19 @@ def scenario_info(s: Scenario) -> dict:
 def _row(info: dict, where: str) -> str:
     t = info["tracks_by_type"]
     m = info["map_features"]
-    return (f"{info['scenario_id']:<18} {info['duration_s']:>5.1f}s {info['tracks']:>4} "
+    return (f"{info['scenario_id']:<22} {info['duration_s']:>5.1f}s {info['tracks']:>4} "
             f"{t.get('vehicle', 0):>4}/{t.get('pedestrian', 0):<3}/{t.get('cyclist', 0):<2}/{t.get('other', 0):<2} "
             + " ".join(f"{m[k]:>4}" for k in _KINDS)
             + f" {info['sdc_index']:>4} {'yes' if info['sdc_valid_now'] else 'NO':>4}{info['sdc_valid_steps']:>4}"
             f" {'yes' if info['traffic_lights'] else 'no':>3}  {where}")
 
 
-_HEADER = (f"{'scenario':<18} {'dur':>6} {'trk':>4} {'veh/ped/cyc/oth':<16}"
+_HEADER = (f"{'scenario':<22} {'dur':>6} {'trk':>4} {'veh/ped/cyc/oth':<16}"
            + " ".join(f"{k[:4]:>4}" for k in ("lane", "line", "edge", "stop", "xwlk", "bump", "dway"))
            + f" {'sdc':>4} {'now':>4}{'ok':>4} {'tl':>3}  file:record")
 
 
-def run_inspect(paths, *, as_json: bool = False, skip_bad: bool = False, out=None) -> int:
+def run_inspect(paths, *, as_json: bool = False, skip_bad: bool = False, out=None, window=None) -> int:
     out = out or sys.stdout
     summary = ReadSummary()
     infos = []
@@ -66,7 +65,7 @@ def run_inspect(paths, *, as_json: bool = False, skip_bad: bool = False, out=Non
     if not as_json:
         print(_HEADER, file=out)
     format_errors: list[str] = []
-    for rec in _records(paths, skip_bad, summary, format_errors, out if not as_json else None):
+    for rec in _records(paths, skip_bad, summary, format_errors, out if not as_json else None, window):
         info = scenario_info(rec.scenario)
         info["file"], info["record"] = str(rec.path), rec.index
         infos.append(info)
@@ -98,18 +97,22 @@ def run_inspect(paths, *, as_json: bool = False, skip_bad: bool = False, out=Non
     return 0
 
 
-#: Errors at record 0 that mean "this whole file is not a Scenario TFRecord":
-#: inspect reports them and goes on with the other files.
-FILE_FORMAT_KINDS = {"tf_example", "empty_file", "length_crc", "not_scenario"}
+#: Errors at record 0 (or of a whole pickle) that mean "this file is not a scene
+#: file": inspect reports them and goes on with the other files.
+FILE_FORMAT_KINDS = {"tf_example", "empty_file", "length_crc", "not_scenario", "not_pickle", "unknown_format",
+                     "refused_global"}
 
 
-def _records(paths, skip_bad, summary, format_errors, out):
-    for path in expand_paths(paths):
-        try:
-            yield from iter_scenario_records([path], skip_bad=skip_bad, summary=summary)
-        except RecordError as e:
-            if e.index != 0 or e.kind not in FILE_FORMAT_KINDS:
-                raise
-            format_errors.append(str(e))
-            if out is not None:
-                print(f"{'-':<18} {path.name}: not a Scenario file: {e.reason}", file=out)
+def _records(paths, skip_bad, summary, format_errors, out, window=None):
+    for source in expand_sources(paths):
+        # one unit per file, so that a bad file is reported and the others still read
+        for unit in ([source] if not source.files else
+                     [type(source)(f, source.format, (f,)) for f in source.files]):
+            try:
+                yield from iter_source(unit, skip_bad=skip_bad, summary=summary, **({'window': window} if window else {}))
+            except RecordError as e:
+                if e.index not in (0, None) or e.kind not in FILE_FORMAT_KINDS:
+                    raise
+                format_errors.append(str(e))
+                if out is not None:
+                    print(f"{'-':<22} {unit.path.name}: not a scene file: {e.reason}", file=out)

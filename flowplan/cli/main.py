@@ -17,11 +17,24 @@ from flowplan.core.errors import FlowplanError
 from flowplan.core.methods import FAMILIES, METHODS
 
 
+def _add_window(p) -> None:
+    p.add_argument("--window-stride", type=int, default=80,
+                   help="ScenarioNet logs longer than 9.1 s are cut into 91-step scenes (11 history, 80 future) "
+                        "starting every this many steps (default 80; docs/datasets.md)")
+
+
+def _window(args):
+    from flowplan.data.scenarionet import WindowConfig
+
+    return WindowConfig(stride=args.window_stride)
+
+
 def _add_inspect(sub) -> None:
-    p = sub.add_parser("inspect", help="summarise WOMD Scenario files (ids, tracks, map, signals)",
+    p = sub.add_parser("inspect", help="summarise scene files, WOMD or ScenarioNet (ids, tracks, map, signals)",
                        description="Per scenario: id, duration, tracks by type, map features by kind, SDC "
                                    "index and validity, traffic-light presence; then a total.")
-    p.add_argument("paths", nargs="+", help="TFRecord files, globs or directories")
+    p.add_argument("paths", nargs="+", help="WOMD TFRecords or ScenarioNet pickles / dataset folders: files, globs or directories (format found by content)")
+    _add_window(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
     p.set_defaults(func=_cmd_inspect)
@@ -30,13 +43,35 @@ def _add_inspect(sub) -> None:
 def _cmd_inspect(args) -> int:
     from flowplan.cli.inspect import run_inspect
 
-    return run_inspect(args.paths, as_json=args.json, skip_bad=args.skip_bad)
+    return run_inspect(args.paths, as_json=args.json, skip_bad=args.skip_bad, window=_window(args))
+
+
+def _add_convert(sub) -> None:
+    p = sub.add_parser("convert", help="convert scenes: WOMD TFRecords <-> ScenarioNet datasets",
+                       description="Reads any supported input (format found by content) and writes one WOMD "
+                                   "Scenario TFRecord file (--to womd) or a ScenarioNet dataset folder "
+                                   "(--to scenarionet: sd_*.pkl + dataset_summary.pkl + dataset_mapping.pkl). "
+                                   "Long ScenarioNet logs become 91-step windows (--window-stride).")
+    p.add_argument("inputs", nargs="+", help="WOMD TFRecords or ScenarioNet pickles / dataset folders")
+    p.add_argument("--to", required=True, choices=["womd", "scenarionet"])
+    p.add_argument("--out", required=True, help="womd: output .tfrecord file; scenarionet: output folder")
+    p.add_argument("--dataset", default="flowplan", help="scenarionet: dataset name in file names and metadata")
+    _add_window(p)
+    p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_convert)
+
+
+def _cmd_convert(args) -> int:
+    from flowplan.cli.convert import run_convert
+
+    return run_convert(args)
 
 
 def _add_render(sub) -> None:
     p = sub.add_parser("render", help="draw one scenario to a PNG",
                        description="Map, all tracks (past solid, future dashed), SDC highlighted in red.")
-    p.add_argument("path", help="TFRecord file, glob or directory")
+    p.add_argument("path", help="WOMD TFRecords or ScenarioNet pickles / dataset folders: files, globs or directories (format found by content)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--index", type=int, default=None, help="0-based scenario index across the inputs (default 0)")
     g.add_argument("--id", dest="scenario_id", default=None, help="scenario id")
@@ -80,7 +115,8 @@ def _add_preprocess(sub) -> None:
                        description="Ego-frame samples as DESIGN.md section 2 defines them, written as cache "
                                    "shards atomically; a rerun skips finished shards. Fits normalisation "
                                    "statistics (stats.json) over the cache.")
-    p.add_argument("--in", dest="inputs", nargs="+", required=True, help="TFRecord files, globs or directories")
+    p.add_argument("--in", dest="inputs", nargs="+", required=True, help="WOMD TFRecords or ScenarioNet pickles / dataset folders: files, globs or directories (format found by content)")
+    _add_window(p)
     p.add_argument("--out", required=True, help="cache directory")
     p.add_argument("--workers", type=int, default=max(1, min(os.cpu_count() or 1, 8)))
     p.add_argument("--shard", default="0/1", help="i/n: process every n-th unit starting at i (many machines)")
@@ -159,7 +195,7 @@ def _add_plan(sub) -> None:
                                    "(world frame: ego plan before/after the QP, all samples, agent predictions, "
                                    "NFE, step sizes, QP status, per-stage timings). Without --index every "
                                    "scenario of PATH is planned and the JSON is a list.")
-    p.add_argument("path", help="TFRecord file, glob or directory of WOMD Scenario records")
+    p.add_argument("path", help="WOMD TFRecords or ScenarioNet pickles / dataset folders: files, globs or directories (format found by content)")
     p.add_argument("--checkpoint", default=None,
                    help="checkpoint (.pt), `flowplan export` directory or shipped model name (default: the "
                         "method's shipped model; `flowplan checkpoint list`)")
@@ -262,7 +298,7 @@ def _add_evaluate(sub) -> None:
                                    "metrics.csv and tables.md (interactive / non-interactive splits). Each method "
                                    "is saved when it finishes (DIR/methods/); a rerun resumes. Methods without a "
                                    "checkpoint are reported as missing.")
-    p.add_argument("--data", nargs="+", required=True, help="sample caches and/or WOMD Scenario files, globs, dirs")
+    p.add_argument("--data", nargs="+", required=True, help="sample caches and/or scene files (WOMD or ScenarioNet), globs, dirs")
     p.add_argument("--methods", default=None,
                    help=f"comma-separated from: {', '.join(METHODS)} (default: every method with a shipped model)")
     p.add_argument("--checkpoints", default=None,
@@ -323,7 +359,7 @@ def _add_drive(sub) -> None:
     p.add_argument("--sim", required=True, choices=["sumo", "replay"])
     p.add_argument("--methods", required=True, help=f"comma-separated from: {', '.join(METHODS)}")
     p.add_argument("--out", required=True)
-    p.add_argument("--data", nargs="+", default=None, help="replay: WOMD Scenario files, globs or directories")
+    p.add_argument("--data", nargs="+", default=None, help="replay: scene files (WOMD or ScenarioNet), globs or directories")
     p.add_argument("--agents", default="log", choices=["log", "idm"], help="replay: log playback or IDM agents")
     p.add_argument("--goal", default="log", choices=["log", "route"],
                    help="replay: the logged pose 8 s ahead (the paper's) or an IDM driver's 8 s along the route")
@@ -369,7 +405,7 @@ def _cmd_checkpoint(args) -> int:
     return run_checkpoint(args)
 
 
-_COMMANDS = [_add_inspect, _add_render, _add_generate, _add_preprocess, _add_train, _add_plan, _add_calibrate,
+_COMMANDS = [_add_inspect, _add_render, _add_convert, _add_generate, _add_preprocess, _add_train, _add_plan, _add_calibrate,
              _add_export, _add_bench, _add_evaluate, _add_drive, _add_demo, _add_checkpoint]
 
 

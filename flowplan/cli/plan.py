@@ -8,7 +8,7 @@ from pathlib import Path
 from flowplan.checkpoint import load_checkpoint
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
-from flowplan.data.womd.reader import iter_scenario_records
+from flowplan.data.sources import iter_scenario_records
 from flowplan.planner import DEFAULT_METHOD, Goal, SamplerConfig, build_planner, method
 from flowplan.planner.registry import METHOD_QP
 from flowplan.refine import QP_PRESETS

@@ -8,6 +8,7 @@ from pathlib import Path
 from flowplan.core.errors import FlowplanError
 from flowplan.data.features import FEATURE_PRESETS
 from flowplan.data.preprocess import preprocess
+from flowplan.data.scenarionet import WindowConfig
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -26,7 +27,8 @@ def run_preprocess(args) -> int:
     t = time.perf_counter()
     summary = preprocess(args.inputs, Path(args.out), FEATURE_PRESETS[args.preset], ego_mode=args.ego,
                          workers=args.workers, shard=parse_shard(args.shard), skip_bad=args.skip_bad,
-                         records_per_unit=args.records_per_unit, progress=not args.quiet)
+                         records_per_unit=args.records_per_unit, progress=not args.quiet,
+                         window=WindowConfig(stride=args.window_stride))
     wall = time.perf_counter() - t
     print(f"cache {args.out}: {summary['samples']} samples in {summary['shards']} shards "
           f"({summary['interactive_samples']} interactive), {wall:.1f} s")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from flowplan.data.womd.reader import iter_scenario_records
+from flowplan.data.sources import iter_scenario_records
 from flowplan.core.errors import FlowplanError
 from flowplan.viz.scene import render_scenario
 

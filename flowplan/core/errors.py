@@ -22,16 +22,18 @@ class RecordError(FlowplanError):
     (``crc``, ``truncated``, ``not_scenario``, ``tf_example``, ``invalid`` ...).
     ``fatal_for_file`` is True when the framing itself is broken so no later
     record of the same file can be trusted (the reader then moves on to the
-    next file when skipping).
+    next file when skipping). ``index`` is None for one-scenario files
+    (ScenarioNet pickles), whose errors name the file alone.
     """
 
-    def __init__(self, path: str, index: int, kind: str, reason: str, *, fatal_for_file: bool = False):
+    def __init__(self, path: str, index: int | None, kind: str, reason: str, *, fatal_for_file: bool = False):
         self.path = str(path)
         self.index = index
         self.kind = kind
         self.reason = reason
         self.fatal_for_file = fatal_for_file
-        super().__init__(f"{self.path}: record {index}: {reason}")
+        where = f"{self.path}: " if index is None else f"{self.path}: record {index}: "
+        super().__init__(where + reason)
 
 
 class InputPathError(FlowplanError):

@@ -38,8 +38,8 @@ import numpy as np
 from flowplan.core.io import write_atomic
 from flowplan.core.progress import progress as progress_bar
 from flowplan.data.features import FeatureConfig, Sample, SkipCounter, make_samples, sample_spec
-from flowplan.data.womd.reader import decode_record, expand_paths
-from flowplan.data.womd.tfrecord import count_records, iter_records
+from flowplan.data.scenarionet.decode import WindowConfig
+from flowplan.data.sources import ReadSummary, Source, expand_sources, iter_source
 from flowplan.core.errors import FlowplanError, RecordError
 from flowplan.data.normalize import fit_normalizer
 
@@ -48,9 +48,17 @@ FORMAT = "flowplan-cache/1"
 
 @dataclass(frozen=True)
 class Unit:
+    """Records ``[start, stop)`` of one source: TFRecord records, or the
+    ``files`` (ScenarioNet pickles) of a folder."""
+
     path: str
     start: int
     stop: int
+    format: str = "womd"
+    files: tuple[str, ...] = ()
+
+    def source(self) -> Source:
+        return Source(Path(self.path), self.format, tuple(Path(f) for f in self.files))
 
     @property
     def name(self) -> str:
@@ -64,42 +72,22 @@ def plan_units(paths, records_per_unit: int = 64, shard: tuple[int, int] = (0, 1
     if not (n >= 1 and 0 <= i < n):
         raise FlowplanError(f"--shard {i}/{n}: need 0 <= i < n")
     units = []
-    for p in expand_paths(paths):
-        total = count_records(p)
-        units += [Unit(str(p), s, min(s + records_per_unit, total)) for s in range(0, total, records_per_unit)]
+    for src in expand_sources(paths):
+        total = src.count()
+        files = tuple(str(f) for f in src.files)
+        units += [Unit(str(src.path), s, min(s + records_per_unit, total), src.format, files)
+                  for s in range(0, total, records_per_unit)]
     return units[i::n]
 
 
-def _write_unit(unit: Unit, out: Path, cfg: FeatureConfig, ego_mode: str, skip_bad: bool) -> dict:
+def _write_unit(unit: Unit, out: Path, cfg: FeatureConfig, ego_mode: str, skip_bad: bool,
+                window: WindowConfig = WindowConfig()) -> dict:
     skips = SkipCounter()
     samples: list[Sample] = []
-    bad: Counter = Counter()
-    errors = []
-    start = unit.start
-    while start < unit.stop:
-        try:
-            for index, data in iter_records(unit.path, start=start):
-                if index >= unit.stop:
-                    break
-                start = index + 1
-                try:
-                    scenario, _ = decode_record(unit.path, index, data)
-                except RecordError as e:
-                    if not skip_bad:
-                        raise
-                    bad[e.kind] += 1
-                    errors.append(str(e))
-                    continue
-                samples += make_samples(scenario, cfg, ego_mode, skips)
-            break
-        except RecordError as e:
-            if not skip_bad:
-                raise
-            bad[e.kind] += 1
-            errors.append(str(e))
-            if e.fatal_for_file:
-                break
-            start = e.index + 1
+    read = ReadSummary()
+    for rec in iter_source(unit.source(), unit.start, unit.stop, skip_bad=skip_bad, summary=read, window=window):
+        samples += make_samples(rec.scenario, cfg, ego_mode, skips)
+    bad, errors = read.skipped, read.errors
     tmp = out.parent / f".{out.name}.tmp-{socket.gethostname()}-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
@@ -118,24 +106,28 @@ def _write_unit(unit: Unit, out: Path, cfg: FeatureConfig, ego_mode: str, skip_b
 
 
 def _run_unit(args) -> dict:
-    unit, out, cfg, ego_mode, skip_bad = args
+    unit, out, cfg, ego_mode, skip_bad, window = args
     try:
-        return _write_unit(unit, out, cfg, ego_mode, skip_bad)
+        return _write_unit(unit, out, cfg, ego_mode, skip_bad, window)
     except RecordError as e:
         return {"fatal": str(e)}
 
 
 def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_mode: str = "sdc",
                workers: int = 1, shard: tuple[int, int] = (0, 1), skip_bad: bool = False,
-               records_per_unit: int = 64, progress: bool = True) -> dict:
-    """Build (or resume) the cache; returns the summary (also written to summary.json)."""
+               records_per_unit: int = 64, progress: bool = True, window: WindowConfig = WindowConfig()) -> dict:
+    """Build (or resume) the cache; returns the summary (also written to summary.json).
+
+    ``window`` cuts long ScenarioNet logs into scenes (it is part of the cache's settings)."""
     cache = Path(cache)
     if ego_mode not in ("sdc", "tracks_to_predict"):
         raise FlowplanError(f"--ego {ego_mode}: choose sdc or tracks_to_predict")
-    meta = {"format": FORMAT, "features": asdict(cfg), "ego": ego_mode, "records_per_unit": records_per_unit}
+    meta = {"format": FORMAT, "features": asdict(cfg), "ego": ego_mode, "records_per_unit": records_per_unit,
+            "window": asdict(window)}
     meta_path = cache / "meta.json"
     if meta_path.exists():
         old = json.loads(meta_path.read_text())
+        old.setdefault("window", asdict(WindowConfig()))  # caches from before ScenarioNet support
         if old != meta:
             raise FlowplanError(f"{cache}: cache was built with other settings ({meta_path}); use a new --out")
     (cache / "shards").mkdir(parents=True, exist_ok=True)
@@ -153,7 +145,7 @@ def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_
             return done
     bar = progress_bar(sum(u.stop - u.start for u in units), "preprocess", "scen", disable=not progress)
     bar.update(sum(u.stop - u.start for u in units) - sum(u.stop - u.start for u in todo))
-    args = [(u, cache / "shards" / u.name, cfg, ego_mode, skip_bad) for u in todo]
+    args = [(u, cache / "shards" / u.name, cfg, ego_mode, skip_bad, window) for u in todo]
     fatal = []
     if workers <= 1 or len(todo) <= 1:
         results = map(_run_unit, args)

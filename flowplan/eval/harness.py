@@ -26,7 +26,7 @@ from flowplan.core.errors import FlowplanError
 from flowplan.core.io import content_digest, write_atomic
 from flowplan.data.dataset import SPLITS, CacheDataset
 from flowplan.data.features import AgentChannel, Sample, SkipCounter, State, make_sample
-from flowplan.data.womd.reader import iter_scenario_records
+from flowplan.data.sources import iter_scenario_records
 from flowplan.eval.metrics import collision, min_ade_fde, miss, plan_quality
 from flowplan.planner import METHODS, build_planner, method as method_spec
 

@@ -24,7 +24,7 @@ from flowplan.core.io import write_atomic
 from flowplan.core.methods import METHODS
 from flowplan.core.progress import progress as progress_bar
 from flowplan.data.sumo.network import SumoError
-from flowplan.data.womd.reader import read_scenarios
+from flowplan.data.sources import read_scenarios
 from flowplan.planner.registry import build_planner
 from flowplan.sim.metrics import aggregate, rollout_metrics
 from flowplan.sim.replay import AGENT_MODES, GOAL_MODES, NotDrivable, ReplaySim

@@ -38,8 +38,8 @@ def test_inspect_shared_files_lists_both_scenarios(capsys):
     rc = main(["inspect", *sorted(str(p) for p in SHARED_WOMD.glob("*.tfrecord"))])
     out = capsys.readouterr().out
     assert "637f20cafde22ff8" in out and "ee519cf571686d19" in out
-    assert "motion_data_one_example.tfrecord: not a Scenario file: tf.Example format" in out
-    assert rc == 1  # one input was not a Scenario file
+    assert "motion_data_one_example.tfrecord: not a scene file: tf.Example format" in out
+    assert rc == 1  # one input was not a scene file
 
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path, shard, capsys):

@@ -71,6 +71,7 @@ class ReadSummary:
     skipped: Counter = field(default_factory=Counter)
     errors: list[str] = field(default_factory=list)
     unknown_map_features: int = 0
+    dropped: Counter = field(default_factory=Counter)  # ScenarioNet items of unknown kinds, by kind
 
     def as_dict(self) -> dict:
         return {
@@ -80,6 +81,7 @@ class ReadSummary:
             "skipped": dict(self.skipped),
             "errors": list(self.errors),
             "unknown_map_features": self.unknown_map_features,
+            "dropped": dict(self.dropped),
         }
 
     def line(self) -> str:
@@ -90,12 +92,20 @@ class ReadSummary:
             s += f"; {skipped} skipped ({why})"
         if self.unknown_map_features:
             s += f"; {self.unknown_map_features} map features of unknown kind ignored"
+        if self.dropped:
+            s += "; dropped " + ", ".join(f"{k}: {v}" for k, v in sorted(self.dropped.items()))
         return s
+
+    def bad(self, e: RecordError) -> None:
+        """Count a skipped record."""
+        self.skipped[e.kind] += 1
+        self.errors.append(str(e))
 
 
 @dataclass(frozen=True)
 class ScenarioRecord:
-    """A decoded scenario and where it came from."""
+    """A decoded scenario and where it came from: ``path`` is the file, ``index``
+    the record (TFRecord) or the window (ScenarioNet) in that file."""
 
     path: Path
     index: int
@@ -115,6 +125,40 @@ def decode_record(path: str | os.PathLike, index: int, data: bytes, *, validate:
     return scenario, info
 
 
+def iter_file_records(path: str | os.PathLike, start: int = 0, stop: int | None = None, *,
+                      skip_bad: bool = False, summary: ReadSummary | None = None,
+                      validate: bool = True) -> Iterator[ScenarioRecord]:
+    """The scenarios of records ``[start, stop)`` of one TFRecord file."""
+    summary = summary if summary is not None else ReadSummary()
+    path = Path(path)
+    summary.files += 1
+    while True:  # restarted after a skipped data-CRC error
+        try:
+            for index, data in iter_records(path, start=start):
+                if stop is not None and index >= stop:
+                    return
+                summary.records += 1
+                try:
+                    scenario, info = decode_record(path, index, data, validate=validate)
+                except RecordError as e:
+                    if not skip_bad:
+                        raise
+                    summary.bad(e)
+                    continue
+                summary.scenarios += 1
+                summary.unknown_map_features += info.unknown_map_features
+                yield ScenarioRecord(path, index, scenario)
+            return
+        except RecordError as e:
+            if not skip_bad:
+                raise
+            summary.bad(e)
+            if e.fatal_for_file:
+                return
+            summary.records += 1
+            start = e.index + 1
+
+
 def iter_scenario_records(
     paths: Iterable[str | os.PathLike] | str | os.PathLike,
     *,
@@ -122,38 +166,12 @@ def iter_scenario_records(
     summary: ReadSummary | None = None,
     validate: bool = True,
 ) -> Iterator[ScenarioRecord]:
-    """Yield every scenario of every file with its file and record index."""
+    """Yield every scenario of every TFRecord file with its file and record index."""
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     summary = summary if summary is not None else ReadSummary()
     for path in expand_paths(paths):
-        summary.files += 1
-        start = 0
-        while True:  # restarted after a skipped data-CRC error
-            try:
-                for index, data in iter_records(path, start=start):
-                    summary.records += 1
-                    try:
-                        scenario, info = decode_record(path, index, data, validate=validate)
-                    except RecordError as e:
-                        if not skip_bad:
-                            raise
-                        summary.skipped[e.kind] += 1
-                        summary.errors.append(str(e))
-                        continue
-                    summary.scenarios += 1
-                    summary.unknown_map_features += info.unknown_map_features
-                    yield ScenarioRecord(path, index, scenario)
-                break
-            except RecordError as e:
-                if not skip_bad:
-                    raise
-                summary.skipped[e.kind] += 1
-                summary.errors.append(str(e))
-                if e.fatal_for_file:
-                    break
-                summary.records += 1
-                start = e.index + 1
+        yield from iter_file_records(path, skip_bad=skip_bad, summary=summary, validate=validate)
 
 
 def read_scenarios(paths, *, skip_bad: bool = False, summary: ReadSummary | None = None,
