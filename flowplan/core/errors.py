@@ -36,5 +36,14 @@ class RecordError(FlowplanError):
         super().__init__(where + reason)
 
 
+class ScenarioFormatError(FlowplanError):
+    """A payload that is not a usable scenario of its format; ``kind`` is the tag
+    the readers count it by (the caller adds the file and record)."""
+
+    def __init__(self, kind: str, reason: str):
+        self.kind = kind
+        super().__init__(reason)
+
+
 class InputPathError(FlowplanError):
     """A path, glob or directory given by the user matched no readable file."""

@@ -208,3 +208,49 @@ def test_streaming_does_not_read_ahead(tmp_path, scenario):
     path = _write(tmp_path, [encode_scenario(scenario)] * 3 + [b"\xff"])
     it = read_scenarios(path)
     assert next(it).scenario_id == scenario.scenario_id  # a later bad record does not matter yet
+
+
+def _same(a, b):
+    import dataclasses
+
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if dataclasses.is_dataclass(x):
+            _same(x, y)
+        elif isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True), f.name
+        else:
+            assert x == y, f.name
+
+
+def test_bulk_paths_and_their_fallbacks_equal_the_reference(scenario):
+    """Regular records take the numpy scan of raw tracks and merged map points; a
+    record that breaks what the scan relies on is decoded by the view path, and
+    both equal the one-attribute-at-a-time reference."""
+    from flowplan.data.womd import decode as D
+
+    regular = encode_scenario(scenario)
+    v = schema.ScenarioBulk.FromString(regular)
+    assert D._bulk_tracks(list(v.tracks), scenario.num_steps) is not None
+    assert D._bulk_map(v) is not None and D._bulk_signals(v) is not None
+    _same(D.decode_scenario(regular)[0], D.decode_scenario_reference(regular))
+
+    msg = schema.Scenario.FromString(regular)
+    msg.tracks[1].states[3].ClearField("center_z")          # a state of another layout
+    msg.tracks[2].ClearField("object_type")                 # a track without its type field
+    msg.map_features[0].lane.polyline[2].ClearField("z")    # a point missing a coordinate
+    msg.dynamic_map_states[5].lane_states[0].ClearField("stop_point")
+    odd = msg.SerializeToString()
+    v = schema.ScenarioBulk.FromString(odd)
+    assert D._bulk_tracks(list(v.tracks), scenario.num_steps) is None
+    assert D._bulk_map(v) is None and D._bulk_signals(v) is None
+    _same(D.decode_scenario(odd)[0], D.decode_scenario_reference(odd))
+
+    msg = schema.Scenario.FromString(regular)
+    msg.tracks[0].id = -7                                   # a 10-byte varint id
+    del msg.tracks[1].states[-1]                            # a track one state short: the view path's error
+    with pytest.raises(D.NotAScenarioError, match="track index 1 has 90 states"):
+        D.decode_scenario(msg.SerializeToString())
+    del msg.tracks[1]
+    s = D.decode_scenario(msg.SerializeToString())[0]
+    assert s.tracks.id[0] == -7

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flowplan.core.errors import FlowplanError
+from flowplan.core.errors import FlowplanError, ScenarioFormatError
 from flowplan.data.types import (
     LaneType,
     Lanes,
@@ -85,12 +85,8 @@ SIGNAL_STATES.update({
 })
 
 
-class ScenarioNetError(FlowplanError):
+class ScenarioNetError(ScenarioFormatError):
     """The dict is not a usable ScenarioNet scenario; ``kind`` counts it."""
-
-    def __init__(self, kind: str, reason: str):
-        self.kind = kind
-        super().__init__(reason)
 
 
 @dataclass(frozen=True)

@@ -26,8 +26,8 @@ from flowplan.data.types import (
     Tracks,
 )
 from flowplan.data.womd import schema
-from flowplan.data.womd.fastdecode import FieldSpec, decode_messages
-from flowplan.core.errors import FlowplanError
+from flowplan.data.womd.fastdecode import FieldSpec, byte_rows, decode_messages, decode_spans
+from flowplan.core.errors import ScenarioFormatError
 
 STATE_FIELDS = (
     FieldSpec(2, "center_x", "f64"),
@@ -44,12 +44,8 @@ STATE_FIELDS = (
 POINT_FIELDS = (FieldSpec(1, "x", "f64"), FieldSpec(2, "y", "f64"), FieldSpec(3, "z", "f64"))
 
 
-class NotAScenarioError(FlowplanError):
+class NotAScenarioError(ScenarioFormatError):
     """The payload is not a WOMD Scenario (``kind`` says what it looks like)."""
-
-    def __init__(self, kind: str, reason: str):
-        self.kind = kind
-        super().__init__(reason)
 
 
 @dataclass(frozen=True)
@@ -92,7 +88,7 @@ def decode_scenario(data: bytes) -> tuple[Scenario, DecodeInfo]:
         raise NotAScenarioError("tf_example", "tf.Example format (WOMD tf_example files), not Scenario; "
                                 "use the scenario/ files of the dataset")
     try:
-        v = schema.ScenarioView.FromString(data)
+        v = schema.ScenarioBulk.FromString(data)
     except DecodeError as e:
         raise NotAScenarioError("not_scenario", f"not a Scenario protobuf ({e})") from None
     except RecursionError:
@@ -101,21 +97,202 @@ def decode_scenario(data: bytes) -> tuple[Scenario, DecodeInfo]:
     if num_steps == 0 and len(v.tracks) == 0 and not v.HasField("scenario_id"):
         raise NotAScenarioError("not_scenario", "not a Scenario protobuf (no id, timestamps or tracks)")
 
-    tracks = _decode_tracks(v, num_steps)
-    map_features, unknown = _decode_map(v)
+    # The bulk path (one packed array per column); any irregular part is decoded
+    # again through the view messages, which are exact for every valid record.
+    view = None
+    tracks = _bulk_tracks(list(v.tracks), num_steps)
+    bulk_map = _bulk_map(v)
+    signals = _bulk_signals(v)
+    if tracks is None or bulk_map is None or signals is None:
+        view = schema.ScenarioView.FromString(data)
+    if tracks is None:
+        tracks = _decode_tracks(view, num_steps)
+    map_features, unknown = bulk_map if bulk_map is not None else _decode_map(view)
+    if signals is None:
+        signals = _decode_signals(view)
     scenario = Scenario(
         scenario_id=v.scenario_id,
         timestamps=np.asarray(v.timestamps_seconds, np.float64),
         current_time_index=int(v.current_time_index),
         tracks=tracks,
         map=map_features,
-        signals=_decode_signals(v),
+        signals=signals,
         sdc_index=int(v.sdc_track_index),
         tracks_to_predict=np.array([r.track_index for r in v.tracks_to_predict], np.int64),
         tracks_to_predict_difficulty=np.array([r.difficulty for r in v.tracks_to_predict], np.int8),
         objects_of_interest=np.asarray(v.objects_of_interest, np.int64),
     )
     return scenario, DecodeInfo(unknown_map_features=unknown)
+
+
+def _varint_len(n: np.ndarray) -> np.ndarray:
+    """Bytes of the varint encoding of each non-negative ``n``."""
+    out = np.ones(n.shape, np.int64)
+    for k in range(1, 10):
+        out += n >= (1 << (7 * k))
+    return out
+
+
+def _packed_header(number: int, nbytes: int) -> bytes:
+    """Tag and length of a packed field of ``nbytes`` payload bytes."""
+    out, n = bytearray([(number << 3) | 2]), nbytes
+    while True:
+        out.append((n & 0x7F) | (0x80 if n >= 0x80 else 0))
+        n >>= 7
+        if not n:
+            return bytes(out)
+
+
+def _varints(buf: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(values as uint64, widths) of the varints starting at ``pos``; None if one
+    is longer than 10 bytes."""
+    win = buf[pos[:, None] + np.arange(10)]
+    last = win < 0x80
+    if not last.any(axis=1).all():
+        return None
+    width = last.argmax(axis=1) + 1
+    shift = (7 * np.arange(10)).astype(np.uint64)
+    keep = np.arange(10) < width[:, None]
+    values = (((win & 0x7F).astype(np.uint64) << shift) * keep).sum(axis=1, dtype=np.uint64)
+    return values, width
+
+
+def _bulk_tracks(raw: list[bytes], num_steps: int) -> Tracks | None:
+    """Tracks from their raw bytes, scanned in numpy: each Track must be written
+    as id, object_type, then exactly ``num_steps`` states of under 128 bytes (how
+    every WOMD writer lays it out); any other layout returns None (view path)."""
+    a = len(raw)
+    if a == 0 or num_steps == 0:
+        return None
+    lengths = np.fromiter(map(len, raw), np.int64, count=a)
+    starts = np.zeros(a, np.int64)
+    np.cumsum(lengths[:-1], out=starts[1:])
+    ends = starts + lengths
+    pad = 2 + 130 * num_steps  # a bad length byte can jump at most this far before the check
+    buf = np.frombuffer(b"".join(raw) + bytes(pad), np.uint8)
+    if not (buf[starts] == 0x08).all():
+        return None
+    got = _varints(buf, starts + 1)
+    if got is None:
+        return None
+    ids, w = got
+    tpos = starts + 1 + w
+    if not (buf[tpos] == 0x10).all() or not (buf[tpos + 1] < 0x80).all():
+        return None
+    types = buf[tpos + 1].astype(np.int64)
+    if types.max() > 4:  # an enum value this schema does not know: the view path's default applies
+        return None
+    pos = tpos + 2
+    st = np.empty((a, num_steps), np.int64)
+    ln = np.empty((a, num_steps), np.int64)
+    for k in range(num_steps):  # one state of every track per step
+        st[:, k] = pos
+        ln[:, k] = buf[pos + 1]
+        pos = pos + 2 + ln[:, k]
+    if not (pos == ends).all() or not (buf[st] == 0x1A).all() or not (ln < 0x80).all():
+        return None
+    d = decode_spans(buf, (st + 2).ravel(), ln.ravel(), STATE_FIELDS, _slow_state)
+    shape = (a, num_steps)
+
+    def cols(*names, dtype):
+        return np.stack([d[n].reshape(shape) for n in names], axis=-1).astype(dtype, copy=False)
+
+    return Tracks(
+        id=ids.view(np.int64).astype(np.int32).astype(np.int64),  # int32 on the wire, sign-extended
+        object_type=types.astype(np.int8),
+        xyz=cols("center_x", "center_y", "center_z", dtype=np.float64),
+        size=cols("length", "width", "height", dtype=np.float32),
+        heading=d["heading"].reshape(shape),
+        velocity=cols("velocity_x", "velocity_y", dtype=np.float32),
+        valid=d["valid"].reshape(shape),
+    )
+
+
+def _bulk_points(pts) -> tuple[np.ndarray, np.ndarray] | None:
+    """((P, 3) points, (N,) counts) of N merged ``PointsBulk`` messages, or None
+    unless each re-serialises as exactly three packed columns x, y, z of one
+    length (a point missing a coordinate would break that)."""
+    n = len(pts)
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    blobs = [p.SerializeToString() for p in pts]
+    size = np.fromiter(map(len, blobs), np.int64, count=n)
+    # a blob is 3 * (1 + varint(8 k) + 8 k) bytes for k points: solve for k
+    third = size // 3
+    nx = np.zeros(n, np.int64)
+    h = np.zeros(n, np.int64)
+    for width in (1, 2, 3):
+        k = (third - 1 - width) // 8
+        hit = (size == 3 * (1 + width + 8 * k)) & (k > 0) & (_varint_len(8 * k) == width)
+        nx[hit], h[hit] = k[hit], 1 + width
+    if not np.array_equal(size, 3 * (h + 8 * nx)) or size.max() >= 3 * (4 + 8 * (1 << 18)):
+        return None
+    total = int(nx.sum())
+    if total == 0:
+        return np.zeros((0, 3)), nx
+    buf = np.frombuffer(b"".join(blobs), np.uint8)
+    nb = 8 * nx
+    block = h + nb
+    first = np.zeros(n, np.int64)
+    np.cumsum(size[:-1], out=first[1:])
+    for col in range(3):  # every column header, its tag and its length varint, checked
+        at = (first + col * block)[nx > 0]
+        hh, length = h[nx > 0], nb[nx > 0]
+        if not (buf[at] == (0x0A + 8 * col)).all():
+            return None
+        for b in range(3):
+            sel = hh > 1 + b
+            want = (length[sel] >> (7 * b)) & 0x7F | np.where(hh[sel] > 2 + b, 0x80, 0)
+            if not (buf[at[sel] + 1 + b] == want).all():
+                return None
+    # byte offset of every x, y and z, read as rows of a zero-copy 8-byte sliding window
+    point0 = np.zeros(n, np.int64)
+    np.cumsum(nx[:-1], out=point0[1:])
+    xpos = np.repeat(first + h - 8 * point0, nx) + 8 * np.arange(total)
+    pos = xpos[:, None] + np.repeat(block, nx)[:, None] * np.arange(3)
+    return byte_rows(buf, 8)[pos].view("<f8"), nx
+
+
+def _bulk_map(v) -> tuple[MapFeatures, int] | None:
+    """The map through merged ``PointsBulk`` polylines, or None if irregular."""
+    groups, unknown = _group_features(v.map_features)
+    pts = [getattr(m, attr) for k, attr in _POLY_KINDS.items() for _, m in groups[k]]
+    got = _bulk_points(pts)
+    if got is None:
+        return None
+    all_points, counts = got
+    item, point = 0, 0  # cursors: polylines come in _POLY_KINDS order
+
+    def polylines(kind: str, with_type: bool) -> Polylines:
+        nonlocal item, point
+        items = groups[kind]
+        offsets = np.zeros(len(items) + 1, np.int64)
+        np.cumsum(counts[item : item + len(items)], out=offsets[1:])
+        pts = all_points[point : point + offsets[-1]]
+        item, point = item + len(items), point + int(offsets[-1])
+        typ = np.array([m.type for _, m in items] if with_type else [0] * len(items), np.int16)
+        return Polylines(np.array([i for i, _ in items], np.int64), typ, pts, offsets)
+
+    return _assemble_map(groups, polylines), unknown
+
+
+def _bulk_signals(v) -> SignalStates | None:
+    """Signal records through merged per-step ``LaneStatesBulk``, or None if irregular."""
+    steps = [d.lane_states for d in v.dynamic_map_states]
+    lanes = [list(s.lane) for s in steps]
+    states = [list(s.state) for s in steps]
+    counts = np.fromiter(map(len, lanes), np.int64, count=len(lanes))
+    if any(len(a) != len(b) for a, b in zip(lanes, states)):
+        return None
+    got = _bulk_points([s.stop_point for s in steps])
+    if got is None or not np.array_equal(got[1], counts):
+        return None
+    return SignalStates(
+        step=np.repeat(np.arange(len(steps), dtype=np.int32), counts),
+        lane_id=np.fromiter(itertools.chain.from_iterable(lanes), np.int64, count=int(counts.sum())),
+        state=np.fromiter(itertools.chain.from_iterable(states), np.int8, count=int(counts.sum())),
+        stop_point=got[0],
+    )
 
 
 def _decode_tracks(v, num_steps: int) -> Tracks:
@@ -147,15 +324,21 @@ _POLY_KINDS = {"lane": "polyline", "road_line": "polyline", "road_edge": "polyli
                "crosswalk": "polygon", "speed_bump": "polygon", "driveway": "polygon"}
 
 
-def _decode_map(v, points=_points) -> tuple[MapFeatures, int]:
+def _group_features(features) -> tuple[dict[str, list], int]:
+    """{kind: [(feature id, kind message)]} and the count of features of unknown kind."""
     groups: dict[str, list] = {k: [] for k in (*_POLY_KINDS, "stop_sign")}
     unknown = 0
-    for feat in v.map_features:
+    for feat in features:
         kind = feat.WhichOneof("feature_data")
         if kind is None:
             unknown += 1
             continue
         groups[kind].append((feat.id, getattr(feat, kind)))
+    return groups, unknown
+
+
+def _decode_map(v, points=_points) -> tuple[MapFeatures, int]:
+    groups, unknown = _group_features(v.map_features)
 
     # All map points of all kinds are decoded in one bulk call, then split.
     containers = {k: [getattr(m, attr) for _, m in groups[k]] for k, attr in _POLY_KINDS.items()}
@@ -173,6 +356,12 @@ def _decode_map(v, points=_points) -> tuple[MapFeatures, int]:
         ids = np.array([i for i, _ in items], np.int64)
         return Polylines(ids, typ, pts, offsets)
 
+    return _assemble_map(groups, polylines), unknown
+
+
+def _assemble_map(groups: dict[str, list], polylines) -> MapFeatures:
+    """MapFeatures from the (id, message) items per kind; ``polylines(kind, with_type)``
+    builds each kind's Polylines and must be called in ``_POLY_KINDS`` order."""
     lane_base = polylines("lane", True)  # order must follow _POLY_KINDS
     lane_items = groups["lane"]
     lanes = Lanes(
@@ -193,7 +382,7 @@ def _decode_map(v, points=_points) -> tuple[MapFeatures, int]:
         position=np.array([[m.position.x, m.position.y, m.position.z] for _, m in stops], np.float64).reshape(-1, 3),
         lanes=Ragged.from_lists([m.lane for _, m in stops]),
     )
-    return MapFeatures(lanes, road_lines, road_edges, crosswalks, speed_bumps, driveways, stop_signs), unknown
+    return MapFeatures(lanes, road_lines, road_edges, crosswalks, speed_bumps, driveways, stop_signs)
 
 
 def _decode_signals(v, points=_points) -> SignalStates:

@@ -91,35 +91,58 @@ def decode_messages(
     Returns ``{name: (N,) array}`` with dtypes float64 / float32 / int64 / bool.
     """
     n = len(rows)
+    lengths = np.fromiter(map(len, rows), np.int64, count=n)
+    starts = np.zeros(n, np.int64)
+    np.cumsum(lengths[:-1], out=starts[1:]) if n else None
+    return decode_spans(np.frombuffer(b"".join(rows), np.uint8), starts, lengths, fields, slow_decode)
+
+
+def byte_rows(buf: np.ndarray, width: int) -> np.ndarray:
+    """A zero-copy (len - width + 1,) array of ``width``-byte items starting at
+    every byte of ``buf``: indexing it gathers whole messages (or doubles) with
+    one copy per item instead of one per byte."""
+    return np.ndarray((len(buf) - width + 1,), np.dtype(f"V{width}"), buffer=buf, strides=(1,))
+
+
+def decode_spans(
+    buf: np.ndarray,
+    starts: np.ndarray,
+    lengths: np.ndarray,
+    fields: Sequence[FieldSpec],
+    slow_decode: Callable[[bytes], dict],
+) -> dict[str, np.ndarray]:
+    """:func:`decode_messages` for N messages given as spans of one uint8 buffer:
+    message i is ``buf[starts[i] : starts[i] + lengths[i]]``."""
+    n = len(starts)
     out = {f.name: np.zeros(n, _DTYPE[f.kind]) for f in fields}
     if n == 0:
         return out
     specs = {f.number: f for f in fields}
-    lengths = np.fromiter(map(len, rows), np.int64, count=n)
-    buf = np.frombuffer(b"".join(rows), np.uint8)
     uniq = np.flatnonzero(np.bincount(lengths))  # distinct lengths, cheaper than np.unique
-    if len(uniq) == 1:  # the common case: one layout, no gather needed
-        groups = [(np.arange(n), buf.reshape(n, int(uniq[0])))] if uniq[0] > 0 else []
-    else:
-        groups = []
-        for length in uniq[uniq > 0]:  # empty messages keep all defaults
-            sel = lengths == length
-            # the bytes of this group's rows, in order, without an index gather
-            groups.append((np.nonzero(sel)[0], buf[np.repeat(sel, lengths)].reshape(-1, int(length))))
+    groups = []
+    for length in uniq[uniq > 0]:  # empty messages keep all defaults
+        idx = np.arange(n) if len(uniq) == 1 else np.flatnonzero(lengths == length)
+        s0 = starts[idx]
+        if len(idx) > 1 and np.all(np.diff(s0) == length):  # back to back: a reshape, no gather
+            mat = buf[s0[0] : s0[0] + len(idx) * length].reshape(-1, int(length))
+        else:
+            mat = byte_rows(buf, int(length))[s0].view(np.uint8).reshape(-1, int(length))
+        groups.append((idx, mat))
     slow: list[int] = []
     for idx, mat in groups:
-        first = rows[int(idx[0])]
+        first = mat[0].tobytes()
         layout = _layout(first, specs)
         if layout is None:
             slow.extend(idx.tolist())
             continue
-        ok = _check_layout(mat, np.frombuffer(first, np.uint8), layout)
+        ok = _check_layout(mat, mat[0], layout)
         if not ok.all():
             slow.extend(idx[~ok].tolist())
             idx, mat = idx[ok], mat[ok]
         _extract(mat, layout, idx, out)
     for i in slow:
-        for name, value in slow_decode(rows[i]).items():
+        row = buf[starts[i] : starts[i] + lengths[i]].tobytes()
+        for name, value in slow_decode(row).items():
             out[name][i] = value
     return out
 
