@@ -67,7 +67,7 @@ def default_checkpoints() -> dict[str, str]:
 
 def load_scenes(paths, features, *, max_scenes: int | None = None, skip_bad: bool = False,
                 summary: dict | None = None) -> list[Scene]:
-    """Samples from caches (directories with meta.json) or WOMD Scenario files (the SDC
+    """Samples from caches (directories with meta.json) or scene files, WOMD or ScenarioNet (the SDC
     of each scenario; unplannable ones are counted in ``summary['skipped']`` by reason)."""
     scenes: list[Scene] = []
     skips = SkipCounter()

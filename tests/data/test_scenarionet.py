@@ -7,7 +7,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import pickle
-import struct
 
 import numpy as np
 import pytest
@@ -65,7 +64,8 @@ def sn_dict(steps=191, variant="nuscenes", current=None, dt=0.1, seed=0) -> dict
                                                "polygon": [[0, 4], [10, 4], [10, 6], [0, 6]]},
         "x0" if variant == "nuscenes" else "5": {"type": "CROSSWALK", "polygon": np.array([[30, -3, 0], [33, -3, 0],
                                                                                           [33, 3, 0], [30, 3, 0.]])},
-        "s0" if variant == "nuscenes" else "6": {"type": "STOP_SIGN", "lane": [lane_a], "position": np.array([29, -2, 0.])},
+        "s0" if variant == "nuscenes" else "6": {"type": "STOP_SIGN", "lane": [lane_a],
+                                               "position": np.array([29, -2, 0.])},
         "z0" if variant == "nuscenes" else "7": {"type": "SOMETHING_NEW", "polyline": [[0, 0]]},
     }
     meta = {"ts": t.astype(f), "sdc_id": sdc, "coordinate": "right-handed", "dataset": variant,

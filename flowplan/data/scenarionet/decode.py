@@ -160,7 +160,8 @@ def _per_step(a, name: str, t: int, width: int | None) -> np.ndarray:
             x = np.concatenate([x, np.zeros((len(x), 1))], axis=1)
         ok = x.shape == (t, width)
     if not ok:
-        raise ScenarioNetError("invalid", f"{name}: shape {x.shape}, expected ({t}{', ' + str(width) if width else ''})")
+        want = f"({t}, {width})" if width else f"({t},)"
+        raise ScenarioNetError("invalid", f"{name}: shape {x.shape}, expected {want}")
     return x
 
 
