@@ -9,7 +9,7 @@ from collections import Counter
 import numpy as np
 
 from flowplan.data.types import ObjectType, Scenario
-from flowplan.data.sources import ReadSummary, expand_sources, iter_source
+from flowplan.data.sources import ReadSummary, Source, expand_sources, iter_source
 from flowplan.core.errors import RecordError
 
 _KINDS = ("lane", "road_line", "road_edge", "stop_sign", "crosswalk", "speed_bump", "driveway")
@@ -107,7 +107,7 @@ def _records(paths, skip_bad, summary, format_errors, out, window=None):
     for source in expand_sources(paths):
         # one unit per file, so that a bad file is reported and the others still read
         for unit in ([source] if not source.files else
-                     [type(source)(f, source.format, (f,)) for f in source.files]):
+                     [Source(f, source.format, (f,)) for f in source.files]):
             try:
                 yield from iter_source(unit, skip_bad=skip_bad, summary=summary, **({'window': window} if window else {}))
             except RecordError as e:

@@ -31,13 +31,14 @@ from flowplan.data.types import Scenario
 from flowplan.data.womd.reader import ReadSummary, ScenarioRecord, iter_file_records
 from flowplan.data.womd.tfrecord import count_records, masked_crc32c
 
-WOMD, SCENARIONET = "womd", "scenarionet"
-__all__ = ["ReadSummary", "ScenarioRecord", "Source", "detect_format", "expand_paths", "expand_sources",
+WOMD, SCENARIONET, UNKNOWN = "womd", "scenarionet", "unknown"
+__all__ = ["ReadSummary", "ScenarioRecord", "Source", "detect_format", "expand_sources",
            "iter_scenario_records", "iter_source", "read_scenarios"]
 
 
 def detect_format(path: str | os.PathLike) -> str:
-    """``"womd"`` or ``"scenarionet"`` from the first bytes (then the extension)."""
+    """``"womd"``, ``"scenarionet"`` or ``"unknown"`` from the first bytes (then the
+    extension); reading an unknown file raises the one ``unknown_format`` error."""
     path = Path(path)
     try:
         with open(path, "rb") as f:
@@ -54,8 +55,7 @@ def detect_format(path: str | os.PathLike) -> str:
         return SCENARIONET
     if ".tfrecord" in path.name or not head:
         return WOMD
-    raise RecordError(path, None, "unknown_format", "neither a WOMD TFRecord nor a ScenarioNet pickle "
-                      "(checked the first bytes)")
+    return UNKNOWN
 
 
 @dataclass(frozen=True)
@@ -118,16 +118,8 @@ def expand_sources(paths: Iterable[str | os.PathLike] | str | os.PathLike) -> li
 
 
 def _file_source(p: Path) -> Source:
-    try:
-        fmt = detect_format(p)
-    except RecordError:
-        fmt = "unknown"
+    fmt = detect_format(p)
     return Source(p, fmt, (p,) if fmt != WOMD else ())
-
-
-def expand_paths(paths) -> list[Path]:
-    """Every file the inputs name (TFRecords and pickles)."""
-    return [f for s in expand_sources(paths) for f in (s.files or (s.path,))]
 
 
 def iter_source(source: Source, start: int = 0, stop: int | None = None, *, skip_bad: bool = False,

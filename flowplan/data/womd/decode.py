@@ -169,7 +169,7 @@ def _bulk_tracks(raw: list[bytes], num_steps: int) -> Tracks | None:
     np.cumsum(lengths[:-1], out=starts[1:])
     ends = starts + lengths
     pad = 2 + 130 * num_steps  # a bad length byte can jump at most this far before the check
-    buf = np.frombuffer(b"".join(raw) + bytes(pad), np.uint8)
+    buf = np.frombuffer(b"".join([*raw, bytes(pad)]), np.uint8)
     if not (buf[starts] == 0x08).all():
         return None
     got = _varints(buf, starts + 1)

@@ -93,7 +93,8 @@ def decode_messages(
     n = len(rows)
     lengths = np.fromiter(map(len, rows), np.int64, count=n)
     starts = np.zeros(n, np.int64)
-    np.cumsum(lengths[:-1], out=starts[1:]) if n else None
+    if n > 1:
+        np.cumsum(lengths[:-1], out=starts[1:])
     return decode_spans(np.frombuffer(b"".join(rows), np.uint8), starts, lengths, fields, slow_decode)
 
 
