@@ -405,8 +405,40 @@ def _cmd_checkpoint(args) -> int:
     return run_checkpoint(args)
 
 
+def _add_view(sub) -> None:
+    p = sub.add_parser("view", help="web viewer of scenes, plans and closed-loop rollouts (local page or one HTML file)",
+                       description="Serves a local page (127.0.0.1 by default) with the scene list, the map, agents, "
+                                   "the ego's samples and plan before / after the QP, predictions, the goal, a time "
+                                   "slider with real-time playback, and plots of speed, acceleration, jerk and yaw "
+                                   "rate against the comfort bounds; --static writes the same page as one file that "
+                                   "opens offline. docs/viewer.md")
+    p.add_argument("paths", nargs="+", help="scenes (WOMD TFRecords, ScenarioNet pickles / folders), `flowplan plan` "
+                                            "JSON, `flowplan drive` output folders or rollout .npz files")
+    p.add_argument("--plans", action="append", default=None, metavar="PLAN.json",
+                   help="`flowplan plan` output, matched to the scenes by scenario id (repeatable)")
+    p.add_argument("--static", default=None, metavar="OUT.html", help="write one self-contained HTML file and exit")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0 picks a free one)")
+    p.add_argument("--limit", type=int, default=200, help="at most this many scenes (default 200)")
+    p.add_argument("--checkpoint", default=None, help="plan every scene without a plan with this model (or --method)")
+    p.add_argument("--method", default=None, choices=list(METHODS), help="plan every scene without a plan with this method")
+    p.add_argument("--samples", type=int, default=6, help="K samples when planning here (default 6)")
+    p.add_argument("--seed", type=int, default=0, help="sampler noise seed when planning here")
+    p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
+    p.add_argument("--log-requests", action="store_true", help="print every HTTP request")
+    _add_window(p)
+    _add_planner_options(p)
+    p.set_defaults(func=_cmd_view, variant=None)
+
+
+def _cmd_view(args) -> int:
+    from flowplan.cli.view import run_view
+
+    return run_view(args)
+
+
 _COMMANDS = [_add_inspect, _add_render, _add_convert, _add_generate, _add_preprocess, _add_train, _add_plan, _add_calibrate,
-             _add_export, _add_bench, _add_evaluate, _add_drive, _add_demo, _add_checkpoint]
+             _add_export, _add_bench, _add_evaluate, _add_drive, _add_view, _add_demo, _add_checkpoint]
 
 
 def build_parser() -> argparse.ArgumentParser:

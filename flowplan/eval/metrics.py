@@ -193,13 +193,17 @@ class Comfort:
                 and self.yaw_rate <= b["yaw_rate"] and self.yaw_accel <= b["yaw_accel"])
 
 
-def comfort(path: np.ndarray, *, dt: float = DT, heading0: float = 0.0,
-            min_speed: float = PAPER_LIMITS.min_speed) -> Comfort:
-    """Comfort of a (T + 1, 2) path (the current position first). Signals are Savitzky-Golay
-    derivatives as nuPlan smooths them (order 2; window 8 for acceleration, 15 for jerk and the
-    yaw signals); heading from the velocity direction, held while slower than ``min_speed``."""
+def comfort_signals(path: np.ndarray, *, dt: float = DT, heading0: float = 0.0,
+                    min_speed: float = PAPER_LIMITS.min_speed) -> dict[str, np.ndarray]:
+    """Per-point comfort signals of a (T + 1, 2) path (the current position first), each (T + 1,):
+    speed, lon_accel, lat_accel, jerk (norm), lon_jerk, yaw_rate, yaw_accel, and ``moving``
+    (bool, speed >= ``min_speed``; the yaw signals count only there). Savitzky-Golay derivatives
+    as nuPlan smooths them (order 2; window 8 for acceleration, 15 for jerk and the yaw signals);
+    heading from the velocity direction, held while slower than ``min_speed``. Needs T + 1 >= 4."""
     p = np.asarray(path, np.float64)
     n = len(p)
+    if n < 4:
+        raise ValueError(f"comfort needs at least 4 points, got {n}")
     w8, w15 = min(8, n - (1 - n % 2)), min(15, n - (1 - n % 2))
     vel = savgol_filter(p, w15, 2, deriv=1, delta=dt, axis=0)
     acc = savgol_filter(p, w8, 2, deriv=2, delta=dt, axis=0)
@@ -208,15 +212,24 @@ def comfort(path: np.ndarray, *, dt: float = DT, heading0: float = 0.0,
     heading = np.unwrap(np.concatenate([[heading0], heading]))[: n]
     u = np.stack([np.cos(heading), np.sin(heading)], 1)
     lon = (acc * u).sum(1)
-    lat = u[:, 0] * acc[:, 1] - u[:, 1] * acc[:, 0]
-    jerk_vec = savgol_filter(acc, w15, 2, deriv=1, delta=dt, axis=0)
-    lon_jerk = savgol_filter(lon, w15, 2, deriv=1, delta=dt)
-    yaw_rate = savgol_filter(heading, w15, 2, deriv=1, delta=dt)
-    yaw_accel = savgol_filter(heading, w15, 2, deriv=2, delta=dt)
-    moving = speed >= min_speed
-    yr = np.abs(yaw_rate[moving]).max() if moving.any() else 0.0
-    ya = np.abs(yaw_accel[moving]).max() if moving.any() else 0.0
+    return {"speed": speed, "lon_accel": lon, "lat_accel": u[:, 0] * acc[:, 1] - u[:, 1] * acc[:, 0],
+            "jerk": np.linalg.norm(savgol_filter(acc, w15, 2, deriv=1, delta=dt, axis=0), axis=1),
+            "lon_jerk": savgol_filter(lon, w15, 2, deriv=1, delta=dt),
+            "yaw_rate": savgol_filter(heading, w15, 2, deriv=1, delta=dt),
+            "yaw_accel": savgol_filter(heading, w15, 2, deriv=2, delta=dt), "moving": speed >= min_speed}
+
+
+def comfort(path: np.ndarray, *, dt: float = DT, heading0: float = 0.0,
+            min_speed: float = PAPER_LIMITS.min_speed) -> Comfort:
+    """Comfort of a (T + 1, 2) path (the current position first): the extremes of
+    :func:`comfort_signals` against :data:`COMFORT_BOUNDS`; ``median_jerk`` from unsmoothed
+    third differences."""
+    p = np.asarray(path, np.float64)
+    s = comfort_signals(p, dt=dt, heading0=heading0, min_speed=min_speed)
+    moving = s["moving"]
+    yr = np.abs(s["yaw_rate"][moving]).max() if moving.any() else 0.0
+    ya = np.abs(s["yaw_accel"][moving]).max() if moving.any() else 0.0
     raw_jerk = np.linalg.norm(np.diff(p, n=3, axis=0), axis=1) / dt**3
-    return Comfort(float(lon.min()), float(lon.max()), float(np.abs(lat).max()),
-                   float(np.linalg.norm(jerk_vec, axis=1).max()), float(np.abs(lon_jerk).max()), float(yr), float(ya),
+    return Comfort(float(s["lon_accel"].min()), float(s["lon_accel"].max()), float(np.abs(s["lat_accel"]).max()),
+                   float(s["jerk"].max()), float(np.abs(s["lon_jerk"]).max()), float(yr), float(ya),
                    float(np.median(raw_jerk)) if len(raw_jerk) else 0.0)
