@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One-step set-up on a fresh machine: a virtual environment in .venv with the
 # CPU build of PyTorch (pinned: a bare `torch` would pull a multi-GB CUDA build)
-# and flowplan installed in editable mode with its dev extras. Idempotent.
+# and flowplan installed in editable mode with its dev extras; with --tests also (as root,
+# with apt-get) Debian's chromium for the browser tests. Idempotent.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -14,4 +15,8 @@ if ! python -c "import torch" 2>/dev/null; then
   pip install --quiet "torch==2.13.0"
 fi
 pip install --quiet -e ".[dev]"
+# --tests: also headless Chromium for the viewer's browser tests (Debian's package; never fatal)
+if [ "${1:-}" = "--tests" ]; then
+  bash scripts/install_browser.sh
+fi
 echo "flowplan set up in $(pwd)/.venv"

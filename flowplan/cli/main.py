@@ -419,7 +419,7 @@ def _add_view(sub) -> None:
     p.add_argument("--static", default=None, metavar="OUT.html", help="write one self-contained HTML file and exit")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0 picks a free one)")
-    p.add_argument("--limit", type=int, default=200, help="at most this many scenes (default 200)")
+    p.add_argument("--limit", type=int, default=200, help="at most this many scenes, and this many rollouts (default 200)")
     p.add_argument("--checkpoint", default=None, help="plan every scene without a plan with this model (or --method)")
     p.add_argument("--method", default=None, choices=list(METHODS), help="plan every scene without a plan with this method")
     p.add_argument("--samples", type=int, default=6, help="K samples when planning here (default 6)")

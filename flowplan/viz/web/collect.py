@@ -15,8 +15,9 @@ from flowplan.core.errors import FlowplanError
 from flowplan.core.progress import progress
 from flowplan.data.scenarionet.decode import WindowConfig
 from flowplan.data.sources import iter_scenario_records
+from flowplan.sim.metrics import rollout_metrics
 from flowplan.sim.rollout import Rollout
-from flowplan.viz.web.document import Entry, rollout_item, scene_item, scene_summary, split_of, summary_of
+from flowplan.viz.web.document import Entry, rollout_item, rollout_summary, scene_item, scene_summary, split_of
 
 _SCENE_SUFFIXES = (".tfrecord", ".pkl")
 
@@ -55,7 +56,8 @@ def read_plans(path: str | Path) -> dict[str, dict]:
 def collect(paths, *, plans=(), planner=None, samples: int = 1, seed: int = 0, skip_bad: bool = False,
             limit: int | None = None, window: WindowConfig = WindowConfig()) -> list[Entry]:
     """Entries for every scene and rollout of ``paths``. ``plans``: plan JSON files; ``planner``:
-    plan every scene that has none (``samples`` K, ``seed``); ``limit``: at most so many scenes."""
+    plan every scene that has none (``samples`` K, ``seed``); ``limit``: at most so many scenes,
+    and so many rollouts."""
     scene_paths, rollouts, plan_files = [], [], list(plans)
     for raw in paths:
         p = Path(raw)
@@ -99,10 +101,18 @@ def collect(paths, *, plans=(), planner=None, samples: int = 1, seed: int = 0, s
     elif missing:
         raise FlowplanError(f"{', '.join(map(str, plan_files))}: plans need the scenes they were made on; give the "
                             f"scene file too (flowplan view SCENES --plans PLAN.json)")
+    if limit is not None:
+        rollouts = rollouts[:limit]
+    bar = progress(len(rollouts), "view", "rollout", leave=False)
     for name, f in rollouts:
         r = Rollout.load(f)
-        item = rollout_item(r, name=f"{r.meta.get('scenario', name)} · {r.meta.get('method', f.stem)}", source=name)
-        entries.append(Entry(summary_of(item), lambda item=item: item))
+        metrics = rollout_metrics(r)
+        label = f"{r.meta.get('scenario', name)} · {r.meta.get('method', f.stem)}"
+        entries.append(Entry(rollout_summary(r, name=label, source=name, metrics=metrics),
+                             lambda r=r, label=label, name=name, metrics=metrics:
+                             rollout_item(r, name=label, source=name, metrics=metrics)))
+        bar.update(1)
+    bar.close()
     if not entries:
         raise FlowplanError(f"{', '.join(map(str, paths))}: no scenes or rollouts to show")
     return entries

@@ -243,8 +243,26 @@ def scene_item(s: Scenario, *, source: str, split: str = "-", plan: dict | None 
     return item
 
 
-def rollout_item(r: Rollout, *, name: str, source: str) -> dict:
-    """The page's view of one closed-loop drive."""
+_ROLLOUT_METRICS = ("score", "status", "steps", "at_fault_collisions", "collisions", "progress_m", "expert_progress_m",
+                    "min_ttc_s", "offroad", "wrong_way", "log_divergence_m", "comfort", "latency_p50_ms",
+                    "latency_p99_ms", "nfe_mean")
+
+
+_ROLLOUT_META = ("scenario", "sim", "agents", "goal", "method", "ticks", "replan_every")
+
+
+def rollout_summary(r: Rollout, *, name: str, source: str, metrics: dict | None = None) -> dict:
+    """The scene list's row of a rollout: its closed-loop metrics (computed unless given)."""
+    metrics = rollout_metrics(r) if metrics is None else metrics
+    meta = r.meta
+    return {"kind": "rollout", "id": name, "source": source, "split": meta.get("sim", "-"),
+            "tags": [str(meta.get("method", "")), str(meta.get("status", ""))],
+            "metrics": {k: (round(v, 3) if isinstance(v, float) else v) for k, v in metrics.items()
+                        if k in _ROLLOUT_METRICS}}
+
+
+def rollout_item(r: Rollout, *, name: str, source: str, metrics: dict | None = None) -> dict:
+    """The page's view of one closed-loop drive (``metrics``: its :func:`rollout_metrics`, if known)."""
     origin = np.asarray(r.ego_xy[0], np.float64)
     t = r.num_steps
     plans = [_flat(r.plan_xy[k], origin) if r.plan_valid[k] else None for k in range(len(r.plan_xy))]
@@ -258,27 +276,23 @@ def rollout_item(r: Rollout, *, name: str, source: str) -> dict:
                        "width": round(float(r.agent_size[a, 1]), 2), "x": _num(xy[:, 0]), "y": _num(xy[:, 1]),
                        "h": _num(np.where(r.agent_valid[a], r.agent_heading[a], np.nan), 3)})
     expert = _masked(r.expert_xy - origin, r.expert_valid)
-    metrics = rollout_metrics(r)
-    keep = ("score", "status", "steps", "at_fault_collisions", "collisions", "progress_m", "expert_progress_m",
-            "min_ttc_s", "offroad", "wrong_way", "log_divergence_m", "comfort", "latency_p50_ms",
-            "latency_p99_ms", "nfe_mean")
     stage = r.stage_ms if r.stage_ms is not None else np.full((len(r.latency_ms), len(STAGES)), np.nan)
     meta = r.meta
-    return {"kind": "rollout", "id": name, "source": source, "split": meta.get("sim", "-"),
-            "tags": [str(meta.get("method", "")), str(meta.get("status", ""))], "dt": float(meta.get("dt", DT)),
-            "now": 0, "num_steps": t, "origin": _num(origin, 3),
-            "lanes": {"points": _flat(r.lane_xy, origin), "tangents": _num(np.asarray(r.lane_tangent).reshape(-1), 3)},
-            "route": _flat(r.route_xy, origin), "expert": {"x": _num(expert[:, 0]), "y": _num(expert[:, 1])},
-            "ego": {"length": round(float(r.ego_size[0]), 2), "width": round(float(r.ego_size[1]), 2),
-                    "x": _num(r.ego_xy[:, 0] - origin[0]), "y": _num(r.ego_xy[:, 1] - origin[1]),
-                    "h": _num(r.ego_heading, 3), "speed": _num(r.ego_speed, 3)},
-            "agents": agents, "ticks": {"plan": plans, "preds": preds, "nfe": [int(n) for n in r.nfe],
-                                        "latency_ms": _num(r.latency_ms, 2), "stages": list(STAGES),
-                                        "stage_ms": _num(stage, 2)},
-            "plots": {"ego": _plots(r.ego_xy, float(r.ego_heading[0]), 0.0)},
-            "plot_names": [list(p) for p in PLOTS], "bounds": PLOT_BOUNDS,
-            "metrics": {k: (round(v, 3) if isinstance(v, float) else v) for k, v in metrics.items() if k in keep},
-            "meta": {k: meta.get(k) for k in ("scenario", "sim", "agents", "goal", "method", "ticks", "replan_every")}}
+    item = rollout_summary(r, name=name, source=source, metrics=metrics)
+    item.update({"dt": float(meta.get("dt", DT)), "now": 0, "num_steps": t, "origin": _num(origin, 3),
+                 "lanes": {"points": _flat(r.lane_xy, origin),
+                           "tangents": _num(np.asarray(r.lane_tangent).reshape(-1), 3)},
+                 "route": _flat(r.route_xy, origin), "expert": {"x": _num(expert[:, 0]), "y": _num(expert[:, 1])},
+                 "ego": {"length": round(float(r.ego_size[0]), 2), "width": round(float(r.ego_size[1]), 2),
+                         "x": _num(r.ego_xy[:, 0] - origin[0]), "y": _num(r.ego_xy[:, 1] - origin[1]),
+                         "h": _num(r.ego_heading, 3), "speed": _num(r.ego_speed, 3)},
+                 "agents": agents, "ticks": {"plan": plans, "preds": preds, "nfe": [int(n) for n in r.nfe],
+                                             "latency_ms": _num(r.latency_ms, 2), "stages": list(STAGES),
+                                             "stage_ms": _num(stage, 2)},
+                 "plots": {"ego": _plots(r.ego_xy, float(r.ego_heading[0]), 0.0)},
+                 "plot_names": [list(p) for p in PLOTS], "bounds": PLOT_BOUNDS,
+                 "meta": {k: meta.get(k) for k in _ROLLOUT_META}})
+    return item
 
 
 @dataclass
@@ -324,5 +338,5 @@ def dumps(obj) -> str:
         return json.dumps(_finite(obj), separators=(",", ":"), allow_nan=False)
 
 
-__all__ = ["Entry", "FORMAT", "PLOTS", "PLOT_BOUNDS", "document", "dumps", "rollout_item", "scene_item", "scene_summary", "scene_tags",
+__all__ = ["Entry", "FORMAT", "PLOTS", "PLOT_BOUNDS", "document", "dumps", "rollout_item", "rollout_summary", "scene_item", "scene_summary", "scene_tags",
            "split_of", "summary_of"]

@@ -183,6 +183,13 @@
   function drawRolloutMap(g, it) {
     if (state.layers.map) {
       const p = it.lanes.points, t = it.lanes.tangents;
+      // the lanes as a road surface (3.5 m wide), then their centre lines: where off-road shows
+      g.strokeStyle = "#ededed"; g.lineWidth = 3.5 * state.view.scale; g.lineCap = "round"; g.beginPath();
+      for (let i = 0; i + 1 < p.length; i += 2) {
+        const x = p[i], y = p[i + 1], dx = t[i] * 0.6, dy = t[i + 1] * 0.6;
+        g.moveTo(sx(x - dx), sy(y - dy)); g.lineTo(sx(x + dx), sy(y + dy));
+      }
+      g.stroke(); g.lineCap = "butt";
       g.strokeStyle = "#c4c4c4"; g.lineWidth = 1.2; g.beginPath();
       for (let i = 0; i + 1 < p.length; i += 2) {
         const x = p[i], y = p[i + 1], dx = t[i] * 0.8, dy = t[i + 1] * 0.8;
@@ -520,10 +527,9 @@
       const tr = document.createElement("tr");
       tr.dataset.n = n; tr.className = "kind-" + e.kind;
       const td = (cls, html) => { const d = document.createElement("td"); if (cls) d.className = cls; d.innerHTML = html; tr.appendChild(d); };
-      td("id", esc(e.id));
+      td("id", '<div class="sid">' + esc(e.id) + "</div>" + e.tags.map((t) => '<span class="tag">' + esc(t) + "</span>").join(""));
       td("", esc(e.split));
-      td("", e.tags.map((t) => '<span class="tag">' + esc(t) + "</span>").join(""));
-      td("", esc(metricText(e.metrics)));
+      td("m", esc(metricText(e.metrics)).split(" · ").join("<br>"));
       tr.addEventListener("click", () => select(n));
       body.appendChild(tr);
     });
@@ -584,7 +590,10 @@
   function select(n) {
     return loadItem(n).then((it) => {
       state.cur = n; state.item = it; state.mapCache = null;
-      [...$("scenes").tBodies[0].rows].forEach((tr) => tr.classList.toggle("current", +tr.dataset.n === n));
+      [...$("scenes").tBodies[0].rows].forEach((tr) => {
+        tr.classList.toggle("current", +tr.dataset.n === n);
+        if (+tr.dataset.n === n && tr.scrollIntoView) tr.scrollIntoView({ block: "nearest" });
+      });
       const slider = $("slider");
       slider.max = String(it.num_steps - 1);
       setLayer("follow", it.kind === "rollout");
