@@ -167,9 +167,10 @@ def _cmd_train(args) -> int:
 
 
 def _add_planner_options(p) -> None:
-    p.add_argument("--backend", default="torch", choices=("torch", "onnx"),
-                   help="torch (eager) or onnx (onnxruntime, flow methods; a .pt checkpoint is exported once into "
-                        "the user cache, ~/.cache/flowplan/onnx, or $FLOWPLAN_CACHE)")
+    p.add_argument("--backend", default="torch", choices=("torch", "torch-graph", "onnx"),
+                   help="torch (eager), torch-graph (flow methods: encoder and velocity step as frozen TorchScript "
+                        "graphs, traced once per shape) or onnx (onnxruntime, flow methods; a .pt checkpoint is "
+                        "exported once into the user cache, ~/.cache/flowplan/onnx, or $FLOWPLAN_CACHE)")
     p.add_argument("--sampler", default=None, choices=("adaptive", "euler", "heun"),
                    help="default: the checkpoint's calibrated adaptive sampler (else adaptive, eta 0.1)")
     p.add_argument("--eta", type=float, default=None, help="adaptive step-size scale (paper eq. step_size)")
@@ -263,13 +264,15 @@ def _add_bench(sub) -> None:
                        description="Times the full plan at K = 1 and K = --samples for each backend on the "
                                    "same weights and input (eager PyTorch is always included as the baseline). "
                                    "Without --checkpoint, seeded untrained weights of --preset are used (fine "
-                                   "for timing) with Euler-5.")
+                                   "for timing) with Euler-5. With --online SCENES: per-tick latency along "
+                                   "log-replayed drives, a cold call against the online planner on each "
+                                   "backend, p50 / p90 / p99 per stage, with the plans' ADE and jerk.")
     p.add_argument("--preset", default="cpu-small", help="cpu-small | paper (ignored with --checkpoint)")
     p.add_argument("--checkpoint", default=None, help="path or shipped name (default: untrained --preset weights)")
     p.add_argument("--method", default=None, choices=list(METHODS),
                    help="planning method (default: the checkpoint family's default)")
     p.add_argument("--data", default=None, help="plan the first sample of this cache (default: a synthetic sample)")
-    p.add_argument("--backend", default="torch,onnx", help="comma-separated: torch, onnx")
+    p.add_argument("--backend", default="torch,torch-graph,onnx", help="comma-separated: torch, torch-graph, onnx (torch, eager, is always run: the speed-up baseline)")
     p.add_argument("--samples", type=int, default=6, help="K of the second row (default 6)")
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--sampler", default=None, choices=("adaptive", "euler", "heun"))
@@ -281,6 +284,10 @@ def _add_bench(sub) -> None:
     p.add_argument("--device", default="cpu", help="of the torch backend (cuda: GPU latency)")
     p.add_argument("--variant", default=None, choices=("ddpm-10", "ddpm-20", "ddim"),
                    help="the older spelling of --method for a diffusion checkpoint")
+    p.add_argument("--online", nargs="+", default=None, metavar="SCENES",
+                   help="time online ticks on these scenes (WOMD / ScenarioNet / SUMO files) instead")
+    p.add_argument("--ticks", type=int, default=40, help="--online: ticks per scene (default 40)")
+    p.add_argument("--scenes", type=int, default=5, help="--online: at most this many scenes (default 5)")
     p.add_argument("--json", default=None, help="also write the table as JSON")
     p.set_defaults(func=_cmd_bench)
 

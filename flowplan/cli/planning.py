@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -10,7 +11,8 @@ from flowplan.cli.plan import sampler_from_args
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
 from flowplan.core.progress import progress
-from flowplan.eval.latency import bench, format_table
+from flowplan.data.sources import read_scenarios
+from flowplan.eval.latency import ONLINE_MODES, bench, bench_online, format_online, format_table
 from flowplan.export import export_onnx
 from flowplan.planner import build_planner
 from flowplan.planner.calibrate import calibrate_eta, write_calibration
@@ -44,13 +46,15 @@ def run_export(args) -> int:
 
 def run_bench(args) -> int:
     backends = tuple(b.strip() for b in args.backend.split(",") if b.strip())
-    bad = set(backends) - {"torch", "onnx"}
+    bad = set(backends) - {"torch", "torch-graph", "onnx"}
     if bad:
-        raise FlowplanError(f"--backend: unknown {', '.join(sorted(bad))} (torch, onnx)")
+        raise FlowplanError(f"--backend: unknown {', '.join(sorted(bad))} (torch, torch-graph, onnx)")
     if "torch" not in backends:
         backends = ("torch", *backends)  # the baseline of the speed-up
     if args.samples < 1 or args.repeats < 1:
         raise FlowplanError("--samples and --repeats must be >= 1")
+    if args.online:
+        return _bench_online(args, backends)
     ks = len({1, args.samples})
     bar = progress(len(backends) * ks * args.repeats, "bench", "plan", leave=False)
     res = bench(args.preset, checkpoint=args.checkpoint, backends=backends, samples=args.samples,
@@ -59,6 +63,25 @@ def run_bench(args) -> int:
                 progress=lambda: bar.update(1))
     bar.close()
     print(format_table(res))
+    if args.json:
+        write_atomic(args.json, json.dumps(res, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _bench_online(args, backends) -> int:
+    if args.ticks < 4 or args.scenes < 1:
+        raise FlowplanError("--ticks must be >= 4 and --scenes >= 1")
+    modes = tuple(m for m in ONLINE_MODES if m[1] in backends or not m[2])
+    scenes = list(itertools.islice(read_scenarios(args.online), args.scenes))
+    ck = args.checkpoint or ("cpu-small" if args.preset == "cpu-small" else None)
+    if ck is None:
+        raise FlowplanError("--online times a trained model: give --checkpoint (the paper preset ships none)")
+    bar = progress(len(scenes) * args.ticks * len(modes), "bench", "plan", leave=False)
+    res = bench_online(scenes, checkpoint=ck, method=args.method, ticks=args.ticks, samples=args.samples,
+                       threads=args.threads, modes=modes, device=args.device, progress=lambda: bar.update(1))
+    bar.close()
+    print(format_online(res))
     if args.json:
         write_atomic(args.json, json.dumps(res, indent=1))
         print(f"wrote {args.json}")

@@ -327,22 +327,77 @@ def split_and_chunk(points: np.ndarray, feature: np.ndarray, gap: float, length:
     return chunk, position, feature[chunk_start]
 
 
-def map_polylines(scenario: Scenario, origin: np.ndarray, cfg: FeatureConfig):
+@dataclass(frozen=True)
+class StaticMap:
+    """The part of :func:`map_polylines` that depends on the map alone, not on the ego: every
+    polyline concatenated (world frame), split at gaps and cut into chunks. Computed once per
+    map and reused across the ticks of a drive (:class:`MapCache`); the features are then the
+    same, bit for bit, as without it (the split is frame-invariant and done in the world frame
+    either way).
+
+    world (P, 2) float64, types (F,) int8 :class:`MapType` per polyline, lane_ids (F,) int64
+    (-1: not a lane), chunk (P,) / position (P,) chunk number and index within it per point,
+    chunk_feature (C,) polyline of each chunk, starts (C,) first point of each chunk.
+    """
+
+    world: np.ndarray
+    types: np.ndarray
+    lane_ids: np.ndarray
+    chunk: np.ndarray
+    position: np.ndarray
+    chunk_feature: np.ndarray
+    starts: np.ndarray
+
+    @staticmethod
+    def of(scenario: Scenario, cfg: FeatureConfig) -> "StaticMap":
+        world, feat, types, lane_ids = _map_arrays(scenario)
+        chunk, position, chunk_feat = split_and_chunk(world, feat, cfg.split_gap, cfg.points_per_polyline)
+        starts = np.nonzero(np.r_[True, chunk[1:] != chunk[:-1]])[0] if len(chunk) else np.zeros(0, np.int64)
+        return StaticMap(world, types, lane_ids, chunk, position, chunk_feat, starts)
+
+
+class MapCache:
+    """:class:`StaticMap` per map object, for the few maps a planner sees in a row (a closed-loop
+    drive observes one map at every tick). Holds the maps it has seen (so an id is never reused
+    for another map while cached); least recently used out first."""
+
+    def __init__(self, size: int = 4):
+        self.size = size
+        self._entries: dict[int, tuple[object, tuple, StaticMap]] = {}
+        self.hits = self.misses = 0
+
+    def get(self, scenario: Scenario, cfg: FeatureConfig) -> StaticMap:
+        key = id(scenario.map)
+        spec = (cfg.split_gap, cfg.points_per_polyline)
+        hit = self._entries.pop(key, None)
+        if hit is not None and hit[0] is scenario.map and hit[1] == spec:
+            self.hits += 1
+        else:
+            self.misses += 1
+            hit = (scenario.map, spec, StaticMap.of(scenario, cfg))
+        self._entries[key] = hit  # most recent last
+        while len(self._entries) > self.size:
+            self._entries.pop(next(iter(self._entries)))
+        return hit[2]
+
+
+def map_polylines(scenario: Scenario, origin: np.ndarray, cfg: FeatureConfig, static: StaticMap | None = None):
     """(M, L, 2) points, (M, L) valid, (M,) type, (M,) light, (M,) valid: the
-    N_m chunks nearest the ego (by their nearest point)."""
+    N_m chunks nearest the ego (by their nearest point). ``static``: the map's
+    :class:`StaticMap`, if already computed."""
     m_, l_ = cfg.num_polylines, cfg.points_per_polyline
     pts = np.zeros((m_, l_, 2), np.float32)
     pvalid = np.zeros((m_, l_), bool)
     mtype = np.zeros(m_, np.int8)
     light = np.zeros(m_, np.int8)
     mvalid = np.zeros(m_, bool)
-    world, feat, types, lane_ids = _map_arrays(scenario)
-    if len(world) == 0:
+    st = static if static is not None else StaticMap.of(scenario, cfg)
+    if len(st.world) == 0:
         return pts, pvalid, mtype, light, mvalid
-    local = to_ego_frame(world, origin)
-    chunk, position, chunk_feat = split_and_chunk(local, feat, cfg.split_gap, l_)
+    types, lane_ids, chunk, position, chunk_feat = st.types, st.lane_ids, st.chunk, st.position, st.chunk_feature
+    local = to_ego_frame(st.world, origin)
+    starts = st.starts
     dist = np.linalg.norm(local, axis=1)
-    starts = np.nonzero(np.r_[True, chunk[1:] != chunk[:-1]])[0]
     chunk_dist = np.minimum.reduceat(dist, starts)
     n = len(chunk_dist)
     keep = np.argsort(chunk_dist, kind="stable")[:m_] if n > m_ else np.argsort(chunk_dist, kind="stable")
@@ -378,14 +433,15 @@ def ego_candidates(scenario: Scenario, mode: str) -> list[int]:
 
 
 def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCounter | None = None, *,
-                goal: np.ndarray | None = None) -> Sample | None:
+                goal: np.ndarray | None = None, map_cache: MapCache | None = None) -> Sample | None:
     """The sample for ``ego`` (a track index) at the scenario's current step, or None (reason
     counted in ``skips``). The one feature function of training, evaluation and driving.
 
     ``goal`` None (training, open-loop evaluation): the goal is the ego's logged state at the
     last future step, and the ego's whole future must be recorded. ``goal`` given (online
     planning, closed loop): a world-frame pose (x, y, heading, vx, vy); no future is needed,
-    and the future arrays hold whatever the scenario records (their masks say what)."""
+    and the future arrays hold whatever the scenario records (their masks say what).
+    ``map_cache``: reuse the map's ego-independent part across calls (same result)."""
     tr = scenario.tracks
     cur = scenario.current_time_index
     skips = skips if skips is not None else SkipCounter()
@@ -453,7 +509,8 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
         if np.abs(arr).max(initial=0.0) > MAX_ABS_STATE:
             skips.add("implausible_state")
             return None
-    mp, mpv, mt, ml, mv = map_polylines(scenario, origin, cfg)
+    static = map_cache.get(scenario, cfg) if map_cache is not None else None
+    mp, mpv, mt, ml, mv = map_polylines(scenario, origin, cfg, static)
 
     if goal is None:
         last = fut[-1]

@@ -17,7 +17,7 @@ import torch
 
 from flowplan.checkpoint import load_checkpoint, save_checkpoint, shipped
 from flowplan.checkpoint.io import make_checkpoint
-from flowplan.core.constants import DT
+from flowplan.core.constants import DT, FUTURE
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import CacheDataset
 from flowplan.data.features import FEATURE_PRESETS, FeatureConfig, GoalChannel, Sample, sample_spec
@@ -25,6 +25,8 @@ from flowplan.data.normalize import Normalizer
 from flowplan.model.config import MODEL_PRESETS, RunConfig
 from flowplan.model.flow import FlowPlannerNet
 from flowplan.planner import DEFAULT_METHOD, SamplerConfig, build_planner
+from flowplan.planner.online import TICK_STAGES, OnlinePlanner
+from flowplan.sim.replay import NotDrivable, ReplaySim
 
 STAGES = ("encode", "sample", "qp", "total")
 
@@ -74,7 +76,21 @@ def untrained_checkpoint(preset: str, out: Path, seed: int = 0) -> Path:
 def _stats(xs: list[float]) -> dict[str, float]:
     a = np.asarray(xs)
     return {"mean": float(a.mean()), "median": float(np.median(a)), "p90": float(np.percentile(a, 90)),
-            "std": float(a.std())}
+            "p99": float(np.percentile(a, 99)), "std": float(a.std())}
+
+
+def bench_runs(backends, precision: str = "fp32") -> list[tuple[str, str]]:
+    """(backend, precision) of each row: eager fp32 first (the speed-up baseline), then every
+    backend at ``precision`` where it supports it (onnx: fp32; torch-graph: fp32 or
+    bf16-encoder)."""
+    runs = [("torch", "fp32")]
+    for be in backends:
+        prec = "fp32" if be == "onnx" else precision
+        if be == "torch-graph" and prec == "bf16":
+            prec = "bf16-encoder"
+        if (be, prec) not in runs:
+            runs.append((be, prec))
+    return runs
 
 
 def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, backends=("torch", "onnx"),
@@ -108,10 +124,10 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
             sample = random_sample(ck.features)
         rows = []
         described = {}
-        for be in backends:
+        for be, prec in bench_runs(backends, precision):
             if ck.method != "flow" and be != "torch":
                 continue  # the baselines run on the torch backend only
-            kw = {"onnx_dir": tmp / "onnx"} if be == "onnx" else {"precision": precision, "device": device}
+            kw = {"onnx_dir": tmp / "onnx"} if be == "onnx" else {"precision": prec, "device": device}
             planner = build_planner(name, ck, backend=be, sampler=sampler if ck.method == "flow" else None,
                                     threads=threads, **kw)
             described = planner.describe()
@@ -127,7 +143,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
                     nfe.append(float(p.nfe.mean()))
                     if progress:
                         progress()
-                rows.append({"backend": be, "samples": k, "nfe_mean": float(np.mean(nfe)),
+                rows.append({"backend": be, "precision": prec, "samples": k, "nfe_mean": float(np.mean(nfe)),
                              **{s: _stats(v) for s, v in times.items()}})
             del planner
     return {"preset": preset, "trained": trained, "sampler": described, "threads": threads,
@@ -144,18 +160,110 @@ def format_table(result: dict) -> str:
              + (f" eta {result['sampler']['eta']:.3g}" if result['sampler']['method'] == "adaptive" else
                 f"-{result['sampler']['steps']}")
              + (f", then {result['sampler']['refine']}" if result['sampler'].get('refine', 'none') != "none" else "")
-             + f", input {result.get('input', 'synthetic')}, {result['threads']} threads, torch {result.get('precision', 'fp32')} on "
+             + f", input {result.get('input', 'synthetic')}, {result['threads']} threads, precision {result.get('precision', 'fp32')} on "
                f"{result.get('device', 'cpu')}, {result['repeats']} repeats; times in ms (features excluded)",
              "",
              "| backend | K | NFE | encode med | sample med | QP med | total mean | total median | total p90 | "
-             "speed-up (median) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    base = {r["samples"]: r["total"]["median"] for r in result["rows"] if r["backend"] == "torch"}
+             "total p99 | speed-up (median) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    base = {r["samples"]: r["total"]["median"] for r in result["rows"]
+            if r["backend"] == "torch" and r.get("precision", "fp32") == "fp32"}
     for r in result["rows"]:
         sp = base.get(r["samples"])
         ratio = f"{sp / r['total']['median']:.2f}x" if sp else "-"
-        lines.append(f"| {r['backend']} | {r['samples']} | {r['nfe_mean']:.1f} | {r['encode']['median']:.1f} | "
+        label = r["backend"] + ("" if r.get("precision", "fp32") == "fp32" else f" ({r['precision']})")
+        lines.append(f"| {label} | {r['samples']} | {r['nfe_mean']:.1f} | {r['encode']['median']:.1f} | "
                      f"{r['sample']['median']:.1f} | {r['qp']['median']:.2f} | {r['total']['mean']:.1f} | "
-                     f"{r['total']['median']:.1f} | {r['total']['p90']:.1f} | {ratio} |")
+                     f"{r['total']['median']:.1f} | {r['total']['p90']:.1f} | {r['total'].get('p99', float('nan')):.1f} | "
+                     f"{ratio} |")
     return "\n".join(lines)
 
+
+#: the rows of the online benchmark: (label, backend, online); the first is the speed-up baseline
+ONLINE_MODES = (("cold, eager torch", "torch", False), ("online, eager torch", "torch", True),
+                ("online, torch-graph", "torch-graph", True), ("online, onnx", "onnx", True))
+
+
+def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | None = None, ticks: int = 40,
+                 samples: int = 1, warmup: int = 3, threads: int | None = None, modes=ONLINE_MODES,
+                 device: str = "cpu", progress=None) -> dict:
+    """Per-tick latency of planning along a drive, cold against online. Each scene of ``scenes``
+    (:class:`~flowplan.data.types.Scenario` list) is replayed from the log (the expert drives, so
+    every mode sees the same observations and goals); at every tick each mode plans the observed
+    scene: "cold" = a fresh call with nothing kept (features from scratch, eager PyTorch), "online"
+    = :class:`~flowplan.planner.online.OnlinePlanner` on a backend. Per mode and stage the
+    p50 / p90 / p99 (ms, warm-up ticks excluded), the total's speed-up over the first mode, and
+    the plan's quality next to it: ADE to the log (m), the largest distance from the first mode's
+    plan (m), median jerk (m/s^3)."""
+    threads = threads or torch.get_num_threads()
+    ck = load_checkpoint(checkpoint) if checkpoint is not None else None
+    name = method or (DEFAULT_METHOD[ck.method] if ck is not None else "flow-adaptive")
+    with tempfile.TemporaryDirectory(prefix="flowplan-bench-") as tmp:
+        planners = []
+        for label, be, online in modes:
+            kw = {"onnx_dir": Path(tmp) / "onnx"} if be == "onnx" else {"device": device}
+            p = build_planner(name, ck, backend=be, threads=threads, **kw)
+            planners.append((label, be, OnlinePlanner(p) if online else p))
+        times = {label: {s: [] for s in TICK_STAGES} for label, _, _ in modes}
+        quality = {label: {"ade": [], "dev": [], "jerk": []} for label, _, _ in modes}
+        used = 0
+        for sc in scenes:
+            try:
+                sim = ReplaySim(sc, ticks=ticks)
+            except NotDrivable:
+                continue
+            used += 1
+            for k in range(sim.ticks):
+                obs = sim.world.observe(sim.t)
+                goal = sim.goal(obs)
+                truth = sim.expert_xy[sim.t + 1: sim.t + 1 + FUTURE]
+                tv = sim.expert_valid[sim.t + 1: sim.t + 1 + FUTURE]
+                first = None
+                for label, _, planner in planners:
+                    plan = planner.plan(obs, goal=goal, num_samples=samples, seed=k)
+                    if k >= warmup:
+                        for st in TICK_STAGES:
+                            times[label][st].append(plan.timings_ms[st])
+                        xy = np.asarray(plan.ego_plan_world, np.float64)
+                        n = min(len(truth), len(xy))
+                        if tv[:n].any():
+                            quality[label]["ade"].append(float(np.linalg.norm(xy[:n] - truth[:n], axis=1)[tv[:n]].mean()))
+                        first = xy if first is None else first
+                        quality[label]["dev"].append(float(np.abs(xy - first).max()))
+                        path = np.vstack([obs.tracks.xyz[obs.sdc_index, obs.current_time_index, :2], xy])
+                        quality[label]["jerk"].append(float(np.median(np.linalg.norm(np.diff(path, 3, axis=0), axis=1))
+                                                            / DT**3))
+                    if progress:
+                        progress()
+                sim.advance(None)
+            sim.close()
+        if not used:
+            raise FlowplanError("none of the scenes can be replayed (no valid vehicle SDC with lanes)")
+        rows = []
+        for label, be, _ in modes:
+            rows.append({"mode": label, "backend": be, "samples": samples,
+                         **{st: _stats(v) for st, v in times[label].items() if v},
+                         **{q: float(np.mean(v)) if v else float("nan") for q, v in quality[label].items()}})
+    base = rows[0]["total"]["median"]
+    for r in rows:
+        r["speedup"] = base / r["total"]["median"]
+    return {"method": name, "checkpoint": str(ck.source) if ck is not None else "shipped", "scenes": used,
+            "ticks": ticks, "warmup": warmup, "samples": samples, "threads": threads, "device": device,
+            "rows": rows, "torch": torch.__version__}
+
+
+def format_online(result: dict) -> str:
+    """Markdown table of :func:`bench_online`."""
+    lines = [f"{result['method']} ({result['checkpoint']}), online ticks on {result['scenes']} replayed scene(s) x "
+             f"{result['ticks']} ticks ({result['warmup']} warm-up ticks each excluded), K = {result['samples']}, "
+             f"{result['threads']} threads, {result['device']}; ms",
+             "",
+             "| mode | features p50 | encode p50 | sample p50 | QP p50 | total p50 | p90 | p99 | speed-up (p50) | "
+             "ADE to log (m) | max dev. from the first row (m) | median jerk (m/s^3) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in result["rows"]:
+        med = {s: r[s]["median"] for s in ("features", "encode", "sample", "qp", "total")}
+        lines.append(f"| {r['mode']} | {med['features']:.2f} | {med['encode']:.2f} | {med['sample']:.2f} | "
+                     f"{med['qp']:.2f} | {med['total']:.1f} | {r['total']['p90']:.1f} | {r['total']['p99']:.1f} | "
+                     f"{r['speedup']:.2f}x | {r['ade']:.3f} | {r['dev']:.2e} | {r['jerk']:.2f} |")
+    return "\n".join(lines)

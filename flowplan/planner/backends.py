@@ -6,15 +6,18 @@
 are written in torch), under ``no_grad`` and the configured precision. The
 onnxruntime backend (:class:`flowplan.export.runtime.OnnxBackend`) offers
 ``encode`` and ``velocity``, which is all the flow methods need.
+:class:`TorchGraphBackend` runs those two as frozen TorchScript graphs.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import torch
 
 from flowplan.core.errors import FlowplanError
 from flowplan.model.flow import SceneNet
-from flowplan.model.inputs import EncoderInputs
+from flowplan.model.inputs import ENCODER_INPUTS, EncoderInputs
 
 #: "bf16-encoder": bf16 autocast for the encoder only (the U-Net at batch 1 was slower in bf16)
 PRECISIONS = ("fp32", "bf16", "bf16-encoder")
@@ -95,3 +98,81 @@ class TorchBackend:
         with self.autocast():
             traj, scores = fn(tokens, valid)
         return traj.float(), scores.float()
+
+
+class _EncoderGraph(torch.nn.Module):
+    """The encoder with flat tensor inputs (a trace takes tensors, not a dataclass)."""
+
+    def __init__(self, encoder: torch.nn.Module):
+        super().__init__()
+        self.encoder = encoder
+
+    def forward(self, goal: torch.Tensor, *tensors: torch.Tensor) -> torch.Tensor:
+        c, _, _ = self.encoder(EncoderInputs(**dict(zip(ENCODER_INPUTS, tensors))), goal)
+        return c
+
+
+class _VelocityGraph(torch.nn.Module):
+    def __init__(self, net: SceneNet):
+        super().__init__()
+        self.net = net
+
+    def forward(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
+        return self.net.velocity(z, t, c)
+
+
+class TorchGraphBackend(TorchBackend):
+    """:class:`TorchBackend` whose two per-plan networks of the flow methods -- the scene encoder
+    and the velocity step -- run as TorchScript graphs: traced on the first call of each input
+    shape, frozen (weights folded in as constants) and passed through
+    ``torch.jit.optimize_for_inference`` (oneDNN fuses convolutions and linear layers with their
+    activations). Same weights and arithmetic as eager fp32: outputs agree to ~1e-6
+    (tests/planner/test_online.py). At batch 1 on two cores the velocity step of cpu-small took
+    2.1 ms against 3.1 ms eager (docs/planner.md); tracing costs ~0.2 s per shape, once.
+    ``precision="bf16-encoder"`` keeps the encoder eager under bf16 autocast (AMX: the paper
+    preset's encoder 2.4x faster) and the velocity graph fp32. Everything else (the other
+    families' networks) runs eagerly."""
+
+    name = "torch-graph"
+
+    def __init__(self, net: SceneNet, threads: int | None = None, *, precision: str = "fp32", device: str = "cpu"):
+        if precision not in ("fp32", "bf16-encoder"):
+            raise FlowplanError("the torch-graph backend runs fp32 graphs, with the encoder optionally eager under "
+                                "bf16 autocast (--precision bf16-encoder); full bf16: --backend torch --precision bf16")
+        super().__init__(net, threads, precision=precision, device=device)
+        self._graphs: dict[tuple, torch.jit.ScriptModule] = {}
+
+    def _graph(self, kind: str, module: torch.nn.Module, args: tuple) -> torch.jit.ScriptModule:
+        key = (kind, *((tuple(a.shape), a.dtype) for a in args))
+        g = self._graphs.get(key)
+        if g is None:
+            with torch.no_grad(), warnings.catch_warnings():
+                # shape-dependent branches (the U-Net's padding) are constants of a trace; a graph is
+                # traced per input shape, so they hold for every input it runs on. TorchScript is
+                # deprecated in PyTorch 2.1x but still the fastest here (torch.compile matched the
+                # velocity step after a ~30 s compile and was slower on the encoder); where it is
+                # gone, torch.compile takes its place.
+                warnings.simplefilter("ignore", DeprecationWarning)
+                if hasattr(torch.jit, "trace") and hasattr(torch.jit, "freeze"):
+                    warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                    traced = torch.jit.trace(module.eval(), args, check_trace=False)
+                    g = torch.jit.optimize_for_inference(torch.jit.freeze(traced))
+                else:  # pragma: no cover - a PyTorch without TorchScript
+                    g = torch.compile(module.eval(), dynamic=False)
+            self._graphs[key] = g
+        return g
+
+    @torch.no_grad()
+    def encode(self, inputs: EncoderInputs, goal: torch.Tensor) -> torch.Tensor:
+        if self.precision == "bf16-encoder":  # a trace drops autocast's bf16 kernels: eager is faster here
+            return super().encode(inputs, goal)
+        inputs = inputs.to(self.device)
+        args = (goal.to(self.device), *(getattr(inputs, k) for k in ENCODER_INPUTS))
+        return self._graph("encoder", _EncoderGraph(self.net.encoder), args)(*args).float()
+
+    @torch.no_grad()
+    def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
+        self._need("velocity")
+        args = (z.to(self.device).contiguous(), t.to(self.device).contiguous(), c.contiguous())
+        v, log_sigma = self._graph("velocity", _VelocityGraph(self.net), args)(*args)
+        return v.float(), log_sigma.float()

@@ -18,8 +18,8 @@ import torch
 from flowplan.core.constants import FUTURE, NUM_AGENTS
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
-from flowplan.data.features import (FeatureConfig, GoalChannel, Sample, SkipCounter, State, from_ego_frame,
-                                    make_sample, to_ego_frame)
+from flowplan.data.features import (FeatureConfig, GoalChannel, MapCache, Sample, SkipCounter, State,
+                                    from_ego_frame, make_sample, to_ego_frame)
 from flowplan.data.types import Scenario
 from flowplan.model.inputs import EncoderInputs
 from flowplan.model.space import TrajectorySpace
@@ -142,11 +142,14 @@ class ScenePlanner:
         self.num_agents = num_agents
         self.name = name
         self.space = space.eval()
+        #: a :class:`~flowplan.data.features.MapCache` to reuse the map's ego-independent features
+        #: across calls (set by :class:`~flowplan.planner.online.OnlinePlanner`); None: none
+        self.map_cache: MapCache | None = None
 
     # ------------------------------------------------------------------ inputs
     def sample_of(self, scenario: Scenario, ego: int | None = None) -> Sample:
         """The model input for ``ego`` (default: the SDC) of a scenario."""
-        return sample_of(scenario, self.features, ego)
+        return sample_of(scenario, self.features, ego, map_cache=self.map_cache)
 
     @staticmethod
     def goal_vector(sample: Sample, goal: Goal) -> np.ndarray:
@@ -177,7 +180,8 @@ class ScenePlanner:
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
         t_start = time.perf_counter()
-        sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal)
+        sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal,
+                                                                    map_cache=self.map_cache)
         g = sample.goal if goal is None else self.goal_vector(sample, goal)
         batch = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t_feat = time.perf_counter()
@@ -210,7 +214,8 @@ class ScenePlanner:
                              timings)
 
 
-def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = None, goal: Goal | None = None) -> Sample:
+def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = None, goal: Goal | None = None,
+              map_cache: MapCache | None = None) -> Sample:
     """The model input for track ``ego`` (default: the SDC) of a scenario at its current step, or
     a one-line error saying why not. With a ``goal`` the scene needs no recorded future (online
     planning: the closed loop plans from history, map and signals only)."""
@@ -221,7 +226,7 @@ def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = Non
         cur = scenario.current_time_index
         pose = goal.pose(scenario.tracks.xyz[ego, cur, :2],
                          float(np.hypot(*scenario.tracks.velocity[ego, cur].astype(np.float64))))
-    s = make_sample(scenario, ego, features, skips, goal=pose)
+    s = make_sample(scenario, ego, features, skips, goal=pose, map_cache=map_cache)
     if s is None:
         reason = ", ".join(skips.counts) or "unknown"
         raise FlowplanError(f"scenario {scenario.scenario_id}: cannot plan for track {ego} ({reason})")

@@ -14,7 +14,7 @@ from flowplan.core.methods import DEFAULT_METHOD, METHODS, REFERENCE, Method, me
 from flowplan.data.features import FEATURE_PRESETS
 from flowplan.export import OnnxBackend, export_onnx
 from flowplan.model.space import TrajectorySpace
-from flowplan.planner.backends import TorchBackend
+from flowplan.planner.backends import TorchBackend, TorchGraphBackend
 from flowplan.planner.generators import (ConsistencyGenerator, DiffusionGenerator, FlowGenerator, SamplerConfig,
                                          TransformerGenerator)
 from flowplan.planner.planner import ScenePlanner
@@ -25,7 +25,7 @@ from flowplan.refine import QPConfig
 
 #: the value of ``qp`` that keeps the method's own refinement
 METHOD_QP = "method"
-BACKENDS = ("torch", "onnx")
+BACKENDS = ("torch", "torch-graph", "onnx")
 
 
 def make_generator(spec: Method, ck: Checkpoint, sampler: SamplerConfig | None = None):
@@ -71,7 +71,8 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     """The planner of method ``name`` on ``checkpoint`` (a path, an export folder, a shipped
     model's name, a loaded :class:`Checkpoint`; default: the method's shipped model).
     ``sampler`` overrides a flow method's sampler; ``qp`` a QPConfig, None (no refinement) or
-    "method" (the method's own). ``backend="onnx"`` (flow methods) runs onnxruntime on the
+    "method" (the method's own). ``backend="torch-graph"`` (flow methods) runs the encoder and
+    the velocity step as frozen TorchScript graphs. ``backend="onnx"`` (flow methods) runs onnxruntime on the
     graphs of ``onnx_dir``, exported there first if missing (default: the user cache).
     ``first_sample``: "mode" (the first sample starts at zero noise) or "random"."""
     spec = method(name)
@@ -98,6 +99,10 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
             if not (out / "meta.json").exists():
                 export_onnx(ck.source, out)
         be = OnnxBackend(out, threads)
+    elif backend == "torch-graph":
+        if spec.family != "flow":
+            raise FlowplanError(f"method {name}: the torch-graph backend runs the flow methods (torch for the others)")
+        be = TorchGraphBackend(build_net(ck), threads, precision=precision, device=device)
     else:
         be = TorchBackend(build_net(ck), threads, precision=precision, device=device)
     run = ck.run

@@ -50,7 +50,8 @@ for numerical trouble.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import piqp
@@ -111,18 +112,34 @@ class RefineResult:
     "solved" | "solved_first_pass" (pass 2 failed, pass 1 kept) | "invalid_input" |
     "failed: ..."; passes actually solved (a pass whose step does not lower the true merit
     ends the loop and moves nothing); solve_ms wall time of the solves;
-    before/after the :class:`~flowplan.refine.kinematics.Violations` of the input and the output."""
+    before/after the :class:`~flowplan.refine.kinematics.Violations` of the input and the output
+    (None for an invalid input), computed when first read: planning never reads them, and they
+    cost ~0.2 ms per plan."""
 
     positions: np.ndarray
     status: str
     passes: int
     solve_ms: float
-    before: Violations | None
-    after: Violations | None
+    #: (path before (T + 1, 2), path after, dt, a_lim, w_lim, min_speed, heading) or None
+    _paths: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def ok(self) -> bool:
         return self.status.startswith("solved")
+
+    def _violations(self, which: int) -> Violations | None:
+        if self._paths is None:
+            return None
+        path, (dt, a_lim, w_lim, min_speed, heading) = self._paths[which], self._paths[2:]
+        return violations(path, dt, a_lim, w_lim, min_speed=min_speed, fallback_heading=heading)
+
+    @cached_property
+    def before(self) -> Violations | None:
+        return self._violations(0)
+
+    @cached_property
+    def after(self) -> Violations | None:
+        return self._violations(1)
 
 
 # ---------------------------------------------------------------------------------- solvers
@@ -452,12 +469,11 @@ class QPRefiner:
             raise ValueError(f"ref must be ({T}, 2), got {ref.shape}")
         full = np.vstack([current, ref])
         if not np.isfinite(full).all() or (goal is not None and not np.isfinite(goal).all()):
-            return RefineResult(ref.copy(), "invalid_input", 0, 0.0, None, None)
+            return RefineResult(ref.copy(), "invalid_input", 0, 0.0)
         # work relative to the current position (conditioning at world coordinates of 1e5 m)
         full_rel = full - current
         g_rel = (np.asarray(goal, dtype=np.float64).reshape(2) - current) if goal is not None else full_rel[-1]
         fallback = np.array([np.cos(heading), np.sin(heading)])
-        before = violations(full_rel, cfg.dt, cfg.a_lim, cfg.w_lim, min_speed=cfg.min_speed, fallback_heading=heading)
         c = self._c0.copy()
         goal_dev = g_rel - full_rel[-1]
         c[T - 1] = -2 * cfg.w_terminal * goal_dev[0]
@@ -511,10 +527,10 @@ class QPRefiner:
             if lam == 0.0:
                 break
         ms = (time.perf_counter() - t0) * 1e3
+        limits = (cfg.dt, cfg.a_lim, cfg.w_lim, cfg.min_speed, heading)
         if best is None:
-            return RefineResult(ref.copy(), status, 0, ms, before, before)
-        after = violations(best, cfg.dt, cfg.a_lim, cfg.w_lim, min_speed=cfg.min_speed, fallback_heading=heading)
-        return RefineResult(best[1:] + current, status, passes, ms, before, after)
+            return RefineResult(ref.copy(), status, 0, ms, (full_rel, full_rel, *limits))
+        return RefineResult(best[1:] + current, status, passes, ms, (full_rel, best, *limits))
 
     @property
     def _accel_up(self) -> float:

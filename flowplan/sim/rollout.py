@@ -20,6 +20,7 @@ from flowplan.core.constants import DT, FUTURE, NUM_AGENTS
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import atomic_path
 from flowplan.data.lanes import LaneIndex, Polyline
+from flowplan.planner.online import OnlinePlanner
 from flowplan.planner.planner import Goal
 from flowplan.sim.vehicle import EgoState, Tracker, VehicleModel, step
 from flowplan.sim.world import World
@@ -171,6 +172,7 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
     state ends the drive early with that status (the metrics count it)."""
     if replan_every < 1:
         raise FlowplanError("replan_every must be >= 1")
+    planner = OnlinePlanner.of(planner)  # the map's static features once per drive, not per tick
     expert = bool(getattr(planner, "expert", False))
     ticks = sim.ticks
     tf = FUTURE

@@ -29,3 +29,26 @@ def test_untrained_preset_bench_runs():
 def test_random_sample_matches_the_feature_layout():
     s = random_sample(FEATURES)
     assert s.map_points.shape == (16, 20, 2) and s.ctx_history.shape == (8, 10, 8)
+
+
+def test_bench_runs_start_with_eager_fp32():
+    from flowplan.eval.latency import bench_runs
+
+    assert bench_runs(("torch", "torch-graph", "onnx"), "bf16") == [
+        ("torch", "fp32"), ("torch", "bf16"), ("torch-graph", "bf16-encoder"), ("onnx", "fp32")]
+    assert bench_runs(("onnx",)) == [("torch", "fp32"), ("onnx", "fp32")]
+
+
+def test_online_bench_rows_and_quality(tiny):
+    from conftest import make_scenario
+    from flowplan.eval.latency import ONLINE_MODES, bench_online, format_online
+
+    res = bench_online([make_scenario(seed=1), make_scenario(seed=2)], checkpoint=tiny[0], ticks=6, warmup=2,
+                       modes=ONLINE_MODES[:3])
+    assert res["scenes"] == 2 and [r["mode"] for r in res["rows"]] == [m[0] for m in ONLINE_MODES[:3]]
+    cold, online, graph = res["rows"]
+    assert online["dev"] == 0.0 and graph["dev"] < 1e-3  # the cache changes nothing, the graph ~1e-6
+    assert cold["ade"] == online["ade"] and cold["speedup"] == 1.0
+    for r in res["rows"]:
+        assert r["total"]["median"] <= r["total"]["p99"]
+    assert "| online, torch-graph |" in format_online(res)

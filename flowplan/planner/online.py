@@ -1,0 +1,79 @@
+"""Planning tick after tick (closed loop, deployment): :class:`OnlinePlanner` keeps what does
+not change between consecutive calls on the same drive and times every tick.
+
+What is kept, and why it is safe:
+
+- the map's ego-independent features (every polyline concatenated, split at gaps, cut into
+  chunks: :class:`~flowplan.data.features.StaticMap`), per map object -- a drive observes one
+  map at every tick; only the ego-frame transform and the nearest-chunk choice run per tick.
+  The features are bit for bit those of a cold call.
+- the network graphs of a graph backend (``torch-graph``: traced once per input shape) and the
+  QP's fixed sparsity pattern and solver set-up -- these already live in the wrapped planner for
+  its lifetime; the online planner is the object a drive keeps, so they are built once per drive.
+
+Not kept: the scene encoding. The encoder sees the map in the ego frame, which moves every
+tick, so its map tokens change with the ego's pose; caching them would change the plan.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flowplan.data.features import MapCache
+from flowplan.planner.planner import Goal, Plan, ScenePlanner
+
+#: the stages of a tick, as :attr:`Plan.timings_ms` names them
+TICK_STAGES = ("features", "encode", "sample", "qp", "total")
+
+
+class OnlinePlanner:
+    """A :class:`~flowplan.planner.planner.Planner` for a sequence of ticks. ``plan`` returns
+    what the wrapped planner's ``plan`` returns for the same call; ``ticks`` records each call's
+    stage timings (ms) for :meth:`latency`. Planners that are not generative (IDM, the
+    references) are wrapped too and only timed."""
+
+    def __init__(self, planner, cache_size: int = 4):
+        self.planner = planner
+        self.name = getattr(planner, "name", "custom")
+        self.expert = bool(getattr(planner, "expert", False))
+        if isinstance(planner, ScenePlanner):
+            planner.map_cache = MapCache(cache_size)
+        self.ticks: list[dict[str, float]] = []
+
+    @staticmethod
+    def of(planner) -> "OnlinePlanner":
+        """``planner`` itself if already online, else wrapped."""
+        return planner if isinstance(planner, OnlinePlanner) else OnlinePlanner(planner)
+
+    @property
+    def map_cache(self) -> MapCache | None:
+        return getattr(self.planner, "map_cache", None)
+
+    def plan(self, scene, goal: Goal | None = None, num_samples: int = 1, seed: int | None = None) -> Plan:
+        plan = self.planner.plan(scene, goal=goal, num_samples=num_samples, seed=seed)
+        self.ticks.append(dict(plan.timings_ms))
+        return plan
+
+    def describe(self) -> dict:
+        return self.planner.describe()
+
+    def latency(self, skip: int = 0) -> dict[str, dict[str, float]]:
+        """Per stage: p50 / p90 / p99 / mean / max (ms) over the recorded ticks after the first
+        ``skip`` (warm-up: a graph backend traces on its first calls)."""
+        ticks = self.ticks[skip:]
+        out = {}
+        for stage in TICK_STAGES:
+            xs = np.array([t[stage] for t in ticks if stage in t], np.float64)
+            if len(xs):
+                out[stage] = {"p50": float(np.percentile(xs, 50)), "p90": float(np.percentile(xs, 90)),
+                              "p99": float(np.percentile(xs, 99)), "mean": float(xs.mean()),
+                              "max": float(xs.max()), "n": int(len(xs))}
+        return out
+
+    def __getattr__(self, name):  # the wrapped planner's other attributes (features, backend, ...)
+        if name == "planner":
+            raise AttributeError(name)
+        return getattr(self.planner, name)
+
+
+__all__ = ["OnlinePlanner", "TICK_STAGES"]
