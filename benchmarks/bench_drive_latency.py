@@ -34,6 +34,7 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2, help="torch threads of the planner (set before the drive)")
+    ap.add_argument("--backend", default="torch", choices=("torch", "torch-graph", "onnx"), help="of the flow methods")
     ap.add_argument("--json", default=str(REPO / "benchmarks" / "results" / "drive_latency.json"))
     args = ap.parse_args()
     os.environ["OMP_NUM_THREADS"] = str(args.threads)  # the scene worker is a spawned child: it reads this
@@ -41,7 +42,7 @@ def main() -> None:
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     with tempfile.TemporaryDirectory() as tmp:
         cfg = DriveConfig(sim="sumo", methods=("log",) + tuple(m for m in methods if m != "log"), out=Path(tmp),
-                          scenes=args.scenes, seed=args.seed)
+                          scenes=args.scenes, seed=args.seed, backend=args.backend)
         drive(cfg, progress=False)
         rows = {}
         for m in methods:
@@ -58,7 +59,7 @@ def main() -> None:
               f"{100 * r['within_50ms']:>6.1f}% {100 * r['within_100ms']:>7.1f}%")
     out = {"machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                        "threads": args.threads, "torch": torch.__version__},
-           "scenes": args.scenes, "seed": args.seed, "methods": rows}
+           "scenes": args.scenes, "seed": args.seed, "backend": args.backend, "methods": rows}
     write_atomic(Path(args.json), json.dumps(out, indent=1))
     print(f"wrote {args.json}")
 

@@ -378,6 +378,8 @@ def _add_drive(sub) -> None:
     p.add_argument("--replan-every", type=int, default=1, help="steps between replans (1: 10 Hz)")
     p.add_argument("--samples", type=int, default=1, help="K samples per plan (the one nearest the goal is driven)")
     p.add_argument("--checkpoints", default=None, help="family=PATH,... (default: the shipped models)")
+    p.add_argument("--backend", default="torch", choices=("torch", "torch-graph", "onnx"),
+                   help="inference backend of the flow methods (torch-graph: frozen TorchScript graphs)")
     p.add_argument("--workers", type=int, default=1,
                    help="sumo: scenes driven in parallel, each in its own process (set OMP_NUM_THREADS=1 with > 1)")
     p.add_argument("--video", action="store_true", help="also write a GIF per rollout (DIR/videos/)")

@@ -96,12 +96,13 @@ def bench_runs(backends, precision: str = "fp32") -> list[tuple[str, str]]:
 def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, backends=("torch", "onnx"),
           samples: int = 6, repeats: int = 20, warmup: int = 3, sampler=None, threads: int | None = None,
           precision: str = "fp32", device: str = "cpu", data: str | Path | None = None, variant: str | None = None,
-          progress=None) -> dict:
+          progress=None, onnx_providers: list[str] | None = None) -> dict:
     """Latency table: for each backend and K in (1, samples), per-stage mean / median /
     p90 (ms) and the NFE. ``variant``: the method (default: the checkpoint family's default,
     flow-adaptive for a trained flow checkpoint; an untrained one runs Euler-5). ``data``: a
     sample cache whose first sample is planned (default: :func:`random_sample`; a trained
-    model's adaptive NFE is only meaningful on real input). Returns a JSON-ready dict."""
+    model's adaptive NFE is only meaningful on real input). ``onnx_providers``: onnxruntime's
+    execution providers of the onnx rows (default the CPU). Returns a JSON-ready dict."""
     threads = threads or torch.get_num_threads()
     with tempfile.TemporaryDirectory(prefix="flowplan-bench-") as tmp:
         tmp = Path(tmp)
@@ -127,7 +128,8 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
         for be, prec in bench_runs(backends, precision):
             if ck.method != "flow" and be != "torch":
                 continue  # the baselines run on the torch backend only
-            kw = {"onnx_dir": tmp / "onnx"} if be == "onnx" else {"precision": prec, "device": device}
+            kw = {"onnx_dir": tmp / "onnx", "onnx_providers": onnx_providers} if be == "onnx" else \
+                {"precision": prec, "device": device}
             planner = build_planner(name, ck, backend=be, sampler=sampler if ck.method == "flow" else None,
                                     threads=threads, **kw)
             described = planner.describe()
@@ -148,6 +150,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
             del planner
     return {"preset": preset, "trained": trained, "sampler": described, "threads": threads,
             "precision": precision, "device": device, "input": str(data) if data else "synthetic",
+            "onnx_providers": onnx_providers or ["CPUExecutionProvider"],
             "method": name,
             "repeats": repeats, "rows": rows, "torch": torch.__version__}
 

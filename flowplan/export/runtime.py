@@ -16,7 +16,7 @@ from flowplan.model.inputs import EncoderInputs
 class OnnxBackend:
     """onnxruntime on the graphs written by :func:`flowplan.export.onnx.export_onnx`.
 
-    One session per graph, with ``threads`` intra-op threads (default 1: at the
+    One session per graph on ``providers`` (default the CPU), with ``threads`` intra-op threads (default 1: at the
     planner's batch sizes a second thread bought less than its wake-ups cost for
     cpu-small; use 2 for the paper preset), no inter-op pool, and no spinning
     (idle ORT threads that spin slowed the QP that runs between network calls).
@@ -27,7 +27,7 @@ class OnnxBackend:
 
     name = "onnx"
 
-    def __init__(self, directory: str | Path, threads: int | None = None):
+    def __init__(self, directory: str | Path, threads: int | None = None, providers: list[str] | None = None):
         d = Path(directory)
         meta_path = d / "meta.json"
         if not meta_path.exists():
@@ -41,7 +41,13 @@ class OnnxBackend:
         so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         so.log_severity_level = 3  # errors only (the exporter leaves loose shape hints ORT warns about)
-        providers = ["CPUExecutionProvider"]
+        # e.g. ["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"] with onnxruntime-gpu
+        providers = list(providers) if providers else ["CPUExecutionProvider"]
+        missing = [p for p in providers if p not in ort.get_available_providers()]
+        if missing:
+            raise FlowplanError(f"onnxruntime {ort.__version__} here has no {', '.join(missing)} (available: "
+                                f"{', '.join(ort.get_available_providers())}; the GPU ones need onnxruntime-gpu)")
+        self.providers = providers
         try:
             self.encoder = ort.InferenceSession(str(d / self.meta["encoder"]), so, providers=providers)
             self.unet = ort.InferenceSession(str(d / self.meta["velocity"]), so, providers=providers)

@@ -174,5 +174,11 @@ class TorchGraphBackend(TorchBackend):
     def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
         self._need("velocity")
         args = (z.to(self.device).contiguous(), t.to(self.device).contiguous(), c.contiguous())
-        v, log_sigma = self._graph("velocity", _VelocityGraph(self.net), args)(*args)
+        module = _VelocityGraph(self.net)
+        if ("velocity", *((tuple(a.shape), a.dtype) for a in args)) not in self._graphs:
+            # the adaptive sampler drops finished samples: batches K, then fewer; trace every size
+            # below too, now, so no later step of this or the next plan pays for a trace
+            for b in range(1, len(z)):
+                self._graph("velocity", module, tuple(a[:b] for a in args))
+        v, log_sigma = self._graph("velocity", module, args)(*args)
         return v.float(), log_sigma.float()

@@ -67,13 +67,15 @@ def _onnx_dir(ck: Checkpoint) -> Path:
 def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, *, backend: str = "torch",
                   sampler: SamplerConfig | None = None, qp: QPConfig | None | str = METHOD_QP,
                   threads: int | None = None, precision: str = "fp32", device: str = "cpu",
-                  onnx_dir: str | Path | None = None, first_sample: str = "mode") -> ScenePlanner | ReferencePlanner:
+                  onnx_dir: str | Path | None = None, first_sample: str = "mode",
+                  onnx_providers: list[str] | None = None) -> ScenePlanner | ReferencePlanner:
     """The planner of method ``name`` on ``checkpoint`` (a path, an export folder, a shipped
     model's name, a loaded :class:`Checkpoint`; default: the method's shipped model).
     ``sampler`` overrides a flow method's sampler; ``qp`` a QPConfig, None (no refinement) or
     "method" (the method's own). ``backend="torch-graph"`` (flow methods) runs the encoder and
     the velocity step as frozen TorchScript graphs. ``backend="onnx"`` (flow methods) runs onnxruntime on the
-    graphs of ``onnx_dir``, exported there first if missing (default: the user cache).
+    graphs of ``onnx_dir``, exported there first if missing (default: the user cache), on
+    ``onnx_providers`` (default the CPU; CUDA / TensorRT with onnxruntime-gpu).
     ``first_sample``: "mode" (the first sample starts at zero noise) or "random"."""
     spec = method(name)
     if spec.family == REFERENCE:  # no network: a checkpoint, if given, only fixes the sample layout
@@ -98,7 +100,7 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
             out = Path(onnx_dir) if onnx_dir else _onnx_dir(ck)
             if not (out / "meta.json").exists():
                 export_onnx(ck.source, out)
-        be = OnnxBackend(out, threads)
+        be = OnnxBackend(out, threads, onnx_providers)
     elif backend == "torch-graph":
         if spec.family != "flow":
             raise FlowplanError(f"method {name}: the torch-graph backend runs the flow methods (torch for the others)")

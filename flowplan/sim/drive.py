@@ -54,6 +54,7 @@ class DriveConfig:
     skip_bad: bool = False
     workers: int = 1  # sumo: scenes driven in parallel (each in its own process)
     stride: int = 1  # replay: every stride-th scenario of the inputs (spread over shards)
+    backend: str = "torch"  # of the flow methods: torch | torch-graph | onnx (the others run eager torch)
 
     @property
     def group(self) -> str:
@@ -76,6 +77,8 @@ class DriveConfig:
             raise FlowplanError("--ticks, --replan-every, --samples, --stride and --workers must be >= 1")
         if self.scenes is not None and self.scenes < 1:
             raise FlowplanError("--scenes must be >= 1")
+        if self.backend not in ("torch", "torch-graph", "onnx"):
+            raise FlowplanError(f"--backend {self.backend!r}: one of torch, torch-graph, onnx")
 
 
 class _Planners:
@@ -87,7 +90,8 @@ class _Planners:
     def __getitem__(self, name: str):
         if name not in self._built:
             spec = METHODS[name]
-            self._built[name] = build_planner(name, self.cfg.checkpoints.get(spec.family))
+            backend = self.cfg.backend if spec.family == "flow" else "torch"
+            self._built[name] = build_planner(name, self.cfg.checkpoints.get(spec.family), backend=backend)
         return self._built[name]
 
 

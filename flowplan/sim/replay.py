@@ -182,8 +182,18 @@ class ReplaySim:
                         v, route=self.route.xy)
         k = self._last_log
         v_end = float(np.hypot(*tr.velocity[self.ego, k].astype(np.float64)))
-        s_end, _ = self.route.project(tr.xyz[self.ego, k, :2])
-        xy, h = self.route.at(np.array(s_end + v_end * (t + tf - k) * DT), extrapolate=True)
+        end = tr.xyz[self.ego, k, :2].astype(np.float64)
+        ahead = v_end * (t + tf - k) * DT
+        s_end, _ = self.route.project(end)
+        on_route, _ = self.route.at(np.asarray(s_end), extrapolate=True)
+        if np.hypot(*(end - on_route)) > 1.0:
+            # the log runs on past the route's end (a map cropped around the scene ends before the
+            # drive does): projecting would pull the goal back to where the lanes stop, behind the
+            # log's end; continue straight from the logged end pose instead
+            h = float(tr.heading[self.ego, k])
+            return Goal(float(end[0] + ahead * np.cos(h)), float(end[1] + ahead * np.sin(h)), h, v_end,
+                        route=self.route.xy)
+        xy, h = self.route.at(np.array(s_end + ahead), extrapolate=True)
         return Goal(float(xy[0]), float(xy[1]), float(h), v_end, route=self.route.xy)
 
     def advance(self, ego: EgoState | None) -> None:

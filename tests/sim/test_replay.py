@@ -15,7 +15,7 @@ from flowplan.sim.replay import NotDrivable, ReplaySim
 from flowplan.sim.rollout import rollout
 
 from conftest import shared_file
-from roads import road_scene
+from roads import road_scene, straight_road
 
 
 def test_expert_replays_the_log_exactly():
@@ -94,3 +94,19 @@ def test_every_method_can_drive(tiny_checkpoints):
         r = rollout(ReplaySim(sc, agents="idm", ticks=3), planner)
         assert r.meta["status"] == "ok" and r.num_steps == 4 and np.isfinite(r.ego_xy).all(), name
         assert r.meta["method"] == name and (name == "log" or r.plan_valid.all()), name
+
+
+def test_log_goal_past_the_log_end_continues_from_it_where_the_lanes_stop_short():
+    # the lanes end at x = 39 but the logged ego drives on to x = 64 (a map cropped around the scene):
+    # past the log's end the goal must lie ahead of the logged end, not back where the lanes stop
+    sc = dataclasses.replace(road_scene(ego_speed=8.0), map=straight_road(length=40.0))
+    sim = ReplaySim(sc)
+    for _ in range(10):
+        sim.advance(None)
+    g = sim.goal()
+    assert sim.t + 80 > sc.num_steps - 1
+    assert g.x == pytest.approx(64.0 + 8.0 * (sim.t + 80 - 90) * 0.1, abs=1e-3) and abs(g.y) < 1e-6
+    inside = ReplaySim(road_scene(ego_speed=8.0))  # lanes long enough: the goal follows the route as before
+    for _ in range(10):
+        inside.advance(None)
+    assert inside.goal().x == pytest.approx(g.x, abs=1e-3)
