@@ -62,10 +62,14 @@ def run_bench(args) -> int:
                 precision=args.precision, device=args.device, data=args.data, variant=args.method or args.variant,
                 progress=lambda: bar.update(1))
     bar.close()
-    print(format_table(res))
-    if args.json:
-        write_atomic(args.json, json.dumps(res, indent=1))
-        print(f"wrote {args.json}")
+    return _report(format_table(res), res, args.json)
+
+
+def _report(table: str, res: dict, path: str | None) -> int:
+    print(table)
+    if path:
+        write_atomic(path, json.dumps(res, indent=1))
+        print(f"wrote {path}")
     return 0
 
 
@@ -81,11 +85,7 @@ def _bench_online(args, backends) -> int:
     res = bench_online(scenes, checkpoint=ck, method=args.method, ticks=args.ticks, samples=args.samples,
                        threads=args.threads, modes=modes, device=args.device, progress=lambda: bar.update(1))
     bar.close()
-    print(format_online(res))
-    if args.json:
-        write_atomic(args.json, json.dumps(res, indent=1))
-        print(f"wrote {args.json}")
-    return 0
+    return _report(format_online(res), res, args.json)
 
 
 def run_checkpoint(args) -> int:

@@ -56,6 +56,8 @@ def fill_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray) -> 
     """(N, 2) unit directions: v / |v| where moving, else that of the nearest moving
     row (ties: the earlier one), else ``fallback`` (2,) for every row."""
     n = len(v)
+    if moving.all():  # the common case (the QP's merit calls this several times per plan)
+        return v / np.sqrt((v * v).sum(1))[:, None]
     out = np.empty((n, 2))
     if not moving.any():
         out[:] = fallback / max(np.linalg.norm(fallback), 1e-12)
