@@ -57,6 +57,17 @@ class OnlinePlanner:
     def describe(self) -> dict:
         return self.planner.describe()
 
+    @property
+    def needs_warm_up(self) -> bool:
+        """True while a graph backend has traced nothing yet (its first plan pays ~0.2-0.5 s)."""
+        graphs = getattr(getattr(self.planner, "backend", None), "_graphs", None)
+        return graphs is not None and not graphs
+
+    def warm_up(self, scene, goal: Goal | None = None, num_samples: int = 1) -> None:
+        """Plan once and forget it (not recorded in ``ticks``): a graph backend traces its graphs
+        here rather than inside the first timed tick. The plans that follow are the same either way."""
+        self.planner.plan(scene, goal=goal, num_samples=num_samples, seed=0)
+
     def latency(self, skip: int = 0) -> dict[str, dict[str, float]]:
         """Per stage: p50 / p90 / p99 / mean / max (ms) over the recorded ticks after the first
         ``skip`` (warm-up: a graph backend traces on its first calls)."""

@@ -186,6 +186,9 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
     accel = np.zeros(ticks + 1)
     kappa = np.zeros(ticks + 1)
     ego = sim.ego_state()
+    if not expert and planner.needs_warm_up:  # a graph backend traces before the drive, as a deployment would
+        obs = sim.world.observe(sim.t)
+        planner.warm_up(obs, sim.goal(obs), num_samples)
     status, current, age = "ok", None, 0
     done = 0
     for k in range(ticks):

@@ -97,3 +97,16 @@ def test_graph_backend_refuses_what_it_does_not_run(tiny, tiny_checkpoints):
         build_planner("flow-adaptive", tiny[0], backend="torch-graph", precision="bf16")
     with pytest.raises(FlowplanError, match="flow methods"):
         build_planner("ddpm-10", tiny_checkpoints["diffusion"], backend="torch-graph")
+
+
+def test_warm_up_traces_before_the_first_tick_and_changes_nothing(tiny):
+    sc = make_scenario(seed=2, num_agents=4)
+    obs = _ticks(sc, 1)[0]
+    goal = Goal(float(obs.tracks.xyz[0, 10, 0]) + 40.0, float(obs.tracks.xyz[0, 10, 1]))
+    cold = OnlinePlanner(build_planner("flow-adaptive", tiny[0], backend="torch-graph"))
+    warm = OnlinePlanner(build_planner("flow-adaptive", tiny[0], backend="torch-graph"))
+    assert warm.needs_warm_up and not OnlinePlanner(build_planner("flow-adaptive", tiny[0])).needs_warm_up
+    warm.warm_up(obs, goal, num_samples=2)
+    assert not warm.needs_warm_up and warm.ticks == []
+    a, b = cold.plan(obs, goal=goal, num_samples=2, seed=5), warm.plan(obs, goal=goal, num_samples=2, seed=5)
+    assert np.array_equal(a.ego_plan_world, b.ego_plan_world)
