@@ -120,6 +120,7 @@ def test_collect_matches_plans_and_finds_rollouts(inputs, capsys):
     assert "ade" in entries[0].summary["metrics"] and "score" in entries[2].summary["metrics"]
     assert entries[2].summary["id"] == "synthetic-2 · constant-velocity"
     assert len(collect([inputs / "scenes.tfrecord"], limit=1)) == 1
+    assert "the first 1 scenes" in capsys.readouterr().out
     with pytest.raises(FlowplanError, match="need the scenes"):
         collect([inputs / "plan.json"])
     other = make_scenario(seed=7)

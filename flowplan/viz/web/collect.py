@@ -78,6 +78,7 @@ def collect(paths, *, plans=(), planner=None, samples: int = 1, seed: int = 0, s
         bar = progress(limit, "view", "scene", leave=False)
         for rec in records:
             if limit is not None and len(entries) >= limit:
+                print(f"note: the first {limit} scenes of the inputs are shown (--limit to see more)")
                 break
             s = rec.scenario
             plan = by_id.get(s.scenario_id)
@@ -101,7 +102,8 @@ def collect(paths, *, plans=(), planner=None, samples: int = 1, seed: int = 0, s
     elif missing:
         raise FlowplanError(f"{', '.join(map(str, plan_files))}: plans need the scenes they were made on; give the "
                             f"scene file too (flowplan view SCENES --plans PLAN.json)")
-    if limit is not None:
+    if limit is not None and len(rollouts) > limit:
+        print(f"note: the first {limit} of {len(rollouts)} rollouts are shown (--limit to see more)")
         rollouts = rollouts[:limit]
     bar = progress(len(rollouts), "view", "rollout", leave=False)
     for name, f in rollouts:
