@@ -3,7 +3,7 @@
 Generate a small SUMO set (kept between runs), preprocess it, plan with the
 shipped checkpoint (or train a cpu-small model first with ``train=True``),
 evaluate every method, draw the paper's figures, drive a few SUMO catalogue scenes in
-closed loop and write ``report.md``.
+closed loop and write ``report.md`` and ``view.html`` (the web viewer's offline page).
 Generation, preprocessing and each method's evaluation are skipped when their
 outputs are already there (a rerun rewrites none of their files); the pictures
 and the report are drawn again (seconds).
@@ -36,9 +36,13 @@ from flowplan.viz.figures import (animate_plan, collision_curve_figure, goal_cha
                                   snapshots_figure)
 from flowplan.viz.plan import render_plan
 from flowplan.viz.rollout import render_rollout
+from flowplan.viz.web.collect import collect
+from flowplan.viz.web.page import write_static
 
 #: the closed-loop stage's methods: the expert, the strong baseline, the paper's planner, its route variant
 DRIVE_METHODS = ("log", "idm", "flow-adaptive", "flow-adaptive-route")
+#: scenes (and rollouts) on the report's viewer page
+VIEW_LIMIT = 20
 
 
 
@@ -180,7 +184,11 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
             drive_md += f"\nOne drive ({shown[0].parent.name}, flow-adaptive-route): [drive.gif](figures/drive.gif).\n"
         print(f"   {rep['summary']['flow-adaptive']['rollouts']} rollouts per method; {time.perf_counter() - t:.1f} s")
 
-    _stage("6/6 report")
+    _stage("6/6 report and viewer page")
+    # the scenes planned with K samples and the drives, as one page that opens offline
+    view_inputs = [data] + ([out / "drive"] if drive_scenes > 0 and (out / "drive" / "rollouts").is_dir() else [])
+    view = write_static(collect(view_inputs, planner=planner, samples=samples, seed=seed, limit=VIEW_LIMIT),
+                        out / "view.html")
     tables = (out / "eval" / "tables.md").read_text()
     md = ["# flowplan demo report", "",
           f"Checkpoints{' (trained by this demo)' if train else ' (shipped)'}: "
@@ -198,6 +206,9 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
           "![integration time](figures/integration_time.png)", "",
           "Cumulative collision rate along the horizon (paper Fig. 4).", "",
           "![collision curve](figures/collision_curve.png)", "", drive_md,
+          f"All of it in the viewer: [view.html](view.html) ({view.stat().st_size / 1e6:.1f} MB, opens offline in a "
+          f"browser: the first {VIEW_LIMIT} scenes planned with K = {samples} and every drive; "
+          f"`flowplan view {data} {out / 'drive'} --method flow-adaptive` serves the same, for all scenes).", "",
           f"Total demo time: {time.perf_counter() - t_all:.0f} s."]
     path = out / "report.md"
     path.write_text("\n".join(md) + "\n")

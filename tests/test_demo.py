@@ -17,8 +17,10 @@ def test_demo_end_to_end_small_and_resumes(tmp_path, capsys):
     assert main(args) == 0
     report = (out / "report.md").read_text()
     for needle in ("Table I:", "Table III:", "Table V", "goal_change.png", "snapshots.png", "integration_time.png",
-                   "collision_curve.png", "plan.gif", "SUMO closed loop", "drive.gif"):
+                   "collision_curve.png", "plan.gif", "SUMO closed loop", "drive.gif", "view.html"):
         assert needle in report
+    page = (out / "view.html").read_text()
+    assert page.count('"kind":"scene"') >= 8 and page.count('"kind":"rollout"') >= 4  # planned scenes, the drives
     for method in ("flow-adaptive", "flow-euler-5", "flow-euler-50", "flow-adaptive-noqp", "transformer", "ddpm-10",
                    "ddpm-20", "ddim", "consistency-guided", "goal-spline", "constant-velocity"):
         assert f"| {method} |" in report
