@@ -209,3 +209,31 @@ def test_assets_ship_with_the_package():
     root = Path(__file__).resolve().parents[2] / "pyproject.toml"
     assert '"flowplan.viz.web" = ["assets/*"]' in root.read_text()
     assert all(asset(a) for a in ASSETS)
+
+
+def test_cli_serves_until_stopped(inputs):
+    """`flowplan view` as a user runs it: it prints its address, serves the page and the data,
+    and stops on Ctrl-C (SIGINT) with exit code 0."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "flowplan.cli.main", "view", str(inputs / "scenes.tfrecord"),
+                             "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        url = None
+        for line in proc.stdout:
+            m = re.search(r"flowplan viewer at (http://127\.0\.0\.1:\d+/) \(2 scenes\)", line)
+            if m:
+                url = m.group(1)
+                break
+        assert url, "no address printed"
+        with urllib.request.urlopen(url + "api/index.json", timeout=10) as r:
+            assert [e["id"] for e in json.loads(r.read())] == ["synthetic-1", "synthetic-2"]
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
