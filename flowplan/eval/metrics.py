@@ -186,11 +186,18 @@ class Comfort:
     median_jerk: float
 
     @property
-    def ok(self) -> bool:
+    def failed(self) -> list[str]:
+        """The :data:`COMFORT_BOUNDS` names this plan exceeds (empty: comfortable)."""
         b = COMFORT_BOUNDS
-        return (b["lon_accel"][0] <= self.lon_accel_min and self.lon_accel_max <= b["lon_accel"][1]
-                and self.lat_accel <= b["lat_accel"] and self.jerk <= b["jerk"] and self.lon_jerk <= b["lon_jerk"]
-                and self.yaw_rate <= b["yaw_rate"] and self.yaw_accel <= b["yaw_accel"])
+        checks = {"lon_accel": b["lon_accel"][0] <= self.lon_accel_min and self.lon_accel_max <= b["lon_accel"][1],
+                  "lat_accel": self.lat_accel <= b["lat_accel"], "jerk": self.jerk <= b["jerk"],
+                  "lon_jerk": self.lon_jerk <= b["lon_jerk"], "yaw_rate": self.yaw_rate <= b["yaw_rate"],
+                  "yaw_accel": self.yaw_accel <= b["yaw_accel"]}
+        return [name for name, fine in checks.items() if not fine]
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
 
 
 def comfort_signals(path: np.ndarray, *, dt: float = DT, heading0: float = 0.0,

@@ -115,3 +115,14 @@ def test_comfort_bounds_on_hand_made_paths():
     circle = 20.0 * np.stack([np.sin(ang), 1 - np.cos(ang)], 1)
     c = comfort(circle)
     assert abs(c.yaw_rate - 0.5) < 0.02 and abs(c.lat_accel - 5.0) < 0.2 and not c.ok
+
+
+def test_comfort_names_the_bounds_it_fails():
+    from flowplan.eval.metrics import comfort
+
+    t = np.arange(81) * 0.1
+    calm = comfort(np.stack([8.0 * t, np.zeros_like(t)], 1))
+    assert calm.ok and calm.failed == []
+    v = np.maximum(20.0 - 6.0 * t, 5.0)  # braking at 6 m/s^2 from 20 to 5 m/s, straight on
+    hard = comfort(np.stack([np.r_[0.0, np.cumsum(v[:-1] * 0.1)], np.zeros_like(t)], 1))
+    assert not hard.ok and "lon_accel" in hard.failed and "yaw_rate" not in hard.failed

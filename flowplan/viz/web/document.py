@@ -212,6 +212,8 @@ def _plan_metrics(plan: dict, s: Scenario) -> dict:
     if len(path) >= 4:
         c = comfort(path, heading0=float(s.tracks.heading[ego, now]))
         out.update(comfort_ok=c.ok, max_jerk=c.jerk)
+        if c.failed:
+            out["comfort_fails"] = ", ".join(c.failed)
     if plan.get("nfe"):
         out["nfe"] = float(np.mean(plan["nfe"]))
     return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in out.items()}
