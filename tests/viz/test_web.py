@@ -119,6 +119,11 @@ def test_collect_matches_plans_and_finds_rollouts(inputs, capsys):
     assert entries[0].item()["plan"] is not None and entries[1].item()["plan"] is None
     assert "ade" in entries[0].summary["metrics"] and "score" in entries[2].summary["metrics"]
     assert entries[2].summary["id"] == "synthetic-2 · constant-velocity"
+    drive = entries[2].item()  # its scene is among the inputs: drawn on that map, signals per tick
+    assert len(drive["map"]["lanes"]) == 2 and len(drive["signals"]) == drive["num_steps"]
+    assert drive["signals"][0][0][2] == 6 and drive["signals"][40][0][2] == 4  # scene steps 10 and 50
+    alone = collect([inputs / "drive"])[0].item()
+    assert "map" not in alone and len(alone["lanes"]["points"]) > 0  # without it: the lane points
     assert len(collect([inputs / "scenes.tfrecord"], limit=1)) == 1
     assert "the first 1 scenes" in capsys.readouterr().out
     with pytest.raises(FlowplanError, match="need the scenes"):

@@ -3,7 +3,8 @@
 PATHs are sorted by what they hold: ``.json`` files are ``flowplan plan`` output (one plan
 or a list), matched to scenes by scenario id; ``.npz`` files and folders with a
 ``rollouts/`` sub-folder (``flowplan drive`` output) or only ``.npz`` files are closed-loop
-rollouts; anything else is scenes, in any format :mod:`flowplan.data.sources` reads.
+rollouts; anything else is scenes, in any format :mod:`flowplan.data.sources` reads. A log
+replay whose scene is among the inputs is drawn on that scene's map.
 """
 
 from __future__ import annotations
@@ -73,6 +74,7 @@ def collect(paths, *, plans=(), planner=None, samples: int = 1, seed: int = 0, s
     for f in plan_files:
         by_id.update(read_plans(f))
     entries, used = [], set()
+    by_scene: dict[str, object] = {}  # the scenes read, for the log replays that drove them
     if scene_paths:
         records = iter_scenario_records(scene_paths, skip_bad=skip_bad, window=window)
         bar = progress(limit, "view", "scene", leave=False)
@@ -90,6 +92,7 @@ def collect(paths, *, plans=(), planner=None, samples: int = 1, seed: int = 0, s
                 except FlowplanError as e:
                     print(f"{rec.path} record {rec.index}: not planned ({e})")
             source, split = f"{rec.path.name}:{rec.index}", split_of(rec.path)
+            by_scene.setdefault(s.scenario_id, s)
             entries.append(Entry(scene_summary(s, source=source, split=split, plan=plan),
                                  lambda s=s, source=source, split=split, plan=plan:
                                  scene_item(s, source=source, split=split, plan=plan)))
@@ -110,9 +113,10 @@ def collect(paths, *, plans=(), planner=None, samples: int = 1, seed: int = 0, s
         r = Rollout.load(f)
         metrics = rollout_metrics(r)
         label = f"{r.meta.get('scenario', name)} · {r.meta.get('method', f.stem)}"
+        scene = by_scene.get(r.meta.get("scenario")) if r.meta.get("sim") == "replay" else None
         entries.append(Entry(rollout_summary(r, name=label, source=name, metrics=metrics),
-                             lambda r=r, label=label, name=name, metrics=metrics:
-                             rollout_item(r, name=label, source=name, metrics=metrics)))
+                             lambda r=r, label=label, name=name, metrics=metrics, scene=scene:
+                             rollout_item(r, name=label, source=name, metrics=metrics, scene=scene)))
         bar.update(1)
     bar.close()
     if not entries:

@@ -263,8 +263,11 @@ def rollout_summary(r: Rollout, *, name: str, source: str, metrics: dict | None 
                         if k in _ROLLOUT_METRICS}}
 
 
-def rollout_item(r: Rollout, *, name: str, source: str, metrics: dict | None = None) -> dict:
-    """The page's view of one closed-loop drive (``metrics``: its :func:`rollout_metrics`, if known)."""
+def rollout_item(r: Rollout, *, name: str, source: str, metrics: dict | None = None,
+                 scene: Scenario | None = None) -> dict:
+    """The page's view of one closed-loop drive (``metrics``: its :func:`rollout_metrics`, if known).
+    ``scene``: the scenario a log replay drove (its map and signal states are drawn instead of
+    the rollout's lane points; rollout step k is the scene's step ``meta["start"]`` + k)."""
     origin = np.asarray(r.ego_xy[0], np.float64)
     t = r.num_steps
     plans = [_flat(r.plan_xy[k], origin) if r.plan_valid[k] else None for k in range(len(r.plan_xy))]
@@ -294,6 +297,11 @@ def rollout_item(r: Rollout, *, name: str, source: str, metrics: dict | None = N
                  "plots": {"ego": _plots(r.ego_xy, float(r.ego_heading[0]), 0.0)},
                  "plot_names": [list(p) for p in PLOTS], "bounds": PLOT_BOUNDS,
                  "meta": {k: meta.get(k) for k in _ROLLOUT_META}})
+    if scene is not None:
+        start = int(meta.get("start", 0))
+        signals = _signals(scene, origin)
+        item["map"] = _map(scene, origin)
+        item["signals"] = [signals[start + k] if start + k < len(signals) else [] for k in range(t)]
     return item
 
 

@@ -181,7 +181,9 @@
   }
 
   function drawRolloutMap(g, it) {
-    if (state.layers.map) {
+    if (state.layers.map && it.map) {
+      drawSceneMap(g, it.map);  // a log replay given with its scene: the real map
+    } else if (state.layers.map) {
       const p = it.lanes.points, t = it.lanes.tangents;
       // the lanes as a road surface (3.5 m wide), then their centre lines: where off-road shows
       g.strokeStyle = "#ededed"; g.lineWidth = 3.5 * state.view.scale; g.lineCap = "round"; g.beginPath();
@@ -209,6 +211,14 @@
   }
 
   // ---- the dynamic layers ----
+  function drawSignals(g, states) {
+    // [x, y, state] of each controlled lane's stop point at this step
+    (states || []).forEach(([x, y, s]) => {
+      g.beginPath(); g.arc(sx(x), sy(y), 4, 0, 2 * Math.PI);
+      g.fillStyle = SIGNAL[s] || "#bbb"; g.fill(); g.strokeStyle = "#000"; g.lineWidth = 0.6; g.stroke();
+    });
+  }
+
   function drawAgents(g, agents, t, opts) {
     const L = state.layers;
     agents.forEach((a) => {
@@ -300,10 +310,7 @@
     const L = state.layers;
     let hud = "";
     if (it.kind === "scene") {
-      if (L.signals) (it.signals[t] || []).forEach(([x, y, s]) => {
-        ctx.beginPath(); ctx.arc(sx(x), sy(y), 4, 0, 2 * Math.PI);
-        ctx.fillStyle = SIGNAL[s] || "#bbb"; ctx.fill(); ctx.strokeStyle = "#000"; ctx.lineWidth = 0.6; ctx.stroke();
-      });
+      if (L.signals) drawSignals(ctx, it.signals[t]);
       drawAgents(ctx, it.agents, t, { future: true });
       if (it.plan) drawPlan(ctx, it.plan, t - it.now - 1);
       const sdc = it.agents.find((a) => a.sdc);
@@ -314,6 +321,7 @@
       if (it.plan) hud += "\nNFE " + it.plan.nfe.join(" ") + "  QP " + (it.plan.qp_status[it.plan.selected] || "");
     } else {
       const e = it.ego, L2 = state.layers;
+      if (L2.signals && it.signals) drawSignals(ctx, it.signals[t]);
       drawAgents(ctx, it.agents, t, { future: false });
       if (L2.history) { ctx.beginPath(); trail(ctx, e.x, e.y, 0, t); ctx.strokeStyle = SDC; ctx.globalAlpha = 0.6; ctx.lineWidth = 1.5; ctx.stroke(); ctx.globalAlpha = 1; }
       const k = tickPlan(it, t);
