@@ -149,6 +149,15 @@ def _embedded(html: str) -> dict:
     return json.loads(m.group(1))
 
 
+def test_static_page_stores_a_replayed_scene_map_once(inputs):
+    r = rollout(ReplaySim(make_scenario(seed=2)), build_planner("goal-spline"))
+    r.save(inputs / "drive" / "rollouts" / "replay-log" / "synthetic-2" / "goal-spline.npz")
+    doc = _embedded(static_html(collect([inputs / "scenes.tfrecord", inputs / "drive"])))
+    drives = [i for i in doc["items"] if i["kind"] == "rollout"]
+    assert len(drives) == 2 and len(doc["maps"]) == 1 and all("map" not in i for i in drives)
+    assert {i["map_ref"] for i in drives} == set(doc["maps"]) and len(doc["maps"][drives[0]["map_ref"]]["lanes"]) == 2
+
+
 def test_static_page_is_self_contained_and_script_safe(inputs):
     sc = make_scenario(seed=3)
     sc = type(sc)(**{**sc.__dict__, "scenario_id": "evil</script><script>alert(1)</script>"})

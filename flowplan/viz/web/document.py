@@ -324,9 +324,19 @@ def summary_of(item: dict) -> dict:
 
 
 def document(entries: list[Entry]) -> dict:
-    """Everything, for the self-contained page: the list and every item."""
-    items = [e.item() for e in entries]
-    return {"format": FORMAT, "version": VERSION, "index": [summary_of(i) for i in items], "items": items}
+    """Everything, for the self-contained page: the list and every item. The scene maps that
+    log-replay rollouts carry are stored once each (``maps``, keyed by scene id and origin) and
+    referenced by ``map_ref``: seven methods' drives of one scene hold one map, not seven."""
+    items, maps = [], {}
+    for e in entries:
+        item = e.item()
+        if item["kind"] == "rollout" and "map" in item:
+            key = f"{item['meta'].get('scenario')}@{item['origin'][0]},{item['origin'][1]}"
+            maps.setdefault(key, item["map"])
+            item = {**{k: v for k, v in item.items() if k != "map"}, "map_ref": key}
+        items.append(item)
+    return {"format": FORMAT, "version": VERSION, "index": [summary_of(i) for i in items], "items": items,
+            "maps": maps}
 
 
 def _finite(obj):

@@ -57,10 +57,12 @@
     if (!r.ok) throw new Error(url + ": HTTP " + r.status + " " + (await r.text()).slice(0, 200));
     return r.json();
   }
+  // a static page stores each replayed scene's map once; its rollouts refer to it
+  const withMap = (it) => (it.map_ref && embedded.maps ? Object.assign({}, it, { map: embedded.maps[it.map_ref] }) : it);
   const loadIndex = () => (embedded ? Promise.resolve(embedded.index) : fetchJSON("api/index.json"));
   function loadItem(n) {
     if (state.items[n]) return Promise.resolve(state.items[n]);
-    const p = embedded ? Promise.resolve(embedded.items[n]) : fetchJSON("api/item/" + n + ".json");
+    const p = embedded ? Promise.resolve(withMap(embedded.items[n])) : fetchJSON("api/item/" + n + ".json");
     return p.then((it) => (state.items[n] = it));
   }
 
