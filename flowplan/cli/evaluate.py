@@ -43,7 +43,7 @@ def run_evaluate(args) -> int:
 
     report = evaluate(args.data, methods, args.out, checkpoints=parse_checkpoints(args.checkpoints),
                       samples=args.samples, seed=args.seed, max_scenes=args.max_scenes, skip_bad=args.skip_bad,
-                      force=args.force, progress=progress)
+                      force=args.force, progress=progress, backend=args.backend)
     for b in bars:
         b.close()
     print((Path(args.out) / "tables.md").read_text())

@@ -315,6 +315,8 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-scenes", type=int, default=None)
     p.add_argument("--out", required=True)
+    p.add_argument("--backend", default="torch", choices=("torch", "torch-graph", "onnx"),
+                   help="inference backend of the flow methods (plans agree to ~1e-6 m; timings differ)")
     p.add_argument("--force", action="store_true", help="recompute methods already done")
     p.add_argument("--skip-bad", action="store_true")
     p.add_argument("--quiet", action="store_true")

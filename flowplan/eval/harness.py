@@ -145,8 +145,8 @@ def fingerprint(scenes: list[Scene], k: int, seed: int, checkpoint: str | None) 
 
 
 def evaluate_method(method: str, checkpoint, scenes: list[Scene], *, samples: int, seed: int,
-                    progress=None) -> list[dict]:
-    planner = build_planner(method, checkpoint)
+                    progress=None, backend: str = "torch") -> list[dict]:
+    planner = build_planner(method, checkpoint, backend=backend if family(method) == "flow" else "torch")
     rows = []
     for i, sc in enumerate(scenes):
         plan = planner.plan(sc.sample, num_samples=samples, seed=seed + i)
@@ -182,12 +182,14 @@ def collision_curve(rows: list[dict], horizon: int = 80) -> list[float]:
 
 
 def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 6, seed: int = 0,
-             max_scenes: int | None = None, skip_bad: bool = False, force: bool = False, progress=None) -> dict:
+             max_scenes: int | None = None, skip_bad: bool = False, force: bool = False, progress=None,
+             backend: str = "torch") -> dict:
     """Run ``methods`` on ``data``; write DIR/methods/*.json, metrics.json, metrics.csv, tables.md.
     ``checkpoints``: family -> checkpoint (path or shipped name; :func:`default_checkpoints` gives
     the shipped ones); a method whose family has none is reported as missing. The sample layout
     is the flow checkpoint's (else the first method's); a checkpoint trained on another layout
-    is reported as missing, with the reason."""
+    is reported as missing, with the reason. ``backend``: the flow methods' inference backend
+    (torch, torch-graph, onnx; the plans agree to ~1e-6 m, only the timings change)."""
     out = Path(out)
     driving = [m for m in methods if m in METHODS and m not in ALL_METHODS]
     if driving:
@@ -234,7 +236,7 @@ def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 
                     progress(method, None, skipped=True)
                 continue
         tick = progress(method, len(scenes)) if progress else None
-        rows = evaluate_method(method, ck, scenes, samples=samples, seed=seed, progress=tick)
+        rows = evaluate_method(method, ck, scenes, samples=samples, seed=seed, progress=tick, backend=backend)
         results[method] = {"method": method, "status": "done", "fingerprint": fp, "checkpoint": str(ck),
                            "samples": samples, "summary": summarise(rows), "collision_curve": collision_curve(rows),
                            "scenes": rows}
