@@ -95,6 +95,14 @@ def _check_page(page, problems, n_entries, shot):
     assert n0 > 2000, "the map canvas is (nearly) blank"
     assert page.evaluate(DIGEST, ".plot canvas")[0] > 500
     assert page.evaluate("window.flowplanViewer.item.plan.samples.length") == 3
+    # the mouse over the ego: the readout names it and gives the world position
+    ego = page.evaluate("""() => { const s = window.flowplanViewer, it = s.item, a = it.agents.find((a) => a.sdc);
+        const t = s.step, r = document.getElementById('map').getBoundingClientRect();
+        return [r.left + r.width / 2 + (a.x[t] - s.view.cx) * s.view.scale,
+                r.top + r.height / 2 - (a.y[t] - s.view.cy) * s.view.scale]; }""")
+    page.mouse.move(*ego)
+    hud = page.locator("#hud").inner_text()
+    assert "ego id 100, vehicle" in hud and "(world)" in hud
     # the slider moves time and the drawing changes
     page.evaluate("(v) => { const s = document.getElementById('slider'); s.value = v; "
                   "s.dispatchEvent(new Event('input')); }", 60)

@@ -32,7 +32,7 @@
   const $ = (id) => document.getElementById(id);
   const state = {
     ready: false, index: [], items: {}, cur: -1, item: null, step: 0, playing: false, rate: 1,
-    view: { cx: 0, cy: 0, scale: 4 }, layers: {}, errors: [], draws: 0, mapCache: null,
+    view: { cx: 0, cy: 0, scale: 4 }, layers: {}, errors: [], draws: 0, mapCache: null, mouse: null,
   };
   window.flowplanViewer = state;
   LAYERS.forEach(([k, , , on]) => (state.layers[k] = on));
@@ -339,10 +339,35 @@
         hud += "  NFE " + it.ticks.nfe[tk] + (lat !== null ? "  " + lat.toFixed(1) + " ms" : "") + (k !== tk ? "  (plan of tick " + k + ")" : "");
       }
     }
-    $("hud").textContent = hud;
+    const probe = hover(it, t);
+    $("hud").textContent = hud + (probe ? "\n" + probe : "");
     scaleBar();
     state.draws++;
     drawPlots();
+  }
+
+  function hover(it, t) {
+    // the object under the mouse at this step (within 2.5 m of its centre) and the cursor's world position
+    if (!state.mouse) return "";
+    const wx = state.view.cx + (state.mouse[0] - W / 2) / state.view.scale;
+    const wy = state.view.cy - (state.mouse[1] - H / 2) / state.view.scale;
+    const objs = it.kind === "rollout" ? [Object.assign({ id: "ego", type: 1, sdc: true }, it.ego)].concat(it.agents)
+                                       : it.agents;
+    let best = null, bd = 2.5;
+    objs.forEach((a) => {
+      if (a.x[t] === null || a.x[t] === undefined) return;
+      const d = Math.hypot(a.x[t] - wx, a.y[t] - wy);
+      if (d < bd) { bd = d; best = a; }
+    });
+    const o = it.origin;
+    let out = "x " + (wx + o[0]).toFixed(1) + "  y " + (wy + o[1]).toFixed(1) + " (world)";
+    if (best) {
+      const k = t > 0 && best.x[t - 1] !== null ? t - 1 : t;
+      const v = k < t ? Math.hypot(best.x[t] - best.x[k], best.y[t] - best.y[k]) / it.dt : 0;
+      out += "\n" + (best.sdc ? "ego " : "") + "id " + best.id + ", " + (TYPE_NAME[best.type] || "?") + ", " +
+        v.toFixed(1) + " m/s, " + best.length + " x " + best.width + " m";
+    }
+    return out;
   }
 
   function scaleBar() {
@@ -669,6 +694,12 @@
     let drag = null;
     canvas.addEventListener("mousedown", (e) => { drag = { x: e.clientX, y: e.clientY, cx: state.view.cx, cy: state.view.cy }; canvas.classList.add("dragging"); });
     window.addEventListener("mouseup", () => { drag = null; canvas.classList.remove("dragging"); });
+    canvas.addEventListener("mousemove", (e) => {
+      const r = canvas.getBoundingClientRect();
+      state.mouse = [e.clientX - r.left, e.clientY - r.top];
+      if (!drag) draw();
+    });
+    canvas.addEventListener("mouseleave", () => { state.mouse = null; draw(); });
     window.addEventListener("mousemove", (e) => {
       if (!drag) return;
       if (state.layers.follow) setLayer("follow", false);
