@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flowplan.core.constants import DT
 from flowplan.core.errors import FlowplanError, ScenarioFormatError
 from flowplan.data.types import (
     LaneType,
@@ -56,8 +57,6 @@ from flowplan.data.types import (
     StopSigns,
     Tracks,
 )
-
-DT = 0.1
 
 OBJECT_TYPES = {
     "VEHICLE": ObjectType.VEHICLE, "PEDESTRIAN": ObjectType.PEDESTRIAN, "CYCLIST": ObjectType.CYCLIST,
