@@ -22,6 +22,7 @@ from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import CacheDataset
 from flowplan.data.features import FEATURE_PRESETS, FeatureConfig, GoalChannel, Sample, sample_spec
 from flowplan.data.normalize import Normalizer
+from flowplan.eval.metrics import comfort
 from flowplan.model.config import MODEL_PRESETS, RunConfig
 from flowplan.model.flow import FlowPlannerNet
 from flowplan.planner import DEFAULT_METHOD, SamplerConfig, build_planner
@@ -234,8 +235,7 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
                         first = xy if first is None else first
                         quality[label]["dev"].append(float(np.abs(xy - first).max()))
                         path = np.vstack([obs.tracks.xyz[obs.sdc_index, obs.current_time_index, :2], xy])
-                        quality[label]["jerk"].append(float(np.median(np.linalg.norm(np.diff(path, 3, axis=0), axis=1))
-                                                            / DT**3))
+                        quality[label]["jerk"].append(comfort(path).median_jerk)
                     if progress:
                         progress()
                 sim.advance(None)

@@ -142,8 +142,13 @@ class TorchGraphBackend(TorchBackend):
         super().__init__(net, threads, precision=precision, device=device)
         self._graphs: dict[tuple, torch.jit.ScriptModule] = {}
 
+    @staticmethod
+    def _key(kind: str, args: tuple) -> tuple:
+        """A graph is traced per network and per input shapes and dtypes."""
+        return (kind, *((tuple(a.shape), a.dtype) for a in args))
+
     def _graph(self, kind: str, module: torch.nn.Module, args: tuple) -> torch.jit.ScriptModule:
-        key = (kind, *((tuple(a.shape), a.dtype) for a in args))
+        key = self._key(kind, args)
         g = self._graphs.get(key)
         if g is None:
             with torch.no_grad(), warnings.catch_warnings():
@@ -175,7 +180,7 @@ class TorchGraphBackend(TorchBackend):
         self._need("velocity")
         args = (z.to(self.device).contiguous(), t.to(self.device).contiguous(), c.contiguous())
         module = _VelocityGraph(self.net)
-        if ("velocity", *((tuple(a.shape), a.dtype) for a in args)) not in self._graphs:
+        if self._key("velocity", args) not in self._graphs:
             # the adaptive sampler drops finished samples: batches K, then fewer; trace every size
             # below too, now, so no later step of this or the next plan pays for a trace
             for b in range(1, len(z)):

@@ -34,8 +34,6 @@ class OnlinePlanner:
 
     def __init__(self, planner, cache_size: int = 4):
         self.planner = planner
-        self.name = getattr(planner, "name", "custom")
-        self.expert = bool(getattr(planner, "expert", False))
         if isinstance(planner, ScenePlanner):
             planner.map_cache = MapCache(cache_size)
         self.ticks: list[dict[str, float]] = []

@@ -72,6 +72,8 @@
   let W = 0, H = 0, DPR = 1;
   const sx = (x) => W / 2 + (x - state.view.cx) * state.view.scale;
   const sy = (y) => H / 2 - (y - state.view.cy) * state.view.scale;
+  const toWorld = (px, py) => [state.view.cx + (px - W / 2) / state.view.scale,
+                               state.view.cy - (py - H / 2) / state.view.scale];
 
   function resize() {
     DPR = window.devicePixelRatio || 1;
@@ -349,8 +351,7 @@
   function hover(it, t) {
     // the object under the mouse at this step (within 2.5 m of its centre) and the cursor's world position
     if (!state.mouse) return "";
-    const wx = state.view.cx + (state.mouse[0] - W / 2) / state.view.scale;
-    const wy = state.view.cy - (state.mouse[1] - H / 2) / state.view.scale;
+    const [wx, wy] = toWorld(state.mouse[0], state.mouse[1]);
     const objs = it.kind === "rollout" ? [Object.assign({ id: "ego", type: 1, sdc: true }, it.ego)].concat(it.agents)
                                        : it.agents;
     let best = null, bd = 2.5;
@@ -717,7 +718,7 @@
 
   function zoom(f, px, py) {
     const v = state.view;
-    const wx = v.cx + (px - W / 2) / v.scale, wy = v.cy - (py - H / 2) / v.scale;
+    const [wx, wy] = toWorld(px, py);  // this point stays under the cursor
     v.scale = Math.max(0.05, Math.min(200, v.scale * f));
     v.cx = wx - (px - W / 2) / v.scale; v.cy = wy + (py - H / 2) / v.scale;
     draw();
