@@ -1,11 +1,19 @@
-"""QP refinement: solver choice (PIQP / OSQP / Clarabel), one or two passes.
+"""QP refinement: solver choice (PIQP / OSQP / Clarabel), one or two passes, and the exact
+unconstrained short cut (``QPConfig.unconstrained_first``).
 
 Per solve wall time (``QPRefiner.refine``: both linearisations, line search and
-bookkeeping included) and the violations left, on a fixed seeded set of noisy
-80-step ego plans (speeds 0-20 m/s, curvature, braking, a few standing still),
-one thread.
+bookkeeping included) and the violations left, one thread, on
 
-    python benchmarks/bench_qp.py [--plans 200] [--json OUT]
+- ``synthetic``: a fixed seeded set of noisy 80-step ego plans (speeds 0-20 m/s, curvature,
+  braking, a few standing still; 5 cm of noise per point, so nearly every plan hits a limit);
+- ``model`` (with ``--data``): the raw (pre-QP) plans of a checkpoint on a sample cache, K = 1,
+  the recorded goal and the ego's velocity now -- the plans the planner really refines.
+
+The ``short cut`` column is the share of plans whose unconstrained optimum already met every
+limit (returned without a solver); ``max excess`` the largest true limit excess left on those.
+
+    python benchmarks/bench_qp.py [--plans 200] [--data runs/demo/cache --checkpoint cpu-small]
+        [--json OUT]
 """
 
 from __future__ import annotations
@@ -46,40 +54,76 @@ def plans(n: int, seed: int = 0) -> list[np.ndarray]:
     return out
 
 
+def model_plans(data: str, checkpoint: str, n: int) -> list[tuple]:
+    """(ref (T, 2), current (2,), goal (2,), velocity (2,)) of a checkpoint's raw plans, ego frame."""
+    from flowplan.checkpoint import load_checkpoint
+    from flowplan.data.features import State
+    from flowplan.eval.harness import load_scenes
+    from flowplan.planner import build_planner
+
+    ck = load_checkpoint(checkpoint)
+    planner = build_planner("flow-adaptive", ck, qp=None)
+    out = []
+    for i, sc in enumerate(load_scenes([data], ck.features, max_scenes=n)):
+        s = sc.sample
+        plan = planner.plan(s, num_samples=1, seed=i)
+        v = s.ego_history[-1, [State.VX, State.VY]].astype(np.float64)
+        out.append((plan.ego_states_ego[0, :, :2].astype(np.float64), np.zeros(2), s.goal[:2].astype(np.float64), v))
+    return out
+
+
+def measure(cases: list[tuple], cfg: QPConfig) -> dict:
+    q = QPRefiner(cfg, T)
+    q.refine(*cases[0][:2], goal=cases[0][2], velocity=cases[0][3])  # warm-up
+    ms, acc, om, okc, short, excess = [], [], [], 0, 0, 0.0
+    for ref, cur, goal, vel in cases:
+        t0 = time.perf_counter()
+        r = q.refine(ref, cur, goal=goal, velocity=vel)
+        ms.append((time.perf_counter() - t0) * 1e3)
+        okc += r.ok
+        acc.append(r.after.acc_mean if r.after else np.nan)
+        om.append(r.after.omega_mean if r.after else np.nan)
+        if r.ok and r.passes == 0:
+            short += 1
+            path = np.vstack([cur, r.positions]) - cur
+            excess = max(excess, *q.excess(path, goal - cur, np.array([1.0, 0.0])))
+    return {"solver": cfg.solver, "passes": cfg.passes, "short_cut": cfg.unconstrained_first, "plans": len(cases),
+            "solved": okc, "short_cut_share": short / len(cases), "short_cut_max_excess": excess,
+            "median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
+            "p99_ms": float(np.percentile(ms, 99)), "mean_ms": float(np.mean(ms)),
+            "acc_viol_mean": float(np.nanmean(acc)), "omega_viol_mean": float(np.nanmean(om))}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--plans", type=int, default=200)
+    ap.add_argument("--data", default=None, help="a sample cache: also measure a checkpoint's raw plans on it")
+    ap.add_argument("--checkpoint", default="cpu-small")
     ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "qp.json")
     args = ap.parse_args()
-    data = plans(args.plans)
+    sets = {"synthetic": [(p[1:], p[0], p[-1], None) for p in plans(args.plans)]}
+    if args.data:
+        sets["model"] = model_plans(args.data, args.checkpoint, args.plans)
     rows = []
-    for solver in ("piqp", "osqp", "clarabel"):
-        for passes in (1, 2):
-            cfg = QPConfig(solver=solver, passes=passes)
-            q = QPRefiner(cfg, T)
-            q.refine(data[0][1:], data[0][0], goal=data[0][-1])  # warm-up
-            ms, acc, om, okc = [], [], [], 0
-            for p in data:
-                t0 = time.perf_counter()
-                r = q.refine(p[1:], p[0], goal=p[-1])
-                ms.append((time.perf_counter() - t0) * 1e3)
-                okc += r.ok
-                acc.append(r.after.acc_mean if r.after else np.nan)
-                om.append(r.after.omega_mean if r.after else np.nan)
-            rows.append({"solver": solver, "passes": passes, "plans": len(data), "solved": okc,
-                         "median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
-                         "mean_ms": float(np.mean(ms)), "acc_viol_mean": float(np.nanmean(acc)),
-                         "omega_viol_mean": float(np.nanmean(om))})
+    for name, cases in sets.items():
+        configs = [QPConfig(solver="piqp", passes=p, unconstrained_first=f) for p in (1, 2) for f in (False, True)]
+        if name == "synthetic":
+            configs += [QPConfig(solver=s, passes=p, unconstrained_first=False) for s in ("osqp", "clarabel")
+                        for p in (1, 2)]
+        rows += [{"plans_from": name, **measure(cases, cfg)} for cfg in configs]
     from flowplan.refine import violations
 
-    b = [violations(p, DT, 6.0, 0.3) for p in data]
-    print(f"before refinement: acc violation mean {np.mean([v.acc_mean for v in b]):.3f} m/s^2, "
+    b = [violations(np.vstack([c[1], c[0]]), DT, 6.0, 0.3) for c in sets["synthetic"]]
+    print(f"synthetic before refinement: acc violation mean {np.mean([v.acc_mean for v in b]):.3f} m/s^2, "
           f"omega violation mean {np.mean([v.omega_mean for v in b]):.3f} rad/s")
-    print("| solver | passes | solved | median ms | p90 ms | acc viol (m/s^2) | omega viol (rad/s) |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| plans | solver | passes | short cut | solved | median ms | p90 ms | p99 ms | acc viol (m/s^2) | "
+          "omega viol (rad/s) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
-        print(f"| {r['solver']} | {r['passes']} | {r['solved']}/{r['plans']} | {r['median_ms']:.2f} | "
-              f"{r['p90_ms']:.2f} | {r['acc_viol_mean']:.4f} | {r['omega_viol_mean']:.4f} |")
+        cut = f"{100 * r['short_cut_share']:.0f} % (excess {r['short_cut_max_excess']:.0e})" if r["short_cut"] else "off"
+        print(f"| {r['plans_from']} | {r['solver']} | {r['passes']} | {cut} | {r['solved']}/{r['plans']} | "
+              f"{r['median_ms']:.2f} | {r['p90_ms']:.2f} | {r['p99_ms']:.2f} | {r['acc_viol_mean']:.4f} | "
+              f"{r['omega_viol_mean']:.4f} |")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"before": {"acc_viol_mean": float(np.mean([v.acc_mean for v in b])),
                                                 "omega_viol_mean": float(np.mean([v.omega_mean for v in b]))},

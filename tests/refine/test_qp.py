@@ -172,3 +172,31 @@ def test_comfort_term_removes_jerk_and_continues_the_current_velocity():
     tied = QPRefiner(QPConfig(), T).refine(slow, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]))
     free = QPRefiner(QPConfig(), T).refine(slow, np.zeros(2), goal=ref[-1])
     assert abs(tied.positions[0, 0] / DT - 10.0) < abs(free.positions[0, 0] / DT - 10.0)
+
+
+def test_unconstrained_optimum_is_returned_when_it_meets_every_limit():
+    # a gentle plan with a small speed zig-zag: the comfort term smooths it, and the smoothed path
+    # is inside every limit, so no solver runs -- and the answer is the solver's, to its accuracy
+    speed = 10.0 + np.where((np.arange(T) // 3) % 2 == 0, 0.05, -0.05)
+    ref = np.stack([np.cumsum(speed) * DT, 0.01 * TIME**2], 1)
+    v = np.array([10.0, 0.0])
+    fast = QPRefiner(QPConfig(), T).refine(ref, np.zeros(2), goal=ref[-1], velocity=v)
+    slow = QPRefiner(QPConfig(unconstrained_first=False), T).refine(ref, np.zeros(2), goal=ref[-1], velocity=v)
+    assert fast.status == "solved" and fast.passes == 0 and slow.passes >= 1
+    assert np.abs(fast.positions - slow.positions).max() < 1e-5
+    # closed form: the gradient of the cost vanishes at the returned deviations (P d + c = 0)
+    q = QPRefiner(QPConfig(), T)
+    q.refine(ref, np.zeros(2), goal=ref[-1], velocity=v)
+    d = fast.positions - ref
+    x = np.concatenate([d[:, 0], d[:, 1], np.zeros(q.n - 2 * T)])
+    P = (q._P + q._P.T).toarray() - np.diag(q._P.diagonal())
+    c = q._c0.copy()
+    c[T - 1], c[2 * T - 1] = 0.0, 0.0  # the goal is the plan's own end: no terminal pull
+    const = q._J_fixed @ q._ghost + q._J_var @ ref
+    lin = 2 * q.cfg.w_jerk * (q._J_var.T @ const)
+    c[:T] += lin[:, 0]
+    c[T:2 * T] += lin[:, 1]
+    assert np.abs((P @ x + c)[:2 * T]).max() < 1e-6 * np.abs(c[:2 * T]).max()
+    # a plan outside the limits is not short-cut: the solver runs and the limits hold
+    hard = QPRefiner(paper_qp(), T).refine(wiggly(), np.zeros(2), goal=wiggly()[-1])
+    assert hard.passes >= 1 and hard.after.acc_max < 0.01
