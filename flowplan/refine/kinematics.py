@@ -26,6 +26,7 @@ omega_k is undefined there and reported as NaN with ``omega_valid`` False.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +73,31 @@ def fill_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray) -> 
         nearest = np.where(np.abs(rows - left) <= np.abs(right - rows), left, right)
         still = ~moving
         out[still] = out[nearest[still]]
+    return out
+
+
+def car_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray, max_turn: float = np.pi) -> np.ndarray:
+    """(N, 2) unit heading of a car that only drives forwards and turns at most ``max_turn`` rad
+    per row: it follows the direction of v where the car moves and v points ahead of the
+    previous row's heading (the first row's previous heading: ``fallback`` (2,), the heading
+    now), turning towards it by at most ``max_turn``; elsewhere it holds the previous heading.
+    Held while the car stands or creeps, as the comfort metric holds it; a backwards step never
+    turns it round, and a path that turns on the spot leaves it behind."""
+    h = fallback / max(np.linalg.norm(fallback), 1e-12)
+    speed = np.sqrt((v * v).sum(1))
+    own = v / np.maximum(speed, 1e-12)[:, None]
+    cos_max = np.cos(max_turn)
+    if moving.all() and (own[0] @ h) > max(cos_max, 0.0) and ((own[1:] * own[:-1]).sum(1) > max(cos_max, 0.0)).all():
+        return own  # the common case: moving forwards throughout, never turning faster
+    out = np.empty((len(v), 2))
+    hx, hy = float(h[0]), float(h[1])
+    ang = math.atan2(hy, hx)
+    for k, (ox, oy, mv) in enumerate(zip(own[:, 0].tolist(), own[:, 1].tolist(), moving.tolist())):
+        ahead = ox * hx + oy * hy
+        if mv and ahead > 0:  # plain floats: this loop runs per QP merit evaluation
+            ang += min(max(math.atan2(hx * oy - hy * ox, ahead), -max_turn), max_turn)
+            hx, hy = math.cos(ang), math.sin(ang)
+        out[k, 0], out[k, 1] = hx, hy
     return out
 
 

@@ -65,9 +65,10 @@ import piqp
 import scipy.sparse as sp
 
 from flowplan.core.constants import DT, PAPER_LIMITS, VEHICLE_LIMITS
-from flowplan.refine.kinematics import Violations, fill_directions, violations
+from flowplan.refine.kinematics import Violations, car_directions, fill_directions, violations
 
 SOLVERS = ("piqp", "osqp", "clarabel")
+_WIDE = 1e3  # m/s: the bound of a row that does not apply at a point
 
 
 @dataclass(frozen=True)
@@ -87,11 +88,26 @@ class QPConfig:
     w_lim: float = VEHICLE_LIMITS["default"].w_lim
     accel_lim: float | None = VEHICLE_LIMITS["default"].accel_lim
     lat_lim: float | None = VEHICLE_LIMITS["default"].lat_lim
+    #: the share of each limit above kept free: the QP holds a plan to (1 - margin) x the limits,
+    #: because the comfort metric judges Savitzky-Golay-smoothed signals, which overshoot the
+    #: QP's central differences by a few per cent at a bound (2.45 for a 2.40 m/s^2 row)
+    margin: float = 0.05
     #: weight of the squared jerk (m/s^3) of the absolute path (0: the paper's QP, no comfort term)
     w_jerk: float = 0.05
+    #: non-holonomic rows (not in the paper): each velocity v_k stays within ``heading_step`` rad
+    #: (None: (1 - margin) w_lim dt, 0.09 rad by default) of the heading the car had at the previous point u_{k-1} (the last forward direction of
+    #: travel, held while it stands or creeps, else the heading now) and never points backwards
+    #: against it, to a tolerance of ``creep`` m/s. A car cannot slide sideways, turn on the spot or
+    #: reverse; plans that did (the model learned it from SUMO egos, whose centre moves sideways
+    #: as they pull away) made the comfort metric's heading jump by up to 3 rad/s
+    nonholonomic: bool = True
+    heading_step: float | None = None  # None: the yaw-rate limit over one step, less the margin
+    creep: float = 0.05
     goal_radius: float = 0.1  # r, metres per axis (the paper's r = 0.1 m, section V-B)
     min_speed: float = PAPER_LIMITS.min_speed  # m/s: below it alpha/omega rows bound the acceleration along/across the car
-    passes: int = 2  # 1 = the paper's single linearisation; 2 = re-linearised at the first solution
+    #: 1 = the paper's single linearisation; 2 = re-linearised at the first solution (unless that
+    #: pass's full step already met every true limit)
+    passes: int = 2
     #: optional bound (metres per coordinate) on how far a pass may move the path from its
     #: linearisation point. Off by default: the merit line search already rejects steps the
     #: linearisation over-promises, and a bound stops the goal box from pulling a far plan in
@@ -102,6 +118,9 @@ class QPConfig:
     #: first try the unconstrained minimiser of the cost (one fixed linear map, ~20 us) and return it
     #: when it meets every true limit: it is then the QP's exact optimum and no solver runs
     unconstrained_first: bool = True
+    #: solve each pass by constraint generation (PIQP only): start from the rows near their bound,
+    #: add the ones the answer violates; the same optimum as with all rows, at a fraction of them
+    working_set: bool = True
     solver: str = "piqp"  # "osqp" and "clarabel" need the dev extras (pip install -e .[dev])
     eps: float = 1e-6  # absolute/relative accuracy asked of the solver
     max_iter: int = 200
@@ -111,7 +130,8 @@ QP_PRESETS = {
     "default": QPConfig(),
     "fast": QPConfig(passes=1),  # one pass around the filtered plan: ~half the time, a little less exact
     # the paper's single linearisation around the raw plan, its limits, no comfort term
-    "paper": QPConfig(passes=1, smooth_start=0.0, unconstrained_first=False, solver="osqp", a_lim=PAPER_LIMITS.a_lim, w_lim=PAPER_LIMITS.w_lim,
+    "paper": QPConfig(passes=1, smooth_start=0.0, unconstrained_first=False, nonholonomic=False, margin=0.0,
+                      solver="osqp", a_lim=PAPER_LIMITS.a_lim, w_lim=PAPER_LIMITS.w_lim,
                       accel_lim=None, lat_lim=None, w_jerk=0.0),
 }
 
@@ -163,6 +183,12 @@ class _Backend:
     def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True) -> tuple[np.ndarray | None, str]:  # pragma: no cover
         raise NotImplementedError
 
+    #: whether :meth:`solve_rows` solves with a subset of the rows (else the QP keeps them all)
+    subsets = False
+
+    def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u):  # pragma: no cover - interface
+        raise NotImplementedError
+
 
 class _Piqp(_Backend):
     """PIQP. The first pass of every plan sets the solver up afresh (0.2 ms): updating a
@@ -176,7 +202,7 @@ class _Piqp(_Backend):
         self.s = None
         self._new(c, h_l, h_u, x_l, x_u)
 
-    def _new(self, c, h_l, h_u, x_l, x_u):
+    def _new(self, c, h_l, h_u, x_l, x_u, G=None):
         piqp, cfg = self._piqp, self.cfg
         s = piqp.SparseSolver()
         s.settings.eps_abs = cfg.eps
@@ -185,7 +211,7 @@ class _Piqp(_Backend):
         s.settings.verbose = False
         if hasattr(s.settings, "num_threads"):
             s.settings.num_threads = 1
-        s.setup(self.P, c, None, None, self.G, h_l, h_u, x_l, x_u)
+        s.setup(self.P, c, None, None, self.G if G is None else G, h_l, h_u, x_l, x_u)
         self.s = s
 
     def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True):
@@ -194,6 +220,17 @@ class _Piqp(_Backend):
             self._new(c, h_l, h_u, x_l, x_u)
         else:
             self.s.update(c=c, G=self.G, h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
+        return self._result()
+
+    subsets = True
+
+    def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u):
+        """Solve with only the constraint rows ``rows`` (index array), set up afresh."""
+        self.G.data[:] = G_data
+        self._new(c, h_l[rows], h_u[rows], x_l, x_u, self.G[rows])
+        return self._result()
+
+    def _result(self):
         status = self.s.solve()
         if status == self._piqp.PIQP_SOLVED:
             return np.array(self.s.result.x), "solved"
@@ -323,21 +360,31 @@ class QPRefiner:
         self._ghost = np.zeros((3, 2))
         self._build_pattern()
         self._build_cost()
+        # per row: how close (in its own units) to its bound a row must be at the start point to
+        # enter the first working set: a quarter of the limit, 0.05 m/s for the velocity rows
+        # (wider sets cost more per solve than the extra rounds they save; measured on the demo's plans)
+        scale = np.zeros(self.m)
+        scale[:2 * R] = 0.25 * cfg.a_lim
+        scale[2 * R:4 * R] = 0.25 * cfg.w_lim
+        scale[4 * R:7 * R] = 0.05
+        self._row_scale = scale
         x_l = np.full(self.n, -1.0)
         x_l[self._sa:] = 0.0
         self._x_l, self._x_u = x_l, np.full(self.n, np.inf)
         self._solver = _backend(cfg.solver)
         self._solver.setup(self._P, self._c0.copy(), self._G, *self._bounds_placeholder(), x_l, self._x_u, cfg)
 
-    # -- pattern: rows [alpha upper (R), alpha lower (R), omega upper (R), omega lower (R), goal (4)]
+    # -- pattern: rows [alpha upper (R), alpha lower (R), omega upper (R), omega lower (R),
+    #    forward velocity (R), heading cone left (R), right (R), goal (4)]; the last three blocks
+    #    carry no slack
     def _build_pattern(self):
         T, R = self.T, self.R
         rows, cols = [], []
         self._pt_slots = []  # (row block, k) -> entries for points k-1, k, k+1 (x and y)
         entry = 0
-        slot_index = np.full((4, R, 3, 2), -1, dtype=np.int64)  # block, row, offset, axis -> COO entry
+        slot_index = np.full((7, R, 3, 2), -1, dtype=np.int64)  # block, row, offset, axis -> COO entry
         slack_entries = []
-        for blk in range(4):
+        for blk in range(7):
             for r in range(R):
                 k = r + 1
                 row = blk * R + r
@@ -350,11 +397,13 @@ class QPRefiner:
                         cols.append(ax * T + j - 1)
                         slot_index[blk, r, o, ax] = entry
                         entry += 1
+                if blk >= 4:
+                    continue
                 rows.append(row)
                 cols.append((self._sa if blk < 2 else self._sw) + r)
                 slack_entries.append((entry, -1.0 if blk % 2 == 0 else 1.0))
                 entry += 1
-        goal_rows = 4 * R
+        goal_rows = 7 * R
         for ax in range(2):
             for sign_i, sign in enumerate((-1.0, 1.0)):
                 row = goal_rows + 2 * ax + sign_i
@@ -429,7 +478,8 @@ class QPRefiner:
         a = (Q[2:] - 2 * Q[1:-1] + Q[:-2]) / dt**2
         speed = np.linalg.norm(v, axis=1)
         moving = speed >= cfg.min_speed
-        u = fill_directions(v, moving, fallback)
+        u = self._directions(v, moving, fallback)
+        prev = np.vstack([fallback, u[:-1]]) if cfg.nonholonomic else u
         s = np.maximum(speed, 1e-9)[:, None]
         av = (a * v).sum(1, keepdims=True)
         ga_a = np.where(moving[:, None], v / s, u)
@@ -449,8 +499,18 @@ class QPRefiner:
         Eo = np.stack([E[:-2], E[1:-1], E[2:]], 1)  # (R, 3, 2)
         ca0 = alpha0 - (Ja * Eo).sum((1, 2))
         cw0 = om0 - (Jw * Eo).sum((1, 2))
+        # non-holonomic rows (the headings held fixed): v_k . u_{k-1} >= -creep (no step backwards
+        # against the heading so far) and |v_k . n_{k-1}| <= tan(heading_step) v_k . u_{k-1} + creep
+        tan = np.tan(self._heading_step)
+        n_prev = np.stack([-prev[:, 1], prev[:, 0]], 1)
+        Jf = prev[:, None, :] * cv[None, :, None]
+        Jl = (n_prev - tan * prev)[:, None, :] * cv[None, :, None]
+        Jr = (n_prev + tan * prev)[:, None, :] * cv[None, :, None]
+        cf0 = (v * prev).sum(1) - (Jf * Eo).sum((1, 2))
+        cl0 = (v * (n_prev - tan * prev)).sum(1) - (Jl * Eo).sum((1, 2))
+        cr0 = (v * (n_prev + tan * prev)).sum(1) - (Jr * Eo).sum((1, 2))
         vals = self._coo_values.copy()
-        for blk, J in ((0, Ja), (1, Ja), (2, Jw), (3, Jw)):
+        for blk, J in ((0, Ja), (1, Ja), (2, Jw), (3, Jw), (4, Jf), (5, Jl), (6, Jr)):
             idx = self._slot_index[blk]
             ok = idx >= 0
             vals[idx[ok]] = J[ok]
@@ -458,11 +518,18 @@ class QPRefiner:
         h_l = np.empty(self.m)
         h_u = np.empty(self.m)
         h_l[0:R], h_u[0:R] = -inf, self._accel_up - ca0
-        h_l[R:2 * R], h_u[R:2 * R] = -cfg.a_lim - ca0, inf
+        h_l[R:2 * R], h_u[R:2 * R] = -self._brake - ca0, inf
         w_bound = self._w_bound(speed, moving)
         h_l[2 * R:3 * R], h_u[2 * R:3 * R] = -inf, w_bound - cw0
         h_l[3 * R:4 * R], h_u[3 * R:4 * R] = -w_bound - cw0, inf
-        g = 4 * R
+        # rows that do not apply get finite wide bounds (PIQP warns on rows free on both sides)
+        if cfg.nonholonomic:
+            h_l[4 * R:5 * R], h_u[4 * R:5 * R] = -cfg.creep - cf0, inf
+            h_l[5 * R:6 * R], h_u[5 * R:6 * R] = -inf, cfg.creep - cl0
+            h_l[6 * R:7 * R], h_u[6 * R:7 * R] = -cfg.creep - cr0, inf
+        else:
+            h_l[4 * R:7 * R], h_u[4 * R:7 * R] = -_WIDE, _WIDE
+        g = 7 * R
         r = cfg.goal_radius
         for ax in range(2):
             # row 2ax: d_T - s <= r + goal_dev ; row 2ax+1: d_T + s >= -r + goal_dev
@@ -525,7 +592,10 @@ class QPRefiner:
             G_data, h_l, h_u = self._linear_rows(Q, E, fallback, goal_dev)
             x_l, x_u = self._variable_bounds(E)
             try:
-                x, status_k = self._solver.solve(c, G_data, h_l, h_u, x_l, x_u, fresh=k == 0)
+                if cfg.working_set and self._solver.subsets:
+                    x, status_k = self._solve_working_set(c, G_data, h_l, h_u, x_l, x_u, E)
+                else:
+                    x, status_k = self._solver.solve(c, G_data, h_l, h_u, x_l, x_u, fresh=k == 0)
             except Exception as e:  # a solver error must not stop the planning loop
                 x, status_k = None, f"failed: {type(e).__name__}: {e}"
             if x is None or not np.isfinite(x).all():
@@ -549,23 +619,67 @@ class QPRefiner:
             status = "solved"
             if lam == 0.0:
                 break
+            if lam == 1.0 and not any(self.excess(cand, g_rel, fallback)):
+                break  # the full step meets every true limit: a re-linearisation would barely move it
         ms = (time.perf_counter() - t0) * 1e3
         if best is None:
             return RefineResult(ref.copy(), status, 0, ms, (full_rel, full_rel, *limits))
         return RefineResult(best[1:] + current, status, passes, ms, (full_rel, best, *limits))
 
+    def _solve_working_set(self, c, G_data, h_l, h_u, x_l, x_u, E):
+        """Constraint generation: solve with the rows that bind or nearly bind at the start point
+        (the linearisation point's deviations E), add every row the answer violates, repeat; when
+        none is violated the answer is the full QP's optimum (its feasible set contains the full
+        one's, and the answer lies in the full one). Falls back to all rows after 4 rounds."""
+        G = self._G
+        G.data[:] = G_data
+        x0 = np.zeros(self.n)
+        x0[:self.T], x0[self.T:2 * self.T] = E[1:, 0], E[1:, 1]
+        g0 = G @ x0
+        band = self._row_scale
+        keep = (g0 > h_u - band) | (g0 < h_l + band)
+        keep[self.m - 4:] = True  # the goal box
+        tol = 10 * self.cfg.eps
+        for _ in range(4):
+            x, status = self._solver.solve_rows(np.flatnonzero(keep), c, G_data, h_l, h_u, x_l, x_u)
+            if x is None:
+                return x, status
+            gx = G @ x
+            bad = ~keep & ((gx > h_u + tol) | (gx < h_l - tol))
+            if not bad.any():
+                return x, status
+            keep |= bad
+        return self._solver.solve(c, G_data, h_l, h_u, x_l, x_u, fresh=True)
+
+    def _directions(self, v: np.ndarray, moving: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+        """The car's direction at each row: the velocity's where moving; below min_speed the held
+        one of a car driving forwards (non-holonomic rows) or the nearest moving one (the paper's QP)."""
+        if self.cfg.nonholonomic:
+            return car_directions(v, moving, fallback, self._heading_step)
+        return fill_directions(v, moving, fallback)
+
     @property
     def _accel_up(self) -> float:
-        return self.cfg.a_lim if self.cfg.accel_lim is None else self.cfg.accel_lim
+        return (1 - self.cfg.margin) * (self.cfg.a_lim if self.cfg.accel_lim is None else self.cfg.accel_lim)
+
+    @property
+    def _heading_step(self) -> float:
+        cfg = self.cfg
+        return (1 - cfg.margin) * cfg.w_lim * cfg.dt if cfg.heading_step is None else cfg.heading_step
+
+    @property
+    def _brake(self) -> float:
+        return (1 - self.cfg.margin) * self.cfg.a_lim
 
     def _w_bound(self, speed: np.ndarray, moving: np.ndarray) -> np.ndarray:
         """Bound of each omega row: the yaw rate (rad/s), tightened to lat_lim / speed where a
         lateral-acceleration limit is set; below min_speed a lateral acceleration (m/s^2)."""
         cfg = self.cfg
-        w = np.full(len(speed), cfg.w_lim)
+        keep = 1 - cfg.margin
+        w = np.full(len(speed), keep * cfg.w_lim)
         if cfg.lat_lim is not None:
-            w = np.minimum(w, cfg.lat_lim / np.maximum(speed, 1e-9))
-        return np.where(moving, w, cfg.w_lim * cfg.min_speed)
+            w = np.minimum(w, keep * cfg.lat_lim / np.maximum(speed, 1e-9))
+        return np.where(moving, w, keep * cfg.w_lim * cfg.min_speed)
 
     def merit(self, path: np.ndarray, ref: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> float:
         """The QP's objective with the slacks replaced by the true violations of ``path``
@@ -589,13 +703,18 @@ class QPRefiner:
         a = (path[2:] - 2 * path[1:-1] + path[:-2]) / dt**2
         speed = np.sqrt((v * v).sum(1))
         moving = speed >= cfg.min_speed
-        u = fill_directions(v, moving, fallback)
+        u = self._directions(v, moving, fallback)
         sp_ = np.maximum(speed, 1e-9)
         alpha = (a * u).sum(1)
         lat = u[:, 0] * a[:, 1] - u[:, 1] * a[:, 0]
         omega = np.where(moving, lat / sp_, lat)
         w_bound = self._w_bound(speed, moving)
-        viol_a = (np.maximum(alpha - self._accel_up, 0) + np.maximum(-alpha - cfg.a_lim, 0)).sum()
+        viol_a = (np.maximum(alpha - self._accel_up, 0) + np.maximum(-alpha - self._brake, 0)).sum()
         viol_w = np.maximum(np.abs(omega) - w_bound, 0).sum()
+        if cfg.nonholonomic:  # hard rows in the QP; here counted with the yaw-rate rows' weight
+            prev = np.vstack([fallback, u[:-1]])
+            ahead = (v * prev).sum(1)
+            side = np.abs(prev[:, 0] * v[:, 1] - prev[:, 1] * v[:, 0]) - np.tan(self._heading_step) * ahead - cfg.creep
+            viol_w += np.maximum(-ahead - cfg.creep, 0).sum() + np.maximum(side, 0).sum()
         viol_g = np.maximum(np.abs(path[-1] - goal) - cfg.goal_radius, 0).sum()
         return float(viol_a), float(viol_w), float(viol_g)

@@ -20,3 +20,23 @@ def test_kinematics_closed_form_circle():
     t = np.arange(T + 1) * DT
     p = np.stack([1.0 * t + 0.5 * 2.0 * t**2, np.zeros_like(t)], 1)
     assert np.allclose(kinematics(p, DT).alpha, 2.0, atol=1e-9)
+
+
+def test_car_directions_hold_the_heading_never_reverse_and_turn_at_a_bounded_rate():
+    from flowplan.refine.kinematics import car_directions
+
+    east = np.array([1.0, 0.0])
+    # stands (slow rows hold the heading now), drives north-east, backs up (heading kept), drives on
+    v = np.array([[0.1, 0.1], [0.0, 0.0], [3.0, 3.0], [3.0, 3.0], [-3.0, -3.0], [3.0, 3.2]])
+    moving = np.linalg.norm(v, axis=1) >= 0.5
+    free = car_directions(v, moving, east)
+    ne = np.array([1.0, 1.0]) / np.sqrt(2)
+    assert np.allclose(free[:2], east) and np.allclose(free[2:5], ne)  # the backwards row keeps NE
+    assert np.allclose(free[5], v[5] / np.linalg.norm(v[5]))
+    # a turn of 45 degrees in one row is spread at 0.1 rad per row
+    slow = car_directions(v, moving, east, max_turn=0.1)
+    ang = np.arctan2(slow[:, 1], slow[:, 0])
+    assert np.allclose(ang[:4], [0.0, 0.0, 0.1, 0.2]) and np.isclose(ang[4], 0.2)
+    # all forward and gentle: the velocity directions themselves
+    v2 = np.stack([np.full(5, 5.0), np.linspace(0, 0.2, 5)], 1)
+    assert np.allclose(car_directions(v2, np.ones(5, bool), east, 0.1), v2 / np.linalg.norm(v2, axis=1)[:, None])

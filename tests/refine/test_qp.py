@@ -200,3 +200,69 @@ def test_unconstrained_optimum_is_returned_when_it_meets_every_limit():
     # a plan outside the limits is not short-cut: the solver runs and the limits hold
     hard = QPRefiner(paper_qp(), T).refine(wiggly(), np.zeros(2), goal=wiggly()[-1])
     assert hard.passes >= 1 and hard.after.acc_max < 0.01
+
+
+def _heading_steps(path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per interior point: the central velocity's component along the car's held heading and
+    across it (the heading: the last forward direction of travel faster than 0.5 m/s, turning at
+    most the yaw-rate limit per step, else +x)."""
+    from flowplan.refine.kinematics import car_directions
+
+    v = (path[2:] - path[:-2]) / (2 * DT)
+    u = car_directions(v, np.linalg.norm(v, axis=1) >= 0.5, np.array([1.0, 0.0]), 0.95 * 0.95 * DT)
+    prev = np.vstack([[1.0, 0.0], u[:-1]])
+    return (v * prev).sum(1), np.abs(prev[:, 0] * v[:, 1] - prev[:, 1] * v[:, 0])
+
+
+def test_nonholonomic_rows_stop_reversing_sliding_and_turning_on_the_spot():
+    from flowplan.eval.metrics import comfort
+
+    cfg = QPConfig()
+    q = QPRefiner(cfg, T)
+    # 1. braking from 4 m/s towards a goal 1.3 m ahead: the plan overshoots and backs up to it
+    t = np.arange(1, T + 1) * DT
+    s = np.where(t < 1.6, 4 * t - 1.25 * t**2, 3.2 - 0.6 * np.minimum(t - 1.6, 3.2))
+    back = np.stack([s, np.zeros(T)], 1)
+    raw_ahead, _ = _heading_steps(np.vstack([np.zeros(2), back]))
+    assert raw_ahead.min() < -0.5  # the reference reverses at 0.6 m/s
+    res = q.refine(back, np.zeros(2), goal=np.array([1.3, 0.0]), velocity=np.array([4.0, 0.0]))
+    path = np.vstack([np.zeros(2), res.positions])
+    ahead, side = _heading_steps(path)
+    assert res.ok and ahead.min() >= -cfg.creep - 1e-5  # stops instead of backing up
+    # 2. standing ego, plan pulls away sideways at 60 degrees to its heading
+    d = np.array([np.cos(1.05), np.sin(1.05)])
+    away = (0.5 * 1.0 * t**2)[:, None] * d
+    res = q.refine(away, np.zeros(2), goal=away[-1], velocity=np.zeros(2))
+    path = np.vstack([np.zeros(2), res.positions])
+    ahead, side = _heading_steps(path)
+    cone = lambda ahead, side: (side - np.tan(0.95 * 0.95 * DT) * np.maximum(ahead, 0) - cfg.creep).max()  # noqa: E731
+    # the rows hold around each pass's linearisation point: two passes leave 0.13 m/s of the
+    # reference's 0.46 m/s slide outside the cone (a third pass, passes=3, removes the rest)
+    assert res.ok and cone(ahead, side) < 0.2 and cone(*_heading_steps(np.vstack([np.zeros(2), away]))) > 0.4
+    assert comfort(path).ok, comfort(path).failed  # no heading jump: yaw rate and yaw accel within nuPlan's bounds
+    free = QPRefiner(QPConfig(nonholonomic=False), T).refine(away, np.zeros(2), goal=away[-1], velocity=np.zeros(2))
+    assert not comfort(np.vstack([np.zeros(2), free.positions])).ok  # without the rows it slides off sideways
+
+
+def test_working_set_gives_the_all_rows_optimum():
+    for ref, vel in ((wiggly(), None), (u_turn()[1:], np.array([4.0, 0.0]))):
+        a = QPRefiner(QPConfig(working_set=False, unconstrained_first=False), T).refine(ref, np.zeros(2), goal=ref[-1],
+                                                                                        velocity=vel)
+        b = QPRefiner(QPConfig(unconstrained_first=False), T).refine(ref, np.zeros(2), goal=ref[-1], velocity=vel)
+        assert a.ok and b.ok and b.passes >= 1
+        assert np.abs(a.positions - b.positions).max() < 1e-4
+
+
+def test_margin_keeps_the_smoothed_acceleration_inside_the_comfort_bound():
+    from flowplan.eval.metrics import COMFORT_BOUNDS, comfort
+
+    # speeds up from 2 to 5.5 m/s at 3.5 m/s^2, then cruises: the QP caps the speeding up below
+    # nuPlan's 2.40 and reaches the same end by cruising a little faster
+    t = np.arange(1, T + 1) * DT
+    ref = np.stack([np.where(t < 1, 2 * t + 1.75 * t**2, 3.75 + 5.5 * (t - 1)), np.zeros(T)], 1)
+    up = COMFORT_BOUNDS["lon_accel"][1]
+    peak = {}
+    for m in (0.0, 0.05):
+        res = QPRefiner(QPConfig(margin=m), T).refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([2.0, 0.0]))
+        peak[m] = comfort(np.vstack([np.zeros(2), res.positions])).lon_accel_max
+    assert abs(peak[0.0] - up) < 1e-6 and abs(peak[0.05] - 0.95 * up) < 1e-6  # held at (1 - margin) x the bound
