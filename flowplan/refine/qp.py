@@ -569,6 +569,7 @@ class QPRefiner:
             c[T:2 * T] += lin[:, 1]
         limits = (cfg.dt, cfg.a_lim, cfg.w_lim, cfg.min_speed, heading)
         t0 = time.perf_counter()
+        free = None
         if cfg.unconstrained_first and cfg.trust_radius is None:
             # the cost's minimiser with zero slacks: when it meets every true limit, no feasible
             # point costs less (the slack terms are >= 0), so it is the exact optimum of the QP
@@ -593,7 +594,9 @@ class QPRefiner:
             x_l, x_u = self._variable_bounds(E)
             try:
                 if cfg.working_set and self._solver.subsets:
-                    x, status_k = self._solve_working_set(c, G_data, h_l, h_u, x_l, x_u, E)
+                    # rows near their bound at the linearisation point or at the unconstrained optimum
+                    starts = [E] if free is None else [E, free - full_rel]
+                    x, status_k = self._solve_working_set(c, G_data, h_l, h_u, x_l, x_u, starts)
                 else:
                     x, status_k = self._solver.solve(c, G_data, h_l, h_u, x_l, x_u, fresh=k == 0)
             except Exception as e:  # a solver error must not stop the planning loop
@@ -626,19 +629,21 @@ class QPRefiner:
             return RefineResult(ref.copy(), status, 0, ms, (full_rel, full_rel, *limits))
         return RefineResult(best[1:] + current, status, passes, ms, (full_rel, best, *limits))
 
-    def _solve_working_set(self, c, G_data, h_l, h_u, x_l, x_u, E):
-        """Constraint generation: solve with the rows that bind or nearly bind at the start point
-        (the linearisation point's deviations E), add every row the answer violates, repeat; when
+    def _solve_working_set(self, c, G_data, h_l, h_u, x_l, x_u, starts):
+        """Constraint generation: solve with the rows that bind or nearly bind at any of the start
+        points (deviations (T + 1, 2)), add every row the answer violates, repeat; when
         none is violated the answer is the full QP's optimum (its feasible set contains the full
         one's, and the answer lies in the full one). Falls back to all rows after 4 rounds."""
         G = self._G
         G.data[:] = G_data
-        x0 = np.zeros(self.n)
-        x0[:self.T], x0[self.T:2 * self.T] = E[1:, 0], E[1:, 1]
-        g0 = G @ x0
         band = self._row_scale
-        keep = (g0 > h_u - band) | (g0 < h_l + band)
+        keep = np.zeros(self.m, bool)
         keep[self.m - 4:] = True  # the goal box
+        for E in starts:
+            x0 = np.zeros(self.n)
+            x0[:self.T], x0[self.T:2 * self.T] = E[1:, 0], E[1:, 1]
+            g0 = G @ x0
+            keep |= (g0 > h_u - band) | (g0 < h_l + band)
         tol = 10 * self.cfg.eps
         for _ in range(4):
             x, status = self._solver.solve_rows(np.flatnonzero(keep), c, G_data, h_l, h_u, x_l, x_u)
