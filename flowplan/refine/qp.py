@@ -42,6 +42,17 @@ goal box, no feasible point costs less -- the slack terms are >= 0 -- so it is t
 and no solver runs. On the shipped model's plans this holds for ~83 % of them (and agrees with
 PIQP's answer to 4e-8 m), which takes the median refinement from 2.4 ms to 0.1 ms.
 
+Non-holonomic rows (``nonholonomic``, not in the paper; hard, no slack): the path carries the
+heading of a car that only drives forwards (:func:`~flowplan.refine.kinematics.car_directions`:
+its last forward direction of travel, turning at most ``heading_step`` per point, held while it
+stands or creeps), and each central velocity v_k may neither point backwards against the
+previous point's heading u_{k-1} (v_k . u_{k-1} >= -creep) nor leave the cone of
+``heading_step`` around it (|v_k x u_{k-1}| <= tan(heading_step) v_k . u_{k-1} + creep): no
+reversing towards a goal behind the stopping point, no sideways creep, no turn on the spot.
+The rows are linear around the linearisation path's headings. Each pass is solved by
+constraint generation (``working_set``): with the rows near their bound, then with each row the
+answer violates added, until none is -- the same optimum as with all 557 rows, at ~100.
+
 Low speed: where the linearisation path moves slower than ``min_speed``,
 alpha and omega are ill-posed (omega = a_lat / |v| divides by ~0). There both
 rows become exact linear rows in the acceleration along the nearest moving
