@@ -106,11 +106,11 @@ class QPConfig:
     #: weight of the squared jerk (m/s^3) of the absolute path (0: the paper's QP, no comfort term)
     w_jerk: float = 0.05
     #: non-holonomic rows (not in the paper): each velocity v_k stays within ``heading_step`` rad
-    #: (None: (1 - margin) w_lim dt, 0.09 rad by default) of the heading the car had at the previous point u_{k-1} (the last forward direction of
-    #: travel, held while it stands or creeps, else the heading now) and never points backwards
-    #: against it, to a tolerance of ``creep`` m/s. A car cannot slide sideways, turn on the spot or
-    #: reverse; plans that did (the model learned it from SUMO egos, whose centre moves sideways
-    #: as they pull away) made the comfort metric's heading jump by up to 3 rad/s
+    #: (None: (1 - margin) w_lim dt, 0.09 rad by default) of the heading the car had at the
+    #: previous point u_{k-1} (the last forward direction of travel, held while it stands or
+    #: creeps, else the heading now) and never points backwards against it, to a tolerance of
+    #: ``creep`` m/s. A car cannot slide sideways, turn on the spot or reverse; plans that did
+    #: made the comfort metric's heading jump by up to 3 rad/s
     nonholonomic: bool = True
     heading_step: float | None = None  # None: the yaw-rate limit over one step, less the margin
     creep: float = 0.05
