@@ -14,7 +14,7 @@ import sys
 
 from flowplan import __version__
 from flowplan.core.errors import FlowplanError
-from flowplan.core.methods import FAMILIES, METHODS
+from flowplan.core.methods import BACKENDS, FAMILIES, METHODS
 
 
 def _add_window(p) -> None:
@@ -167,7 +167,7 @@ def _cmd_train(args) -> int:
 
 
 def _add_planner_options(p) -> None:
-    p.add_argument("--backend", default="torch", choices=("torch", "torch-graph", "onnx"),
+    p.add_argument("--backend", default="torch", choices=BACKENDS,
                    help="torch (eager), torch-graph (flow methods: encoder and velocity step as frozen TorchScript "
                         "graphs, traced once per shape) or onnx (onnxruntime, flow methods; a .pt checkpoint is "
                         "exported once into the user cache, ~/.cache/flowplan/onnx, or $FLOWPLAN_CACHE)")
@@ -272,7 +272,7 @@ def _add_bench(sub) -> None:
     p.add_argument("--method", default=None, choices=list(METHODS),
                    help="planning method (default: the checkpoint family's default)")
     p.add_argument("--data", default=None, help="plan the first sample of this cache (default: a synthetic sample)")
-    p.add_argument("--backend", default="torch,torch-graph,onnx", help="comma-separated: torch, torch-graph, onnx (torch, eager, is always run: the speed-up baseline)")
+    p.add_argument("--backend", default="torch,torch-graph,onnx", help="comma-separated: " + ", ".join(BACKENDS) + " (torch, eager, is always run: the speed-up baseline)")
     p.add_argument("--samples", type=int, default=6, help="K of the second row (default 6)")
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--sampler", default=None, choices=("adaptive", "euler", "heun"))
@@ -315,7 +315,7 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-scenes", type=int, default=None)
     p.add_argument("--out", required=True)
-    p.add_argument("--backend", default="torch", choices=("torch", "torch-graph", "onnx"),
+    p.add_argument("--backend", default="torch", choices=BACKENDS,
                    help="inference backend of the flow methods (plans agree to ~1e-6 m; timings differ)")
     p.add_argument("--force", action="store_true", help="recompute methods already done")
     p.add_argument("--skip-bad", action="store_true")
@@ -380,7 +380,7 @@ def _add_drive(sub) -> None:
     p.add_argument("--replan-every", type=int, default=1, help="steps between replans (1: 10 Hz)")
     p.add_argument("--samples", type=int, default=1, help="K samples per plan (the one nearest the goal is driven)")
     p.add_argument("--checkpoints", default=None, help="family=PATH,... (default: the shipped models)")
-    p.add_argument("--backend", default="torch", choices=("torch", "torch-graph", "onnx"),
+    p.add_argument("--backend", default="torch", choices=BACKENDS,
                    help="inference backend of the flow methods (torch-graph: frozen TorchScript graphs)")
     p.add_argument("--workers", type=int, default=1,
                    help="sumo: scenes driven in parallel, each in its own process (set OMP_NUM_THREADS=1 with > 1)")

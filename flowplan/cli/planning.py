@@ -10,6 +10,7 @@ from flowplan.checkpoint import load_checkpoint, resolve, shipped, upgrade_check
 from flowplan.cli.plan import sampler_from_args
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
+from flowplan.core.methods import BACKENDS
 from flowplan.core.progress import progress
 from flowplan.data.sources import read_scenarios
 from flowplan.eval.latency import ONLINE_MODES, bench, bench_online, format_online, format_table
@@ -46,9 +47,9 @@ def run_export(args) -> int:
 
 def run_bench(args) -> int:
     backends = tuple(b.strip() for b in args.backend.split(",") if b.strip())
-    bad = set(backends) - {"torch", "torch-graph", "onnx"}
+    bad = set(backends) - set(BACKENDS)
     if bad:
-        raise FlowplanError(f"--backend: unknown {', '.join(sorted(bad))} (torch, torch-graph, onnx)")
+        raise FlowplanError(f"--backend: unknown {', '.join(sorted(bad))} ({', '.join(BACKENDS)})")
     if "torch" not in backends:
         backends = ("torch", *backends)  # the baseline of the speed-up
     if args.samples < 1 or args.repeats < 1:

@@ -15,6 +15,9 @@ from flowplan.core.errors import FlowplanError
 
 #: the checkpoint families (a run config's ``method``: the network that is trained)
 FAMILIES = ("flow", "diffusion", "consistency", "transformer")
+#: inference backends of the flow methods' networks (planner.backends; docs/planner.md measures each):
+#: eager PyTorch, frozen TorchScript graphs, onnxruntime
+BACKENDS = ("torch", "torch-graph", "onnx")
 #: methods of this family need no checkpoint (closed-form reference planners)
 REFERENCE = "reference"
 #: generators: "flow-calibrated" (variance-adaptive Euler at the checkpoint's eta), "euler" /

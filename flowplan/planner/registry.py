@@ -10,7 +10,7 @@ import torch
 from flowplan.checkpoint import Checkpoint, build_net, load_checkpoint, shipped
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import cache_dir, content_digest
-from flowplan.core.methods import DEFAULT_METHOD, METHODS, REFERENCE, Method, method
+from flowplan.core.methods import BACKENDS, DEFAULT_METHOD, METHODS, REFERENCE, Method, method
 from flowplan.data.features import FEATURE_PRESETS
 from flowplan.export import OnnxBackend, export_onnx
 from flowplan.model.space import TrajectorySpace
@@ -25,7 +25,6 @@ from flowplan.refine import QPConfig
 
 #: the value of ``qp`` that keeps the method's own refinement
 METHOD_QP = "method"
-BACKENDS = ("torch", "torch-graph", "onnx")
 
 
 def make_generator(spec: Method, ck: Checkpoint, sampler: SamplerConfig | None = None):

@@ -21,7 +21,7 @@ import numpy as np
 from flowplan.core.constants import FUTURE
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
-from flowplan.core.methods import METHODS
+from flowplan.core.methods import BACKENDS, METHODS
 from flowplan.core.progress import progress as progress_bar
 from flowplan.data.sumo.network import SumoError
 from flowplan.data.sources import read_scenarios
@@ -77,8 +77,8 @@ class DriveConfig:
             raise FlowplanError("--ticks, --replan-every, --samples, --stride and --workers must be >= 1")
         if self.scenes is not None and self.scenes < 1:
             raise FlowplanError("--scenes must be >= 1")
-        if self.backend not in ("torch", "torch-graph", "onnx"):
-            raise FlowplanError(f"--backend {self.backend!r}: one of torch, torch-graph, onnx")
+        if self.backend not in BACKENDS:
+            raise FlowplanError(f"--backend {self.backend!r}: one of {', '.join(BACKENDS)}")
 
 
 class _Planners:
