@@ -39,8 +39,8 @@ Exact short cut (``unconstrained_first``, not in the paper): the cost is the sam
 quadratic for every plan, so its minimiser with zero slacks is one precomputed linear map of
 the linear term (~20 us). When that path already meets every true (nonlinear) limit and the
 goal box, no feasible point costs less -- the slack terms are >= 0 -- so it is the QP's optimum
-and no solver runs. On the shipped model's plans this holds for ~83 % of them (and agrees with
-PIQP's answer to 4e-8 m), which takes the median refinement from 2.4 ms to 0.1 ms.
+and no solver runs (~0.15 ms in all). On the shipped model's demo plans it holds for 46 % of
+them with the non-holonomic rows below (83 % without them), agreeing with PIQP to 4e-8 m.
 
 Non-holonomic rows (``nonholonomic``, not in the paper; hard, no slack): the path carries the
 heading of a car that only drives forwards (:func:`~flowplan.refine.kinematics.car_directions`:
@@ -55,8 +55,9 @@ answer violates added, until none is -- the same optimum as with all 557 rows, a
 
 Low speed: where the linearisation path moves slower than ``min_speed``,
 alpha and omega are ill-posed (omega = a_lat / |v| divides by ~0). There both
-rows become exact linear rows in the acceleration along the nearest moving
-direction u (or the heading now) and across it, n:
+rows become exact linear rows in the acceleration along the car's direction u (with the
+non-holonomic rows its held heading; in the paper's QP the nearest moving direction, or the
+heading now) and across it, n:
 |a . u| <= a_lim and |a . n| <= w_lim * min_speed -- the lateral acceleration a
 car within the yaw-rate limit can have at that speed. (Dropping the yaw-rate
 row instead let the solution swing sideways wherever the reference stands
