@@ -622,7 +622,7 @@ class QPRefiner:
             # reduction the real alpha/omega do not deliver far from the linearisation point
             for lam in (1.0, 0.5, 0.25, 0.125):
                 cand = Q + lam * step
-                m = self.merit(cand, full_rel, g_rel, fallback)
+                m, excess = self._merit_parts(cand, full_rel, g_rel, fallback)
                 if m <= merit:
                     break
             else:
@@ -634,7 +634,7 @@ class QPRefiner:
             status = "solved"
             if lam == 0.0:
                 break
-            if lam == 1.0 and not any(self.excess(cand, g_rel, fallback)):
+            if lam == 1.0 and not any(excess):
                 break  # the full step meets every true limit: a re-linearisation would barely move it
         ms = (time.perf_counter() - t0) * 1e3
         if best is None:
@@ -701,6 +701,11 @@ class QPRefiner:
     def merit(self, path: np.ndarray, ref: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> float:
         """The QP's objective with the slacks replaced by the true violations of ``path``
         (T + 1, 2) -- an exact-penalty merit function; ``ref`` the reference, ``goal`` (2,)."""
+        return self._merit_parts(path, ref, goal, fallback)[0]
+
+    def _merit_parts(self, path, ref, goal, fallback) -> tuple[float, tuple[float, float, float]]:
+        """(merit, :meth:`excess`) of ``path``: the line search's early stop reads the excess
+        the merit already computed."""
         cfg = self.cfg
         d = path[1:] - ref[1:]
         dd = np.diff(path - ref, axis=0)
@@ -709,8 +714,9 @@ class QPRefiner:
         if cfg.w_jerk > 0:
             jerk = self._J_fixed @ self._ghost + self._J_var @ path[1:]
             cost += cfg.w_jerk * (jerk ** 2).sum()
-        viol_a, viol_w, viol_g = self.excess(path, goal, fallback)
-        return float(cost + cfg.w_acc * viol_a + cfg.w_omega * viol_w + cfg.w_goal * viol_g)
+        excess = self.excess(path, goal, fallback)
+        viol_a, viol_w, viol_g = excess
+        return float(cost + cfg.w_acc * viol_a + cfg.w_omega * viol_w + cfg.w_goal * viol_g), excess
 
     def excess(self, path: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> tuple[float, float, float]:
         """Summed excess of ``path`` (T + 1, 2) over the true (nonlinear) acceleration rows, yaw-rate
