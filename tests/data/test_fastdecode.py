@@ -2,7 +2,7 @@ import numpy as np
 
 from flowplan.data.womd import schema
 from flowplan.data.womd.decode import POINT_FIELDS, STATE_FIELDS, _slow_point, _slow_state
-from flowplan.data.womd.fastdecode import decode_messages, encode_fixed
+from flowplan.data.womd.fastdecode import decode_messages, decode_spans, encode_fixed
 
 
 def test_mixed_layouts_match_protobuf():
@@ -33,6 +33,16 @@ def test_mixed_layouts_match_protobuf():
     for f in STATE_FIELDS:
         expected = np.array([w[f.name] for w in want], got[f.name].dtype)
         np.testing.assert_array_equal(got[f.name], expected, err_msg=f.name)
+    # the same rows as spans of one buffer, fields grouped into (N, k) blocks
+    lengths = np.array([len(r) for r in rows])
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    blocks = {"xyz": ("center_x", "center_y", "center_z"), "vel": ("velocity_x", "velocity_y"), "valid": ("valid",)}
+    spans = decode_spans(np.frombuffer(b"".join(rows), np.uint8), starts, lengths, STATE_FIELDS, _slow_state, blocks)
+    assert spans["xyz"].shape == (300, 3) and spans["valid"].shape == (300,)
+    assert set(spans) == set(blocks)  # fields in no block (sizes, heading) are not returned
+    np.testing.assert_array_equal(spans["xyz"], np.stack([got["center_x"], got["center_y"], got["center_z"]], 1))
+    np.testing.assert_array_equal(spans["vel"], np.stack([got["velocity_x"], got["velocity_y"]], 1))
+    np.testing.assert_array_equal(spans["valid"], got["valid"])
 
 
 def test_encode_fixed_is_protobuf_bytes():

@@ -41,6 +41,9 @@ STATE_FIELDS = (
     FieldSpec(10, "velocity_y", "f32"),
     FieldSpec(11, "valid", "bool"),
 )
+#: output arrays of the bulk state decode: Tracks' channels, filled column by column
+_STATE_BLOCKS = {"xyz": ("center_x", "center_y", "center_z"), "size": ("length", "width", "height"),
+                 "heading": ("heading",), "velocity": ("velocity_x", "velocity_y"), "valid": ("valid",)}
 POINT_FIELDS = (FieldSpec(1, "x", "f64"), FieldSpec(2, "y", "f64"), FieldSpec(3, "z", "f64"))
 
 
@@ -182,28 +185,29 @@ def _bulk_tracks(raw: list[bytes], num_steps: int) -> Tracks | None:
     types = buf[tpos + 1].astype(np.int64)
     if types.max() > 4:  # an enum value this schema does not know: the view path's default applies
         return None
-    pos = tpos + 2
-    st = np.empty((a, num_steps), np.int64)
-    ln = np.empty((a, num_steps), np.int64)
-    for k in range(num_steps):  # one state of every track per step
-        st[:, k] = pos
-        ln[:, k] = buf[pos + 1]
-        pos = pos + 2 + ln[:, k]
-    if not (pos == ends).all() or not (buf[st] == 0x1A).all() or not (ln < 0x80).all():
+    # walk the states of every track at once, one step per iteration: a state is
+    # 0x1A, a one-byte length L < 128 and L bytes, so the next one starts L + 2 on
+    st = np.empty((num_steps + 1, a), np.int64)
+    st[0] = tpos + 2
+    lens = buf[1:]  # lens[p] = the length byte of a state whose tag is at p
+    for k in range(num_steps):
+        np.add(st[k], lens.take(st[k]), out=st[k + 1])
+        st[k + 1] += 2
+    if not (st[-1] == ends).all():
         return None
-    d = decode_spans(buf, (st + 2).ravel(), ln.ravel(), STATE_FIELDS, _slow_state)
+    st = st[:-1].T.ravel()  # track-major, like the outputs
+    ln = lens.take(st)
+    if not (buf.take(st) == 0x1A).all() or not (ln < 0x80).all():
+        return None
+    d = decode_spans(buf, st + 2, ln.astype(np.int64), STATE_FIELDS, _slow_state, _STATE_BLOCKS)
     shape = (a, num_steps)
-
-    def cols(*names, dtype):
-        return np.stack([d[n].reshape(shape) for n in names], axis=-1).astype(dtype, copy=False)
-
     return Tracks(
         id=ids.view(np.int64).astype(np.int32).astype(np.int64),  # int32 on the wire, sign-extended
         object_type=types.astype(np.int8),
-        xyz=cols("center_x", "center_y", "center_z", dtype=np.float64),
-        size=cols("length", "width", "height", dtype=np.float32),
+        xyz=d["xyz"].reshape(*shape, 3),
+        size=d["size"].reshape(*shape, 3),
         heading=d["heading"].reshape(shape),
-        velocity=cols("velocity_x", "velocity_y", dtype=np.float32),
+        velocity=d["velocity"].reshape(*shape, 2),
         valid=d["valid"].reshape(shape),
     )
 
@@ -230,7 +234,8 @@ def _bulk_points(pts) -> tuple[np.ndarray, np.ndarray] | None:
     total = int(nx.sum())
     if total == 0:
         return np.zeros((0, 3)), nx
-    buf = np.frombuffer(b"".join(blobs), np.uint8)
+    joined = b"".join(blobs)
+    buf = np.frombuffer(joined, np.uint8)
     nb = 8 * nx
     block = h + nb
     first = np.zeros(n, np.int64)
@@ -245,13 +250,15 @@ def _bulk_points(pts) -> tuple[np.ndarray, np.ndarray] | None:
             want = (length[sel] >> (7 * b)) & 0x7F | np.where(hh[sel] > 2 + b, 0x80, 0)
             if not (buf[at[sel] + 1 + b] == want).all():
                 return None
-    # each polyline's x, y and z are contiguous runs of doubles: join the runs of a column (one
-    # slice per polyline, no per-point index arithmetic; 0.6 ms less on a 20k-point map)
+    # each polyline's x, y and z are contiguous runs of doubles: join the runs of a column as
+    # bytes (one memoryview slice per polyline, no per-point index arithmetic, no numpy call
+    # per slice; 0.6 + 0.15 ms less on a 20k-point map than per-point offsets)
     out = np.empty((total, 3))
+    view = memoryview(joined)
     starts, blocks, nbytes = (first + h).tolist(), block.tolist(), nb.tolist()
     for col in range(3):
-        runs = [buf[s0 + col * b: s0 + col * b + m] for s0, b, m in zip(starts, blocks, nbytes)]
-        out[:, col] = np.concatenate(runs).view("<f8")
+        runs = b"".join([view[s0 + col * b: s0 + col * b + m] for s0, b, m in zip(starts, blocks, nbytes)])
+        out[:, col] = np.frombuffer(runs, "<f8")
     return out, nx
 
 

@@ -111,41 +111,65 @@ def decode_spans(
     lengths: np.ndarray,
     fields: Sequence[FieldSpec],
     slow_decode: Callable[[bytes], dict],
+    blocks: dict[str, Sequence[str]] | None = None,
 ) -> dict[str, np.ndarray]:
-    """:func:`decode_messages` for N messages given as spans of one uint8 buffer:
-    message i is ``buf[starts[i] : starts[i] + lengths[i]]``."""
+    """Decode N messages given as spans of one uint8 buffer (message i is
+    ``buf[starts[i] : starts[i] + lengths[i]]``).
+
+    ``blocks`` groups fields of one kind into output arrays, e.g.
+    ``{"xyz": ("x", "y", "z")}`` gives one (N, 3) array; a block of one field is
+    (N,); fields in no block are skipped. Default: one block per field, named
+    after it.
+
+    Each layout group's fields are read through strided views of its rows and
+    written straight into their block columns (no per-field arrays to stack).
+    """
     n = len(starts)
-    out = {f.name: np.zeros(n, _DTYPE[f.kind]) for f in fields}
-    if n == 0:
-        return out
-    specs = {f.number: f for f in fields}
-    uniq = np.flatnonzero(np.bincount(lengths))  # distinct lengths, cheaper than np.unique
-    groups = []
-    for length in uniq[uniq > 0]:  # empty messages keep all defaults
-        idx = np.arange(n) if len(uniq) == 1 else np.flatnonzero(lengths == length)
-        s0 = starts[idx]
-        if len(idx) > 1 and np.all(np.diff(s0) == length):  # back to back: a reshape, no gather
-            mat = buf[s0[0] : s0[0] + len(idx) * length].reshape(-1, int(length))
-        else:
-            mat = byte_rows(buf, int(length))[s0].view(np.uint8).reshape(-1, int(length))
-        groups.append((idx, mat))
-    slow: list[int] = []
-    for idx, mat in groups:
-        first = mat[0].tobytes()
-        layout = _layout(first, specs)
-        if layout is None:
-            slow.extend(idx.tolist())
-            continue
-        ok = _check_layout(mat, mat[0], layout)
-        if not ok.all():
-            slow.extend(idx[~ok].tolist())
-            idx, mat = idx[ok], mat[ok]
-        _extract(mat, layout, idx, out)
-    for i in slow:
-        row = buf[starts[i] : starts[i] + lengths[i]].tobytes()
-        for name, value in slow_decode(row).items():
-            out[name][i] = value
-    return out
+    if blocks is None:
+        blocks = {f.name: (f.name,) for f in fields}
+    kind = {f.name: f.kind for f in fields}
+    where: dict[str, tuple[str, int]] = {}  # field -> (block, column)
+    for b, names in blocks.items():
+        if len({kind[m] for m in names}) != 1:
+            raise ValueError(f"decode_spans: block {b!r} mixes field kinds")
+        for col, m in enumerate(names):
+            where[m] = (b, col)
+    out = {b: np.zeros((n, len(names)), _DTYPE[kind[names[0]]]) for b, names in blocks.items()}
+    if n:
+        specs = {f.number: f for f in fields}
+        counts = np.bincount(lengths)
+        uniq = np.flatnonzero(counts)  # distinct lengths, cheaper than np.unique
+        slow: list[int] = []
+        for length in uniq.tolist():
+            if length == 0:  # empty messages keep all defaults
+                continue
+            whole = counts[length] == n
+            idx = np.arange(n) if whole else np.flatnonzero(lengths == length)
+            s0 = starts[idx]
+            if len(idx) > 1 and np.all(np.diff(s0) == length):  # back to back: a reshape, no gather
+                mat = buf[s0[0] : s0[0] + len(idx) * length].reshape(-1, length)
+            else:
+                mat = byte_rows(buf, length)[s0].view(np.uint8).reshape(-1, length)
+            layout = _layout(mat[0].tobytes(), specs)
+            if layout is None:
+                slow.extend(idx.tolist())
+                continue
+            ok = _check_layout(mat, mat[0], layout)
+            if not ok.all():
+                slow.extend(idx[~ok].tolist())
+                idx, mat, whole = idx[ok], mat[ok], False
+            rows = slice(None) if whole else idx
+            for name, values in _extract(mat, layout):
+                if name in where:
+                    b, col = where[name]
+                    out[b][rows, col] = values
+        for i in slow:
+            row = buf[starts[i] : starts[i] + lengths[i]].tobytes()
+            for name, value in slow_decode(row).items():
+                if name in where:
+                    b, col = where[name]
+                    out[b][i, col] = value
+    return {b: (arr[:, 0] if len(blocks[b]) == 1 else arr) for b, arr in out.items()}
 
 
 def _check_layout(mat: np.ndarray, ref: np.ndarray, layout) -> np.ndarray:
@@ -162,8 +186,9 @@ def _check_layout(mat: np.ndarray, ref: np.ndarray, layout) -> np.ndarray:
     return ok
 
 
-def _extract(mat: np.ndarray, layout, idx: np.ndarray, out: dict[str, np.ndarray]) -> None:
-    """Read every field of a verified (N, L) group through one structured view."""
+def _extract(mat: np.ndarray, layout):
+    """Yield ``(field name, (N,) values)`` for every field of a verified (N, L)
+    group of rows (strided views where the bytes allow)."""
     mat = np.ascontiguousarray(mat)
     names, formats, offsets, multi = [], [], [], []
     for spec, _t0, _tw, v0, vw in layout:
@@ -179,18 +204,14 @@ def _extract(mat: np.ndarray, layout, idx: np.ndarray, out: dict[str, np.ndarray
         names.append(spec.name), formats.append(fmt), offsets.append(v0)
     rec = mat.reshape(-1).view(np.dtype({"names": names, "formats": formats, "offsets": offsets,
                                          "itemsize": mat.shape[1]}))
-    whole = len(idx) == len(next(iter(out.values())))
     for name in names:
-        if whole:
-            out[name][...] = rec[name]
-        else:
-            out[name][idx] = rec[name]
+        yield name, rec[name]
     for spec, v0, vw in multi:
         col = mat[:, v0 : v0 + vw].astype(np.uint64)
         acc = np.zeros(len(col), np.uint64)
         for k in range(vw):
             acc |= (col[:, k] & np.uint64(0x7F)) << np.uint64(7 * k)
-        out[spec.name][idx] = acc.view(np.int64) if spec.kind == "varint" else acc != 0
+        yield spec.name, (acc.view(np.int64) if spec.kind == "varint" else acc != 0)
 
 
 def encode_fixed(values: dict[str, np.ndarray], fields: Sequence[FieldSpec], outer_tag: int) -> np.ndarray:
