@@ -247,6 +247,12 @@ def test_bulk_paths_and_their_fallbacks_equal_the_reference(scenario):
     _same(D.decode_scenario(odd)[0], D.decode_scenario_reference(odd))
 
     msg = schema.Scenario.FromString(regular)
+    msg.dynamic_map_states[6].lane_states[0].ClearField("state")  # caught by the merged totals only
+    odd = msg.SerializeToString()
+    assert D._bulk_signals(schema.ScenarioBulk.FromString(odd)) is None
+    _same(D.decode_scenario(odd)[0], D.decode_scenario_reference(odd))
+
+    msg = schema.Scenario.FromString(regular)
     msg.tracks[0].id = -7                                   # a 10-byte varint id
     del msg.tracks[1].states[-1]                            # a track one state short: the view path's error
     with pytest.raises(D.NotAScenarioError, match="track index 1 has 90 states"):

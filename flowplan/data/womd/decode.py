@@ -136,16 +136,6 @@ def _varint_len(n: np.ndarray) -> np.ndarray:
     return out
 
 
-def _packed_header(number: int, nbytes: int) -> bytes:
-    """Tag and length of a packed field of ``nbytes`` payload bytes."""
-    out, n = bytearray([(number << 3) | 2]), nbytes
-    while True:
-        out.append((n & 0x7F) | (0x80 if n >= 0x80 else 0))
-        n >>= 7
-        if not n:
-            return bytes(out)
-
-
 def _varints(buf: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """(values as uint64, widths) of the varints starting at ``pos``; None if one
     is longer than 10 bytes."""
@@ -286,21 +276,42 @@ def _bulk_map(v) -> tuple[MapFeatures, int] | None:
 
 
 def _bulk_signals(v) -> SignalStates | None:
-    """Signal records through merged per-step ``LaneStatesBulk``, or None if irregular."""
+    """Signal records of all steps at once, or None if irregular.
+
+    Each step's lane states are one merged ``LaneStatesBulk``; the steps'
+    serialisations concatenated parse as one more merged message, so every
+    lane id, state and stop point of the scenario comes out in one packed
+    array each (in step order) and numpy reads the stop points' three packed
+    columns whole. A lane state without a stop point or a state takes the view
+    path: each step's stop-point count must equal its lane count, and the
+    merged state, y and z counts the total (a step that loses a field while
+    another repeats it would pass; protobuf would keep the last of the two).
+    """
     steps = [d.lane_states for d in v.dynamic_map_states]
-    lanes = [list(s.lane) for s in steps]
-    states = [list(s.state) for s in steps]
-    counts = np.fromiter(map(len, lanes), np.int64, count=len(lanes))
-    if any(len(a) != len(b) for a, b in zip(lanes, states)):
+    n = len(steps)
+    counts = np.fromiter((len(s.lane) for s in steps), np.int64, count=n)
+    if not np.array_equal(np.fromiter((len(s.stop_point.x) for s in steps), np.int64, count=n), counts):
         return None
-    got = _bulk_points([s.stop_point for s in steps])
-    if got is None or not np.array_equal(got[1], counts):
+    total = int(counts.sum())
+    merged = schema.LaneStatesBulk.FromString(b"".join([s.SerializeToString() for s in steps]))
+    if any(len(c) != total for c in (merged.state, merged.stop_point.y, merged.stop_point.z)):
         return None
+    stop = np.zeros((0, 3))
+    if total:
+        blob = merged.stop_point.SerializeToString()
+        nb = 8 * total
+        h = 1 + int(_varint_len(np.array([nb]))[0])  # tag byte + length varint of one packed column
+        arr = np.frombuffer(blob, np.uint8)
+        if len(blob) != 3 * (h + nb) or any(arr[c * (h + nb)] != 0x0A + 8 * c for c in range(3)):
+            return None  # unknown fields in a stop point, or the like
+        stop = np.empty((total, 3))
+        for col in range(3):
+            stop[:, col] = arr[col * (h + nb) + h : (col + 1) * (h + nb)].view("<f8")
     return SignalStates(
-        step=np.repeat(np.arange(len(steps), dtype=np.int32), counts),
-        lane_id=np.fromiter(itertools.chain.from_iterable(lanes), np.int64, count=int(counts.sum())),
-        state=np.fromiter(itertools.chain.from_iterable(states), np.int8, count=int(counts.sum())),
-        stop_point=got[0],
+        step=np.repeat(np.arange(n, dtype=np.int32), counts),
+        lane_id=np.fromiter(merged.lane, np.int64, count=total),
+        state=np.fromiter(merged.state, np.int8, count=total),
+        stop_point=stop,
     )
 
 
