@@ -89,7 +89,17 @@ def car_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray, max_
     cos_max = np.cos(max_turn)
     if moving.all() and (own[0] @ h) > max(cos_max, 0.0) and ((own[1:] * own[:-1]).sum(1) > max(cos_max, 0.0)).all():
         return own  # the common case: moving forwards throughout, never turning faster
-    out = np.empty((len(v), 2))
+    # next most common (plans that stop, creep or start): every moving row points ahead of the
+    # heading held since the last moving row, within max_turn of it -- then the heading is simply
+    # the last moving row's own direction, held forwards (checked here in numpy; else the loop)
+    n = len(v)
+    last = np.maximum.accumulate(np.where(moving, np.arange(n), -1))
+    held = np.vstack([h, own])[last + 1]  # row k's heading if every moving row up to k updated it
+    prev = np.vstack([h, held[:-1]])
+    dots = (own * prev).sum(1)[moving]
+    if (dots > max(cos_max, 0.0)).all():
+        return held
+    out = np.empty((n, 2))
     hx, hy = float(h[0]), float(h[1])
     ang = math.atan2(hy, hx)
     for k, (ox, oy, mv) in enumerate(zip(own[:, 0].tolist(), own[:, 1].tolist(), moving.tolist())):

@@ -40,3 +40,39 @@ def test_car_directions_hold_the_heading_never_reverse_and_turn_at_a_bounded_rat
     # all forward and gentle: the velocity directions themselves
     v2 = np.stack([np.full(5, 5.0), np.linspace(0, 0.2, 5)], 1)
     assert np.allclose(car_directions(v2, np.ones(5, bool), east, 0.1), v2 / np.linalg.norm(v2, axis=1)[:, None])
+
+
+def _car_directions_loop(v, moving, fallback, max_turn):
+    """The definition, one row at a time: turn towards v by at most max_turn where moving ahead."""
+    ang = np.arctan2(fallback[1], fallback[0])
+    out = np.empty((len(v), 2))
+    for k in range(len(v)):
+        h = np.array([np.cos(ang), np.sin(ang)])
+        own = v[k] / max(np.linalg.norm(v[k]), 1e-12)
+        ahead = own @ h
+        if moving[k] and ahead > 0:
+            ang += np.clip(np.arctan2(h[0] * own[1] - h[1] * own[0], ahead), -max_turn, max_turn)
+        out[k] = np.cos(ang), np.sin(ang)
+    return out
+
+
+def test_car_directions_fast_paths_equal_the_row_by_row_definition():
+    """Stops, creeping, standing starts, backwards steps and sharp turns: the vectorised paths
+    (moving throughout; stop-and-hold) and the loop all give the definition's headings."""
+    from flowplan.refine.kinematics import car_directions
+
+    rng = np.random.default_rng(3)
+    for trial in range(400):
+        n = 40
+        kind = trial % 4
+        start = rng.uniform(-np.pi, np.pi)
+        heading = start + np.cumsum(rng.normal(0, (0.005, 0.02, 0.2, 0.8)[kind], n))
+        speed = np.abs(rng.normal(2, 3, n)) * (rng.uniform(size=n) > (0.0, 0.3, 0.5, 0.2)[kind])
+        v = np.stack([np.cos(heading), np.sin(heading)], 1) * speed[:, None]
+        if kind == 3:
+            v[rng.uniform(size=n) < 0.2] *= -1
+        moving = speed >= 0.5
+        fallback = np.array([np.cos(start + rng.normal(0, 0.2)), np.sin(start + rng.normal(0, 0.2))])
+        max_turn = (np.pi, 0.1, 0.03, 0.05)[kind]
+        got = car_directions(v, moving, fallback, max_turn)
+        np.testing.assert_allclose(got, _car_directions_loop(v, moving, fallback, max_turn), atol=1e-12)
