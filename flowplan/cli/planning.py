@@ -13,7 +13,7 @@ from flowplan.core.io import write_atomic
 from flowplan.core.methods import BACKENDS
 from flowplan.core.progress import progress
 from flowplan.data.sources import read_scenarios
-from flowplan.eval.latency import ONLINE_MODES, bench, bench_online, format_online, format_table
+from flowplan.eval.latency import ONLINE_MODES, bench, bench_online, format_online, format_table, warm_mode
 from flowplan.export import export_onnx
 from flowplan.planner import build_planner
 from flowplan.planner.calibrate import calibrate_eta, write_calibration
@@ -78,6 +78,13 @@ def _bench_online(args, backends) -> int:
     if args.ticks < 4 or args.scenes < 1:
         raise FlowplanError("--ticks must be >= 4 and --scenes >= 1")
     modes = tuple(m for m in ONLINE_MODES if m[1] in backends or not m[2])
+    if args.warm_steps is not None and (args.warm_start is None or args.warm_steps < 1):
+        raise FlowplanError("--warm-steps must be >= 1 and needs --warm-start")
+    if args.warm_start is not None:
+        if not 0.0 < args.warm_start < 1.0:
+            raise FlowplanError(f"--warm-start {args.warm_start}: a flow time in (0, 1)")
+        modes += tuple(warm_mode(args.warm_start, b, args.warm_steps) for b in ("torch", "torch-graph")
+                       if b in backends)
     scenes = list(itertools.islice(read_scenarios(args.online), args.scenes))
     ck = args.checkpoint or ("cpu-small" if args.preset == "cpu-small" else None)
     if ck is None:

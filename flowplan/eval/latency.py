@@ -183,9 +183,17 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-#: the rows of the online benchmark: (label, backend, online); the first is the speed-up baseline
+#: the rows of the online benchmark: (label, backend, online[, warm-start t0]); the first is the
+#: speed-up baseline
 ONLINE_MODES = (("cold, eager torch", "torch", False), ("online, eager torch", "torch", True),
                 ("online, torch-graph", "torch-graph", True), ("online, onnx", "onnx", True))
+
+
+def warm_mode(t0: float, backend: str = "torch-graph", steps: int | None = None) -> tuple:
+    """The online benchmark row of ``backend`` with a warm start from flow time ``t0`` (``steps``
+    Euler steps, or the adaptive sampler)."""
+    how = "adaptive" if steps is None else f"{steps} Euler step{'s' if steps > 1 else ''}"
+    return (f"online, {backend}, warm start t0 = {t0:g}, {how}", backend, True, t0, steps)
 
 
 def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | None = None, ticks: int = 40,
@@ -204,12 +212,14 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
     name = method or (DEFAULT_METHOD[ck.method] if ck is not None else "flow-adaptive")
     with tempfile.TemporaryDirectory(prefix="flowplan-bench-") as tmp:
         planners = []
-        for label, be, online in modes:
+        for label, be, online, *warm in modes:
             kw = {"onnx_dir": Path(tmp) / "onnx"} if be == "onnx" else {"device": device}
             p = build_planner(name, ck, backend=be, threads=threads, **kw)
-            planners.append((label, be, OnlinePlanner(p) if online else p))
-        times = {label: {s: [] for s in TICK_STAGES} for label, _, _ in modes}
-        quality = {label: {"ade": [], "dev": [], "jerk": []} for label, _, _ in modes}
+            warm_kw = {"warm_start": warm[0], "warm_steps": warm[1] if len(warm) > 1 else None} if warm else {}
+            planners.append((label, be, OnlinePlanner(p, **warm_kw) if online else p))
+        labels = [m[0] for m in modes]
+        times = {label: {s: [] for s in TICK_STAGES} for label in labels}
+        quality = {label: {"ade": [], "dev": [], "jerk": [], "nfe": []} for label in labels}
         used = 0
         for sc in scenes:
             try:
@@ -234,6 +244,7 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
                             quality[label]["ade"].append(float(np.linalg.norm(xy[:n] - truth[:n], axis=1)[tv[:n]].mean()))
                         first = xy if first is None else first
                         quality[label]["dev"].append(float(np.abs(xy - first).max()))
+                        quality[label]["nfe"].append(float(np.asarray(plan.nfe)[plan.selected]))
                         path = np.vstack([obs.tracks.xyz[obs.sdc_index, obs.current_time_index, :2], xy])
                         quality[label]["jerk"].append(comfort(path).median_jerk)
                     if progress:
@@ -243,7 +254,7 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
         if not used:
             raise FlowplanError("none of the scenes can be replayed (no valid vehicle SDC with lanes)")
         rows = []
-        for label, be, _ in modes:
+        for label, be, *_ in modes:
             rows.append({"mode": label, "backend": be, "samples": samples,
                          **{st: _stats(v) for st, v in times[label].items() if v},
                          **{q: float(np.mean(v)) if v else float("nan") for q, v in quality[label].items()}})
@@ -262,11 +273,12 @@ def format_online(result: dict) -> str:
              f"{result['threads']} threads, {result['device']}; ms",
              "",
              "| mode | features p50 | encode p50 | sample p50 | QP p50 | total p50 | p90 | p99 | speed-up (p50) | "
-             "ADE to log (m) | max dev. from the first row (m) | median jerk (m/s^3) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "mean NFE | ADE to log (m) | max dev. from the first row (m) | median jerk (m/s^3) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in result["rows"]:
         med = {s: r[s]["median"] for s in ("features", "encode", "sample", "qp", "total")}
         lines.append(f"| {r['mode']} | {med['features']:.2f} | {med['encode']:.2f} | {med['sample']:.2f} | "
                      f"{med['qp']:.2f} | {med['total']:.1f} | {r['total']['p90']:.1f} | {r['total']['p99']:.1f} | "
-                     f"{r['speedup']:.2f}x | {r['ade']:.3f} | {r['dev']:.2e} | {r['jerk']:.2f} |")
+                     f"{r['speedup']:.2f}x | {r.get('nfe', float('nan')):.2f} | {r['ade']:.3f} | {r['dev']:.2e} | "
+                     f"{r['jerk']:.2f} |")
     return "\n".join(lines)

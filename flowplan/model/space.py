@@ -88,6 +88,20 @@ class TrajectorySpace(nn.Module):
         z = self._fit(r, w) / self.coef_scale[self.group].to(x)
         return torch.where(zvalid[..., None], z, torch.zeros_like(z)), zvalid
 
+    def encode_slots(self, x: torch.Tensor, slot_valid: torch.Tensor, reference: torch.Tensor | None) -> torch.Tensor:
+        """z (B, S, L, 4) of futures x (B, S, Tf, 4) whose slots are valid at every step or at
+        none (``slot_valid`` (B, S)): :meth:`encode` with every fit weight 1, so the ridge fit is
+        one fixed projection (a warm start's guess each tick; no per-slot solve)."""
+        if self.cfg.kind == "states":
+            z = (x - self._mean.to(x)) / self._std.to(x)
+        else:
+            if getattr(self, "_projection", None) is None:
+                bm = self.basis.double()
+                a = bm.T @ bm + self.cfg.ridge * torch.eye(bm.shape[1], dtype=torch.float64)
+                self._projection = torch.linalg.solve(a, bm.T).float()  # (L, Tf)
+            z = torch.einsum("nt,bstd->bsnd", self._projection.to(x), x - reference) / self.coef_scale[self.group].to(x)
+        return z * slot_valid[..., None, None].to(z.dtype)
+
     def decode(self, z: torch.Tensor, reference: torch.Tensor | None) -> torch.Tensor:
         """Futures (B, S, Tf, 4) of z (B, S, L, 4): the exact inverse of :meth:`encode` on the fitted part."""
         if self.cfg.kind == "states":

@@ -47,10 +47,13 @@ def _per_sample(ctx: torch.Tensor, k: int):
 
 
 class FlowGenerator:
-    """The flow ODE from noise (t = 0) to data (t = 1) with :class:`SamplerConfig`'s sampler."""
+    """The flow ODE from noise (t = 0) to data (t = 1) with :class:`SamplerConfig`'s sampler;
+    ``generate(..., t0=...)`` integrates from a later time (a warm start's point on the path)."""
 
     def __init__(self, sampler: SamplerConfig = SamplerConfig()):
         self.sampler = sampler
+        #: whether the planner may start it part-way along the path (the adaptive sampler only)
+        self.warm_start = sampler.method == "adaptive"
 
     def describe(self) -> dict:
         return asdict(self.sampler)
@@ -58,15 +61,19 @@ class FlowGenerator:
     def context(self, backend, inputs: EncoderInputs, goal: torch.Tensor):
         return backend.encode(inputs, goal)
 
-    def generate(self, backend, ctx, z0: torch.Tensor, gen) -> SampleResult:
+    def generate(self, backend, ctx, z0: torch.Tensor, gen, t0: float = 0.0, warm_steps: int | None = None) -> SampleResult:
         c = _per_sample(ctx, len(z0))
 
         def field(z, t, index):
             return backend.velocity(z, t, c(index))
 
         sc = self.sampler
+        if t0 and warm_steps:  # a warm start with a fixed step budget
+            return euler(field, z0, warm_steps, t0=t0)
+        if t0 and sc.method != "adaptive":
+            raise FlowplanError(f"a warm start needs the adaptive sampler or a step budget, not {sc.method}")
         if sc.method == "adaptive":
-            return adaptive_euler(field, z0, eta=sc.eta, eps_min=sc.eps_min, max_nfe=sc.max_nfe)
+            return adaptive_euler(field, z0, eta=sc.eta, eps_min=sc.eps_min, max_nfe=sc.max_nfe, t0=t0)
         if sc.method == "euler":
             return euler(field, z0, sc.steps)
         return heun(field, z0, sc.steps)

@@ -13,14 +13,22 @@ What is kept, and why it is safe:
 
 Not kept: the scene encoding. The encoder sees the map in the ego frame, which moves every
 tick, so its map tokens change with the ego's pose; caching them would change the plan.
+
+Optional, and *not* exact: ``warm_start=t0`` starts each tick's flow at time t0 from the
+previous tick's plan (:class:`~flowplan.planner.planner.WarmStart`), so the adaptive sampler
+skips its short early steps. The plan then depends on the previous one; docs/planner.md
+measures what it saves and what it changes, open and closed loop.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from flowplan.core.constants import DT, FUTURE
+from flowplan.core.errors import FlowplanError
 from flowplan.data.features import MapCache
-from flowplan.planner.planner import Goal, Plan, ScenePlanner
+from flowplan.data.types import Scenario
+from flowplan.planner.planner import Goal, Plan, ScenePlanner, WarmStart
 
 #: the stages of a tick, as :attr:`Plan.timings_ms` names them
 TICK_STAGES = ("features", "encode", "sample", "qp", "total")
@@ -32,11 +40,16 @@ class OnlinePlanner:
     stage timings (ms) for :meth:`latency`. Planners that are not generative (IDM, the
     references) are wrapped too and only timed."""
 
-    def __init__(self, planner, cache_size: int = 4):
+    def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int | None = None):
+        if warm_start is not None and not 0.0 < warm_start < 1.0:
+            raise FlowplanError(f"warm_start {warm_start}: a flow time in (0, 1), or None")
         self.planner = planner
         if isinstance(planner, ScenePlanner):
             planner.map_cache = MapCache(cache_size)
         self.ticks: list[dict[str, float]] = []
+        self.warm_start = warm_start if isinstance(planner, ScenePlanner) else None
+        self.warm_steps = warm_steps
+        self._last: tuple[str, int, float, Plan] | None = None  # scenario id, ego track, time (s), plan
 
     @staticmethod
     def of(planner) -> "OnlinePlanner":
@@ -48,9 +61,29 @@ class OnlinePlanner:
         return getattr(self.planner, "map_cache", None)
 
     def plan(self, scene, goal: Goal | None = None, num_samples: int = 1, seed: int | None = None) -> Plan:
-        plan = self.planner.plan(scene, goal=goal, num_samples=num_samples, seed=seed)
+        warm, now = None, None
+        if self.warm_start is not None and isinstance(scene, Scenario) and len(scene.timestamps):
+            now = float(scene.timestamps[scene.current_time_index])
+            warm = self._warm(scene, now)
+        if warm is None:
+            plan = self.planner.plan(scene, goal=goal, num_samples=num_samples, seed=seed)
+        else:
+            plan = self.planner.plan(scene, goal=goal, num_samples=num_samples, seed=seed, warm=warm)
+        if now is not None:
+            self._last = (scene.scenario_id, int(scene.sdc_index), now, plan)
         self.ticks.append(dict(plan.timings_ms))
         return plan
+
+    def _warm(self, scene: Scenario, now: float) -> WarmStart | None:
+        """The previous plan as a warm start, when it was made for this drive's ego 1 to Tf / 2
+        steps ago (anything else -- a new scene, a jump back in time -- starts from noise)."""
+        if self._last is None:
+            return None
+        sid, ego, then, plan = self._last
+        steps = round((now - then) / DT)
+        if sid != scene.scenario_id or ego != int(scene.sdc_index) or not 1 <= steps <= FUTURE // 2:
+            return None
+        return WarmStart(plan, steps, self.warm_start, self.warm_steps)
 
     def describe(self) -> dict:
         return self.planner.describe()

@@ -15,11 +15,11 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import torch
 
-from flowplan.core.constants import FUTURE, NUM_AGENTS
+from flowplan.core.constants import DT, FUTURE, NUM_AGENTS
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
 from flowplan.data.features import (FeatureConfig, GoalChannel, MapCache, Sample, SkipCounter, State,
-                                    from_ego_frame, make_sample, to_ego_frame)
+                                    from_ego_frame, make_sample, rotate_to_ego, to_ego_frame)
 from flowplan.data.types import Scenario
 from flowplan.model.inputs import EncoderInputs
 from flowplan.model.space import TrajectorySpace
@@ -106,6 +106,34 @@ class Plan:
 #: how the first of the K samples starts: at the noise's mode (zero), or a random draw as the others
 FIRST_SAMPLE = ("mode", "random")
 
+#: a warm start pairs an agent slot of the previous plan with one of this plan when the previous
+#: prediction for now lies within this distance (m) of the agent's observed position
+WARM_MATCH_RADIUS = 2.0
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """Start the flow part-way along the path, from the previous plan (closed loop: SDEdit for
+    flows). ``plan``: the plan made ``steps`` steps (of 0.1 s) ago for the same ego; its joint
+    future, shifted by ``steps`` (the last steps extrapolated at constant velocity) and moved into
+    the new ego frame, is the guess z^ (agent slots paired by position, :data:`WARM_MATCH_RADIUS`;
+    an unpaired slot's guess is its reference); the sampler then starts at flow time ``t0`` from
+    z_t0 = (1 - t0) z_0 + t0 z^ (z_0 the sample's noise, zero for the mode sample) and
+    integrates to 1 -- fewer steps (the adaptive sampler's late steps are its long ones).
+    Not exact: the plan depends on the previous one (measured in docs/planner.md)."""
+
+    plan: "Plan"
+    steps: int
+    t0: float = 0.5
+    #: None: the adaptive sampler from t0; n: n equal Euler steps from t0 (a fixed NFE)
+    euler_steps: int | None = None
+
+    def __post_init__(self):
+        if not 0.0 < self.t0 < 1.0:
+            raise FlowplanError(f"warm start t0 {self.t0}: must be in (0, 1)")
+        if self.steps < 1:
+            raise FlowplanError("warm start steps must be >= 1")
+
 
 @runtime_checkable
 class Planner(Protocol):
@@ -174,9 +202,11 @@ class ScenePlanner:
 
     # -------------------------------------------------------------------- plan
     def plan(self, scene: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
-             seed: int | None = None) -> Plan:
+             seed: int | None = None, warm: WarmStart | None = None) -> Plan:
         """Plan for the SDC of a scenario (or a prepared sample). ``goal`` replaces the
-        sample's goal (paper Fig. 3); ``seed`` fixes the sampler noise (bit-identical plans)."""
+        sample's goal (paper Fig. 3); ``seed`` fixes the sampler noise (bit-identical plans);
+        ``warm`` starts the flow from the previous plan (:class:`WarmStart`; ignored by
+        generators that cannot start part-way)."""
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
         t_start = time.perf_counter()
@@ -192,7 +222,13 @@ class ScenePlanner:
         k = num_samples
         gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
         device = getattr(self.backend, "device", torch.device("cpu"))
-        res = self.generator.generate(self.backend, ctx, self.noise(k, gen).to(device), gen)
+        z0 = self.noise(k, gen)
+        if warm is not None and getattr(self.generator, "warm_start", False):
+            guess = self.warm_guess(warm, sample, reference, k)
+            z0 = (1.0 - warm.t0) * z0 + warm.t0 * guess
+            res = self.generator.generate(self.backend, ctx, z0.to(device), gen, t0=warm.t0, warm_steps=warm.euler_steps)
+        else:
+            res = self.generator.generate(self.backend, ctx, z0.to(device), gen)
         ref = None if reference is None else reference.expand(k, -1, -1, -1)
         with torch.no_grad():
             states = self.space.decode(res.z.cpu(), ref).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
@@ -212,6 +248,40 @@ class ScenePlanner:
                    "total": (time.perf_counter() - t_start) * 1e3}
         return assemble_plan(sample, g, states, refined, status, res.nfe.numpy(), [t.numpy() for t in res.times],
                              timings)
+
+
+    def warm_guess(self, warm: WarmStart, sample: Sample, reference: torch.Tensor | None, k: int) -> torch.Tensor:
+        """(K, S, L, 4) z^ of a :class:`WarmStart` in this plan's trajectory space: sample k
+        continues sample k mod K' of the previous plan (K' its samples)."""
+        prev, e = warm.plan, warm.steps
+        states = np.concatenate([prev.ego_states_ego[:, None], prev.agents_pred_ego], 1).astype(np.float64)
+        kp, s_, tf = states.shape[:3]
+        e = min(e, tf - 1)
+        last = states[:, :, -1:]
+        ahead = np.arange(1, e + 1, dtype=np.float64)[:, None] * DT
+        ext = np.concatenate([last[..., :2] + last[..., 2:] * ahead, np.broadcast_to(last[..., 2:], (kp, s_, e, 2))], -1)
+        shifted = np.concatenate([states[:, :, e:], ext], 2)  # step j of the new plan = step j + e of the old
+        pos = to_ego_frame(from_ego_frame(shifted[..., :2], prev.origin), sample.origin)
+        vel = rotate_to_ego(rotate_to_ego(shifted[..., 2:], -prev.origin[2]), sample.origin[2])
+        old = np.concatenate([pos, vel], -1)  # (K', S, Tf, 4) in the new ego frame
+        # the previous plan's position for "now" of each slot (its step e), for pairing agent slots
+        now_prev = to_ego_frame(from_ego_frame(states[0, :, e - 1, :2], prev.origin), sample.origin)
+        x = np.zeros_like(old)
+        valid = np.zeros(s_, bool)
+        x[:, 0], valid[0] = old[:, 0], True
+        prev_ok = np.concatenate([[True], np.asarray(prev.agents_valid, bool)])
+        taken = np.zeros(s_, bool)
+        for i in np.flatnonzero(sample.agents_valid):
+            d = np.linalg.norm(now_prev[1:] - sample.agents_history[i, -1, :2], axis=1)
+            d[~prev_ok[1:] | taken[1:]] = np.inf
+            j = int(np.argmin(d)) + 1
+            if d[j - 1] <= WARM_MATCH_RADIUS:
+                x[:, 1 + i], valid[1 + i], taken[j] = old[:, j], True, True
+        ref = None if reference is None else reference.expand(kp, -1, -1, -1)
+        slots = torch.from_numpy(np.broadcast_to(valid, (kp, s_)).copy())
+        with torch.no_grad():
+            z = self.space.encode_slots(torch.from_numpy(x).float(), slots, ref)
+        return z[torch.arange(k) % kp]
 
 
 def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = None, goal: Goal | None = None,
@@ -272,4 +342,4 @@ def assemble_plan(sample: Sample, g: np.ndarray, states: np.ndarray, refined: np
         timings_ms=timings)
 
 
-__all__ = ["Goal", "Plan", "Planner", "ScenePlanner", "assemble_plan", "goal_vector", "sample_of"]
+__all__ = ["Goal", "Plan", "Planner", "ScenePlanner", "WarmStart", "assemble_plan", "goal_vector", "sample_of"]

@@ -110,3 +110,65 @@ def test_warm_up_traces_before_the_first_tick_and_changes_nothing(tiny):
     assert not warm.needs_warm_up and warm.ticks == []
     a, b = cold.plan(obs, goal=goal, num_samples=2, seed=5), warm.plan(obs, goal=goal, num_samples=2, seed=5)
     assert np.array_equal(a.ego_plan_world, b.ego_plan_world)
+
+
+def test_warm_start_continues_the_previous_plan(tiny):
+    """Warm start: the first tick plans cold; later ticks start from the previous plan at t0 with
+    the step budget, change the plan, repeat bit for bit, and fall back to noise on a new scene."""
+    from flowplan.core.constants import DT
+    from flowplan.data.features import from_ego_frame, to_ego_frame
+    from flowplan.planner.planner import WarmStart, sample_of
+
+    sc = make_scenario(seed=2, num_agents=4)
+    ticks = _ticks(sc, 3)
+    goal = Goal(float(ticks[0].tracks.xyz[0, 10, 0]) + 40.0, float(ticks[0].tracks.xyz[0, 10, 1]))
+    cold = build_planner("flow-adaptive", tiny[0])
+    runs = []
+    for _ in range(2):
+        warm = OnlinePlanner(build_planner("flow-adaptive", tiny[0]), warm_start=0.6, warm_steps=1)
+        runs.append([warm.plan(obs, goal=goal, num_samples=2, seed=k) for k, obs in enumerate(ticks)])
+    first = cold.plan(ticks[0], goal=goal, num_samples=2, seed=0)
+    assert np.array_equal(runs[0][0].ego_plan_world, first.ego_plan_world)  # nothing to start from yet
+    later = cold.plan(ticks[1], goal=goal, num_samples=2, seed=1)
+    assert runs[0][1].nfe.tolist() == [1, 1] and runs[0][1].step_times[0].tolist() == pytest.approx([0.6, 1.0])
+    assert not np.array_equal(runs[0][1].ego_plan_world, later.ego_plan_world)
+    for a, b in zip(*runs):
+        assert np.array_equal(a.ego_plan_world, b.ego_plan_world) and np.array_equal(a.agents_pred_world, b.agents_pred_world)
+    obs = World.of_scenario(make_scenario(seed=5, num_agents=3)).observe(10)  # another scene: from noise
+    g2 = Goal(float(obs.tracks.xyz[0, 10, 0]) + 30.0, float(obs.tracks.xyz[0, 10, 1]))
+    assert np.array_equal(warm.plan(obs, goal=g2, num_samples=1, seed=0).ego_plan_world,
+                          cold.plan(obs, goal=g2, num_samples=1, seed=0).ego_plan_world)
+
+    # the guess: the previous ego future, one step on, in the new frame (up to the spline fit of
+    # the shipped model's residual-spline space)
+    planner = build_planner("flow-adaptive")
+    prev = planner.plan(ticks[0], goal=goal, num_samples=1, seed=0)
+    s = sample_of(ticks[1], planner.features, goal=goal)
+    batch = collate([{k: getattr(s, k) for k in Sample.array_fields()}])
+    g = torch.from_numpy(np.asarray(s.goal, np.float32))[None]
+    ref = planner.space.reference_of(batch, g)
+    z = planner.warm_guess(WarmStart(prev, 1, 0.6), s, ref, 1)
+    back = planner.space.decode(z, ref)[0, 0].numpy()
+    old = prev.ego_states_ego[0]
+    ahead = np.vstack([old[1:, :2], old[-1:, :2] + old[-1:, 2:] * DT])
+    want = to_ego_frame(from_ego_frame(ahead, prev.origin), s.origin)
+    assert np.abs(back[:, :2] - want).max() < 0.01
+    with pytest.raises(FlowplanError, match="warm_start"):
+        OnlinePlanner(planner, warm_start=1.0)
+
+
+@pytest.mark.parametrize("kind", ["states", "residual-spline"])
+def test_encode_slots_equals_encode_on_whole_slots(kind):
+    from flowplan.model.config import SpaceConfig
+    from flowplan.model.space import TrajectorySpace
+
+    space = TrajectorySpace(SpaceConfig(kind=kind), num_agents=3, future=80)
+    if kind == "residual-spline":
+        space.coef_scale.uniform_(0.5, 2.0)
+    x = torch.randn(2, 4, 80, 4)
+    ref = torch.randn_like(x) if kind == "residual-spline" else None
+    slots = torch.ones(2, 4, dtype=torch.bool)
+    slots[1, 2] = False
+    z, _ = space.encode(x, slots[..., None].expand(-1, -1, 80), ref)
+    got = space.encode_slots(x, slots, ref)
+    assert torch.allclose(got, z, atol=1e-4) and (got[1, 2] == 0).all()
