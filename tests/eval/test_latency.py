@@ -43,10 +43,14 @@ def test_online_bench_rows_and_quality(tiny):
     from conftest import make_scenario
     from flowplan.eval.latency import ONLINE_MODES, bench_online, format_online
 
+    from flowplan.eval.latency import warm_mode
+
+    modes = (*ONLINE_MODES[:3], warm_mode(0.6, "torch", 1))
     res = bench_online([make_scenario(seed=1), make_scenario(seed=2)], checkpoint=tiny[0], ticks=6, warmup=2,
-                       modes=ONLINE_MODES[:3])
-    assert res["scenes"] == 2 and [r["mode"] for r in res["rows"]] == [m[0] for m in ONLINE_MODES[:3]]
-    cold, online, graph = res["rows"]
+                       modes=modes)
+    assert res["scenes"] == 2 and [r["mode"] for r in res["rows"]] == [m[0] for m in modes]
+    cold, online, graph, warm = res["rows"]
+    assert warm["nfe"] == 1.0 and warm["dev"] > 0  # every timed tick warm-started: one step, another plan
     assert online["dev"] == 0.0 and graph["dev"] < 1e-3  # the cache changes nothing, the graph ~1e-6
     assert cold["ade"] == online["ade"] and cold["speedup"] == 1.0
     for r in res["rows"]:
