@@ -10,6 +10,7 @@ checkpoint is borrowed so the plans have realistic scale for the QP).
 from __future__ import annotations
 
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,7 @@ from flowplan.model.config import MODEL_PRESETS, RunConfig
 from flowplan.model.flow import FlowPlannerNet
 from flowplan.planner import DEFAULT_METHOD, SamplerConfig, build_planner
 from flowplan.planner.online import TICK_STAGES, OnlinePlanner
+from flowplan.planner.planner import sample_of
 from flowplan.sim.replay import NotDrivable, ReplaySim
 
 STAGES = ("encode", "sample", "qp", "total")
@@ -205,8 +207,9 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
     scene: "cold" = a fresh call with nothing kept (features from scratch, eager PyTorch), "online"
     = :class:`~flowplan.planner.online.OnlinePlanner` on a backend. Per mode and stage the
     p50 / p90 / p99 (ms, warm-up ticks excluded), the total's speed-up over the first mode, and
-    the plan's quality next to it: ADE to the log (m), the largest distance from the first mode's
-    plan (m), median jerk (m/s^3)."""
+    the plan's quality next to it: the ego plan's ADE to the log (m), the selected sample's agent
+    predictions' ADE to their logged futures (m; the same slots, selected on the full log), the
+    largest distance from the first mode's plan (m), median jerk (m/s^3), mean NFE."""
     threads = threads or torch.get_num_threads()
     ck = load_checkpoint(checkpoint) if checkpoint is not None else None
     name = method or (DEFAULT_METHOD[ck.method] if ck is not None else "flow-adaptive")
@@ -219,7 +222,8 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
             planners.append((label, be, OnlinePlanner(p, **warm_kw) if online else p))
         labels = [m[0] for m in modes]
         times = {label: {s: [] for s in TICK_STAGES} for label in labels}
-        quality = {label: {"ade": [], "dev": [], "jerk": [], "nfe": []} for label in labels}
+        quality = {label: {"ade": [], "agents_ade": [], "dev": [], "jerk": [], "nfe": []} for label in labels}
+        features = planners[0][2].features
         used = 0
         for sc in scenes:
             try:
@@ -232,6 +236,9 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
                 goal = sim.goal(obs)
                 truth = sim.expert_xy[sim.t + 1: sim.t + 1 + FUTURE]
                 tv = sim.expert_valid[sim.t + 1: sim.t + 1 + FUTURE]
+                # the logged futures of the planner's agent slots (the same selection, on the full log)
+                logged = sample_of(replace(sim.scenario, current_time_index=sim.t), features, goal=goal)
+                av = logged.agents_future_valid & logged.agents_valid[:, None]
                 first = None
                 for label, _, planner in planners:
                     plan = planner.plan(obs, goal=goal, num_samples=samples, seed=k)
@@ -242,6 +249,9 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
                         n = min(len(truth), len(xy))
                         if tv[:n].any():
                             quality[label]["ade"].append(float(np.linalg.norm(xy[:n] - truth[:n], axis=1)[tv[:n]].mean()))
+                        if av.any():
+                            err = plan.agents_pred_ego[plan.selected, :, :, :2] - logged.agents_future[..., :2]
+                            quality[label]["agents_ade"].append(float(np.linalg.norm(err, axis=-1)[av].mean()))
                         first = xy if first is None else first
                         quality[label]["dev"].append(float(np.abs(xy - first).max()))
                         quality[label]["nfe"].append(float(np.asarray(plan.nfe)[plan.selected]))
@@ -273,12 +283,13 @@ def format_online(result: dict) -> str:
              f"{result['threads']} threads, {result['device']}; ms",
              "",
              "| mode | features p50 | encode p50 | sample p50 | QP p50 | total p50 | p90 | p99 | speed-up (p50) | "
-             "mean NFE | ADE to log (m) | max dev. from the first row (m) | median jerk (m/s^3) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "mean NFE | ego ADE to log (m) | agents ADE to log (m) | max dev. from the first row (m) | "
+             "median jerk (m/s^3) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in result["rows"]:
         med = {s: r[s]["median"] for s in ("features", "encode", "sample", "qp", "total")}
         lines.append(f"| {r['mode']} | {med['features']:.2f} | {med['encode']:.2f} | {med['sample']:.2f} | "
                      f"{med['qp']:.2f} | {med['total']:.1f} | {r['total']['p90']:.1f} | {r['total']['p99']:.1f} | "
-                     f"{r['speedup']:.2f}x | {r.get('nfe', float('nan')):.2f} | {r['ade']:.3f} | {r['dev']:.2e} | "
-                     f"{r['jerk']:.2f} |")
+                     f"{r['speedup']:.2f}x | {r.get('nfe', float('nan')):.2f} | {r['ade']:.3f} | "
+                     f"{r.get('agents_ade', float('nan')):.3f} | {r['dev']:.2e} | {r['jerk']:.2f} |")
     return "\n".join(lines)

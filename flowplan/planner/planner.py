@@ -106,21 +106,16 @@ class Plan:
 #: how the first of the K samples starts: at the noise's mode (zero), or a random draw as the others
 FIRST_SAMPLE = ("mode", "random")
 
-#: a warm start pairs an agent slot of the previous plan with one of this plan when the previous
-#: prediction for now lies within this distance (m) of the agent's observed position
-WARM_MATCH_RADIUS = 2.0
-
-
 @dataclass(frozen=True)
 class WarmStart:
     """Start the flow part-way along the path, from the previous plan (closed loop: SDEdit for
-    flows). ``plan``: the plan made ``steps`` steps (of 0.1 s) ago for the same ego; its joint
+    flows). ``plan``: the plan made ``steps`` steps (of 0.1 s) ago for the same ego; its ego
     future, shifted by ``steps`` (the last steps extrapolated at constant velocity) and moved into
-    the new ego frame, is the guess z^ (agent slots paired by position, :data:`WARM_MATCH_RADIUS`;
-    an unpaired slot's guess is its reference); the sampler then starts at flow time ``t0`` from
-    z_t0 = (1 - t0) z_0 + t0 z^ (z_0 the sample's noise, zero for the mode sample) and
-    integrates to 1 -- fewer steps (the adaptive sampler's late steps are its long ones).
-    Not exact: the plan depends on the previous one (measured in docs/planner.md)."""
+    the new ego frame, is the ego slot's guess; each agent slot's guess is its reference (constant
+    velocity) -- carrying the previous agent predictions over as well measured worse for both
+    (docs/planner.md). The sampler starts at flow time ``t0`` from z_t0 = (1 - t0) z_0 + t0 z^
+    (z_0 the sample's noise, zero for the mode sample) and integrates to 1 in ``euler_steps``
+    equal steps, or adaptively. Not exact: the plan depends on the previous one."""
 
     plan: "Plan"
     steps: int
@@ -251,34 +246,23 @@ class ScenePlanner:
 
 
     def warm_guess(self, warm: WarmStart, sample: Sample, reference: torch.Tensor | None, k: int) -> torch.Tensor:
-        """(K, S, L, 4) z^ of a :class:`WarmStart` in this plan's trajectory space: sample k
-        continues sample k mod K' of the previous plan (K' its samples)."""
-        prev, e = warm.plan, warm.steps
-        states = np.concatenate([prev.ego_states_ego[:, None], prev.agents_pred_ego], 1).astype(np.float64)
-        kp, s_, tf = states.shape[:3]
-        e = min(e, tf - 1)
-        last = states[:, :, -1:]
+        """(K, S, L, 4) z^ of a :class:`WarmStart` in this plan's trajectory space: the ego slot
+        of sample k continues sample k mod K' of the previous plan (K' its samples); the agent
+        slots are zero (their references)."""
+        prev = warm.plan
+        ego = np.asarray(prev.ego_states_ego, np.float64)  # (K', Tf, 4) in the previous ego frame
+        kp, tf = ego.shape[:2]
+        e = min(warm.steps, tf - 1)
+        last = ego[:, -1:]
         ahead = np.arange(1, e + 1, dtype=np.float64)[:, None] * DT
-        ext = np.concatenate([last[..., :2] + last[..., 2:] * ahead, np.broadcast_to(last[..., 2:], (kp, s_, e, 2))], -1)
-        shifted = np.concatenate([states[:, :, e:], ext], 2)  # step j of the new plan = step j + e of the old
-        pos = to_ego_frame(from_ego_frame(shifted[..., :2], prev.origin), sample.origin)
-        vel = rotate_to_ego(rotate_to_ego(shifted[..., 2:], -prev.origin[2]), sample.origin[2])
-        old = np.concatenate([pos, vel], -1)  # (K', S, Tf, 4) in the new ego frame
-        # the previous plan's position for "now" of each slot (its step e), for pairing agent slots
-        now_prev = to_ego_frame(from_ego_frame(states[0, :, e - 1, :2], prev.origin), sample.origin)
-        x = np.zeros_like(old)
-        valid = np.zeros(s_, bool)
-        x[:, 0], valid[0] = old[:, 0], True
-        prev_ok = np.concatenate([[True], np.asarray(prev.agents_valid, bool)])
-        taken = np.zeros(s_, bool)
-        for i in np.flatnonzero(sample.agents_valid):
-            d = np.linalg.norm(now_prev[1:] - sample.agents_history[i, -1, :2], axis=1)
-            d[~prev_ok[1:] | taken[1:]] = np.inf
-            j = int(np.argmin(d)) + 1
-            if d[j - 1] <= WARM_MATCH_RADIUS:
-                x[:, 1 + i], valid[1 + i], taken[j] = old[:, j], True, True
+        ext = np.concatenate([last[..., :2] + last[..., 2:] * ahead, np.broadcast_to(last[..., 2:], (kp, e, 2))], -1)
+        shifted = np.concatenate([ego[:, e:], ext], 1)  # step j of the new plan = step j + e of the old
+        x = np.zeros((kp, self.space.slots, tf, 4))
+        x[:, 0, :, :2] = to_ego_frame(from_ego_frame(shifted[..., :2], prev.origin), sample.origin)
+        x[:, 0, :, 2:] = rotate_to_ego(rotate_to_ego(shifted[..., 2:], -prev.origin[2]), sample.origin[2])
         ref = None if reference is None else reference.expand(kp, -1, -1, -1)
-        slots = torch.from_numpy(np.broadcast_to(valid, (kp, s_)).copy())
+        slots = torch.zeros(kp, self.space.slots, dtype=torch.bool)
+        slots[:, 0] = True
         with torch.no_grad():
             z = self.space.encode_slots(torch.from_numpy(x).float(), slots, ref)
         return z[torch.arange(k) % kp]

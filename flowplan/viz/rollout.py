@@ -22,8 +22,10 @@ from flowplan.sim.rollout import Rollout  # noqa: E402
 from flowplan.viz.scene import SDC_COLOR, TYPE_COLOR  # noqa: E402
 
 
-def draw_rollout_step(ax, r: Rollout, k: int, *, radius: float = 40.0, hits: np.ndarray | None = None) -> None:
-    """Step ``k`` of a rollout on ``ax``; objects overlapping the ego are outlined in black."""
+def draw_rollout_step(ax, r: Rollout, k: int, *, radius: float = 40.0, hits: np.ndarray | None = None,
+                      short_title: bool = False) -> None:
+    """Step ``k`` of a rollout on ``ax``; objects overlapping the ego are outlined in black.
+    ``short_title``: time and speed only (the panels of a strip, whose figure names the rollout)."""
     c = r.ego_xy[k]
     if len(r.lane_xy):
         near = np.abs(r.lane_xy - c).max(axis=1) < radius * 1.5
@@ -57,8 +59,8 @@ def draw_rollout_step(ax, r: Rollout, k: int, *, radius: float = 40.0, hits: np.
     ax.set_xticks([])
     ax.set_yticks([])
     meta = r.meta
-    ax.set_title(f"{meta.get('scenario', '')}  {meta.get('method', '')}  t = {k * DT:.1f} s  "
-                 f"v = {r.ego_speed[k]:.1f} m/s", fontsize=8)
+    when = f"t = {k * DT:.1f} s  v = {r.ego_speed[k]:.1f} m/s"
+    ax.set_title(when if short_title else f"{meta.get('scenario', '')}  {meta.get('method', '')}  {when}", fontsize=8)
 
 
 def render_rollout(r: Rollout, out: str | Path, *, radius: float = 40.0, every: int = 2, fps: int = 10) -> Path:
@@ -85,7 +87,8 @@ def rollout_strip(r: Rollout, out: str | Path, *, steps=(0, 20, 40, 60, 80), rad
     hits = overlaps(r)
     fig, axes = plt.subplots(1, len(steps), figsize=(3.2 * len(steps), 3.4))
     for ax, k in zip(np.atleast_1d(axes), steps):
-        draw_rollout_step(ax, r, k, radius=radius, hits=hits)
+        draw_rollout_step(ax, r, k, radius=radius, hits=hits, short_title=True)
+    fig.suptitle(f"{r.meta.get('scenario', '')}  {r.meta.get('method', '')}", fontsize=9)
     fig.tight_layout()
     out = Path(out)
     with atomic_path(out) as tmp:

@@ -1,5 +1,7 @@
 """The latency bench: the table's rows and columns, the synthetic input's layout."""
 
+import numpy as np
+
 from conftest import FEATURES
 from flowplan.eval.latency import bench, format_table, random_sample
 
@@ -51,6 +53,7 @@ def test_online_bench_rows_and_quality(tiny):
     assert res["scenes"] == 2 and [r["mode"] for r in res["rows"]] == [m[0] for m in modes]
     cold, online, graph, warm = res["rows"]
     assert warm["nfe"] == 1.0 and warm["dev"] > 0  # every timed tick warm-started: one step, another plan
+    assert all(np.isfinite(r["agents_ade"]) for r in res["rows"])
     assert online["dev"] == 0.0 and graph["dev"] < 1e-3  # the cache changes nothing, the graph ~1e-6
     assert cold["ade"] == online["ade"] and cold["speedup"] == 1.0
     for r in res["rows"]:
