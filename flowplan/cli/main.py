@@ -292,7 +292,7 @@ def _add_bench(sub) -> None:
                    help="--online: add rows whose flow starts at time T0 from the previous tick's plan "
                         "(0 < T0 < 1; not exact, see docs/planner.md)")
     p.add_argument("--warm-steps", type=int, default=None, metavar="N",
-                   help="with --warm-start: N Euler steps from T0 (default: the adaptive sampler)")
+                   help="with --warm-start: N Euler steps from T0 (default 1; 0: the adaptive sampler)")
     p.add_argument("--json", default=None, help="also write the table as JSON")
     p.set_defaults(func=_cmd_bench)
 
@@ -388,10 +388,10 @@ def _add_drive(sub) -> None:
     p.add_argument("--backend", default="torch", choices=BACKENDS,
                    help="inference backend of the flow methods (torch-graph: frozen TorchScript graphs)")
     p.add_argument("--warm-start", type=float, default=None, metavar="T0",
-                   help="flow methods: start each tick's flow at time T0 from the previous tick's plan "
+                   help="flow methods: start each tick's flow at time T0 on the path to the previous tick's plan "
                         "(0 < T0 < 1; not exact, see docs/planner.md; use its own --out)")
     p.add_argument("--warm-steps", type=int, default=None, metavar="N",
-                   help="with --warm-start: N Euler steps from T0 (default: the adaptive sampler)")
+                   help="with --warm-start: N Euler steps from T0 (default 1; 0: the adaptive sampler)")
     p.add_argument("--workers", type=int, default=1,
                    help="sumo: scenes driven in parallel, each in its own process (set OMP_NUM_THREADS=1 with > 1)")
     p.add_argument("--video", action="store_true", help="also write a GIF per rollout (DIR/videos/)")

@@ -191,10 +191,10 @@ ONLINE_MODES = (("cold, eager torch", "torch", False), ("online, eager torch", "
                 ("online, torch-graph", "torch-graph", True), ("online, onnx", "onnx", True))
 
 
-def warm_mode(t0: float, backend: str = "torch-graph", steps: int | None = None) -> tuple:
+def warm_mode(t0: float, backend: str = "torch-graph", steps: int = 1) -> tuple:
     """The online benchmark row of ``backend`` with a warm start from flow time ``t0`` (``steps``
-    Euler steps, or the adaptive sampler)."""
-    how = "adaptive" if steps is None else f"{steps} Euler step{'s' if steps > 1 else ''}"
+    Euler steps; 0: the adaptive sampler)."""
+    how = "adaptive" if steps == 0 else f"{steps} Euler step{'s' if steps > 1 else ''}"
     return (f"online, {backend}, warm start t0 = {t0:g}, {how}", backend, True, t0, steps)
 
 
@@ -218,7 +218,7 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
         for label, be, online, *warm in modes:
             kw = {"onnx_dir": Path(tmp) / "onnx"} if be == "onnx" else {"device": device}
             p = build_planner(name, ck, backend=be, threads=threads, **kw)
-            warm_kw = {"warm_start": warm[0], "warm_steps": warm[1] if len(warm) > 1 else None} if warm else {}
+            warm_kw = {"warm_start": warm[0], "warm_steps": warm[1] if len(warm) > 1 else 1} if warm else {}
             planners.append((label, be, OnlinePlanner(p, **warm_kw) if online else p))
         labels = [m[0] for m in modes]
         times = {label: {s: [] for s in TICK_STAGES} for label in labels}

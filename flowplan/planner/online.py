@@ -14,9 +14,10 @@ What is kept, and why it is safe:
 Not kept: the scene encoding. The encoder sees the map in the ego frame, which moves every
 tick, so its map tokens change with the ego's pose; caching them would change the plan.
 
-Optional, and *not* exact: ``warm_start=t0`` starts each tick's flow at time t0 from the
-previous tick's plan (:class:`~flowplan.planner.planner.WarmStart`), so the adaptive sampler
-skips its short early steps. The plan then depends on the previous one; docs/planner.md
+Optional, and *not* exact: ``warm_start=t0`` starts each tick's flow at time t0 on the path
+to the previous tick's ego plan (:class:`~flowplan.planner.planner.WarmStart`) and takes
+``warm_steps`` Euler steps from there (default 1; 0: the adaptive sampler, which measured more
+steps from a warm start than from noise). The plan then depends on the previous one; docs/planner.md
 measures what it saves and what it changes, open and closed loop.
 """
 
@@ -40,9 +41,11 @@ class OnlinePlanner:
     stage timings (ms) for :meth:`latency`. Planners that are not generative (IDM, the
     references) are wrapped too and only timed."""
 
-    def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int | None = None):
+    def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int = 1):
         if warm_start is not None and not 0.0 < warm_start < 1.0:
             raise FlowplanError(f"warm_start {warm_start}: a flow time in (0, 1), or None")
+        if warm_steps < 0:
+            raise FlowplanError("warm_steps: Euler steps from warm_start (>= 1), or 0 for the adaptive sampler")
         self.planner = planner
         if isinstance(planner, ScenePlanner):
             planner.map_cache = MapCache(cache_size)
@@ -83,7 +86,7 @@ class OnlinePlanner:
         steps = round((now - then) / DT)
         if sid != scene.scenario_id or ego != int(scene.sdc_index) or not 1 <= steps <= FUTURE // 2:
             return None
-        return WarmStart(plan, steps, self.warm_start, self.warm_steps)
+        return WarmStart(plan, steps, self.warm_start, self.warm_steps or None)
 
     def describe(self) -> dict:
         return self.planner.describe()

@@ -58,7 +58,7 @@ class DriveConfig:
     backend: str = "torch"  # of the flow methods: torch | torch-graph | onnx (the others run eager torch)
     #: flow methods: start each tick's flow at this time from the previous tick's plan (None: from noise)
     warm_start: float | None = None
-    warm_steps: int | None = None  # with warm_start: Euler steps from it (None: the adaptive sampler)
+    warm_steps: int = 1  # with warm_start: Euler steps from it (0: the adaptive sampler)
 
     @property
     def group(self) -> str:
@@ -85,8 +85,8 @@ class DriveConfig:
             raise FlowplanError(f"--backend {self.backend!r}: one of {', '.join(BACKENDS)}")
         if self.warm_start is not None and not 0.0 < self.warm_start < 1.0:
             raise FlowplanError(f"--warm-start {self.warm_start}: a flow time in (0, 1)")
-        if self.warm_steps is not None and (self.warm_steps < 1 or self.warm_start is None):
-            raise FlowplanError("--warm-steps must be >= 1 and needs --warm-start")
+        if self.warm_steps < 0:
+            raise FlowplanError("--warm-steps: Euler steps (>= 1), or 0 for the adaptive sampler")
 
 
 class _Planners:
