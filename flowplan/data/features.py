@@ -253,6 +253,8 @@ def _states(scenario: Scenario, idx: np.ndarray, steps: np.ndarray, origin: np.n
     """(len(idx), len(steps), 4) float32 ego-frame states and (.., ..) validity."""
     tr = scenario.tracks
     inside = (steps >= 0) & (steps < scenario.num_steps)
+    if not inside.any():  # e.g. the future of an observed scene (online planning): nothing recorded
+        return np.zeros((len(idx), len(steps), 4), np.float32), np.zeros((len(idx), len(steps)), bool)
     st = np.clip(steps, 0, scenario.num_steps - 1)
     xy = to_ego_frame(tr.xyz[idx][:, st, :2], origin)
     v = rotate_to_ego(tr.velocity[idx][:, st], origin[2])
