@@ -444,6 +444,10 @@ class QPRefiner:
         for e, val in slack_entries:
             self._coo_values[e] = val
         self._slot_index = slot_index
+        # per row block: the COO entries its (row, offset, axis) slots fill, and which slots exist
+        # (point 0 is fixed), flattened once here instead of masked on every linearisation
+        self._slot_fill = [(slot_index[b][slot_index[b] >= 0], np.flatnonzero(slot_index[b].reshape(-1) >= 0))
+                           for b in range(7)]
         self._G = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(self.m, self.n))
         self._G.sort_indices()
         assert self._G.nnz == len(rows)
@@ -498,7 +502,7 @@ class QPRefiner:
         dt = cfg.dt
         v = (Q[2:] - Q[:-2]) / (2 * dt)
         a = (Q[2:] - 2 * Q[1:-1] + Q[:-2]) / dt**2
-        speed = np.linalg.norm(v, axis=1)
+        speed = np.sqrt((v * v).sum(1))
         moving = speed >= cfg.min_speed
         u = self._directions(v, moving, fallback)
         prev = np.vstack([fallback, u[:-1]]) if cfg.nonholonomic else u
@@ -533,9 +537,8 @@ class QPRefiner:
         cr0 = (v * (n_prev + tan * prev)).sum(1) - (Jr * Eo).sum((1, 2))
         vals = self._coo_values.copy()
         for blk, J in ((0, Ja), (1, Ja), (2, Jw), (3, Jw), (4, Jf), (5, Jl), (6, Jr)):
-            idx = self._slot_index[blk]
-            ok = idx >= 0
-            vals[idx[ok]] = J[ok]
+            dst, src = self._slot_fill[blk]
+            vals[dst] = J.reshape(-1)[src]
         inf = np.inf
         h_l = np.empty(self.m)
         h_u = np.empty(self.m)
