@@ -140,6 +140,7 @@ def iter_source(source: Source, start: int = 0, stop: int | None = None, *, skip
                 summary.bad(e)
                 continue
             summary.dropped.update(counts.skipped)
+            summary.repaired.update(counts.repaired)
             for i, s in enumerate(scenes):
                 summary.scenarios += 1
                 yield ScenarioRecord(f, i, s)

@@ -334,3 +334,32 @@ def test_shared_pickles_inspect_and_plan(tmp_path, capsys):
     assert main(["inspect", *map(str, files)]) == 0
     assert "scene-0061_t000" in capsys.readouterr().out
     assert main(["plan", str(files[0]), "--index", "0", "--out", str(tmp_path / "p.json")]) == 0
+
+
+def test_a_vehicle_box_wider_than_long_is_swapped_and_counted(tmp_path):
+    """The shared nuScenes file's ego is 1.73 m long and 4.08 m wide: a vehicle's long side lies
+    along its heading, so such a box is read swapped, and the read says so; other types are kept."""
+    d = sn_dict(steps=91)
+    keys = list(d["tracks"])
+    ego, ped = d["tracks"][keys[0]]["state"], d["tracks"][keys[2]]["state"]
+    ego["length"], ego["width"] = ego["width"].copy(), ego["length"].copy()  # 1.9 long, 4.5 wide
+    ped["length"], ped["width"] = np.full_like(ped["length"], 0.5), np.full_like(ped["width"], 0.8)
+    counts = DecodeCounts()
+    s = decode_scenarionet(d, WindowConfig(), counts)[0]
+    np.testing.assert_allclose(s.tracks.size[s.sdc_index, 0, :2], [4.5, 1.9], rtol=1e-6)
+    assert counts.repaired == {"vehicle_length_width_swapped": 1}
+    ped_row = int(np.flatnonzero(s.tracks.object_type == ObjectType.PEDESTRIAN)[0])
+    np.testing.assert_allclose(s.tracks.size[ped_row, 0, :2], [0.5, 0.8])
+    _write(tmp_path / "sd_x.pkl", d)
+    summary = ReadSummary()
+    list(read_scenarios([tmp_path / "sd_x.pkl"], summary=summary))
+    assert summary.repaired["vehicle_length_width_swapped"] == 1 and "repaired" in summary.line()
+
+
+def test_shared_nuscenes_ego_is_longer_than_wide():
+    files = [f for f in _shared() if "nuscenes" in f.name]
+    if not files:
+        pytest.skip("no shared nuScenes pickle")
+    for s in read_scenarios(files):
+        length, width = s.tracks.size[s.sdc_index, s.current_time_index, :2]
+        assert length > width

@@ -114,9 +114,16 @@ class WindowConfig:
 
 @dataclass
 class DecodeCounts:
-    """What decoding skipped without failing, by reason."""
+    """What decoding skipped without failing, by reason; and what it repaired, by kind."""
 
     skipped: Counter = field(default_factory=Counter)
+    repaired: Counter = field(default_factory=Counter)
+
+
+#: a vehicle whose box is wider than long by more than this (m) has its length and width swapped:
+#: the shared nuScenes file's ego is 1.73 m long and 4.08 m wide (the car is 4.08 x 1.73), which
+#: drew it sideways and made every closed-loop drive of it overlap the next lane's traffic
+SWAPPED_BOX_MARGIN = 0.1
 
 
 def _ids(keys) -> dict[str, int]:
@@ -278,6 +285,10 @@ def _tracks(tracks_in: dict, sdc_key: str, n: int, keep: np.ndarray, counts: Dec
             ok = _per_step(st["valid"], f"track {key}: valid", n, None) > 0.5
         except KeyError as e:
             raise ScenarioNetError("invalid", f"track {key}: state lacks {e}") from None
+        if typ == ObjectType.VEHICLE and ok.any() and \
+                np.median(lwh[1][ok]) > np.median(lwh[0][ok]) + SWAPPED_BOX_MARGIN:
+            lwh[0], lwh[1] = lwh[1], lwh[0]  # the box's long side lies along the heading (the direction of travel)
+            counts.repaired["vehicle_length_width_swapped"] += 1
         keys.append(key), types.append(typ), xyz.append(pos[keep]), size.append(np.stack(lwh, -1)[keep])
         heading.append(hd[keep]), vel.append(v[keep]), valid.append(ok[keep])
     if sdc_key not in keys:

@@ -72,6 +72,7 @@ class ReadSummary:
     errors: list[str] = field(default_factory=list)
     unknown_map_features: int = 0
     dropped: Counter = field(default_factory=Counter)  # ScenarioNet items of unknown kinds, by kind
+    repaired: Counter = field(default_factory=Counter)  # ScenarioNet values fixed on reading, by kind
 
     def as_dict(self) -> dict:
         return {
@@ -82,6 +83,7 @@ class ReadSummary:
             "errors": list(self.errors),
             "unknown_map_features": self.unknown_map_features,
             "dropped": dict(self.dropped),
+            "repaired": dict(self.repaired),
         }
 
     def line(self) -> str:
@@ -94,6 +96,8 @@ class ReadSummary:
             s += f"; {self.unknown_map_features} map features of unknown kind ignored"
         if self.dropped:
             s += "; dropped " + ", ".join(f"{k}: {v}" for k, v in sorted(self.dropped.items()))
+        if self.repaired:
+            s += "; repaired " + ", ".join(f"{k}: {v}" for k, v in sorted(self.repaired.items()))
         return s
 
     def bad(self, e: RecordError) -> None:
