@@ -17,6 +17,7 @@ from flowplan.eval.latency import ONLINE_MODES, bench, bench_online, format_onli
 from flowplan.export import export_onnx
 from flowplan.planner import build_planner
 from flowplan.planner.calibrate import calibrate_eta, write_calibration
+from flowplan.planner.online import check_warm_start
 
 
 def run_calibrate(args) -> int:
@@ -78,14 +79,12 @@ def _bench_online(args, backends) -> int:
     if args.ticks < 4 or args.scenes < 1:
         raise FlowplanError("--ticks must be >= 4 and --scenes >= 1")
     modes = tuple(m for m in ONLINE_MODES if m[1] in backends or not m[2])
-    if args.warm_steps is not None and (args.warm_start is None or args.warm_steps < 0):
-        raise FlowplanError("--warm-steps needs --warm-start: Euler steps (>= 1), or 0 for the adaptive sampler")
+    if args.warm_steps is not None and args.warm_start is None:
+        raise FlowplanError("--warm-steps needs --warm-start")
+    steps = 1 if args.warm_steps is None else args.warm_steps
+    check_warm_start(args.warm_start, steps)
     if args.warm_start is not None:
-        if not 0.0 < args.warm_start < 1.0:
-            raise FlowplanError(f"--warm-start {args.warm_start}: a flow time in (0, 1)")
-        steps = 1 if args.warm_steps is None else args.warm_steps
-        modes += tuple(warm_mode(args.warm_start, b, steps) for b in ("torch", "torch-graph")
-                       if b in backends)
+        modes += tuple(warm_mode(args.warm_start, b, steps) for b in ("torch", "torch-graph") if b in backends)
     scenes = list(itertools.islice(read_scenarios(args.online), args.scenes))
     ck = args.checkpoint or ("cpu-small" if args.preset == "cpu-small" else None)
     if ck is None:

@@ -49,6 +49,7 @@ class TrajectorySpace(nn.Module):
         # the per-step statistics of the states layout (the network's norm_mean / norm_std buffers)
         self._mean = torch.tensor(norm.mean[self.group], dtype=torch.float32)
         self._std = torch.tensor(norm.std[self.group], dtype=torch.float32)
+        self._projection: torch.Tensor | None = None  # encode_slots' fixed ridge projection (L, Tf), on first use
 
     @property
     def length(self) -> int:
@@ -95,7 +96,7 @@ class TrajectorySpace(nn.Module):
         if self.cfg.kind == "states":
             z = (x - self._mean.to(x)) / self._std.to(x)
         else:
-            if getattr(self, "_projection", None) is None:
+            if self._projection is None:
                 bm = self.basis.double()
                 a = bm.T @ bm + self.cfg.ridge * torch.eye(bm.shape[1], dtype=torch.float64)
                 self._projection = torch.linalg.solve(a, bm.T).float()  # (L, Tf)

@@ -48,12 +48,14 @@ def _per_sample(ctx: torch.Tensor, k: int):
 
 class FlowGenerator:
     """The flow ODE from noise (t = 0) to data (t = 1) with :class:`SamplerConfig`'s sampler;
-    ``generate(..., t0=...)`` integrates from a later time (a warm start's point on the path)."""
+    ``generate(..., t0=...)`` integrates from a later time (a warm start's point on the path):
+    ``warm_steps`` Euler steps, or (None) the adaptive sampler from t0."""
+
+    #: the planner may start it part-way along the path (:class:`~flowplan.planner.WarmStart`)
+    warm_start = True
 
     def __init__(self, sampler: SamplerConfig = SamplerConfig()):
         self.sampler = sampler
-        #: whether the planner may start it part-way along the path (the adaptive sampler only)
-        self.warm_start = sampler.method == "adaptive"
 
     def describe(self) -> dict:
         return asdict(self.sampler)

@@ -35,6 +35,15 @@ from flowplan.planner.planner import Goal, Plan, ScenePlanner, WarmStart
 TICK_STAGES = ("features", "encode", "sample", "qp", "total")
 
 
+def check_warm_start(t0: float | None, steps: int = 1) -> None:
+    """A one-line error for warm-start options the online planner cannot take (t0 None: off)."""
+    if t0 is not None and not 0.0 < t0 < 1.0:
+        raise FlowplanError(f"warm_start (--warm-start) {t0}: a flow time in (0, 1), or None")
+    if steps < 0:
+        raise FlowplanError(f"warm_steps (--warm-steps) {steps}: Euler steps from the warm start (>= 1), "
+                            "or 0 for the adaptive sampler")
+
+
 class OnlinePlanner:
     """A :class:`~flowplan.planner.planner.Planner` for a sequence of ticks. ``plan`` returns
     what the wrapped planner's ``plan`` returns for the same call; ``ticks`` records each call's
@@ -42,10 +51,7 @@ class OnlinePlanner:
     references) are wrapped too and only timed."""
 
     def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int = 1):
-        if warm_start is not None and not 0.0 < warm_start < 1.0:
-            raise FlowplanError(f"warm_start {warm_start}: a flow time in (0, 1), or None")
-        if warm_steps < 0:
-            raise FlowplanError("warm_steps: Euler steps from warm_start (>= 1), or 0 for the adaptive sampler")
+        check_warm_start(warm_start, warm_steps)
         self.planner = planner
         if isinstance(planner, ScenePlanner):
             planner.map_cache = MapCache(cache_size)
@@ -121,4 +127,4 @@ class OnlinePlanner:
         return getattr(self.planner, name)
 
 
-__all__ = ["OnlinePlanner", "TICK_STAGES"]
+__all__ = ["OnlinePlanner", "TICK_STAGES", "check_warm_start"]

@@ -106,6 +106,7 @@ class Plan:
 #: how the first of the K samples starts: at the noise's mode (zero), or a random draw as the others
 FIRST_SAMPLE = ("mode", "random")
 
+
 @dataclass(frozen=True)
 class WarmStart:
     """Start the flow part-way along the path, from the previous plan (closed loop: SDEdit for
@@ -243,7 +244,6 @@ class ScenePlanner:
                    "total": (time.perf_counter() - t_start) * 1e3}
         return assemble_plan(sample, g, states, refined, status, res.nfe.numpy(), [t.numpy() for t in res.times],
                              timings)
-
 
     def warm_guess(self, warm: WarmStart, sample: Sample, reference: torch.Tensor | None, k: int) -> torch.Tensor:
         """(K, S, L, 4) z^ of a :class:`WarmStart` in this plan's trajectory space: the ego slot

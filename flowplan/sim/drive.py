@@ -25,7 +25,7 @@ from flowplan.core.methods import BACKENDS, METHODS
 from flowplan.core.progress import progress as progress_bar
 from flowplan.data.sumo.network import SumoError
 from flowplan.data.sources import read_scenarios
-from flowplan.planner.online import OnlinePlanner
+from flowplan.planner.online import OnlinePlanner, check_warm_start
 from flowplan.planner.registry import build_planner
 from flowplan.sim.metrics import aggregate, rollout_metrics
 from flowplan.sim.replay import AGENT_MODES, GOAL_MODES, NotDrivable, ReplaySim
@@ -83,10 +83,7 @@ class DriveConfig:
             raise FlowplanError("--scenes must be >= 1")
         if self.backend not in BACKENDS:
             raise FlowplanError(f"--backend {self.backend!r}: one of {', '.join(BACKENDS)}")
-        if self.warm_start is not None and not 0.0 < self.warm_start < 1.0:
-            raise FlowplanError(f"--warm-start {self.warm_start}: a flow time in (0, 1)")
-        if self.warm_steps < 0:
-            raise FlowplanError("--warm-steps: Euler steps (>= 1), or 0 for the adaptive sampler")
+        check_warm_start(self.warm_start, self.warm_steps)
 
 
 class _Planners:

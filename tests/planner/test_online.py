@@ -134,6 +134,8 @@ def test_warm_start_continues_the_previous_plan(tiny):
     assert not np.array_equal(runs[0][1].ego_plan_world, later.ego_plan_world)
     for a, b in zip(*runs):
         assert np.array_equal(a.ego_plan_world, b.ego_plan_world) and np.array_equal(a.agents_pred_world, b.agents_pred_world)
+    euler = OnlinePlanner(build_planner("flow-euler-5", tiny[0]), warm_start=0.6, warm_steps=1)  # any flow sampler
+    assert [euler.plan(obs, goal=goal, seed=k).nfe.tolist() for k, obs in enumerate(ticks)] == [[5], [1], [1]]
     obs = World.of_scenario(make_scenario(seed=5, num_agents=3)).observe(10)  # another scene: from noise
     g2 = Goal(float(obs.tracks.xyz[0, 10, 0]) + 30.0, float(obs.tracks.xyz[0, 10, 1]))
     assert np.array_equal(warm.plan(obs, goal=g2, num_samples=1, seed=0).ego_plan_world,
