@@ -12,6 +12,7 @@ the transformer baseline.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 
 import torch
 from torch import nn
@@ -62,6 +63,7 @@ class PointNet(nn.Module):
     #: True: compute only the valid points (gather + scatter-max; fastest in eager PyTorch).
     #: False: compute every point slot and mask before the max -- the same values, but only
     #: dense ops, which onnxruntime runs much faster than its ScatterElements (set by the export)
+    #: and a frozen TorchScript graph too (:func:`dense_pooling`)
     packed: bool = True
 
     def forward(self, x: torch.Tensor, valid: torch.Tensor, poly: torch.Tensor) -> torch.Tensor:
@@ -99,6 +101,22 @@ class PointNet(nn.Module):
         h2 = self._post(h, self._pooled_term(pooled))
         out = (h2 + (m - 1.0) * 1e30).amax(1)  # invalid points sink below every valid value
         return out * m.amax(1)
+
+
+@contextmanager
+def dense_pooling(encoder: "SceneEncoder"):
+    """The encoder's PointNets on their dense path while the block runs (a trace records it).
+    Same values; in a frozen graph of cpu-small at batch 1 the dense path was faster than the
+    packed one (3.65 vs 4.01 ms per encoder call, docs/planner.md), unlike in eager PyTorch."""
+    nets = (encoder.agent_net, encoder.map_net)
+    before = [pn.packed for pn in nets]
+    try:
+        for pn in nets:
+            pn.packed = False
+        yield encoder
+    finally:
+        for pn, was in zip(nets, before):
+            pn.packed = was
 
 
 class EncoderLayer(nn.Module):
@@ -142,8 +160,19 @@ class EncoderLayer(nn.Module):
         out = (w[..., None] * vg).sum(2).reshape(b, n, d)
         return self.attn.out_proj(out)
 
+    def _full(self, h: torch.Tensor, keys: torch.Tensor) -> torch.Tensor:
+        """keys (B, 1, 1, N): which tokens every query may attend (a key-padding mask, broadcast
+        over heads and queries: a (B * heads, N, N) mask for nn.MultiheadAttention cost more to
+        build and copy than the attention itself at batch 1). The parameters of ``self.attn``."""
+        b, n, d = h.shape
+        q, k, v, _ = self._qkv(h)
+        p = self.attn.dropout if self.training else 0.0
+        out = nn.functional.scaled_dot_product_attention(q.transpose(1, 2), k.transpose(1, 2), v.transpose(1, 2),
+                                                         attn_mask=keys, dropout_p=p)
+        return self.attn.out_proj(out.transpose(1, 2).reshape(b, n, d))
+
     def _full_explicit(self, h: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-        """bias (B, 1, N, N): 0 where a query may attend a key, -1e30 where not."""
+        """bias (B, 1, 1, N): 0 where a query may attend a key, -1e30 where not."""
         b, n, d = h.shape
         q, k, v, dh = self._qkv(h)
         q, k, v = q.transpose(1, 2), k.transpose(1, 2), v.transpose(1, 2)  # (B, H, N, dh)
@@ -163,7 +192,7 @@ class EncoderLayer(nn.Module):
         elif self.explicit:
             a = self._full_explicit(h, attention[2])
         else:
-            a, _ = self.attn(h, h, h, attn_mask=attention[2], need_weights=False)
+            a = self._full(h, attention[1])
         x = x + a
         return x + self.ffn(self.norm2(x))
 
@@ -226,9 +255,9 @@ class SceneEncoder(nn.Module):
         return tok + self.pos(pos), torch.cat([agent_valid, map_valid], 1), pos
 
     def attention(self, valid: torch.Tensor, pos: torch.Tensor):
-        """What the layers attend over. full: ("full", allowed (B, N, N), additive mask
-        (B * heads, N, N) for nn.MultiheadAttention, or (B, 1, N, N) for the explicit path); knn: ("knn", idx (B, N, k), ok (B, N, k)) the k nearest
-        valid tokens. A query with no valid key (a padded token) attends to itself."""
+        """What the layers attend over. full: ("full", keys (B, 1, 1, N) bool, additive mask
+        (B, 1, 1, N) for the explicit path or None); knn: ("knn", idx (B, N, k), ok (B, N, k)) the
+        k nearest valid tokens (a query with no valid key attends to itself)."""
         bsz, n = valid.shape
         if self.cfg.attention == "knn":
             d = torch.cdist(pos, pos)
@@ -242,15 +271,13 @@ class SceneEncoder(nn.Module):
             idx = torch.where(none & first, ar, idx)
             ok = ok | (none & first)
             return ("knn", idx, ok)
-        allowed = valid[:, None, :].expand(bsz, n, n)
-        ar = torch.arange(n, device=valid.device)
-        eye = (ar[:, None] == ar[None, :])[None]  # not torch.eye: onnxruntime has no bool EyeLike
-        allowed = allowed | (eye & ~allowed.any(-1, keepdim=True))
+        # every query attends every valid token (key padding); a sample without any valid token
+        # lets its first token be a key, so no softmax row is empty (its outputs are zeroed later)
+        first = torch.arange(n, device=valid.device) == 0
+        keys = (valid | (first & ~valid.any(-1, keepdim=True)))[:, None, None, :]  # (B, 1, 1, N)
         if self.layers and self.layers[0].explicit:
-            return ("full", allowed, (allowed[:, None].to(pos.dtype) - 1.0) * 1e30)
-        mask = torch.zeros(allowed.shape, dtype=torch.float32, device=valid.device)
-        mask = mask.masked_fill(~allowed, float("-inf"))
-        return ("full", allowed, mask.repeat_interleave(self.cfg.heads, dim=0))
+            return ("full", keys, (keys.to(pos.dtype) - 1.0) * 1e30)
+        return ("full", keys, None)
 
     def forward(self, b: SceneBatch, goal: torch.Tensor | None = None):
         tok, valid, pos = self.tokens(b)

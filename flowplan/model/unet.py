@@ -26,6 +26,31 @@ def time_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
     return torch.cat([torch.sin(args), torch.cos(args)], dim=-1)
 
 
+#: a convolution runs as one GEMM over its im2col columns when its output has at most this many
+#: steps and this many rows (batch x steps) and each output reads at least GEMM_MIN_K inputs
+GEMM_MAX_STEPS, GEMM_MAX_ROWS, GEMM_MIN_K = 8, 48, 384
+
+
+def conv1d(layer: nn.Conv1d, x: torch.Tensor) -> torch.Tensor:
+    """``layer(x)``, computed as x's im2col columns (B * L_out, C_in * k) times the weight where
+    the output is short: PyTorch's CPU convolution multiplies the weight with each sample's
+    columns separately, with L_out as the GEMM's narrow side -- at the U-Net's coarse levels
+    (4-8 steps, 256-512 channels) 2-4x slower than one x @ W^T over the whole batch (docs/planner.md).
+    Same values to float rounding (~1e-6 relative)."""
+    b, cin, n = x.shape
+    k, stride, pad = layer.kernel_size[0], layer.stride[0], layer.padding[0]
+    lout = (n + 2 * pad - k) // stride + 1
+    if (lout > GEMM_MAX_STEPS or b * lout > GEMM_MAX_ROWS or cin * k < GEMM_MIN_K or layer.groups != 1
+            or torch.onnx.is_in_onnx_export()):  # an exported graph keeps Conv: its runtime picks the kernel
+        return layer(x)
+    if k == 1 and stride == 1 and pad == 0:
+        cols = x.transpose(1, 2)  # (B, L, C)
+    else:
+        cols = nn.functional.pad(x, (pad, pad)).unfold(2, k, stride).transpose(1, 2)  # (B, L_out, C, k)
+    out = nn.functional.linear(cols.reshape(b * lout, cin * k), layer.weight.reshape(layer.out_channels, -1), layer.bias)
+    return out.view(b, lout, -1).transpose(1, 2)
+
+
 class ResBlock(nn.Module):
     """Conv-GroupNorm-SiLU x 2 with FiLM (scale, shift) from the condition."""
 
@@ -41,10 +66,10 @@ class ResBlock(nn.Module):
         self.act = nn.SiLU()
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        h = self.act(self.norm1(self.conv1(x)))
+        h = self.act(self.norm1(conv1d(self.conv1, x)))
         scale, shift = self.film(cond)[..., None].chunk(2, dim=1)
-        h = self.norm2(self.conv2(h)) * (1 + scale) + shift
-        return self.act(h) + self.skip(x)
+        h = self.norm2(conv1d(self.conv2, h)) * (1 + scale) + shift
+        return self.act(h) + (conv1d(self.skip, x) if isinstance(self.skip, nn.Conv1d) else x)
 
 
 class VelocityUNet(nn.Module):
@@ -90,14 +115,14 @@ class VelocityUNet(nn.Module):
     def forward(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         b, s, tf, d = z.shape
         cond = self.cond(torch.cat([time_embedding(t, self.cfg.time_dim).to(c.dtype), c], dim=-1))
-        x = self.inp(z.permute(0, 1, 3, 2).reshape(b, s * d, tf))
+        x = conv1d(self.inp, z.permute(0, 1, 3, 2).reshape(b, s * d, tf))
         skips, lengths = [], []
         for blocks, pool in zip(self.down, self.pool):
             for blk in blocks:
                 x = blk(x, cond)
             skips.append(x)
             lengths.append(x.shape[-1])
-            x = pool(x)
+            x = conv1d(pool, x) if isinstance(pool, nn.Conv1d) else x
         for blk in self.mid:
             x = blk(x, cond)
         log_sigma = self.variance(torch.cat([x.mean(-1), cond], dim=-1)).squeeze(-1)
@@ -107,5 +132,5 @@ class VelocityUNet(nn.Module):
             x = torch.cat([x, skip], dim=1)
             for blk in blocks:
                 x = blk(x, cond)
-        v = self.out(x).reshape(b, s, d, tf).permute(0, 1, 3, 2)
+        v = conv1d(self.out[2], self.out[1](self.out[0](x))).reshape(b, s, d, tf).permute(0, 1, 3, 2)
         return v, log_sigma

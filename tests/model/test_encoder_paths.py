@@ -1,11 +1,12 @@
 """The encoder's alternative code paths compute the same function: packed vs dense
-PointNet pooling, fused vs explicit full attention, and gathered local (kNN)
-attention vs full attention restricted to the same neighbours."""
+PointNet pooling, the key-padding attention vs nn.MultiheadAttention with a full mask,
+fused vs explicit full attention, and gathered local (kNN) attention vs full attention
+restricted to the same neighbours."""
 
 import torch
 
 from flowplan.model.config import EncoderConfig
-from flowplan.model.encoder import EncoderLayer, PointNet, SceneEncoder
+from flowplan.model.encoder import EncoderLayer, PointNet, SceneEncoder, dense_pooling
 
 
 def test_pointnet_dense_equals_packed():
@@ -21,6 +22,13 @@ def test_pointnet_dense_equals_packed():
     assert torch.allclose(a, b, atol=1e-6) and a[3].abs().max() == 0 and b[3].abs().max() == 0
 
 
+def test_dense_pooling_is_scoped():
+    enc = SceneEncoder(EncoderConfig(d_model=16, heads=2, layers=1))
+    with dense_pooling(enc):
+        assert not enc.agent_net.packed and not enc.map_net.packed
+    assert enc.agent_net.packed and enc.map_net.packed
+
+
 def _inputs(n=40, b=2, seed=0):
     g = torch.Generator().manual_seed(seed)
     valid = torch.rand(b, n, generator=g) < 0.7
@@ -28,6 +36,27 @@ def _inputs(n=40, b=2, seed=0):
     valid[1, :3] = True  # fewer valid tokens than k
     pos = torch.randn(b, n, 2, generator=g) * 20
     return valid, pos
+
+
+def test_key_padding_attention_equals_multihead_attention_with_a_full_mask():
+    """The layer's full attention (one (B, 1, 1, N) key mask) against nn.MultiheadAttention on
+    the same parameters with the (B * heads, N, N) mask it replaced; a sample with no valid token
+    stays finite (its first token is its only key)."""
+    torch.manual_seed(3)
+    cfg = EncoderConfig(d_model=32, heads=4, layers=1)
+    enc = SceneEncoder(cfg).eval()
+    layer = enc.layers[0]
+    valid, pos = _inputs(b=3)
+    valid[2] = False
+    h = torch.randn(3, 40, 32)
+    allowed = valid[:, None, :].expand(3, 40, 40).clone()
+    allowed[2, :, 0] = True
+    mask = torch.zeros(3, 40, 40).masked_fill(~allowed, float("-inf")).repeat_interleave(4, dim=0)
+    with torch.no_grad():
+        ours = layer._full(layer.norm1(h), enc.attention(valid, pos)[1])
+        ref, _ = layer.attn(layer.norm1(h), layer.norm1(h), layer.norm1(h), attn_mask=mask, need_weights=False)
+    assert torch.isfinite(ours).all()
+    assert torch.allclose(ours, ref, atol=1e-5)
 
 
 def test_explicit_full_attention_equals_multihead_attention():

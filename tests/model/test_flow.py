@@ -131,3 +131,28 @@ def test_goal_replacement_changes_the_context(net):
         c1 = net.encode(b)[0]
         c2 = net.encode(b, goal=b.goal + torch.tensor([[0.0, 5.0, 0, 0, 0, 0]]))[0]
     assert not torch.allclose(c1, c2)
+
+
+@pytest.mark.parametrize("cin,cout,k,stride,b,n", [(256, 256, 5, 1, 1, 4), (512, 256, 1, 1, 2, 8),
+                                                   (128, 128, 3, 2, 6, 8), (96, 64, 5, 1, 6, 8)])
+def test_conv1d_gemm_path_equals_the_convolution(cin, cout, k, stride, b, n):
+    """unet.conv1d's im2col GEMM equals nn.Conv1d where it is taken (every case here is inside
+    its gate: the layer's own forward is never called), and the layer itself outside the gate."""
+    from flowplan.model import unet
+
+    torch.manual_seed(0)
+    layer = torch.nn.Conv1d(cin, cout, k, stride=stride, padding=k // 2)
+    x = torch.randn(b, cin, n)
+    with torch.no_grad():
+        ref = layer(x)
+
+        def refuse(_):
+            raise AssertionError("the GEMM path was not taken")
+
+        layer.forward = refuse
+        out = unet.conv1d(layer, x)
+    assert out.shape == ref.shape
+    assert torch.allclose(out, ref, atol=1e-5, rtol=1e-5)
+    long = torch.randn(1, cin, 4 * unet.GEMM_MAX_STEPS)
+    with pytest.raises(AssertionError, match="not taken"):
+        unet.conv1d(layer, long)  # too long for the GEMM: the layer's forward runs
