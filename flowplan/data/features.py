@@ -435,7 +435,8 @@ def ego_candidates(scenario: Scenario, mode: str) -> list[int]:
 
 
 def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCounter | None = None, *,
-                goal: np.ndarray | None = None, map_cache: MapCache | None = None) -> Sample | None:
+                goal: np.ndarray | None = None, map_cache: MapCache | None = None,
+                future: bool = True) -> Sample | None:
     """The sample for ``ego`` (a track index) at the scenario's current step, or None (reason
     counted in ``skips``). The one feature function of training, evaluation and driving.
 
@@ -443,7 +444,11 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     last future step, and the ego's whole future must be recorded. ``goal`` given (online
     planning, closed loop): a world-frame pose (x, y, heading, vx, vy); no future is needed,
     and the future arrays hold whatever the scenario records (their masks say what).
-    ``map_cache``: reuse the map's ego-independent part across calls (same result)."""
+    ``map_cache``: reuse the map's ego-independent part across calls (same result).
+    ``future=False`` (with a ``goal``): leave the future arrays empty (all invalid) -- a planner
+    reads none of them, and the futures of the 64 context agents were a third of a tick's features."""
+    if not future and goal is None:
+        raise ValueError("make_sample(future=False) needs a goal: without one the goal is read from the future")
     tr = scenario.tracks
     cur = scenario.current_time_index
     skips = skips if skips is not None else SkipCounter()
@@ -462,7 +467,8 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     origin = np.array([tr.xyz[ego, cur, 0], tr.xyz[ego, cur, 1], float(tr.heading[ego, cur])], np.float64)
 
     ego_h, ego_hv = _states(scenario, np.array([ego]), hist, origin)
-    ego_f, ego_fv = _states(scenario, np.array([ego]), fut, origin)
+    ego_f, ego_fv = (_states(scenario, np.array([ego]), fut, origin) if future else
+                     (np.zeros((1, cfg.future, 4), np.float32), np.zeros((1, cfg.future), bool)))
 
     a = cfg.num_agents
     sel = select_agents(scenario, ego, cur, a, cfg.agent_radius)
@@ -474,7 +480,8 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     ag_type = np.zeros(a, np.int8)
     if len(sel):
         ag_h[: len(sel)], ag_hv[: len(sel)] = _states(scenario, sel, hist, origin)
-        ag_f[: len(sel)], ag_fv[: len(sel)] = _states(scenario, sel, fut, origin)
+        if future:
+            ag_f[: len(sel)], ag_fv[: len(sel)] = _states(scenario, sel, fut, origin)
         ag_valid[: len(sel)] = True
         ag_type[: len(sel)] = tr.object_type[sel]
 
@@ -497,7 +504,8 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     ctx_h[:n, :, AgentChannel.LENGTH] = np.where(valid, tr.size[ctx][:, hist, 0], 0)
     ctx_h[:n, :, AgentChannel.WIDTH] = np.where(valid, tr.size[ctx][:, hist, 1], 0)
     ctx_hv[:n] = valid
-    ctx_f[:n], ctx_fv[:n] = _states(scenario, ctx, fut, origin)
+    if future:
+        ctx_f[:n], ctx_fv[:n] = _states(scenario, ctx, fut, origin)
     ctx_type = np.zeros(c, np.int8)
     ctx_type[:n] = tr.object_type[ctx]
     ctx_valid = np.zeros(c, bool)

@@ -10,6 +10,8 @@ Times t_k = k dt, k = 1..Tf, after the current step (t = 0). Shapes: (..., Tf, 4
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 from flowplan.core.constants import DT
@@ -26,18 +28,25 @@ def constant_velocity(p0: torch.Tensor, v0: torch.Tensor, tf: int, dt: float = D
     return torch.cat([pos, v0[..., None, :].expand_as(pos)], -1)
 
 
+@functools.lru_cache(maxsize=16)
+def _hermite_basis(tf: int, dt: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """(2 Tf, 4): rows 0..Tf-1 map (p0, v0, p1, v1) to the positions at t_1..t_Tf, rows Tf.. to
+    the velocities (the Hermite basis functions and their derivatives; computed once per shape)."""
+    T = tf * dt
+    s = torch.arange(1, tf + 1, dtype=torch.float64) * dt / T  # (Tf,) in (0, 1]
+    pos = torch.stack([2 * s**3 - 3 * s**2 + 1, (s**3 - 2 * s**2 + s) * T, -2 * s**3 + 3 * s**2, (s**3 - s**2) * T], -1)
+    vel = torch.stack([(6 * s**2 - 6 * s) / T, 3 * s**2 - 4 * s + 1, (-6 * s**2 + 6 * s) / T, 3 * s**2 - 2 * s], -1)
+    return torch.cat([pos, vel]).to(dtype=dtype, device=device)
+
+
 def hermite(p0: torch.Tensor, v0: torch.Tensor, p1: torch.Tensor, v1: torch.Tensor, tf: int,
             dt: float = DT) -> torch.Tensor:
     """(..., Tf, 4): the cubic with p(0) = p0, p'(0) = v0, p(T) = p1, p'(T) = v1, T = Tf dt,
-    sampled at t_1..t_Tf (positions and their exact derivatives)."""
-    T = tf * dt
-    s = (_times(tf, dt, p0) / T)[:, None]  # (Tf, 1) in (0, 1]
-    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
-    P0, V0, P1, V1 = (x[..., None, :] for x in (p0, v0, p1, v1))
-    pos = h00 * P0 + h10 * T * V0 + h01 * P1 + h11 * T * V1
-    vel = (d00 * P0 + d10 * T * V0 + d01 * P1 + d11 * T * V1) / T
-    return torch.cat([pos, vel], -1)
+    sampled at t_1..t_Tf (positions and their exact derivatives). One product with the basis
+    of :func:`_hermite_basis` (the planner computes a reference every tick)."""
+    coef = torch.stack([p0, v0, p1, v1], -2)  # (..., 4, 2)
+    both = torch.matmul(_hermite_basis(tf, float(dt), p0.dtype, p0.device), coef)  # (..., 2 Tf, 2)
+    return torch.cat([both[..., :tf, :], both[..., tf:, :]], -1)
 
 
 def reference_futures(ego_now: torch.Tensor, goal: torch.Tensor, agents_now: torch.Tensor, tf: int,

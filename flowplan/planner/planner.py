@@ -207,7 +207,7 @@ class ScenePlanner:
             raise FlowplanError("num_samples must be >= 1")
         t_start = time.perf_counter()
         sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal,
-                                                                    map_cache=self.map_cache)
+                                                                    map_cache=self.map_cache, future=False)
         g = sample.goal if goal is None else self.goal_vector(sample, goal)
         batch = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t_feat = time.perf_counter()
@@ -269,10 +269,11 @@ class ScenePlanner:
 
 
 def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = None, goal: Goal | None = None,
-              map_cache: MapCache | None = None) -> Sample:
+              map_cache: MapCache | None = None, future: bool = True) -> Sample:
     """The model input for track ``ego`` (default: the SDC) of a scenario at its current step, or
     a one-line error saying why not. With a ``goal`` the scene needs no recorded future (online
-    planning: the closed loop plans from history, map and signals only)."""
+    planning: the closed loop plans from history, map and signals only); ``future=False`` (with a
+    goal) does not read the recorded future at all (a plan needs none)."""
     ego = scenario.sdc_index if ego is None else ego
     skips = SkipCounter()
     pose = None
@@ -280,7 +281,7 @@ def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = Non
         cur = scenario.current_time_index
         pose = goal.pose(scenario.tracks.xyz[ego, cur, :2],
                          float(np.hypot(*scenario.tracks.velocity[ego, cur].astype(np.float64))))
-    s = make_sample(scenario, ego, features, skips, goal=pose, map_cache=map_cache)
+    s = make_sample(scenario, ego, features, skips, goal=pose, map_cache=map_cache, future=future or goal is None)
     if s is None:
         reason = ", ".join(skips.counts) or "unknown"
         raise FlowplanError(f"scenario {scenario.scenario_id}: cannot plan for track {ego} ({reason})")

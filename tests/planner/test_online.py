@@ -39,6 +39,26 @@ def test_map_cache_gives_identical_features():
     assert cache.misses == 3 and len(cache._entries) == 2  # least recently used out
 
 
+def test_planning_reads_no_future(tiny):
+    """A plan of a scene is the plan of its full sample: the futures the planner skips
+    (``future=False``) feed nothing; every other field of the sample is the same."""
+    from flowplan.planner.planner import sample_of
+
+    obs = make_scenario(seed=6, num_agents=5)  # a logged scene: its future is recorded
+    cur = obs.current_time_index
+    goal = Goal(float(obs.tracks.xyz[0, cur, 0]) + 30.0, float(obs.tracks.xyz[0, cur, 1]))
+    full, lean = sample_of(obs, FEATURES, goal=goal), sample_of(obs, FEATURES, goal=goal, future=False)
+    assert full.ctx_future_valid.any() and not lean.ctx_future_valid.any() and not lean.agents_future_valid.any()
+    for name in type(full).array_fields():
+        if "future" not in name and name not in ("target", "target_valid"):
+            assert np.array_equal(getattr(full, name), getattr(lean, name)), name
+    planner = build_planner("flow-adaptive", tiny[0])
+    a, b = planner.plan(obs, goal=goal, num_samples=2, seed=1), planner.plan(full, goal=goal, num_samples=2, seed=1)
+    assert np.array_equal(a.ego_plan_world, b.ego_plan_world) and np.array_equal(a.agents_pred_world, b.agents_pred_world)
+    with pytest.raises(ValueError, match="needs a goal"):
+        make_sample(obs, obs.sdc_index, FEATURES, future=False)
+
+
 def test_static_map_is_frame_invariant():
     sc = make_scenario(seed=1)
     st = StaticMap.of(sc, FEATURES)
