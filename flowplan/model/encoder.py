@@ -103,12 +103,18 @@ class PointNet(nn.Module):
         return out * m.amax(1)
 
 
+#: the widest PointNet a graph runs on its dense path (:func:`dense_pooling`)
+DENSE_GRAPH_MAX_WIDTH = 64
+
+
 @contextmanager
-def dense_pooling(encoder: "SceneEncoder"):
-    """The encoder's PointNets on their dense path while the block runs (a trace records it).
-    Same values; in a frozen graph of cpu-small at batch 1 the dense path was faster than the
-    packed one (3.65 vs 4.01 ms per encoder call, docs/planner.md), unlike in eager PyTorch."""
-    nets = (encoder.agent_net, encoder.map_net)
+def dense_pooling(encoder: "SceneEncoder", max_width: int = DENSE_GRAPH_MAX_WIDTH):
+    """The encoder's PointNets on their dense path while the block runs (a trace records it), if
+    they are at most ``max_width`` wide. Same values; in a frozen graph at batch 1 the dense path
+    was faster for cpu-small's 64-wide PointNets (3.65 vs 4.01 ms per encoder call) and slower for
+    the paper's 256-wide ones (97 vs 66 ms traced under bf16 autocast: the padded point slots'
+    compute outweighs the gather), unlike in eager PyTorch, where packed won for both (docs/planner.md)."""
+    nets = (encoder.agent_net, encoder.map_net) if encoder.cfg.d_model <= max_width else ()
     before = [pn.packed for pn in nets]
     try:
         for pn in nets:
@@ -163,7 +169,8 @@ class EncoderLayer(nn.Module):
     def _full(self, h: torch.Tensor, keys: torch.Tensor) -> torch.Tensor:
         """keys (B, 1, 1, N): which tokens every query may attend (a key-padding mask, broadcast
         over heads and queries: a (B * heads, N, N) mask for nn.MultiheadAttention cost more to
-        build and copy than the attention itself at batch 1). The parameters of ``self.attn``."""
+        build and copy than the attention itself at batch 1), or a (B, 1, N, N) mask (bool, or
+        additive: -inf where not) of each query's own keys. The parameters of ``self.attn``."""
         b, n, d = h.shape
         q, k, v, _ = self._qkv(h)
         p = self.attn.dropout if self.training else 0.0
@@ -188,7 +195,7 @@ class EncoderLayer(nn.Module):
         """``attention``: from :meth:`SceneEncoder.attention`."""
         h = self.norm1(x)
         if attention[0] == "knn":
-            a = self._local(h, attention[1], attention[2])
+            a = self._local(h, attention[1], attention[2]) if len(attention) == 3 else self._full(h, attention[3])
         elif self.explicit:
             a = self._full_explicit(h, attention[2])
         else:
@@ -257,7 +264,9 @@ class SceneEncoder(nn.Module):
     def attention(self, valid: torch.Tensor, pos: torch.Tensor):
         """What the layers attend over. full: ("full", keys (B, 1, 1, N) bool, additive mask
         (B, 1, 1, N) for the explicit path or None); knn: ("knn", idx (B, N, k), ok (B, N, k)) the
-        k nearest valid tokens (a query with no valid key attends to itself)."""
+        k nearest valid tokens (a query with no valid key attends to itself), in inference (not
+        training, not the export's explicit path) with the same neighbours as a fourth item, an
+        additive (B, 1, N, N) mask."""
         bsz, n = valid.shape
         if self.cfg.attention == "knn":
             d = torch.cdist(pos, pos)
@@ -270,7 +279,15 @@ class SceneEncoder(nn.Module):
             first = torch.arange(k, device=valid.device) == 0
             idx = torch.where(none & first, ar, idx)
             ok = ok | (none & first)
-            return ("knn", idx, ok)
+            if self.training or (self.layers and self.layers[0].explicit):
+                return ("knn", idx, ok)
+            # inference: the same neighbours as one (B, 1, N, N) additive mask for SDPA, built once
+            # for every layer -- faster than the gather at batch 1 (docs/planner.md) but O(N^2)
+            # memory per sample, so training keeps the gather
+            # a sum, not a plain scatter: a query's self-fallback index may repeat among its not-ok ones
+            allowed = torch.zeros(bsz, n, n, dtype=pos.dtype, device=valid.device).scatter_add(2, idx, ok.to(pos.dtype)) > 0
+            bias = torch.zeros(allowed.shape, dtype=pos.dtype, device=valid.device).masked_fill(~allowed, float("-inf"))
+            return ("knn", idx, ok, bias[:, None])
         # every query attends every valid token (key padding); a sample without any valid token
         # lets its first token be a key, so no softmax row is empty (its outputs are zeroed later)
         first = torch.arange(n, device=valid.device) == 0

@@ -27,6 +27,29 @@ def test_dense_pooling_is_scoped():
     with dense_pooling(enc):
         assert not enc.agent_net.packed and not enc.map_net.packed
     assert enc.agent_net.packed and enc.map_net.packed
+    wide = SceneEncoder(EncoderConfig(d_model=128, heads=2, layers=1))
+    with dense_pooling(wide):  # wider than the graph's dense limit: stays packed
+        assert wide.map_net.packed
+
+
+def test_inference_knn_mask_equals_the_gathered_attention():
+    """In eval the kNN layers attend through one (B, 1, N, N) mask of the same neighbours; in
+    training through the gather: the same function."""
+    torch.manual_seed(4)
+    cfg = EncoderConfig(d_model=32, heads=4, layers=2, attention="knn", k_nearest=8)
+    enc = SceneEncoder(cfg).eval()
+    valid, pos = _inputs(b=3)
+    valid[2] = False  # no valid token: every query falls back to itself
+    att = enc.attention(valid, pos)
+    assert len(att) == 4 and att[3].shape == (3, 1, 40, 40)
+    h = torch.randn(3, 40, 32)
+    with torch.no_grad():
+        masked = [layer(h, att) for layer in enc.layers]
+        gathered = [layer(h, att[:3]) for layer in enc.layers]
+    for a, b in zip(masked, gathered):
+        assert torch.isfinite(a).all() and torch.allclose(a, b, atol=1e-5)
+    enc.train()
+    assert len(enc.attention(valid, pos)) == 3
 
 
 def _inputs(n=40, b=2, seed=0):
@@ -79,7 +102,7 @@ def test_local_attention_equals_full_attention_on_the_same_neighbours():
     enc = SceneEncoder(cfg).eval()
     layer: EncoderLayer = enc.layers[0]
     valid, pos = _inputs()
-    kind, idx, ok = enc.attention(valid, pos)
+    kind, idx, ok = enc.attention(valid, pos)[:3]
     assert kind == "knn" and idx.shape == (2, 40, 8)
     # every query keeps at least one neighbour; row 1 has only 3 valid tokens to choose from
     assert ok.any(-1).all() and ok[1].sum(-1).max() == 3
