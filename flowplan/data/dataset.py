@@ -160,8 +160,11 @@ class SceneBatch:
 def collate(items: list[dict[str, np.ndarray]]) -> SceneBatch:
     """Stack samples into a :class:`SceneBatch` (int8 types become int64 for embeddings)."""
     out = {}
+    one = len(items) == 1
     for f in fields(SceneBatch):
-        arr = np.stack([it[f.name] for it in items])
+        a = items[0][f.name]
+        # one writable sample (a planner's tick): a view with a batch axis, no copy
+        arr = a[None] if one and a.flags.writeable and a.flags.c_contiguous else np.stack([it[f.name] for it in items])
         t = torch.from_numpy(arr)
         if t.dtype in (torch.int8, torch.int16):
             t = t.long()

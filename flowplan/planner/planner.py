@@ -19,7 +19,7 @@ from flowplan.core.constants import DT, FUTURE, NUM_AGENTS
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
 from flowplan.data.features import (FeatureConfig, GoalChannel, MapCache, Sample, SkipCounter, State,
-                                    from_ego_frame, make_sample, rotate_to_ego, to_ego_frame)
+                                    from_ego_frame, make_sample, to_ego_frame)
 from flowplan.data.types import Scenario
 from flowplan.model.inputs import EncoderInputs
 from flowplan.model.space import TrajectorySpace
@@ -257,9 +257,12 @@ class ScenePlanner:
         ahead = np.arange(1, e + 1, dtype=np.float64)[:, None] * DT
         ext = np.concatenate([last[..., :2] + last[..., 2:] * ahead, np.broadcast_to(last[..., 2:], (kp, e, 2))], -1)
         shifted = np.concatenate([ego[:, e:], ext], 1)  # step j of the new plan = step j + e of the old
+        # the previous ego frame in this one: a rotation by the heading change and the old origin's offset
+        dh = float(prev.origin[2] - sample.origin[2])
+        rot_t = np.array([[np.cos(dh), np.sin(dh)], [-np.sin(dh), np.cos(dh)]])  # R(dh)^T
         x = np.zeros((kp, self.space.slots, tf, 4))
-        x[:, 0, :, :2] = to_ego_frame(from_ego_frame(shifted[..., :2], prev.origin), sample.origin)
-        x[:, 0, :, 2:] = rotate_to_ego(rotate_to_ego(shifted[..., 2:], -prev.origin[2]), sample.origin[2])
+        x[:, 0, :, :2] = shifted[..., :2] @ rot_t + to_ego_frame(prev.origin[:2], sample.origin)
+        x[:, 0, :, 2:] = shifted[..., 2:] @ rot_t
         ref = None if reference is None else reference.expand(kp, -1, -1, -1)
         slots = torch.zeros(kp, self.space.slots, dtype=torch.bool)
         slots[:, 0] = True
