@@ -12,7 +12,6 @@ the transformer baseline.
 from __future__ import annotations
 
 import math
-from contextlib import contextmanager
 
 import torch
 from torch import nn
@@ -63,7 +62,6 @@ class PointNet(nn.Module):
     #: True: compute only the valid points (gather + scatter-max; fastest in eager PyTorch).
     #: False: compute every point slot and mask before the max -- the same values, but only
     #: dense ops, which onnxruntime runs much faster than its ScatterElements (set by the export)
-    #: and a frozen TorchScript graph too (:func:`dense_pooling`)
     packed: bool = True
 
     def forward(self, x: torch.Tensor, valid: torch.Tensor, poly: torch.Tensor) -> torch.Tensor:
@@ -101,28 +99,6 @@ class PointNet(nn.Module):
         h2 = self._post(h, self._pooled_term(pooled))
         out = (h2 + (m - 1.0) * 1e30).amax(1)  # invalid points sink below every valid value
         return out * m.amax(1)
-
-
-#: the widest PointNet a graph runs on its dense path (:func:`dense_pooling`)
-DENSE_GRAPH_MAX_WIDTH = 64
-
-
-@contextmanager
-def dense_pooling(encoder: "SceneEncoder", max_width: int = DENSE_GRAPH_MAX_WIDTH):
-    """The encoder's PointNets on their dense path while the block runs (a trace records it), if
-    they are at most ``max_width`` wide. Same values; in a frozen graph at batch 1 the dense path
-    was faster for cpu-small's 64-wide PointNets (3.65 vs 4.01 ms per encoder call) and slower for
-    the paper's 256-wide ones (97 vs 66 ms traced under bf16 autocast: the padded point slots'
-    compute outweighs the gather), unlike in eager PyTorch, where packed won for both (docs/planner.md)."""
-    nets = (encoder.agent_net, encoder.map_net) if encoder.cfg.d_model <= max_width else ()
-    before = [pn.packed for pn in nets]
-    try:
-        for pn in nets:
-            pn.packed = False
-        yield encoder
-    finally:
-        for pn, was in zip(nets, before):
-            pn.packed = was
 
 
 class EncoderLayer(nn.Module):

@@ -16,7 +16,6 @@ import warnings
 import torch
 
 from flowplan.core.errors import FlowplanError
-from flowplan.model.encoder import dense_pooling
 from flowplan.model.flow import SceneNet
 from flowplan.model.inputs import ENCODER_INPUTS, EncoderInputs
 
@@ -127,8 +126,7 @@ class TorchGraphBackend(TorchBackend):
     and the velocity step -- run as TorchScript graphs: traced on the first call of each input
     shape, frozen (weights folded in as constants) and passed through
     ``torch.jit.optimize_for_inference`` (oneDNN fuses convolutions and linear layers with their
-    activations); the encoder is traced on its PointNets' dense path (:func:`dense_pooling`:
-    no gather / scatter, faster as a graph). Same weights and arithmetic as eager fp32: outputs agree to ~1e-6
+    activations). Same weights and arithmetic as eager fp32: outputs agree to ~1e-6
     (tests/planner/test_online.py). At batch 1 on two cores the velocity step of cpu-small took
     2.1 ms against 3.1 ms eager (docs/planner.md); tracing costs ~0.2 s per shape, once.
     ``precision="bf16-encoder"`` keeps the encoder eager under bf16 autocast (AMX: the paper
@@ -175,9 +173,6 @@ class TorchGraphBackend(TorchBackend):
             return super().encode(inputs, goal)
         inputs = inputs.to(self.device)
         args = (goal.to(self.device), *(getattr(inputs, k) for k in ENCODER_INPUTS))
-        if self._key("encoder", args) not in self._graphs:
-            with dense_pooling(self.net.encoder):  # traced on the PointNets' dense path (faster as a graph)
-                self._graph("encoder", _EncoderGraph(self.net.encoder), args)
         return self._graph("encoder", _EncoderGraph(self.net.encoder), args)(*args).float()
 
     @torch.no_grad()

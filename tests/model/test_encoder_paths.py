@@ -6,7 +6,7 @@ restricted to the same neighbours."""
 import torch
 
 from flowplan.model.config import EncoderConfig
-from flowplan.model.encoder import EncoderLayer, PointNet, SceneEncoder, dense_pooling
+from flowplan.model.encoder import EncoderLayer, PointNet, SceneEncoder
 
 
 def test_pointnet_dense_equals_packed():
@@ -20,16 +20,6 @@ def test_pointnet_dense_equals_packed():
         pn.packed = False
         b = pn(x, valid, poly)
     assert torch.allclose(a, b, atol=1e-6) and a[3].abs().max() == 0 and b[3].abs().max() == 0
-
-
-def test_dense_pooling_is_scoped():
-    enc = SceneEncoder(EncoderConfig(d_model=16, heads=2, layers=1))
-    with dense_pooling(enc):
-        assert not enc.agent_net.packed and not enc.map_net.packed
-    assert enc.agent_net.packed and enc.map_net.packed
-    wide = SceneEncoder(EncoderConfig(d_model=128, heads=2, layers=1))
-    with dense_pooling(wide):  # wider than the graph's dense limit: stays packed
-        assert wide.map_net.packed
 
 
 def test_inference_knn_mask_equals_the_gathered_attention():
