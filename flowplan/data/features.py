@@ -339,7 +339,8 @@ class StaticMap:
 
     world (P, 2) float64, types (F,) int8 :class:`MapType` per polyline, lane_ids (F,) int64
     (-1: not a lane), chunk (P,) / position (P,) chunk number and index within it per point,
-    chunk_feature (C,) polyline of each chunk, starts (C,) first point of each chunk.
+    chunk_feature (C,) polyline of each chunk, starts (C,) first point of each chunk,
+    box (C, 4) each chunk's bounding box (x min, y min, x max, y max; world frame).
     """
 
     world: np.ndarray
@@ -349,13 +350,36 @@ class StaticMap:
     position: np.ndarray
     chunk_feature: np.ndarray
     starts: np.ndarray
+    box: np.ndarray
 
     @staticmethod
     def of(scenario: Scenario, cfg: FeatureConfig) -> "StaticMap":
         world, feat, types, lane_ids = _map_arrays(scenario)
         chunk, position, chunk_feat = split_and_chunk(world, feat, cfg.split_gap, cfg.points_per_polyline)
         starts = np.nonzero(np.r_[True, chunk[1:] != chunk[:-1]])[0] if len(chunk) else np.zeros(0, np.int64)
-        return StaticMap(world, types, lane_ids, chunk, position, chunk_feat, starts)
+        box = (np.concatenate([np.minimum.reduceat(world, starts), np.maximum.reduceat(world, starts)], 1)
+               if len(starts) else np.zeros((0, 4)))
+        return StaticMap(world, types, lane_ids, chunk, position, chunk_feat, starts, box)
+
+    def candidates(self, origin: np.ndarray, k: int) -> np.ndarray | None:
+        """Indices (ascending) of the points of every chunk that can be among the ``k`` nearest the
+        ego at ``origin`` (by nearest point), or None when there are at most ``k`` chunks. A chunk is
+        left out only if the distance to its bounding box exceeds the k-th smallest distance of
+        the chunks' first points (an upper bound of the k-th nearest chunk's distance), by more
+        than float rounding -- so the chunks a full search would keep, and their order, are kept
+        exactly; a large map then costs its neighbourhood, not its size."""
+        n = len(self.starts)
+        if n <= k:
+            return None
+        d0 = np.linalg.norm(to_ego_frame(self.world[self.starts], origin), axis=1)
+        bound = np.partition(d0, k - 1)[k - 1]
+        ox, oy = origin[0], origin[1]
+        dx = np.maximum(np.maximum(self.box[:, 0] - ox, ox - self.box[:, 2]), 0.0)
+        dy = np.maximum(np.maximum(self.box[:, 1] - oy, oy - self.box[:, 3]), 0.0)
+        near = np.nonzero(np.sqrt(dx * dx + dy * dy) <= bound * (1 + 1e-9) + 1e-6)[0]
+        counts = np.diff(np.r_[self.starts, len(self.world)])[near]
+        # the points of the near chunks (contiguous runs): O(their points), not O(the map's)
+        return np.repeat(self.starts[near] - np.cumsum(np.r_[0, counts[:-1]]), counts) + np.arange(counts.sum())
 
 
 class MapCache:
@@ -396,14 +420,19 @@ def map_polylines(scenario: Scenario, origin: np.ndarray, cfg: FeatureConfig, st
     st = static if static is not None else StaticMap.of(scenario, cfg)
     if len(st.world) == 0:
         return pts, pvalid, mtype, light, mvalid
-    types, lane_ids, chunk, position, chunk_feat = st.types, st.lane_ids, st.chunk, st.position, st.chunk_feature
-    local = to_ego_frame(st.world, origin)
-    starts = st.starts
+    types, lane_ids, chunk_feat = st.types, st.lane_ids, st.chunk_feature
+    near = st.candidates(origin, m_)  # None: every chunk is a candidate
+    if near is None:
+        world, chunk, position, starts = st.world, st.chunk, st.position, st.starts
+    else:
+        world, chunk, position = st.world[near], st.chunk[near], st.position[near]
+        starts = np.nonzero(np.r_[True, chunk[1:] != chunk[:-1]])[0]
+    ids = chunk[starts]  # the candidate chunks, in map order
+    local = to_ego_frame(world, origin)
     dist = np.linalg.norm(local, axis=1)
     chunk_dist = np.minimum.reduceat(dist, starts)
-    n = len(chunk_dist)
-    keep = np.argsort(chunk_dist, kind="stable")[:m_] if n > m_ else np.argsort(chunk_dist, kind="stable")
-    slot = np.full(n, -1, np.int64)
+    keep = ids[np.argsort(chunk_dist, kind="stable")[:m_]]  # stable: ties keep map order, as a full search
+    slot = np.full(len(chunk_feat), -1, np.int64)
     slot[keep] = np.arange(len(keep))
     sel = slot[chunk] >= 0
     pts[slot[chunk[sel]], position[sel]] = local[sel].astype(np.float32)

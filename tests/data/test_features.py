@@ -169,3 +169,30 @@ def test_implausible_states_are_skipped():
     skips = SkipCounter()
     assert make_sample(scene({0: pos, 1: other}), 0, FeatureConfig(), skips) is None
     assert dict(skips.counts) == {"implausible_state": 1}
+
+
+def test_pruned_nearest_chunks_equal_the_full_search(scenario, monkeypatch):
+    """map_polylines with its bounding-box pruning gives, bit for bit, what a search over every
+    chunk gives (the kept chunks, their order and ties), at many origins on and off the map; on a
+    map of many chunks the pruning leaves most of them out."""
+    from flowplan.data.features import StaticMap, map_polylines
+
+    # a large map: the fixture's map plus a 40 x 40 grid of 60 m road lines of 13 points
+    from flowplan.data.types import Polylines
+
+    xs = np.arange(40) * 50.0
+    lines = [np.stack([np.full(13, x), y + np.linspace(0, 60, 13), np.zeros(13)], 1) for x in xs for y in xs]
+    grid = Polylines(np.arange(len(lines), dtype=np.int64), np.zeros(len(lines), np.int16),
+                     np.concatenate(lines), np.arange(len(lines) + 1, dtype=np.int64) * 13)
+    big = dataclasses.replace(scenario, map=dataclasses.replace(scenario.map, road_lines=grid))
+    cfg = FeatureConfig(num_polylines=64)
+    st = StaticMap.of(big, cfg)
+    rng = np.random.default_rng(0)
+    origins = [np.r_[rng.uniform(-100, 2100, 2), rng.uniform(-3, 3)] for _ in range(40)]
+    origins += [np.r_[st.world[i], 0.5] for i in rng.integers(0, len(st.world), 20)]  # on points: ties
+    pruned = [map_polylines(big, o, cfg, st) for o in origins]
+    assert np.mean([len(st.candidates(o, 64)) / len(st.world) for o in origins[:40]]) < 0.3
+    monkeypatch.setattr(StaticMap, "candidates", lambda self, origin, k: None)  # search every chunk
+    for o, got in zip(origins, pruned):
+        want = map_polylines(big, o, cfg, st)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want))
