@@ -6,7 +6,7 @@ prints p50 / p90 / p99 / max of the planner's wall time per tick, and the share 
 within the 50 ms of a 20 Hz loop and the 100 ms of a 10 Hz one; writes JSON.
 
     python benchmarks/bench_drive_latency.py --methods idm,flow-adaptive,flow-adaptive-guarded \\
-        --scenes 5 --threads 2 [--json benchmarks/results/drive_latency.json]
+        --scenes 5 --threads 2 [--backend torch-graph] [--warm-start 0.7] [--json benchmarks/results/drive_latency.json]
 """
 
 from __future__ import annotations
@@ -35,6 +35,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2, help="torch threads of the planner (set before the drive)")
     ap.add_argument("--backend", default="torch", choices=("torch", "torch-graph", "onnx"), help="of the flow methods")
+    ap.add_argument("--warm-start", type=float, default=None, metavar="T0",
+                    help="the flow methods start each tick at flow time T0 on the previous plan (one Euler step)")
     ap.add_argument("--json", default=str(REPO / "benchmarks" / "results" / "drive_latency.json"))
     args = ap.parse_args()
     os.environ["OMP_NUM_THREADS"] = str(args.threads)  # the scene worker is a spawned child: it reads this
@@ -42,7 +44,7 @@ def main() -> None:
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     with tempfile.TemporaryDirectory() as tmp:
         cfg = DriveConfig(sim="sumo", methods=("log",) + tuple(m for m in methods if m != "log"), out=Path(tmp),
-                          scenes=args.scenes, seed=args.seed, backend=args.backend)
+                          scenes=args.scenes, seed=args.seed, backend=args.backend, warm_start=args.warm_start)
         drive(cfg, progress=False)
         rows = {}
         for m in methods:
@@ -59,7 +61,8 @@ def main() -> None:
               f"{100 * r['within_50ms']:>6.1f}% {100 * r['within_100ms']:>7.1f}%")
     out = {"machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                        "threads": args.threads, "torch": torch.__version__},
-           "scenes": args.scenes, "seed": args.seed, "backend": args.backend, "methods": rows}
+           "scenes": args.scenes, "seed": args.seed, "backend": args.backend, "warm_start": args.warm_start,
+           "methods": rows}
     write_atomic(Path(args.json), json.dumps(out, indent=1))
     print(f"wrote {args.json}")
 
