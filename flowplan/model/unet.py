@@ -40,7 +40,8 @@ def conv1d(layer: nn.Conv1d, x: torch.Tensor) -> torch.Tensor:
     b, cin, n = x.shape
     k, stride, pad = layer.kernel_size[0], layer.stride[0], layer.padding[0]
     lout = (n + 2 * pad - k) // stride + 1
-    if (lout > GEMM_MAX_STEPS or b * lout > GEMM_MAX_ROWS or cin * k < GEMM_MIN_K or layer.groups != 1
+    plain = layer.groups == 1 and layer.dilation[0] == 1 and layer.padding_mode == "zeros"
+    if (lout > GEMM_MAX_STEPS or b * lout > GEMM_MAX_ROWS or cin * k < GEMM_MIN_K or not plain
             or torch.onnx.is_in_onnx_export()):  # an exported graph keeps Conv: its runtime picks the kernel
         return layer(x)
     if k == 1 and stride == 1 and pad == 0:
