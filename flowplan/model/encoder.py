@@ -71,10 +71,12 @@ class PointNet(nn.Module):
         n, p, f = x.shape
         flat = valid.reshape(-1).nonzero().squeeze(1)
         owner = flat // p
-        h = torch.relu(self.first(x.reshape(-1, f)[flat]) + self.poly(poly)[owner])
+        # index_select, not x[idx]: the row gathers of advanced indexing were the slower op inside ticks
+        h = torch.relu(self.first(torch.index_select(x.reshape(-1, f), 0, flat))
+                       + torch.index_select(self.poly(poly), 0, owner))
         h = self.pre(h)
         pooled = self._pool(h, owner, n)
-        h2 = self._post(h, self._pooled_term(pooled)[owner])
+        h2 = self._post(h, torch.index_select(self._pooled_term(pooled), 0, owner))
         return self._pool(h2, owner, n)
 
     # post(cat([h, pooled])) with the first layer split into its two halves: the pooled
