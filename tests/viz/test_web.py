@@ -233,9 +233,12 @@ def test_cli_serves_until_stopped(inputs):
     import subprocess
     import sys
 
+    # Ctrl-C's default disposition in the child, as in a terminal: a test run started as a background
+    # job inherits SIGINT ignored, and Python then never raises KeyboardInterrupt (the wait timed out)
     proc = subprocess.Popen([sys.executable, "-m", "flowplan.cli.main", "view", str(inputs / "scenes.tfrecord"),
                              "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         url = None
         for line in proc.stdout:
