@@ -18,7 +18,7 @@ import numpy as np
 from flowplan.core.constants import DT
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
-from flowplan.data.features import FeatureConfig, Sample, rotate_to_ego, to_ego_frame
+from flowplan.data.features import FeatureConfig, MapCache, Sample, rotate_to_ego, to_ego_frame
 from flowplan.data.lanes import LaneIndex, Polyline
 from flowplan.data.types import Scenario, SignalState
 from flowplan.paths.reference import constant_velocity
@@ -217,6 +217,8 @@ class IdmPlanner:
     def __init__(self, features: FeatureConfig, params: IdmParams = IDM_PRESETS["planner"], name: str = "idm"):
         self.features, self.params, self.name = features, params, name
         self._index: tuple[int, LaneIndex] | None = None
+        #: the map's ego-independent features across calls (set by the online planner); None: none
+        self.map_cache: MapCache | None = None
 
     def describe(self) -> dict:
         return {"name": self.name, "method": "idm", "steps": 0, "refine": "none",
@@ -249,7 +251,7 @@ class IdmPlanner:
                 route = Polyline.of(tr.xyz[ego, cur, :2] + np.arange(0, 201)[:, None] * [np.cos(h), np.sin(h)])
         tf = self.features.future
         g, s_rel, speed = route_goal(route, scene, ego, index, self.params, tf)
-        sample = sample_of(scene, self.features, goal=g if goal is None else goal)
+        sample = sample_of(scene, self.features, goal=g if goal is None else goal, map_cache=self.map_cache, future=False)
         s_ego, _ = route.project(tr.xyz[ego, cur, :2])
         xy, h = route.at(s_ego + s_rel, extrapolate=True)
         origin = sample.origin

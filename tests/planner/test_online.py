@@ -194,3 +194,13 @@ def test_encode_slots_equals_encode_on_whole_slots(kind):
     z, _ = space.encode(x, slots[..., None].expand(-1, -1, 80), ref)
     got = space.encode_slots(x, slots, ref)
     assert torch.allclose(got, z, atol=1e-4) and (got[1, 2] == 0).all()
+
+
+def test_online_idm_keeps_the_map_cache_and_plans_alike():
+    sc = make_scenario(seed=2, num_agents=4)
+    cold, online = build_planner("idm"), OnlinePlanner(build_planner("idm"))
+    for obs in _ticks(sc, 4):
+        goal = Goal(float(obs.tracks.xyz[0, 10, 0]) + 40.0, float(obs.tracks.xyz[0, 10, 1]))
+        a, b = cold.plan(obs, goal=goal), online.plan(obs, goal=goal)
+        assert np.array_equal(a.ego_plan_world, b.ego_plan_world) and np.array_equal(a.agents_pred_world, b.agents_pred_world)
+    assert online.map_cache.hits == 3 and online.map_cache.misses == 1
