@@ -29,7 +29,6 @@ from flowplan.core.constants import DT, FUTURE
 from flowplan.core.errors import FlowplanError
 from flowplan.data.features import MapCache
 from flowplan.data.types import Scenario
-from flowplan.planner.idm import IdmPlanner
 from flowplan.planner.planner import Goal, Plan, ScenePlanner, WarmStart
 
 #: the stages of a tick, as :attr:`Plan.timings_ms` names them
@@ -49,12 +48,12 @@ class OnlinePlanner:
     """A :class:`~flowplan.planner.planner.Planner` for a sequence of ticks. ``plan`` returns
     what the wrapped planner's ``plan`` returns for the same call; ``ticks`` records each call's
     stage timings (ms) for :meth:`latency`. Planners that are not generative are wrapped too
-    and only timed; IDM also keeps the map cache."""
+    and timed; every planner with a ``map_cache`` attribute gets the map cache."""
 
     def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int = 1):
         check_warm_start(warm_start, warm_steps)
         self.planner = planner
-        if isinstance(planner, (ScenePlanner, IdmPlanner)):
+        if hasattr(planner, "map_cache"):  # every planner that builds samples from scenes declares one
             planner.map_cache = MapCache(cache_size)
         self.ticks: list[dict[str, float]] = []
         self.warm_start = warm_start if isinstance(planner, ScenePlanner) else None

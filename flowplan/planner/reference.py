@@ -18,7 +18,7 @@ import torch
 
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
-from flowplan.data.features import FeatureConfig, Sample
+from flowplan.data.features import FeatureConfig, MapCache, Sample
 from flowplan.data.types import Scenario
 from flowplan.paths.reference import constant_velocity, reference_futures
 from flowplan.planner.planner import Goal, Plan, assemble_plan, goal_vector, sample_of
@@ -34,6 +34,8 @@ class ReferencePlanner:
         if kind not in KINDS:
             raise FlowplanError(f"reference planner {kind!r}: one of {', '.join(KINDS)}")
         self.kind, self.features, self.name = kind, features, name or kind
+        #: the map's ego-independent features across calls (set by the online planner); None: none
+        self.map_cache: MapCache | None = None
 
     def describe(self) -> dict:
         return {"name": self.name, "method": self.kind, "steps": 0, "refine": "none"}
@@ -43,7 +45,8 @@ class ReferencePlanner:
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
         t0 = time.perf_counter()
-        sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal)
+        sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal,
+                                                                    map_cache=self.map_cache, future=False)
         g = sample.goal if goal is None else goal_vector(sample, goal)
         b = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t1 = time.perf_counter()

@@ -196,9 +196,10 @@ def test_encode_slots_equals_encode_on_whole_slots(kind):
     assert torch.allclose(got, z, atol=1e-4) and (got[1, 2] == 0).all()
 
 
-def test_online_idm_keeps_the_map_cache_and_plans_alike():
+@pytest.mark.parametrize("name", ["idm", "goal-spline"])
+def test_online_baselines_keep_the_map_cache_and_plan_alike(name):
     sc = make_scenario(seed=2, num_agents=4)
-    cold, online = build_planner("idm"), OnlinePlanner(build_planner("idm"))
+    cold, online = build_planner(name), OnlinePlanner(build_planner(name))
     for obs in _ticks(sc, 4):
         goal = Goal(float(obs.tracks.xyz[0, 10, 0]) + 40.0, float(obs.tracks.xyz[0, 10, 1]))
         a, b = cold.plan(obs, goal=goal), online.plan(obs, goal=goal)
