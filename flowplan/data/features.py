@@ -143,6 +143,9 @@ class Sample:
     map_valid (M,).
     goal (6,) float32 :class:`GoalChannel`: the ego's state at the last future step.
     origin (3,) float64 world x, y, heading of the ego frame.
+    map_ids (M,) int64, not stored: each map slot's chunk of the map's :class:`StaticMap`
+    (-1: empty slot), what an online planner keys its per-polyline cache on; None for samples
+    read back from a cache.
     """
 
     scenario_id: str
@@ -172,11 +175,12 @@ class Sample:
     map_valid: np.ndarray
     goal: np.ndarray
     origin: np.ndarray
+    map_ids: np.ndarray | None = None
 
     #: names of the array fields, in storage order
     @staticmethod
     def array_fields() -> list[str]:
-        return [f for f in Sample.__dataclass_fields__ if f not in ("scenario_id", "ego_track", "interactive")]
+        return [f for f in Sample.__dataclass_fields__ if f not in ("scenario_id", "ego_track", "interactive", "map_ids")]
 
 
 def sample_spec(cfg: FeatureConfig) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
@@ -407,19 +411,22 @@ class MapCache:
         return hit[2]
 
 
-def map_polylines(scenario: Scenario, origin: np.ndarray, cfg: FeatureConfig, static: StaticMap | None = None):
+def map_polylines(scenario: Scenario, origin: np.ndarray, cfg: FeatureConfig, static: StaticMap | None = None,
+                  with_ids: bool = False):
     """(M, L, 2) points, (M, L) valid, (M,) type, (M,) light, (M,) valid: the
     N_m chunks nearest the ego (by their nearest point). ``static``: the map's
-    :class:`StaticMap`, if already computed."""
+    :class:`StaticMap`, if already computed. ``with_ids``: and (M,) int64 each slot's chunk
+    index in the :class:`StaticMap` (-1: empty slot)."""
     m_, l_ = cfg.num_polylines, cfg.points_per_polyline
     pts = np.zeros((m_, l_, 2), np.float32)
     pvalid = np.zeros((m_, l_), bool)
     mtype = np.zeros(m_, np.int8)
     light = np.zeros(m_, np.int8)
     mvalid = np.zeros(m_, bool)
+    ids_out = np.full(m_, -1, np.int64)
     st = static if static is not None else StaticMap.of(scenario, cfg)
     if len(st.world) == 0:
-        return pts, pvalid, mtype, light, mvalid
+        return (pts, pvalid, mtype, light, mvalid) + ((ids_out,) if with_ids else ())
     types, lane_ids, chunk_feat = st.types, st.lane_ids, st.chunk_feature
     near = st.candidates(origin, m_)  # None: every chunk is a candidate
     if near is None:
@@ -446,7 +453,8 @@ def map_polylines(scenario: Scenario, origin: np.ndarray, cfg: FeatureConfig, st
         lid = lane_ids[chunk_feat[keep]]
         table = dict(zip(sig.lane_id[now].tolist(), sig.state[now].tolist()))
         light[: len(keep)] = [_LIGHT_OF_SIGNAL[table[x]] if x in table else 0 for x in lid.tolist()]
-    return pts, pvalid, mtype, light, mvalid
+    ids_out[: len(keep)] = keep
+    return (pts, pvalid, mtype, light, mvalid) + ((ids_out,) if with_ids else ())
 
 
 # ----------------------------------------------------------------- samples
@@ -549,7 +557,7 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
             skips.add("implausible_state")
             return None
     static = map_cache.get(scenario, cfg) if map_cache is not None else None
-    mp, mpv, mt, ml, mv = map_polylines(scenario, origin, cfg, static)
+    mp, mpv, mt, ml, mv, mids = map_polylines(scenario, origin, cfg, static, with_ids=True)
 
     if goal is None:
         last = fut[-1]
@@ -572,7 +580,7 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
         ctx_history=ctx_h, ctx_history_valid=ctx_hv, ctx_future=ctx_f, ctx_future_valid=ctx_fv,
         ctx_type=ctx_type, ctx_valid=ctx_valid,
         map_points=mp, map_points_valid=mpv, map_type=mt, map_light=ml, map_valid=mv,
-        goal=goal, origin=origin,
+        goal=goal, origin=origin, map_ids=mids,
     )
 
 

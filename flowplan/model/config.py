@@ -33,6 +33,12 @@ class EncoderConfig:
     #: identities are lost; files that do not name one) or "slots" (the predicted slots' own
     #: tokens, flattened in slot order, as in the paper)
     context: str = "pooled"
+    #: the frame the map PointNet sees its polylines in: "ego" (the ego frame, as MTR; files that
+    #: do not name one) or "local" (each polyline's own frame -- origin at its centroid, x towards its
+    #: point farthest from its first -- with that frame's pose in the ego frame embedded and added to
+    #: the token). "local" tokens do not depend on where the ego is, so an online planner computes
+    #: a polyline's token once per drive instead of every tick (docs/planner.md)
+    map_frame: str = "ego"
 
 
 @dataclass(frozen=True)

@@ -192,6 +192,37 @@ def _masked_softmax(score: torch.Tensor, ok: torch.Tensor, dim: int) -> torch.Te
     return e / e.sum(dim, keepdim=True)
 
 
+def map_frames(points: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each polyline's own frame: (origin (..., M, 2), the centroid of its valid points; heading
+    (..., M, 2), the unit vector from its first valid point to the valid point farthest from
+    that one -- (1, 0) for a polyline shorter than 1 mm). Both are properties of the polyline in
+    the world, so they move with it under a change of the ego frame. points (..., M, P, 2), valid
+    (..., M, P)."""
+    pv = valid[..., None].to(points.dtype)
+    origin = (points * pv).sum(-2) / pv.sum(-2).clamp_min(1)
+    first = torch.gather(points, -2, valid.to(torch.int8).argmax(-1)[..., None, None].expand(*points.shape[:-2], 1, 2))
+    d2 = ((points - first) ** 2).sum(-1) * pv[..., 0]
+    far = torch.gather(points, -2, d2.argmax(-1)[..., None, None].expand(*points.shape[:-2], 1, 2))
+    h = (far - first)[..., 0, :]
+    n = h.norm(dim=-1, keepdim=True)
+    unit = torch.zeros_like(h)
+    unit[..., 0] = 1.0
+    return origin, torch.where(n > 1e-3, h / n.clamp_min(1e-3), unit)
+
+
+def to_polyline_frame(feat: torch.Tensor, origin: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    """:meth:`SceneBatch.map_point_features` (..., M, P, 6: x, y, direction, previous x, y) in
+    each polyline's frame of :func:`map_frames` (points relative to ``origin``, rotated by
+    -heading)."""
+    c, s = heading[..., None, 0:1], heading[..., None, 1:2]  # (..., M, 1, 1)
+    o = origin[..., None, :]
+
+    def rot(v):  # R(heading)^T v
+        return torch.cat([v[..., 0:1] * c + v[..., 1:2] * s, v[..., 1:2] * c - v[..., 0:1] * s], -1)
+
+    return torch.cat([rot(feat[..., 0:2] - o), rot(feat[..., 2:4]), rot(feat[..., 4:6] - o)], -1)
+
+
 class SceneEncoder(nn.Module):
     """SceneBatch -> (c (B, context_dim), tokens (B, C + M, d), token_valid (B, C + M)).
 
@@ -204,20 +235,44 @@ class SceneEncoder(nn.Module):
         super().__init__()
         if cfg.context not in ("pooled", "slots"):
             raise ValueError(f"encoder context {cfg.context!r}: pooled | slots")
+        if cfg.map_frame not in ("ego", "local"):
+            raise ValueError(f"encoder map_frame {cfg.map_frame!r}: ego | local")
         self.cfg = cfg
         self.num_agents = num_agents
         d = cfg.d_model
         self.agent_net = PointNet(len(AgentChannel) + 1, NUM_OBJECT_TYPES, d, cfg.pointnet_layers)
         self.map_net = PointNet(6, len(MapType) + NUM_LIGHTS, d, cfg.pointnet_layers)
         self.pos = mlp([2, d, d])
+        if cfg.map_frame == "local":  # a polyline frame's pose in the ego frame: x, y, cos, sin
+            self.map_pose = mlp([4, d, d])
         self.layers = nn.ModuleList([EncoderLayer(cfg) for _ in range(cfg.layers)])
         self.norm = nn.LayerNorm(d)
         self.goal = mlp([6, d, d])
         parts = 4 if cfg.context == "pooled" else 3 + num_agents
         self.project = mlp([parts * d, 2 * d, cfg.context_dim])
 
-    def tokens(self, b: SceneBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(tokens (B, N, d), valid (B, N), positions (B, N, 2)) before the transformer."""
+    def map_inputs(self, b: SceneBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """What the map PointNet reads: (points (B, M, P, 6) in the polylines' frame of
+        ``cfg.map_frame``, valid (B, M, P), per-polyline features (B, M, G))."""
+        light = nn.functional.one_hot(b.map_light.clamp(0, NUM_LIGHTS - 1), NUM_LIGHTS).float()
+        poly = torch.cat([b.map_type_onehot(), light], -1)
+        feat = b.map_point_features()
+        if self.cfg.map_frame == "local":
+            origin, heading = map_frames(b.map_points, b.map_points_valid)
+            feat = to_polyline_frame(feat, origin, heading) * b.map_points_valid[..., None]
+        return feat, b.map_points_valid, poly
+
+    def map_tokens(self, b: SceneBatch) -> torch.Tensor:
+        """(B, M, d) the map PointNet's tokens, before any position is added (with ``map_frame
+        "local"`` they depend on the polyline only, not on the ego: what an online planner caches)."""
+        feat, valid, poly = self.map_inputs(b)
+        bsz, m = valid.shape[:2]
+        return self.map_net(feat.flatten(0, 1), valid.flatten(0, 1), poly.flatten(0, 1)).view(bsz, m, -1)
+
+    def tokens(self, b: SceneBatch, map_tokens: torch.Tensor | None = None
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(tokens (B, N, d), valid (B, N), positions (B, N, 2)) before the transformer.
+        ``map_tokens``: :meth:`map_tokens` of ``b``, if already known."""
         bsz, c, th, _ = b.ctx_history.shape
         ctype = nn.functional.one_hot(b.ctx_type.clamp(0, NUM_OBJECT_TYPES - 1), NUM_OBJECT_TYPES).float()
         hv = b.ctx_history_valid
@@ -227,12 +282,12 @@ class SceneEncoder(nn.Module):
         agent_tok = self.agent_net(agent_x.flatten(0, 1), hv.flatten(0, 1), ctype.flatten(0, 1)).view(bsz, c, -1)
         agent_valid = b.ctx_valid & hv.any(-1)
         agent_pos = b.ctx_history[:, :, -1, :2]
-        m = b.map_points.shape[1]
-        light = nn.functional.one_hot(b.map_light.clamp(0, NUM_LIGHTS - 1), NUM_LIGHTS).float()
-        poly = torch.cat([b.map_type_onehot(), light], -1)
-        map_tok = self.map_net(b.map_point_features().flatten(0, 1), b.map_points_valid.flatten(0, 1),
-                               poly.flatten(0, 1)).view(bsz, m, -1)
+        map_tok = self.map_tokens(b) if map_tokens is None else map_tokens.to(agent_tok.dtype)
         map_valid = b.map_valid & b.map_points_valid.any(-1)
+        if self.cfg.map_frame == "local":
+            map_pos, heading = map_frames(b.map_points, b.map_points_valid)
+            tok = torch.cat([agent_tok + self.pos(agent_pos), map_tok + self.map_pose(torch.cat([map_pos, heading], -1))], 1)
+            return tok, torch.cat([agent_valid, map_valid], 1), torch.cat([agent_pos, map_pos], 1)
         pv = b.map_points_valid[..., None].float()
         map_pos = (b.map_points * pv).sum(2) / pv.sum(2).clamp_min(1)
         tok = torch.cat([agent_tok, map_tok], 1)
@@ -274,8 +329,9 @@ class SceneEncoder(nn.Module):
             return ("full", keys, (keys.to(pos.dtype) - 1.0) * 1e30)
         return ("full", keys, None)
 
-    def forward(self, b: SceneBatch, goal: torch.Tensor | None = None):
-        tok, valid, pos = self.tokens(b)
+    def forward(self, b: SceneBatch, goal: torch.Tensor | None = None, map_tokens: torch.Tensor | None = None):
+        """``map_tokens``: :meth:`map_tokens` of ``b`` if known (an online planner's cache)."""
+        tok, valid, pos = self.tokens(b, map_tokens)
         att = self.attention(valid, pos)
         for layer in self.layers:
             tok = layer(tok, att)

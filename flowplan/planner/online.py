@@ -48,13 +48,18 @@ class OnlinePlanner:
     """A :class:`~flowplan.planner.planner.Planner` for a sequence of ticks. ``plan`` returns
     what the wrapped planner's ``plan`` returns for the same call; ``ticks`` records each call's
     stage timings (ms) for :meth:`latency`. Planners that are not generative are wrapped too
-    and timed; every planner with a ``map_cache`` attribute gets the map cache."""
+    and timed; every planner with a ``map_cache`` attribute gets the map cache. A generative
+    planner whose encoder sees polylines in their own frames also keeps their encoder tokens
+    across ticks (``cache_tokens``; :mod:`flowplan.planner.map_tokens`)."""
 
-    def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int = 1):
+    def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int = 1,
+                 cache_tokens: bool = True):
         check_warm_start(warm_start, warm_steps)
         self.planner = planner
         if hasattr(planner, "map_cache"):  # every planner that builds samples from scenes declares one
             planner.map_cache = MapCache(cache_size)
+        if cache_tokens and isinstance(planner, ScenePlanner):
+            planner.cache_map_tokens()
         self.ticks: list[dict[str, float]] = []
         self.warm_start = warm_start if isinstance(planner, ScenePlanner) else None
         self.warm_steps = warm_steps

@@ -9,7 +9,7 @@ Shapes: K samples, N_o predicted agents, Tf future steps (dt = 0.1 s).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -23,6 +23,7 @@ from flowplan.data.features import (FeatureConfig, GoalChannel, MapCache, Sample
 from flowplan.data.types import Scenario
 from flowplan.model.inputs import EncoderInputs
 from flowplan.model.space import TrajectorySpace
+from flowplan.planner.map_tokens import MapTokenCache
 from flowplan.planner.refiners import NoRefinement
 
 @dataclass(frozen=True)
@@ -169,6 +170,30 @@ class ScenePlanner:
         #: a :class:`~flowplan.data.features.MapCache` to reuse the map's ego-independent features
         #: across calls (set by :class:`~flowplan.planner.online.OnlinePlanner`); None: none
         self.map_cache: MapCache | None = None
+        #: a :class:`~flowplan.planner.map_tokens.MapTokenCache` of the map PointNet's tokens (set by
+        #: :meth:`cache_map_tokens` where the encoder allows it); None: every plan computes them
+        self.token_cache: MapTokenCache | None = None
+
+    def cache_map_tokens(self) -> bool:
+        """Keep the map polylines' encoder tokens across plans, if the backend's encoder computes
+        them independently of the ego (``map_frame="local"``); True if it does."""
+        if self.token_cache is None and getattr(self.backend, "caches_map_tokens", False):
+            self.token_cache = MapTokenCache(self.backend.net.encoder.cfg.d_model)
+        return self.token_cache is not None
+
+    def _map_tokens(self, scene, sample: Sample, inputs: EncoderInputs) -> torch.Tensor | None:
+        """(1, M, d) the map tokens of ``inputs`` from the token cache (computing the new ones), or
+        None where there is no cache or nothing to key it on (a prepared sample)."""
+        if self.token_cache is None or not isinstance(scene, Scenario) or sample.map_ids is None:
+            return None
+        fields = ("map_points", "map_points_valid", "map_type", "map_light", "map_valid")
+
+        def compute(slots: np.ndarray) -> torch.Tensor:
+            idx = torch.from_numpy(slots)
+            sub = replace(inputs, **{f: getattr(inputs, f)[:, idx] for f in fields})
+            return self.backend.map_tokens(sub)[0]
+
+        return self.token_cache.tokens(scene.map, sample.map_ids, sample.map_light, compute)[None]
 
     # ------------------------------------------------------------------ inputs
     def sample_of(self, scenario: Scenario, ego: int | None = None) -> Sample:
@@ -212,7 +237,12 @@ class ScenePlanner:
         batch = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t_feat = time.perf_counter()
         goal_t = torch.from_numpy(np.asarray(g, np.float32))[None]
-        ctx = self.generator.context(self.backend, EncoderInputs.of(batch), goal_t)
+        inputs = EncoderInputs.of(batch)
+        map_tokens = self._map_tokens(scene, sample, inputs)
+        if map_tokens is None:
+            ctx = self.generator.context(self.backend, inputs, goal_t)
+        else:
+            ctx = self.generator.context(self.backend, inputs, goal_t, map_tokens=map_tokens)
         reference = self.space.reference_of(batch, goal_t)  # (1, S, Tf, 4), or None
         t_enc = time.perf_counter()
         k = num_samples

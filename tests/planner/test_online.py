@@ -205,3 +205,59 @@ def test_online_baselines_keep_the_map_cache_and_plan_alike(name):
         a, b = cold.plan(obs, goal=goal), online.plan(obs, goal=goal)
         assert np.array_equal(a.ego_plan_world, b.ego_plan_world) and np.array_equal(a.agents_pred_world, b.agents_pred_world)
     assert online.map_cache.hits == 3 and online.map_cache.misses == 1
+
+
+@pytest.mark.parametrize("backend", ["torch", "torch-graph"])
+def test_cached_map_tokens_plan_like_uncached(tiny_local, backend):
+    """An online planner on a local-frame encoder keeps each polyline's token across ticks: its
+    plans agree with a planner that computes every token, and only new polylines are computed."""
+    sc = make_scenario(seed=2, num_agents=4)
+    cold = OnlinePlanner(build_planner("flow-adaptive", tiny_local, backend=backend), cache_tokens=False)
+    online = OnlinePlanner(build_planner("flow-adaptive", tiny_local, backend=backend))
+    assert cold.token_cache is None and online.token_cache is not None
+    ticks = _ticks(sc, 5)
+    for k, obs in enumerate(ticks):
+        goal = Goal(float(obs.tracks.xyz[0, 10, 0]) + 40.0, float(obs.tracks.xyz[0, 10, 1]))
+        a = cold.plan(obs, goal=goal, num_samples=2, seed=k)
+        b = online.plan(obs, goal=goal, num_samples=2, seed=k)
+        assert np.array_equal(a.nfe, b.nfe)
+        assert np.abs(a.ego_samples_world - b.ego_samples_world).max() < 1e-3
+        assert np.abs(a.agents_pred_world - b.agents_pred_world).max() < 1e-3
+    from flowplan.planner.planner import sample_of
+
+    cache = online.token_cache
+    first = int(sample_of(ticks[0], online.features, goal=goal, future=False).map_valid.sum())
+    assert cache.misses >= first and cache.hits >= 3 * first  # ticks 2-5 reuse most polylines
+    # the context vector from cached tokens equals the uncached one to float rounding
+    s = sample_of(ticks[-1], online.features, goal=goal, future=False)
+    inputs = EncoderInputs.of(collate([{k: getattr(s, k) for k in Sample.array_fields()}]))
+    g = torch.from_numpy(np.asarray(s.goal, np.float32))[None]
+    tokens = cache.tokens(ticks[-1].map, s.map_ids, s.map_light, lambda slots: pytest.fail("all cached"))[None]
+    ca, cb = online.backend.encode(inputs, g), online.backend.encode(inputs, g, tokens)
+    assert torch.allclose(ca, cb, atol=1e-5)
+
+
+def test_ego_frame_encoders_cache_no_tokens(tiny):
+    assert OnlinePlanner(build_planner("flow-adaptive", tiny[0])).token_cache is None
+
+
+def test_map_token_cache_computes_each_polyline_once():
+    from flowplan.planner.map_tokens import MapTokenCache
+
+    calls = []
+
+    def compute(slots):
+        calls.append(list(slots))
+        return torch.tensor(ids[slots], dtype=torch.float32)[:, None].expand(-1, 3) + 10.0 * torch.tensor(
+            lights[slots], dtype=torch.float32)[:, None]
+
+    cache, world = MapTokenCache(3), object()
+    ids, lights = np.array([4, 7, -1, 2]), np.array([0, 1, 0, 0])
+    out = cache.tokens(world, ids, lights, compute)
+    assert out[:, 0].tolist() == [4.0, 17.0, 0.0, 2.0] and calls == [[0, 1, 3]]
+    ids, lights = np.array([2, 9, 4, -1]), np.array([0, 0, 2, 0])  # 2 kept, 9 new, 4's light changed
+    out = cache.tokens(world, ids, lights, compute)
+    assert out[:, 0].tolist() == [2.0, 9.0, 24.0, 0.0] and calls[-1] == [1, 2]
+    assert (cache.hits, cache.misses) == (1, 5)
+    cache.tokens(object(), ids, lights, compute)  # another map: nothing reused
+    assert calls[-1] == [0, 1, 2] and len(cache) == 3
