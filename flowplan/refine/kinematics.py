@@ -76,38 +76,48 @@ def fill_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray) -> 
     return out
 
 
-def car_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray, max_turn: float = np.pi) -> np.ndarray:
+def car_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray, max_turn: float = np.pi,
+                   speed: np.ndarray | None = None) -> np.ndarray:
     """(N, 2) unit heading of a car that only drives forwards and turns at most ``max_turn`` rad
     per row: it follows the direction of v where the car moves and v points ahead of the
     previous row's heading (the first row's previous heading: ``fallback`` (2,), the heading
     now), turning towards it by at most ``max_turn``; elsewhere it holds the previous heading.
     Held while the car stands or creeps, as the comfort metric holds it; a backwards step never
-    turns it round, and a path that turns on the spot leaves it behind."""
-    h = fallback / max(np.linalg.norm(fallback), 1e-12)
-    speed = np.sqrt((v * v).sum(1))
+    turns it round, and a path that turns on the spot leaves it behind. ``speed``: |v|, if known."""
+    h = fallback / max(math.hypot(float(fallback[0]), float(fallback[1])), 1e-12)
+    if speed is None:
+        speed = np.sqrt((v * v).sum(1))
     own = v / np.maximum(speed, 1e-12)[:, None]
-    cos_max = np.cos(max_turn)
-    if moving.all() and (own[0] @ h) > max(cos_max, 0.0) and ((own[1:] * own[:-1]).sum(1) > max(cos_max, 0.0)).all():
-        return own  # the common case: moving forwards throughout, never turning faster
+    c = max(math.cos(max_turn), 0.0)
+    if moving.all():
+        ox, oy = own[:, 0], own[:, 1]
+        if ox[0] * h[0] + oy[0] * h[1] > c and ((ox[1:] * ox[:-1] + oy[1:] * oy[:-1]) > c).all():
+            return own  # the common case: moving forwards throughout, never turning faster
     # next most common (plans that stop, creep or start): every moving row points ahead of the
     # heading held since the last moving row, within max_turn of it -- then the heading is simply
-    # the last moving row's own direction, held forwards (checked here in numpy; else the loop)
+    # the last moving row's own direction, held forwards (checked here in numpy)
     n = len(v)
     last = np.maximum.accumulate(np.where(moving, np.arange(n), -1))
-    held = np.vstack([h, own])[last + 1]  # row k's heading if every moving row up to k updated it
-    prev = np.vstack([h, held[:-1]])
-    dots = (own * prev).sum(1)[moving]
-    if (dots > max(cos_max, 0.0)).all():
+    held = np.concatenate((h[None], own))[last + 1]  # row k's heading if every moving row up to k updated it
+    prev = np.concatenate((h[None], held[:-1]))
+    ok = ~moving | (own[:, 0] * prev[:, 0] + own[:, 1] * prev[:, 1] > c)
+    if ok.all():
         return held
-    out = np.empty((n, 2))
-    hx, hy = float(h[0]), float(h[1])
-    ang = math.atan2(hy, hx)
-    for k, (ox, oy, mv) in enumerate(zip(own[:, 0].tolist(), own[:, 1].tolist(), moving.tolist())):
-        ahead = ox * hx + oy * hy
-        if mv and ahead > 0:  # plain floats: this loop runs per QP merit evaluation
-            ang += min(max(math.atan2(hx * oy - hy * ox, ahead), -max_turn), max_turn)
-            hx, hy = math.cos(ang), math.sin(ang)
-        out[k, 0], out[k, 1] = hx, hy
+    # else the rows before the first that breaks it are as held, and from there row by row, on
+    # angles in plain floats (this runs inside the QP's merit, several times per plan)
+    k0 = int(np.argmin(ok))
+    ang = math.atan2(float(prev[k0, 1]), float(prev[k0, 0]))
+    angs = []
+    tau, half = 2.0 * math.pi, 0.5 * math.pi
+    for th, mv in zip(np.arctan2(own[k0:, 1], own[k0:, 0]).tolist(), moving[k0:].tolist()):
+        if mv:
+            d = (th - ang + math.pi) % tau - math.pi  # the turn towards this row's direction
+            if -half < d < half:  # it points ahead of the heading
+                ang += min(max(d, -max_turn), max_turn)
+        angs.append(ang)
+    out = held.copy()
+    a = np.array(angs)
+    out[k0:, 0], out[k0:, 1] = np.cos(a), np.sin(a)
     return out
 
 

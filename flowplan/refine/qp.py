@@ -380,6 +380,12 @@ class QPRefiner:
             full[k, k:k + 4] = d3
         self._J_fixed, self._J_var = full[:, :3], full[:, 3:]
         self._ghost = np.zeros((3, 2))
+        self._tan_step = float(np.tan(self._heading_step))
+        # central velocity and second difference over the points k-1, k, k+1 of a row
+        self._cv = np.array([-1.0 / (2 * cfg.dt), 0.0, 1.0 / (2 * cfg.dt)])
+        self._ca = np.array([1.0, -2.0, 1.0]) / cfg.dt**2
+        #: (path, fallback, directions) of the last two paths while refine() runs, else None (_memo_directions)
+        self._dirs: list[tuple] | None = None
         self._build_pattern()
         self._build_cost()
         # per row: how close (in its own units) to its bound a row must be at the start point to
@@ -502,39 +508,58 @@ class QPRefiner:
         dt = cfg.dt
         v = (Q[2:] - Q[:-2]) / (2 * dt)
         a = (Q[2:] - 2 * Q[1:-1] + Q[:-2]) / dt**2
-        speed = np.sqrt((v * v).sum(1))
+        vx, vy, ax, ay = v[:, 0], v[:, 1], a[:, 0], a[:, 1]
+        speed = np.sqrt(vx * vx + vy * vy)
         moving = speed >= cfg.min_speed
-        u = self._directions(v, moving, fallback)
-        prev = np.vstack([fallback, u[:-1]]) if cfg.nonholonomic else u
-        s = np.maximum(speed, 1e-9)[:, None]
-        av = (a * v).sum(1, keepdims=True)
-        ga_a = np.where(moving[:, None], v / s, u)
-        ga_v = np.where(moving[:, None], a / s - av * v / s**3, 0.0)
-        alpha0 = np.where(moving, av[:, 0] / s[:, 0], (a * u).sum(1))
-        om0 = np.where(moving, (v[:, 0] * a[:, 1] - v[:, 1] * a[:, 0]) / s[:, 0] ** 2, 0.0)
-        normal = np.stack([-u[:, 1], u[:, 0]], 1)
-        om0 = np.where(moving, om0, (a * normal).sum(1))  # low speed: lateral acceleration a . n
-        gw_a = np.where(moving[:, None], np.stack([-v[:, 1], v[:, 0]], 1) / s**2, normal)
-        gw_v = np.where(moving[:, None], (np.stack([a[:, 1], -a[:, 0]], 1) - 2 * om0[:, None] * v) / s**2, 0.0)
-        cv = np.array([-1.0 / (2 * dt), 0.0, 1.0 / (2 * dt)])
-        ca = np.array([1.0, -2.0, 1.0]) / dt**2
+        u = self._memo_directions(Q, v, moving, fallback, speed)
+        prev = np.concatenate((fallback[None], u[:-1])) if cfg.nonholonomic else u
+        # alpha = a . v / |v| and omega = (v x a) / |v|^2 at Q, and their gradients with respect to
+        # v and a, (R, 2) each (written on columns: this runs once or twice per plan)
+        inv = 1.0 / np.maximum(speed, 1e-9)
+        inv2 = inv * inv
+        av = ax * vx + ay * vy
+        alpha0 = av * inv
+        om0 = (vx * ay - vy * ax) * inv2
+        ga_a, ga_v, gw_a, gw_v = np.empty((R, 2)), np.empty((R, 2)), np.empty((R, 2)), np.empty((R, 2))
+        ga_a[:, 0], ga_a[:, 1] = vx * inv, vy * inv
+        k3 = av * inv2 * inv
+        ga_v[:, 0], ga_v[:, 1] = ax * inv - k3 * vx, ay * inv - k3 * vy
+        gw_a[:, 0], gw_a[:, 1] = -vy * inv2, vx * inv2
+        gw_v[:, 0], gw_v[:, 1] = (ay - 2 * om0 * vx) * inv2, (-ax - 2 * om0 * vy) * inv2
+        if not moving.all():
+            # below min_speed: the acceleration along the car's direction u and across it (a . n)
+            st = ~moving
+            ux, uy = u[st, 0], u[st, 1]
+            alpha0[st] = ax[st] * ux + ay[st] * uy
+            om0[st] = ay[st] * ux - ax[st] * uy
+            ga_a[st] = u[st]
+            gw_a[st, 0], gw_a[st, 1] = -uy, ux
+            ga_v[st] = 0.0
+            gw_v[st] = 0.0
+        cv = self._cv
+        ca = self._ca
         # coefficient of point k-1+o, axis ax: (R, 3, 2)
         Ja = ga_v[:, None, :] * cv[None, :, None] + ga_a[:, None, :] * ca[None, :, None]
         Jw = gw_v[:, None, :] * cv[None, :, None] + gw_a[:, None, :] * ca[None, :, None]
-        # constant parts: value at Q minus J . E (so that alpha_lin(d) = const + J d)
-        Eo = np.stack([E[:-2], E[1:-1], E[2:]], 1)  # (R, 3, 2)
-        ca0 = alpha0 - (Ja * Eo).sum((1, 2))
-        cw0 = om0 - (Jw * Eo).sum((1, 2))
+        # constant parts: value at Q minus J . E (so that alpha_lin(d) = const + J d); J . E is the
+        # gradient times E's own central velocity and second difference
+        vE = (E[2:] - E[:-2]) / (2 * dt)
+        aE = (E[2:] - 2 * E[1:-1] + E[:-2]) / dt**2
+        ca0 = alpha0 - (ga_v * vE + ga_a * aE).sum(1)
+        cw0 = om0 - (gw_v * vE + gw_a * aE).sum(1)
         # non-holonomic rows (the headings held fixed): v_k . u_{k-1} >= -creep (no step backwards
         # against the heading so far) and |v_k . n_{k-1}| <= tan(heading_step) v_k . u_{k-1} + creep
-        tan = np.tan(self._heading_step)
-        n_prev = np.stack([-prev[:, 1], prev[:, 0]], 1)
+        tan = self._tan_step
+        n_prev = np.empty((R, 2))
+        n_prev[:, 0], n_prev[:, 1] = -prev[:, 1], prev[:, 0]
+        left, right = n_prev - tan * prev, n_prev + tan * prev
         Jf = prev[:, None, :] * cv[None, :, None]
-        Jl = (n_prev - tan * prev)[:, None, :] * cv[None, :, None]
-        Jr = (n_prev + tan * prev)[:, None, :] * cv[None, :, None]
-        cf0 = (v * prev).sum(1) - (Jf * Eo).sum((1, 2))
-        cl0 = (v * (n_prev - tan * prev)).sum(1) - (Jl * Eo).sum((1, 2))
-        cr0 = (v * (n_prev + tan * prev)).sum(1) - (Jr * Eo).sum((1, 2))
+        Jl = left[:, None, :] * cv[None, :, None]
+        Jr = right[:, None, :] * cv[None, :, None]
+        w = v - vE  # the velocity of the reference path
+        cf0 = (w * prev).sum(1)
+        cl0 = (w * left).sum(1)
+        cr0 = (w * right).sum(1)
         vals = self._coo_values.copy()
         for blk, J in ((0, Ja), (1, Ja), (2, Jw), (3, Jw), (4, Jf), (5, Jl), (6, Jr)):
             dst, src = self._slot_fill[blk]
@@ -568,6 +593,13 @@ class QPRefiner:
         (2,), ``goal`` (2,) (None: the plan's own end), ``heading`` the ego's heading now
         (direction used while the whole plan stands still), ``velocity`` (2,) the ego's
         velocity now, which the comfort term's first steps continue (None: the plan's own)."""
+        self._dirs = []  # the arrays refine() makes are never changed in place once evaluated
+        try:
+            return self._refine(ref, current, goal, heading, velocity)
+        finally:
+            self._dirs = None
+
+    def _refine(self, ref, current, goal, heading, velocity) -> RefineResult:
         cfg, T = self.cfg, self.T
         ref = np.asarray(ref, dtype=np.float64)
         current = np.asarray(current, dtype=np.float64).reshape(2)
@@ -603,7 +635,7 @@ class QPRefiner:
             if not any(self.excess(free, g_rel, fallback)):
                 ms = (time.perf_counter() - t0) * 1e3
                 return RefineResult(free[1:] + current, "solved", 0, ms, (full_rel, free, *limits))
-        E = np.zeros_like(full_rel)
+        E, Q = np.zeros_like(full_rel), full_rel  # the deviation from the reference, and the path there
         merit = self.merit(full_rel, full_rel, g_rel, fallback)
         if cfg.smooth_start > 0:
             # linearise the first pass around a low-pass filtered plan when that is better by the
@@ -611,10 +643,9 @@ class QPRefiner:
             sm = smooth_path(full_rel, cfg.smooth_start)
             m_sm = self.merit(sm, full_rel, g_rel, fallback)
             if m_sm < merit:
-                E, merit = sm - full_rel, m_sm
+                E, Q, merit = sm - full_rel, sm, m_sm
         best, passes, status, rows = None, 0, "failed", None
         for k in range(cfg.passes):
-            Q = full_rel + E
             G_data, h_l, h_u = self._linear_rows(Q, E, fallback, goal_dev)
             x_l, x_u = self._variable_bounds(E)
             try:
@@ -640,7 +671,7 @@ class QPRefiner:
                     break
             else:
                 lam, cand, m = 0.0, Q, merit
-            E = cand - full_rel
+            E, Q = cand - full_rel, cand
             merit = m
             best = cand
             passes += 1
@@ -690,12 +721,26 @@ class QPRefiner:
             reuse = False
         return (*self._solver.solve(c, G_data, h_l, h_u, x_l, x_u, fresh=True), None)
 
-    def _directions(self, v: np.ndarray, moving: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    def _directions(self, v: np.ndarray, moving: np.ndarray, fallback: np.ndarray,
+                    speed: np.ndarray | None = None) -> np.ndarray:
         """The car's direction at each row: the velocity's where moving; below min_speed the held
         one of a car driving forwards (non-holonomic rows) or the nearest moving one (the paper's QP)."""
         if self.cfg.nonholonomic:
-            return car_directions(v, moving, fallback, self._heading_step)
+            return car_directions(v, moving, fallback, self._heading_step, speed)
         return fill_directions(v, moving, fallback)
+
+    def _memo_directions(self, path: np.ndarray, v, moving, fallback, speed) -> np.ndarray:
+        """:meth:`_directions` of ``path``, remembered for the last two paths (by identity): a
+        pass linearises around the path whose merit was just computed, and the car's heading was
+        the costliest part of both."""
+        if self._dirs is None:  # outside refine(): a caller's array may change between calls
+            return self._directions(v, moving, fallback, speed)
+        for p, f, u in self._dirs:
+            if p is path and f is fallback:
+                return u
+        u = self._directions(v, moving, fallback, speed)
+        self._dirs = [(path, fallback, u), *self._dirs[:1]]
+        return u
 
     @property
     def _accel_up(self) -> float:
@@ -710,15 +755,17 @@ class QPRefiner:
     def _brake(self) -> float:
         return (1 - self.cfg.margin) * self.cfg.a_lim
 
-    def _w_bound(self, speed: np.ndarray, moving: np.ndarray) -> np.ndarray:
+    def _w_bound(self, speed: np.ndarray, moving: np.ndarray, all_moving: bool = False) -> np.ndarray:
         """Bound of each omega row: the yaw rate (rad/s), tightened to lat_lim / speed where a
-        lateral-acceleration limit is set; below min_speed a lateral acceleration (m/s^2)."""
+        lateral-acceleration limit is set; below min_speed a lateral acceleration (m/s^2).
+        ``all_moving``: the caller knows every row moves (skips the low-speed branch)."""
         cfg = self.cfg
         keep = 1 - cfg.margin
-        w = np.full(len(speed), keep * cfg.w_lim)
-        if cfg.lat_lim is not None:
-            w = np.minimum(w, keep * cfg.lat_lim / np.maximum(speed, 1e-9))
-        return np.where(moving, w, keep * cfg.w_lim * cfg.min_speed)
+        if cfg.lat_lim is None:
+            w = np.full(len(speed), keep * cfg.w_lim)
+        else:
+            w = np.minimum(keep * cfg.w_lim, keep * cfg.lat_lim / (speed if all_moving else np.maximum(speed, 1e-9)))
+        return w if all_moving else np.where(moving, w, keep * cfg.w_lim * cfg.min_speed)
 
     def merit(self, path: np.ndarray, ref: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> float:
         """The QP's objective with the slacks replaced by the true violations of ``path``
@@ -742,24 +789,28 @@ class QPRefiner:
 
     def excess(self, path: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> tuple[float, float, float]:
         """Summed excess of ``path`` (T + 1, 2) over the true (nonlinear) acceleration rows, yaw-rate
-        rows and goal box: what the slacks would have to be. All zero: the path meets every limit."""
+        rows and goal box: what the slacks would have to be. All zero: the path meets every limit.
+        (Called 3-5 times per plan: written on columns, with as few numpy calls as it takes.)"""
         cfg, dt = self.cfg, self.cfg.dt
         v = (path[2:] - path[:-2]) / (2 * dt)
         a = (path[2:] - 2 * path[1:-1] + path[:-2]) / dt**2
-        speed = np.sqrt((v * v).sum(1))
+        vx, vy, ax, ay = v[:, 0], v[:, 1], a[:, 0], a[:, 1]
+        speed = np.sqrt(vx * vx + vy * vy)
         moving = speed >= cfg.min_speed
-        u = self._directions(v, moving, fallback)
-        sp_ = np.maximum(speed, 1e-9)
-        alpha = (a * u).sum(1)
-        lat = u[:, 0] * a[:, 1] - u[:, 1] * a[:, 0]
-        omega = np.where(moving, lat / sp_, lat)
-        w_bound = self._w_bound(speed, moving)
+        all_moving = bool(moving.all())
+        u = self._memo_directions(path, v, moving, fallback, speed)
+        ux, uy = u[:, 0], u[:, 1]
+        alpha = ax * ux + ay * uy
+        lat = ux * ay - uy * ax
+        omega = lat / speed if all_moving else np.where(moving, lat / np.maximum(speed, 1e-9), lat)
+        w_bound = self._w_bound(speed, moving, all_moving)
         viol_a = (np.maximum(alpha - self._accel_up, 0) + np.maximum(-alpha - self._brake, 0)).sum()
         viol_w = np.maximum(np.abs(omega) - w_bound, 0).sum()
         if cfg.nonholonomic:  # hard rows in the QP; here counted with the yaw-rate rows' weight
-            prev = np.vstack([fallback, u[:-1]])
-            ahead = (v * prev).sum(1)
-            side = np.abs(prev[:, 0] * v[:, 1] - prev[:, 1] * v[:, 0]) - np.tan(self._heading_step) * ahead - cfg.creep
+            prev = np.concatenate((fallback[None], u[:-1]))
+            px, py = prev[:, 0], prev[:, 1]
+            ahead = vx * px + vy * py
+            side = np.abs(px * vy - py * vx) - self._tan_step * ahead - cfg.creep
             viol_w += np.maximum(-ahead - cfg.creep, 0).sum() + np.maximum(side, 0).sum()
         viol_g = np.maximum(np.abs(path[-1] - goal) - cfg.goal_radius, 0).sum()
         return float(viol_a), float(viol_w), float(viol_g)
