@@ -618,7 +618,8 @@ class QPRefiner:
         c[2 * T - 1] = -2 * cfg.w_terminal * goal_dev[1]
         v0 = full_rel[1] / cfg.dt if velocity is None or not np.isfinite(velocity).all() else \
             np.asarray(velocity, np.float64).reshape(2)
-        self._ghost = np.stack([-2 * v0 * cfg.dt, -v0 * cfg.dt, np.zeros(2)])
+        vx0, vy0, dt = float(v0[0]), float(v0[1]), cfg.dt
+        self._ghost = np.array([[-2 * vx0 * dt, -2 * vy0 * dt], [-vx0 * dt, -vy0 * dt], [0.0, 0.0]])
         if cfg.w_jerk > 0:  # the jerk of the reference itself (with the ghost points) enters linearly
             const = self._J_fixed @ self._ghost + self._J_var @ full_rel[1:]
             lin = 2 * cfg.w_jerk * (self._J_var.T @ const)
@@ -776,8 +777,9 @@ class QPRefiner:
         """(merit, :meth:`excess`) of ``path``: the line search's early stop reads the excess
         the merit already computed."""
         cfg = self.cfg
-        d = path[1:] - ref[1:]
-        dd = np.diff(path - ref, axis=0)
+        dev = path - ref
+        d = dev[1:]
+        dd = dev[1:] - dev[:-1]
         cost = cfg.w_track * (d[:-1] ** 2).sum() + cfg.w_terminal * ((path[-1] - goal) ** 2).sum() \
             + cfg.w_smooth * (dd ** 2).sum()
         if cfg.w_jerk > 0:
