@@ -13,7 +13,8 @@ from flowplan.core.io import write_atomic
 from flowplan.core.methods import BACKENDS
 from flowplan.core.progress import progress
 from flowplan.data.sources import read_scenarios
-from flowplan.eval.latency import ONLINE_MODES, bench, bench_online, format_online, format_table, warm_mode
+from flowplan.eval.latency import (ONLINE_MODES, bench, bench_online, format_online, format_table, uncached_mode,
+                                   warm_mode)
 from flowplan.export import export_onnx
 from flowplan.planner import build_planner
 from flowplan.planner.calibrate import calibrate_eta, write_calibration
@@ -89,9 +90,15 @@ def _bench_online(args, backends) -> int:
     ck = args.checkpoint or ("cpu-small" if args.preset == "cpu-small" else None)
     if ck is None:
         raise FlowplanError("--online times a trained model: give --checkpoint (the paper preset ships none)")
+    if args.precision == "bf16" and "torch-graph" in backends:
+        raise FlowplanError("--online --precision bf16 runs on --backend torch; torch-graph takes fp32 or bf16-encoder")
+    cached = [m for m in modes if m[2] and m[1] != "onnx"]
+    if cached and load_checkpoint(ck).run.model.encoder.map_frame == "local":
+        modes += (uncached_mode(cached[-1]),)  # the same row with every map token computed: the cache's A/B
     bar = progress(len(scenes) * args.ticks * len(modes), "bench", "plan", leave=False)
     res = bench_online(scenes, checkpoint=ck, method=args.method, ticks=args.ticks, samples=args.samples,
-                       threads=args.threads, modes=modes, device=args.device, progress=lambda: bar.update(1))
+                       threads=args.threads, modes=modes, device=args.device, precision=args.precision,
+                       progress=lambda: bar.update(1))
     bar.close()
     return _report(format_online(res), res, args.json)
 

@@ -198,9 +198,16 @@ def warm_mode(t0: float, backend: str = "torch-graph", steps: int = 1) -> tuple:
     return (f"online, {backend}, warm start t0 = {t0:g}, {how}", backend, True, t0, steps)
 
 
+def uncached_mode(mode: tuple) -> tuple:
+    """``mode`` with the map-token cache off (for an encoder that caches them: the A/B row)."""
+    label, be, online, *warm = mode
+    t0, steps = (warm + [None, 1])[:2]
+    return (f"{label}, map tokens recomputed", be, online, t0, steps, False)
+
+
 def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | None = None, ticks: int = 40,
                  samples: int = 1, warmup: int = 3, threads: int | None = None, modes=ONLINE_MODES,
-                 device: str = "cpu", progress=None) -> dict:
+                 device: str = "cpu", precision: str = "fp32", progress=None) -> dict:
     """Per-tick latency of planning along a drive, cold against online. Each scene of ``scenes``
     (:class:`~flowplan.data.types.Scenario` list) is replayed from the log (the expert drives, so
     every mode sees the same observations and goals); at every tick each mode plans the observed
@@ -209,7 +216,9 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
     p50 / p90 / p99 (ms, warm-up ticks excluded), the total's speed-up over the first mode, and
     the plan's quality next to it: the ego plan's ADE to the log (m), the selected sample's agent
     predictions' ADE to their logged futures (m; the same slots, selected on the full log), the
-    largest distance from the first mode's plan (m), median jerk (m/s^3), mean NFE."""
+    largest distance from the first mode's plan (m), median jerk (m/s^3), mean NFE. A mode is
+    (label, backend, online[, warm-start t0 or None, Euler steps[, keep map tokens]]);
+    ``precision`` applies to the online modes (the cold eager baseline stays fp32)."""
     threads = threads or torch.get_num_threads()
     ck = load_checkpoint(checkpoint) if checkpoint is not None else None
     name = method or (DEFAULT_METHOD[ck.method] if ck is not None else "flow-adaptive")
@@ -217,9 +226,15 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
         planners = []
         for label, be, online, *warm in modes:
             kw = {"onnx_dir": Path(tmp) / "onnx"} if be == "onnx" else {"device": device}
+            if online and be != "onnx" and precision != "fp32":
+                kw["precision"] = precision
             p = build_planner(name, ck, backend=be, threads=threads, **kw)
-            warm_kw = {"warm_start": warm[0], "warm_steps": warm[1] if len(warm) > 1 else 1} if warm else {}
-            planners.append((label, be, OnlinePlanner(p, **warm_kw) if online else p))
+            on_kw = {}
+            if warm and warm[0] is not None:
+                on_kw.update(warm_start=warm[0], warm_steps=warm[1] if len(warm) > 1 else 1)
+            if len(warm) > 2:
+                on_kw["cache_tokens"] = bool(warm[2])
+            planners.append((label, be, OnlinePlanner(p, **on_kw) if online else p))
         labels = [m[0] for m in modes]
         times = {label: {s: [] for s in TICK_STAGES} for label in labels}
         quality = {label: {"ade": [], "agents_ade": [], "dev": [], "jerk": [], "nfe": []} for label in labels}
@@ -268,19 +283,25 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
             rows.append({"mode": label, "backend": be, "samples": samples,
                          **{st: _stats(v) for st, v in times[label].items() if v},
                          **{q: float(np.mean(v)) if v else float("nan") for q, v in quality[label].items()}})
+        token_caches = {label: p.token_cache for label, _, p in planners if getattr(p, "token_cache", None) is not None}
+        for r in rows:
+            cache = token_caches.get(r["mode"])
+            if cache is not None and cache.hits + cache.misses:  # the share of map tokens reused
+                r["map_token_hits"] = cache.hits / (cache.hits + cache.misses)
     base = rows[0]["total"]["median"]
     for r in rows:
         r["speedup"] = base / r["total"]["median"]
     return {"method": name, "checkpoint": str(ck.source) if ck is not None else "shipped", "scenes": used,
             "ticks": ticks, "warmup": warmup, "samples": samples, "threads": threads, "device": device,
-            "rows": rows, "torch": torch.__version__}
+            "precision": precision, "rows": rows, "torch": torch.__version__}
 
 
 def format_online(result: dict) -> str:
     """Markdown table of :func:`bench_online`."""
     lines = [f"{result['method']} ({result['checkpoint']}), online ticks on {result['scenes']} replayed scene(s) x "
              f"{result['ticks']} ticks ({result['warmup']} warm-up ticks each excluded), K = {result['samples']}, "
-             f"{result['threads']} threads, {result['device']}; ms",
+             f"{result['threads']} threads, {result['device']}"
+             f"{'' if result.get('precision', 'fp32') == 'fp32' else ', online modes ' + result['precision']}; ms",
              "",
              "| mode | features p50 | encode p50 | sample p50 | QP p50 | total p50 | p90 | p99 | speed-up (p50) | "
              "mean NFE | ego ADE to log (m) | agents ADE to log (m) | max dev. from the first row (m) | "
@@ -292,4 +313,7 @@ def format_online(result: dict) -> str:
                      f"{med['qp']:.2f} | {med['total']:.1f} | {r['total']['p90']:.1f} | {r['total']['p99']:.1f} | "
                      f"{r['speedup']:.2f}x | {r.get('nfe', float('nan')):.2f} | {r['ade']:.3f} | "
                      f"{r.get('agents_ade', float('nan')):.3f} | {r['dev']:.2e} | {r['jerk']:.2f} |")
+    hits = [f"{r['mode']}: {100 * r['map_token_hits']:.1f} %" for r in result["rows"] if "map_token_hits" in r]
+    if hits:
+        lines += ["", "map tokens reused from earlier ticks (all ticks): " + "; ".join(hits)]
     return "\n".join(lines)

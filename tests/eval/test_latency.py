@@ -59,3 +59,18 @@ def test_online_bench_rows_and_quality(tiny):
     for r in res["rows"]:
         assert r["total"]["median"] <= r["total"]["p99"]
     assert "| online, torch-graph |" in format_online(res)
+
+
+def test_online_bench_times_the_map_token_cache_against_recomputing(tiny_local):
+    """A local-frame checkpoint: the online rows reuse map tokens (reported), the A/B row
+    recomputes them and plans the same to float rounding."""
+    from conftest import make_scenario
+    from flowplan.eval.latency import ONLINE_MODES, bench_online, format_online, uncached_mode
+
+    modes = (*ONLINE_MODES[:2], uncached_mode(ONLINE_MODES[1]))
+    res = bench_online([make_scenario(seed=1)], checkpoint=tiny_local, ticks=6, warmup=2, modes=modes)
+    cold, online, recomputed = res["rows"]
+    assert recomputed["mode"] == "online, eager torch, map tokens recomputed"
+    assert online["map_token_hits"] > 0.5 and "map_token_hits" not in recomputed and "map_token_hits" not in cold
+    assert online["dev"] < 1e-3 and recomputed["dev"] == 0.0
+    assert "map tokens reused from earlier ticks" in format_online(res)
