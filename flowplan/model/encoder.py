@@ -205,8 +205,7 @@ def map_frames(points: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor,
     far = torch.gather(points, -2, d2.argmax(-1)[..., None, None].expand(*points.shape[:-2], 1, 2))
     h = (far - first)[..., 0, :]
     n = h.norm(dim=-1, keepdim=True)
-    unit = torch.zeros_like(h)
-    unit[..., 0] = 1.0
+    unit = torch.cat([torch.ones_like(n), torch.zeros_like(n)], -1)
     return origin, torch.where(n > 1e-3, h / n.clamp_min(1e-3), unit)
 
 
