@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import tempfile
 from pathlib import Path
 
 from flowplan.checkpoint import load_checkpoint, resolve, shipped, upgrade_checkpoint
@@ -14,9 +15,9 @@ from flowplan.core.methods import BACKENDS
 from flowplan.core.progress import progress
 from flowplan.data.sources import read_scenarios
 from flowplan.eval.latency import (ONLINE_MODES, bench, bench_online, format_online, format_table, uncached_mode,
-                                   warm_mode)
+                                   untrained_checkpoint, warm_mode)
 from flowplan.export import export_onnx
-from flowplan.planner import build_planner
+from flowplan.planner import SamplerConfig, build_planner
 from flowplan.planner.calibrate import calibrate_eta, write_calibration
 from flowplan.planner.online import check_warm_start
 
@@ -88,8 +89,18 @@ def _bench_online(args, backends) -> int:
         modes += tuple(warm_mode(args.warm_start, b, steps) for b in ("torch", "torch-graph") if b in backends)
     scenes = list(itertools.islice(read_scenarios(args.online), args.scenes))
     ck = args.checkpoint or ("cpu-small" if args.preset == "cpu-small" else None)
-    if ck is None:
-        raise FlowplanError("--online times a trained model: give --checkpoint (the paper preset ships none)")
+    with tempfile.TemporaryDirectory(prefix="flowplan-bench-") as tmp:
+        sampler = sampler_from_args(args)
+        if ck is None:  # the paper preset ships no weights: time seeded random ones, as the cold bench does
+            ck = untrained_checkpoint(args.preset, Path(tmp) / f"{args.preset}-untrained.pt")
+            sampler = sampler or SamplerConfig(method="euler", steps=5)
+            print(f"{args.preset}: seeded untrained weights, {sampler.method}"
+                  f"{'-' + str(sampler.steps) if sampler.method == 'euler' else ''} -- the latency columns hold, "
+                  "the quality columns (ADE, jerk) do not")
+        return _run_online(args, backends, modes, scenes, ck, sampler)
+
+
+def _run_online(args, backends, modes, scenes, ck, sampler) -> int:
     if args.precision == "bf16" and "torch-graph" in backends:
         raise FlowplanError("--online --precision bf16 runs on --backend torch; torch-graph takes fp32 or bf16-encoder")
     cached = [m for m in modes if m[2] and m[1] != "onnx"]
@@ -98,7 +109,7 @@ def _bench_online(args, backends) -> int:
     bar = progress(len(scenes) * args.ticks * len(modes), "bench", "plan", leave=False)
     res = bench_online(scenes, checkpoint=ck, method=args.method, ticks=args.ticks, samples=args.samples,
                        threads=args.threads, modes=modes, device=args.device, precision=args.precision,
-                       progress=lambda: bar.update(1))
+                       sampler=sampler, progress=lambda: bar.update(1))
     bar.close()
     return _report(format_online(res), res, args.json)
 

@@ -207,7 +207,8 @@ def uncached_mode(mode: tuple) -> tuple:
 
 def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | None = None, ticks: int = 40,
                  samples: int = 1, warmup: int = 3, threads: int | None = None, modes=ONLINE_MODES,
-                 device: str = "cpu", precision: str = "fp32", progress=None) -> dict:
+                 device: str = "cpu", precision: str = "fp32", sampler: SamplerConfig | None = None,
+                 progress=None) -> dict:
     """Per-tick latency of planning along a drive, cold against online. Each scene of ``scenes``
     (:class:`~flowplan.data.types.Scenario` list) is replayed from the log (the expert drives, so
     every mode sees the same observations and goals); at every tick each mode plans the observed
@@ -218,7 +219,8 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
     predictions' ADE to their logged futures (m; the same slots, selected on the full log), the
     largest distance from the first mode's plan (m), median jerk (m/s^3), mean NFE. A mode is
     (label, backend, online[, warm-start t0 or None, Euler steps[, keep map tokens]]);
-    ``precision`` applies to the online modes (the cold eager baseline stays fp32)."""
+    ``precision`` applies to the online modes (the cold eager baseline stays fp32); ``sampler``
+    overrides the method's (untrained weights: Euler-5, as :func:`bench`)."""
     threads = threads or torch.get_num_threads()
     ck = load_checkpoint(checkpoint) if checkpoint is not None else None
     name = method or (DEFAULT_METHOD[ck.method] if ck is not None else "flow-adaptive")
@@ -228,6 +230,8 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
             kw = {"onnx_dir": Path(tmp) / "onnx"} if be == "onnx" else {"device": device}
             if online and be != "onnx" and precision != "fp32":
                 kw["precision"] = precision
+            if sampler is not None:
+                kw["sampler"] = sampler
             p = build_planner(name, ck, backend=be, threads=threads, **kw)
             on_kw = {}
             if warm and warm[0] is not None:
