@@ -35,8 +35,8 @@ class EncoderConfig:
     context: str = "pooled"
     #: the frame the map PointNet sees its polylines in: "ego" (the ego frame, as MTR; files that
     #: do not name one) or "local" (each polyline's own frame -- origin at its centroid, x towards its
-    #: point farthest from its first -- with that frame's pose in the ego frame embedded and added to
-    #: the token). "local" tokens do not depend on where the ego is, so an online planner computes
+    #: point farthest from its first -- with where the polyline lies in the ego frame (that frame's
+    #: pose, its first and last points) embedded and fused with the token). "local" tokens do not depend on where the ego is, so an online planner computes
     #: a polyline's token once per drive instead of every tick (docs/planner.md)
     map_frame: str = "ego"
 

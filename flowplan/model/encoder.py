@@ -209,6 +209,17 @@ def map_frames(points: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor,
     return origin, torch.where(n > 1e-3, h / n.clamp_min(1e-3), unit)
 
 
+def polyline_ends(points: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(first, last) valid point of each polyline, (..., M, 2) each (zeros for an empty one)."""
+    p = points.shape[-2]
+    vi = valid.to(torch.int8)
+    first = vi.argmax(-1)
+    last = p - 1 - vi.flip(-1).argmax(-1)
+    idx = torch.stack([first, last], -1)[..., None].expand(*points.shape[:-2], 2, 2)
+    ends = torch.gather(points, -2, idx) * valid.any(-1)[..., None, None].to(points.dtype)
+    return ends[..., 0, :], ends[..., 1, :]
+
+
 def to_polyline_frame(feat: torch.Tensor, origin: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
     """:meth:`SceneBatch.map_point_features` (..., M, P, 6: x, y, direction, previous x, y) in
     each polyline's frame of :func:`map_frames` (points relative to ``origin``, rotated by
@@ -242,8 +253,11 @@ class SceneEncoder(nn.Module):
         self.agent_net = PointNet(len(AgentChannel) + 1, NUM_OBJECT_TYPES, d, cfg.pointnet_layers)
         self.map_net = PointNet(6, len(MapType) + NUM_LIGHTS, d, cfg.pointnet_layers)
         self.pos = mlp([2, d, d])
-        if cfg.map_frame == "local":  # a polyline frame's pose in the ego frame: x, y, cos, sin
-            self.map_pose = mlp([4, d, d])
+        if cfg.map_frame == "local":
+            # where each polyline lies in the ego frame (its frame's x, y, cos, sin and its first and
+            # last points), embedded and fused with its frame-free PointNet token
+            self.map_pose = mlp([8, d, d])
+            self.map_fuse = mlp([2 * d, 2 * d, d])
         self.layers = nn.ModuleList([EncoderLayer(cfg) for _ in range(cfg.layers)])
         self.norm = nn.LayerNorm(d)
         self.goal = mlp([6, d, d])
@@ -285,7 +299,9 @@ class SceneEncoder(nn.Module):
         map_valid = b.map_valid & b.map_points_valid.any(-1)
         if self.cfg.map_frame == "local":
             map_pos, heading = map_frames(b.map_points, b.map_points_valid)
-            tok = torch.cat([agent_tok + self.pos(agent_pos), map_tok + self.map_pose(torch.cat([map_pos, heading], -1))], 1)
+            pose = self.map_pose(torch.cat([map_pos, heading, *polyline_ends(b.map_points, b.map_points_valid)], -1))
+            map_tok = self.map_fuse(torch.cat([map_tok, pose], -1))
+            tok = torch.cat([agent_tok + self.pos(agent_pos), map_tok], 1)
             return tok, torch.cat([agent_valid, map_valid], 1), torch.cat([agent_pos, map_pos], 1)
         pv = b.map_points_valid[..., None].float()
         map_pos = (b.map_points * pv).sum(2) / pv.sum(2).clamp_min(1)

@@ -11,7 +11,7 @@ from conftest import make_scenario
 from flowplan.data.dataset import collate
 from flowplan.data.features import FeatureConfig, make_sample, sample_spec
 from flowplan.model.config import EncoderConfig
-from flowplan.model.encoder import SceneEncoder, map_frames, to_polyline_frame
+from flowplan.model.encoder import SceneEncoder, map_frames, polyline_ends, to_polyline_frame
 
 FEAT = FeatureConfig(num_context=8, num_polylines=24)
 
@@ -37,6 +37,9 @@ def test_map_frames_in_closed_form():
     assert torch.allclose(heading[0, 0], u, atol=1e-6)
     assert heading[0, 1].tolist() == [1.0, 0.0] and origin[0, 1].tolist() == [1.0, 1.0]
     assert heading[0, 2].tolist() == [1.0, 0.0] and origin[0, 2].tolist() == [0.0, 0.0]  # empty slot
+    first, last = polyline_ends(pts, valid)
+    assert torch.equal(first[0, 0], pts[0, 0, 0]) and torch.equal(last[0, 0], pts[0, 0, 2])
+    assert first[0, 1].tolist() == last[0, 1].tolist() == [1.0, 1.0] and last[0, 2].tolist() == [0.0, 0.0]
     # in its own frame the segment lies on the x axis, centred, pointing along +x
     feat = torch.cat([pts, u.expand(1, 3, 4, 2), pts], -1)
     local = to_polyline_frame(feat, origin, heading)[0, 0, :3]
