@@ -17,6 +17,7 @@ from flowplan.data.sources import read_scenarios
 from flowplan.eval.latency import (ONLINE_MODES, bench, bench_online, format_online, format_table, uncached_mode,
                                    untrained_checkpoint, warm_mode)
 from flowplan.export import export_onnx
+from flowplan.model.config import load_run_config
 from flowplan.planner import SamplerConfig, build_planner
 from flowplan.planner.calibrate import calibrate_eta, write_calibration
 from flowplan.planner.online import check_warm_start
@@ -61,12 +62,23 @@ def run_bench(args) -> int:
         return _bench_online(args, backends)
     ks = len({1, args.samples})
     bar = progress(len(backends) * ks * args.repeats, "bench", "plan", leave=False)
+    model, args.preset = _untrained_model(args)
     res = bench(args.preset, checkpoint=args.checkpoint, backends=backends, samples=args.samples,
                 repeats=args.repeats, sampler=sampler_from_args(args), threads=args.threads,
                 precision=args.precision, device=args.device, data=args.data, variant=args.method or args.variant,
-                progress=lambda: bar.update(1))
+                model=model, progress=lambda: bar.update(1))
     bar.close()
     return _report(format_table(res), res, args.json)
+
+
+def _untrained_model(args):
+    """(the model config of untrained weights or None, the preset) from --config / --preset."""
+    if args.config is None:
+        return None, args.preset
+    if args.checkpoint is not None:
+        raise FlowplanError("--config gives the model of untrained weights: not with --checkpoint")
+    run = load_run_config(args.config)
+    return run.model, run.preset
 
 
 def _report(table: str, res: dict, path: str | None) -> int:
@@ -88,13 +100,14 @@ def _bench_online(args, backends) -> int:
     if args.warm_start is not None:
         modes += tuple(warm_mode(args.warm_start, b, steps) for b in ("torch", "torch-graph") if b in backends)
     scenes = list(itertools.islice(read_scenarios(args.online), args.scenes))
-    ck = args.checkpoint or ("cpu-small" if args.preset == "cpu-small" else None)
+    model, preset = _untrained_model(args)
+    ck = args.checkpoint or ("cpu-small" if preset == "cpu-small" and model is None else None)
     with tempfile.TemporaryDirectory(prefix="flowplan-bench-") as tmp:
         sampler = sampler_from_args(args)
         if ck is None:  # the paper preset ships no weights: time seeded random ones, as the cold bench does
-            ck = untrained_checkpoint(args.preset, Path(tmp) / f"{args.preset}-untrained.pt")
+            ck = untrained_checkpoint(preset, Path(tmp) / f"{preset}-untrained.pt", model=model)
             sampler = sampler or SamplerConfig(method="euler", steps=5)
-            print(f"{args.preset}: seeded untrained weights, {sampler.method}"
+            print(f"{args.config or preset}: seeded untrained weights, {sampler.method}"
                   f"{'-' + str(sampler.steps) if sampler.method == 'euler' else ''} -- the latency columns hold, "
                   "the quality columns (ADE, jerk) do not")
         return _run_online(args, backends, modes, scenes, ck, sampler)

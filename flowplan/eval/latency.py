@@ -24,7 +24,7 @@ from flowplan.data.dataset import CacheDataset
 from flowplan.data.features import FEATURE_PRESETS, FeatureConfig, GoalChannel, Sample, sample_spec
 from flowplan.data.normalize import Normalizer
 from flowplan.eval.metrics import comfort
-from flowplan.model.config import MODEL_PRESETS, RunConfig
+from flowplan.model.config import MODEL_PRESETS, ModelConfig, RunConfig
 from flowplan.model.flow import FlowPlannerNet
 from flowplan.planner import DEFAULT_METHOD, SamplerConfig, build_planner
 from flowplan.planner.online import TICK_STAGES, OnlinePlanner
@@ -60,16 +60,17 @@ def random_sample(features: FeatureConfig, seed: int = 0) -> Sample:
     return Sample(scenario_id="synthetic", ego_track=0, interactive=False, **arrays)
 
 
-def untrained_checkpoint(preset: str, out: Path, seed: int = 0) -> Path:
+def untrained_checkpoint(preset: str, out: Path, seed: int = 0, model: ModelConfig | None = None) -> Path:
     """A slim checkpoint of seeded random weights of ``preset`` (the normalisation of the shipped
-    cpu-small model, so plans have realistic scale for the QP)."""
+    cpu-small model, so plans have realistic scale for the QP); ``model``: this model config
+    instead of the preset's (a run config's, e.g. the preset with an override)."""
     if preset not in MODEL_PRESETS:
         raise FlowplanError(f"preset {preset!r}: one of {', '.join(MODEL_PRESETS)}")
     torch.manual_seed(seed)
     ships = shipped()
     norm = (load_checkpoint(ships["cpu-small"]).normalizer if "cpu-small" in ships
             else Normalizer(np.zeros((2, 80, 4)), np.ones((2, 80, 4))))
-    cfg = MODEL_PRESETS[preset]
+    cfg = MODEL_PRESETS[preset] if model is None else model
     net = FlowPlannerNet(cfg, norm)
     ck = make_checkpoint(RunConfig(model=cfg, preset=preset), FEATURE_PRESETS[preset], norm, net.state_dict(),
                          step=0)
@@ -99,18 +100,19 @@ def bench_runs(backends, precision: str = "fp32") -> list[tuple[str, str]]:
 def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, backends=("torch", "onnx"),
           samples: int = 6, repeats: int = 20, warmup: int = 3, sampler=None, threads: int | None = None,
           precision: str = "fp32", device: str = "cpu", data: str | Path | None = None, variant: str | None = None,
-          progress=None, onnx_providers: list[str] | None = None) -> dict:
+          progress=None, onnx_providers: list[str] | None = None, model: ModelConfig | None = None) -> dict:
     """Latency table: for each backend and K in (1, samples), per-stage mean / median /
     p90 (ms) and the NFE. ``variant``: the method (default: the checkpoint family's default,
     flow-adaptive for a trained flow checkpoint; an untrained one runs Euler-5). ``data``: a
     sample cache whose first sample is planned (default: :func:`random_sample`; a trained
     model's adaptive NFE is only meaningful on real input). ``onnx_providers``: onnxruntime's
-    execution providers of the onnx rows (default the CPU). Returns a JSON-ready dict."""
+    execution providers of the onnx rows (default the CPU). ``model``: without a checkpoint, the
+    untrained weights' model config (default the preset's). Returns a JSON-ready dict."""
     threads = threads or torch.get_num_threads()
     with tempfile.TemporaryDirectory(prefix="flowplan-bench-") as tmp:
         tmp = Path(tmp)
         if checkpoint is None:
-            checkpoint = untrained_checkpoint(preset, tmp / f"{preset}-untrained.pt")
+            checkpoint = untrained_checkpoint(preset, tmp / f"{preset}-untrained.pt", model=model)
             trained = False
         else:
             trained = True
