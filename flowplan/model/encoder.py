@@ -6,7 +6,9 @@ mix all tokens (full attention, or local attention over the k nearest tokens
 as in MTR); the goal pose is embedded separately; the ego token, pooled
 agent and map tokens and the goal embedding are projected to the context
 vector ``c``. The tokens are returned too, for the dense future head and
-the transformer baseline.
+the transformer baseline. With ``map_frame="local"`` the map PointNet sees each polyline in
+its own frame (:func:`map_frames`) and where it lies is fused in afterwards, so its token can
+be kept across an online planner's ticks (:mod:`flowplan.planner.map_tokens`).
 """
 
 from __future__ import annotations
