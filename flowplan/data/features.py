@@ -436,14 +436,17 @@ def map_polylines(scenario: Scenario, origin: np.ndarray, cfg: FeatureConfig, st
         starts = np.nonzero(np.r_[True, chunk[1:] != chunk[:-1]])[0]
     ids = chunk[starts]  # the candidate chunks, in map order
     local = to_ego_frame(world, origin)
-    dist = np.linalg.norm(local, axis=1)
+    lx, ly = local[:, 0], local[:, 1]
+    dist = np.sqrt(lx * lx + ly * ly)  # np.linalg.norm(local, axis=1), bit for bit, without its overhead
     chunk_dist = np.minimum.reduceat(dist, starts)
     keep = ids[np.argsort(chunk_dist, kind="stable")[:m_]]  # stable: ties keep map order, as a full search
     slot = np.full(len(chunk_feat), -1, np.int64)
     slot[keep] = np.arange(len(keep))
-    sel = slot[chunk] >= 0
-    pts[slot[chunk[sel]], position[sel]] = local[sel].astype(np.float32)
-    pvalid[slot[chunk[sel]], position[sel]] = True
+    row = slot[chunk]
+    sel = np.flatnonzero(row >= 0)
+    where = (row[sel], position[sel])
+    pts[where] = local[sel]
+    pvalid[where] = True
     mtype[: len(keep)] = types[chunk_feat[keep]]
     mvalid[: len(keep)] = True
     # lane signal state at the current step
