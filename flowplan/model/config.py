@@ -39,6 +39,10 @@ class EncoderConfig:
     #: pose, its first and last points) embedded and fused with the token). "local" tokens do not depend on where the ego is, so an online planner computes
     #: a polyline's token once per drive instead of every tick (docs/planner.md)
     map_frame: str = "ego"
+    #: with map_frame "local": the width of a small ego-frame PointNet over the map points, run
+    #: every tick and fused with the cached local tokens (exact geometry at a fraction of the cost);
+    #: 0: none
+    map_detail: int = 0
 
 
 @dataclass(frozen=True)

@@ -259,7 +259,9 @@ class SceneEncoder(nn.Module):
             # where each polyline lies in the ego frame (its frame's x, y, cos, sin and its first and
             # last points), embedded and fused with its frame-free PointNet token
             self.map_pose = mlp([8, d, d])
-            self.map_fuse = mlp([2 * d, 2 * d, d])
+            w = cfg.map_detail
+            self.map_detail = PointNet(6, len(MapType) + NUM_LIGHTS, w, 1) if w else None
+            self.map_fuse = mlp([2 * d + w, 2 * d, d])
         self.layers = nn.ModuleList([EncoderLayer(cfg) for _ in range(cfg.layers)])
         self.norm = nn.LayerNorm(d)
         self.goal = mlp([6, d, d])
@@ -302,7 +304,14 @@ class SceneEncoder(nn.Module):
         if self.cfg.map_frame == "local":
             map_pos, heading = map_frames(b.map_points, b.map_points_valid)
             pose = self.map_pose(torch.cat([map_pos, heading, *polyline_ends(b.map_points, b.map_points_valid)], -1))
-            map_tok = self.map_fuse(torch.cat([map_tok, pose], -1))
+            parts = [map_tok, pose]
+            if self.map_detail is not None:  # the ego-frame detail, every tick
+                light = nn.functional.one_hot(b.map_light.clamp(0, NUM_LIGHTS - 1), NUM_LIGHTS).float()
+                poly = torch.cat([b.map_type_onehot(), light], -1)
+                m = b.map_points.shape[1]
+                parts.append(self.map_detail(b.map_point_features().flatten(0, 1), b.map_points_valid.flatten(0, 1),
+                                             poly.flatten(0, 1)).view(bsz, m, -1))
+            map_tok = self.map_fuse(torch.cat(parts, -1))
             tok = torch.cat([agent_tok + self.pos(agent_pos), map_tok], 1)
             return tok, torch.cat([agent_valid, map_valid], 1), torch.cat([agent_pos, map_pos], 1)
         pv = b.map_points_valid[..., None].float()
