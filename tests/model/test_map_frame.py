@@ -47,8 +47,8 @@ def test_map_frames_in_closed_form():
     assert torch.allclose(local[:, 2:4], torch.tensor([1.0, 0.0]).expand(3, 2), atol=1e-6)
 
 
-@pytest.mark.parametrize("attention", ["full", "knn"])
-def test_local_map_tokens_do_not_depend_on_the_ego_frame(attention):
+@pytest.mark.parametrize("attention,detail", [("full", 0), ("knn", 0), ("full", 8)])
+def test_local_map_tokens_do_not_depend_on_the_ego_frame(attention, detail):
     """Moving and turning the whole map leaves the local-frame tokens (but not the ego-frame
     ones) unchanged; the encoder given its own tokens computes the same context."""
     torch.manual_seed(0)
@@ -60,7 +60,7 @@ def test_local_map_tokens_do_not_depend_on_the_ego_frame(attention):
     assert b.map_points_valid.sum() > 50
     for frame in ("local", "ego"):
         enc = SceneEncoder(EncoderConfig(d_model=32, heads=2, attention=attention, k_nearest=8,
-                                         map_frame=frame)).eval()
+                                         map_frame=frame, map_detail=detail if frame == "local" else 0)).eval()
         with torch.no_grad():
             t0, t1 = enc.map_tokens(b), enc.map_tokens(moved)
             gap = (t0 - t1).abs().max().item()
