@@ -268,21 +268,26 @@ class SceneEncoder(nn.Module):
         parts = 4 if cfg.context == "pooled" else 3 + num_agents
         self.project = mlp([parts * d, 2 * d, cfg.context_dim])
 
-    def map_inputs(self, b: SceneBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """What the map PointNet reads: (points (B, M, P, 6) in the polylines' frame of
-        ``cfg.map_frame``, valid (B, M, P), per-polyline features (B, M, G))."""
+    @staticmethod
+    def _map_poly(b: SceneBatch) -> torch.Tensor:
+        """(B, M, G) per-polyline features: the type and signal-state one-hots."""
         light = nn.functional.one_hot(b.map_light.clamp(0, NUM_LIGHTS - 1), NUM_LIGHTS).float()
-        poly = torch.cat([b.map_type_onehot(), light], -1)
+        return torch.cat([b.map_type_onehot(), light], -1)
+
+    def map_inputs(self, b: SceneBatch, frames=None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """What the map PointNet reads: (points (B, M, P, 6) in the polylines' frame of
+        ``cfg.map_frame``, valid (B, M, P), per-polyline features (B, M, G)). ``frames``:
+        :func:`map_frames` of ``b``, if already computed."""
         feat = b.map_point_features()
         if self.cfg.map_frame == "local":
-            origin, heading = map_frames(b.map_points, b.map_points_valid)
+            origin, heading = map_frames(b.map_points, b.map_points_valid) if frames is None else frames
             feat = to_polyline_frame(feat, origin, heading) * b.map_points_valid[..., None]
-        return feat, b.map_points_valid, poly
+        return feat, b.map_points_valid, self._map_poly(b)
 
-    def map_tokens(self, b: SceneBatch) -> torch.Tensor:
+    def map_tokens(self, b: SceneBatch, frames=None) -> torch.Tensor:
         """(B, M, d) the map PointNet's tokens, before any position is added (with ``map_frame
         "local"`` they depend on the polyline only, not on the ego: what an online planner caches)."""
-        feat, valid, poly = self.map_inputs(b)
+        feat, valid, poly = self.map_inputs(b, frames)
         bsz, m = valid.shape[:2]
         return self.map_net(feat.flatten(0, 1), valid.flatten(0, 1), poly.flatten(0, 1)).view(bsz, m, -1)
 
@@ -299,21 +304,21 @@ class SceneEncoder(nn.Module):
         agent_tok = self.agent_net(agent_x.flatten(0, 1), hv.flatten(0, 1), ctype.flatten(0, 1)).view(bsz, c, -1)
         agent_valid = b.ctx_valid & hv.any(-1)
         agent_pos = b.ctx_history[:, :, -1, :2]
-        map_tok = self.map_tokens(b) if map_tokens is None else map_tokens.to(agent_tok.dtype)
         map_valid = b.map_valid & b.map_points_valid.any(-1)
         if self.cfg.map_frame == "local":
-            map_pos, heading = map_frames(b.map_points, b.map_points_valid)
+            frames = map_frames(b.map_points, b.map_points_valid)
+            map_tok = self.map_tokens(b, frames) if map_tokens is None else map_tokens.to(agent_tok.dtype)
+            map_pos, heading = frames
             pose = self.map_pose(torch.cat([map_pos, heading, *polyline_ends(b.map_points, b.map_points_valid)], -1))
             parts = [map_tok, pose]
             if self.map_detail is not None:  # the ego-frame detail, every tick
-                light = nn.functional.one_hot(b.map_light.clamp(0, NUM_LIGHTS - 1), NUM_LIGHTS).float()
-                poly = torch.cat([b.map_type_onehot(), light], -1)
                 m = b.map_points.shape[1]
                 parts.append(self.map_detail(b.map_point_features().flatten(0, 1), b.map_points_valid.flatten(0, 1),
-                                             poly.flatten(0, 1)).view(bsz, m, -1))
+                                             self._map_poly(b).flatten(0, 1)).view(bsz, m, -1))
             map_tok = self.map_fuse(torch.cat(parts, -1))
             tok = torch.cat([agent_tok + self.pos(agent_pos), map_tok], 1)
             return tok, torch.cat([agent_valid, map_valid], 1), torch.cat([agent_pos, map_pos], 1)
+        map_tok = self.map_tokens(b) if map_tokens is None else map_tokens.to(agent_tok.dtype)
         pv = b.map_points_valid[..., None].float()
         map_pos = (b.map_points * pv).sum(2) / pv.sum(2).clamp_min(1)
         tok = torch.cat([agent_tok, map_tok], 1)
