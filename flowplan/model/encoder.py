@@ -171,10 +171,28 @@ class EncoderLayer(nn.Module):
         out = torch.matmul(w / w.sum(-1, keepdim=True), v).transpose(1, 2).reshape(b, n, d)
         return self.attn.out_proj(out)
 
+    def _blocked(self, h: torch.Tensor, order: torch.Tensor, queries: torch.Tensor, keys: torch.Tensor,
+                 bias: torch.Tensor) -> torch.Tensor:
+        """Local attention of one sample's tokens h (1, n, d) in blocks (:func:`knn_blocks`): each
+        block of queries attends over the union of its queries' neighbours, masked to each query's
+        own -- the same function as the (1, 1, n, n) mask, at a fraction of its work."""
+        _, n, d = h.shape
+        q, k, v, dh = self._qkv(h)
+        nb, bq = queries.shape
+        kmax = keys.shape[1]
+        qg = torch.index_select(q[0], 0, queries.reshape(-1)).view(nb, bq, self.heads, dh).transpose(1, 2)
+        kg = torch.index_select(k[0], 0, keys.reshape(-1)).view(nb, kmax, self.heads, dh).transpose(1, 2)
+        vg = torch.index_select(v[0], 0, keys.reshape(-1)).view(nb, kmax, self.heads, dh).transpose(1, 2)
+        o = nn.functional.scaled_dot_product_attention(qg, kg, vg, attn_mask=bias.to(qg.dtype))
+        o = o.transpose(1, 2).reshape(nb * bq, d)[:n]  # the queries in ``order``; the rest is padding
+        return self.attn.out_proj(o.new_empty(n, d).index_copy_(0, order, o)[None])
+
     def forward(self, x: torch.Tensor, attention) -> torch.Tensor:
-        """``attention``: from :meth:`SceneEncoder.attention`."""
+        """``attention``: from :meth:`SceneEncoder.attention` (or ``SceneEncoder._compact``)."""
         h = self.norm1(x)
-        if attention[0] == "knn":
+        if attention[0] == "blocks":
+            a = self._blocked(h, *attention[1:])
+        elif attention[0] == "knn":
             a = self._local(h, attention[1], attention[2]) if len(attention) == 3 else self._full(h, attention[3])
         elif self.explicit:
             a = self._full_explicit(h, attention[2])
@@ -182,6 +200,37 @@ class EncoderLayer(nn.Module):
             a = self._full(h, attention[1])
         x = x + a
         return x + self.ffn(self.norm2(x))
+
+
+def knn_blocks(pos: torch.Tensor, k: int, block: int = 64):
+    """Exact local attention of one sample's n tokens (every one valid), positions pos (n, 2),
+    over each token's k nearest, laid out in blocks: the queries in Z-order (Morton code of their
+    positions), ``block`` at a time; each block's keys are the union of its queries' neighbours
+    (spatially close queries share most of them), and an additive mask keeps each query to its
+    own. At the paper's ~700 valid tokens and k = 16 a block of 64 queries needs ~150 keys
+    instead of all 700 (docs/planner.md). Returns (order (n,) the queries in block order,
+    queries (nb, block) padded with the last, keys (nb, kmax), bias (nb, 1, block, kmax) 0 / -inf)."""
+    n = pos.shape[0]
+    k = min(k, n)
+    idx = torch.cdist(pos[None], pos[None])[0].topk(k, dim=-1, largest=False).indices  # (n, k)
+    lo = pos.amin(0)
+    cell = ((pos - lo) / (pos.amax(0) - lo).clamp_min(1e-6) * 1023).long()  # 10 bits per axis
+    code = torch.zeros(n, dtype=torch.long, device=pos.device)
+    for bit in range(10):
+        code |= (((cell[:, 0] >> bit) & 1) << (2 * bit)) | (((cell[:, 1] >> bit) & 1) << (2 * bit + 1))
+    order = code.argsort()
+    nb = -(-n // block)
+    queries = torch.cat([order, order[-1:].expand(nb * block - n)]).view(nb, block)
+    nbr = idx[queries].reshape(nb, block * k)  # every query's neighbours, per block
+    member = torch.zeros(nb, n, dtype=torch.bool, device=pos.device).scatter_(1, nbr, True)
+    kmax = int(member.sum(1).max())
+    keys = member.to(torch.float32).topk(kmax, dim=1).indices  # (nb, kmax): members first
+    col = torch.full((nb, n), -1, dtype=torch.long, device=pos.device)
+    col.scatter_(1, keys, torch.arange(kmax, device=pos.device).expand(nb, kmax))
+    allowed = torch.zeros(nb, block, kmax, dtype=torch.bool, device=pos.device)
+    allowed.scatter_(2, col.gather(1, nbr).view(nb, block, k), True)
+    bias = torch.zeros(allowed.shape, dtype=pos.dtype, device=pos.device).masked_fill(~allowed, float("-inf"))
+    return order, queries, keys, bias[:, None]
 
 
 def _masked_softmax(score: torch.Tensor, ok: torch.Tensor, dim: int) -> torch.Tensor:
@@ -360,12 +409,42 @@ class SceneEncoder(nn.Module):
             return ("full", keys, (keys.to(pos.dtype) - 1.0) * 1e30)
         return ("full", keys, None)
 
+    #: queries per block of the compacted local attention (:func:`knn_blocks`)
+    knn_block: int = 64
+
+    def _compacts(self, valid: torch.Tensor) -> bool:
+        """Whether the layers run on the sample's key tokens alone: inference on one sample (a
+        planner's batch) outside the export's explicit path and, for local attention, outside
+        tracing (its blocks have data-dependent shapes)."""
+        if self.training or valid.shape[0] != 1 or not self.layers or self.layers[0].explicit:
+            return False
+        return self.cfg.attention == "full" or not torch.jit.is_tracing()
+
+    def _compact_layers(self, tok: torch.Tensor, valid: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
+        """The layers on one sample's key tokens only (its valid tokens, or its first when none
+        is): no other token is ever a key, so the keys' outputs are those of the padded layers,
+        and every other token is zeroed after them anyway. Full attention then needs no mask;
+        local attention runs in blocks (:func:`knn_blocks`)."""
+        first = torch.arange(valid.shape[1], device=valid.device) == 0
+        sel = (valid[0] | (first & ~valid[0].any())).nonzero().squeeze(1)
+        t = torch.index_select(tok, 1, sel)
+        if self.cfg.attention == "knn":
+            att = ("blocks", *knn_blocks(torch.index_select(pos[0], 0, sel), self.cfg.k_nearest, self.knn_block))
+        else:
+            att = ("full", None, None)
+        for layer in self.layers:
+            t = layer(t, att)
+        return torch.zeros_like(tok).index_copy(1, sel, t)
+
     def forward(self, b: SceneBatch, goal: torch.Tensor | None = None, map_tokens: torch.Tensor | None = None):
         """``map_tokens``: :meth:`map_tokens` of ``b`` if known (an online planner's cache)."""
         tok, valid, pos = self.tokens(b, map_tokens)
-        att = self.attention(valid, pos)
-        for layer in self.layers:
-            tok = layer(tok, att)
+        if self._compacts(valid):
+            tok = self._compact_layers(tok, valid, pos)
+        else:
+            att = self.attention(valid, pos)
+            for layer in self.layers:
+                tok = layer(tok, att)
         tok = self.norm(tok) * valid[..., None]
         c_ctx = b.ctx_valid.shape[1]
         ego = tok[:, 0]

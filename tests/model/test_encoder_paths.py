@@ -1,12 +1,17 @@
 """The encoder's alternative code paths compute the same function: packed vs dense
 PointNet pooling, the key-padding attention vs nn.MultiheadAttention with a full mask,
 fused vs explicit full attention, and gathered local (kNN) attention vs full attention
-restricted to the same neighbours."""
+restricted to the same neighbours; at batch 1 the layers on the key tokens alone (local
+attention in blocks) against the padded layers."""
 
+import dataclasses
+
+import pytest
 import torch
 
 from flowplan.model.config import EncoderConfig
-from flowplan.model.encoder import EncoderLayer, PointNet, SceneEncoder
+from flowplan.data.dataset import SceneBatch
+from flowplan.model.encoder import EncoderLayer, PointNet, SceneEncoder, knn_blocks
 
 
 def test_pointnet_dense_equals_packed():
@@ -102,3 +107,77 @@ def test_local_attention_equals_full_attention_on_the_same_neighbours():
         local = layer._local(layer.norm1(h), idx, ok)
         full = layer._full_explicit(layer.norm1(h), (allowed[:, None].float() - 1.0) * 1e30)
     assert torch.allclose(local, full, atol=1e-5)
+
+
+def _scene_batch(num_context=8, num_polylines=64, seed=0, empty=False):
+    """One synthetic sample with padded agent and polyline slots (B = 1, a planner's batch)."""
+    from conftest import make_scenario
+    from flowplan.data.dataset import collate
+    from flowplan.data.features import FeatureConfig, make_sample, sample_spec
+
+    feat = FeatureConfig(num_context=num_context, num_polylines=num_polylines)
+    s = make_sample(make_scenario(seed=seed, num_agents=4), 0, feat)
+    b = collate([{k: getattr(s, k) for k in sample_spec(feat)}])
+    if empty:  # no valid token at all: the first token is every query's only key
+        b = dataclasses.replace(b, ctx_valid=torch.zeros_like(b.ctx_valid), map_valid=torch.zeros_like(b.map_valid))
+    return b
+
+
+@pytest.mark.parametrize("attention,k", [("full", 8), ("knn", 8), ("knn", 200)])
+@pytest.mark.parametrize("empty", [False, True])
+def test_compacted_layers_equal_the_padded_ones(attention, k, empty):
+    """At batch 1 in inference the layers run on the key tokens alone (local attention in blocks,
+    k = 200 more than there are tokens); the context and every token equal the padded layers'."""
+    torch.manual_seed(5)
+    cfg = EncoderConfig(d_model=32, heads=4, layers=2, attention=attention, k_nearest=k)
+    enc = SceneEncoder(cfg).eval()
+    enc.knn_block = 8  # several blocks even on this small scene
+    b = _scene_batch(empty=empty)
+    assert not b.map_valid.all()
+    with torch.no_grad():
+        c1, t1, v1 = enc(b)
+        assert enc._compacts(v1)
+        enc._compacts = lambda valid: False
+        c2, t2, v2 = enc(b)
+    assert torch.isfinite(c1).all()
+    torch.testing.assert_close(c1, c2, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(t1, t2, rtol=1e-5, atol=1e-5)
+
+
+def test_knn_blocks_keep_each_query_to_its_own_neighbours():
+    g = torch.Generator().manual_seed(1)
+    pos = torch.randn(150, 2, generator=g) * 30
+    order, queries, keys, bias = knn_blocks(pos, 12, block=32)
+    assert sorted(order.tolist()) == list(range(150)) and queries.shape == (5, 32)
+    assert torch.equal(queries.reshape(-1)[:150], order)
+    nearest = torch.cdist(pos, pos).topk(12, largest=False).indices
+    for blk in range(5):
+        for j, q in enumerate(queries[blk].tolist()):
+            allowed = keys[blk][bias[blk, 0, j] == 0]
+            assert sorted(allowed.tolist()) == sorted(nearest[q].tolist())
+    assert keys.shape[1] < 150  # a block needs far fewer keys than the scene has tokens
+
+
+def test_traced_compacted_encoder_follows_the_valid_count():
+    """Full attention compacts inside a traced graph too (the torch-graph backend): traced on one
+    sample, it still computes another with a different number of valid tokens exactly."""
+    torch.manual_seed(6)
+    enc = SceneEncoder(EncoderConfig(d_model=32, heads=4, layers=2)).eval()
+    a, b = _scene_batch(seed=0), _scene_batch(seed=3, num_polylines=64)
+    b = dataclasses.replace(b, map_valid=b.map_valid & (torch.arange(64) < 20))
+    assert int(a.map_valid.sum()) != int(b.map_valid.sum())
+
+    class Wrap(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.enc = enc
+
+        def forward(self, *t):
+            return self.enc(SceneBatch(*t))[0]
+
+    fields = [getattr(a, f.name) for f in dataclasses.fields(SceneBatch)]
+    with torch.no_grad():
+        graph = torch.jit.trace(Wrap(), tuple(fields), check_trace=False)
+        out = graph(*[getattr(b, f.name) for f in dataclasses.fields(SceneBatch)])
+        ref = enc(b)[0]
+    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
