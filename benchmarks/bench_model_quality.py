@@ -67,10 +67,11 @@ def no_speed_goal(sample):
     return dataclasses.replace(sample, goal=g)
 
 
-def evaluate(checkpoint: str, data: list[str], k: int, max_scenes: int | None) -> dict:
+def evaluate(checkpoint: str, data: list[str], k: int, max_scenes: int | None, precision: str = "fp32") -> dict:
     ck = load_checkpoint(checkpoint)
     scenes = load_scenes(data, ck.features, max_scenes=max_scenes)
-    planners = {"flow": build_planner("flow-adaptive", ck), "goal-spline": build_planner("goal-spline", ck),
+    planners = {"flow": build_planner("flow-adaptive", ck, precision=precision),
+                "goal-spline": build_planner("goal-spline", ck),
                 "constant-velocity": build_planner("constant-velocity", ck)}
     acc = {m: {h: [0.0, 0.0, 0] for h in HORIZONS} for m in planners}
     ego = {m: {"ade_goal": [], "fde_goal": [], "ade_nospeed": []} for m in planners}
@@ -101,7 +102,7 @@ def evaluate(checkpoint: str, data: list[str], k: int, max_scenes: int | None) -
         jerk_truth.append(ct.median_jerk)
     agents = {m: {h: {"ade_k1": v[0] / max(v[2], 1), f"ade_best_of_{k}": v[1] / max(v[2], 1), "agents": v[2]}
                   for h, v in hs.items()} for m, hs in acc.items()}
-    return {"checkpoint": str(checkpoint), "data": data, "scenes": len(scenes), "samples": k,
+    return {"checkpoint": str(checkpoint), "precision": precision, "data": data, "scenes": len(scenes), "samples": k,
             "mean_nfe": float(np.mean(nfe)),
             "agents": agents,
             "ego": {m: {kk: float(np.mean(v)) for kk, v in d.items()} for m, d in ego.items()},
@@ -163,7 +164,7 @@ def plan_raw(plan) -> np.ndarray:
 
 def table(r: dict) -> str:
     k = r["samples"]
-    lines = [f"### {r['checkpoint']} on {', '.join(map(str, r['data']))}: {r['scenes']} scenes, K = {k}, "
+    lines = [f"### {r['checkpoint']} ({r.get('precision', 'fp32')}) on {', '.join(map(str, r['data']))}: {r['scenes']} scenes, K = {k}, "
              f"mean NFE {r['mean_nfe']:.2f}", "",
              "| agents, m | " + " | ".join(f"{h} K=1 | {h} best of {k}" for h in HORIZONS) + " | agents |",
              "| --- |" + " --- | --- |" * len(HORIZONS) + " --- |"]
@@ -194,6 +195,8 @@ def main() -> None:
                     help="one data set (caches and/or WOMD files); repeat --data for another set")
     ap.add_argument("--samples", type=int, default=6)
     ap.add_argument("--max-scenes", type=int, default=None)
+    ap.add_argument("--precision", default="fp32", help="of the flow planner (fp32, bf16-encoder, bf16-gemm, ...): "
+                    "the speed paths' plan quality against fp32's")
     ap.add_argument("--sigma-cache", default=None, help="also measure sigma against the local integration error here")
     ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "model_quality.json")
     args = ap.parse_args()
@@ -211,7 +214,7 @@ def main() -> None:
             sigma.append(r)
     for ck in args.checkpoints:
         for data in args.data:
-            r = evaluate(ck, data, args.samples, args.max_scenes)
+            r = evaluate(ck, data, args.samples, args.max_scenes, args.precision)
             print(table(r) + "\n", flush=True)
             results.append(r)
     write_atomic(args.json, json.dumps({"limits": dataclasses.asdict(PAPER_LIMITS), "dt": DT, "results": results,

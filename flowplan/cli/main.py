@@ -180,9 +180,10 @@ def _add_planner_options(p) -> None:
     p.add_argument("--no-qp", action="store_true", help="no refinement at all (QP or guidance)")
     p.add_argument("--threads", type=int, default=None,
                    help="inference threads (torch default: all cores; onnx default: 1)")
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder"),
-                   help="torch backend: bf16 autocast of both networks or of the encoder only (fast on "
-                        "AVX512-BF16/AMX CPUs and GPUs)")
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder", "bf16-gemm"),
+                   help="torch backends: bf16 autocast of both networks or of the encoder only (fast on "
+                        "AVX512-BF16/AMX CPUs and GPUs); bf16-gemm: bf16-encoder, and the flow U-Net's convolutions "
+                        "as bf16 GEMMs on weights cast once (~1 %% relative error in v)")
     p.add_argument("--device", default="cpu", help="torch backend: cpu, cuda, cuda:1")
     p.add_argument("--first-sample", default="mode", choices=("mode", "random"),
                    help="the first of the K samples starts at zero noise, the planner's best guess (default), "
@@ -282,8 +283,8 @@ def _add_bench(sub) -> None:
     p.add_argument("--eta", type=float, default=None)
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder"),
-                   help="of the torch backend")
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder", "bf16-gemm"),
+                   help="of the torch backends (bf16-gemm: bf16-encoder and the U-Net's convolutions as bf16 GEMMs)")
     p.add_argument("--device", default="cpu", help="of the torch backend (cuda: GPU latency)")
     p.add_argument("--variant", default=None, choices=("ddpm-10", "ddpm-20", "ddim"),
                    help="the older spelling of --method for a diffusion checkpoint")

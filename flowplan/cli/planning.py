@@ -115,7 +115,8 @@ def _bench_online(args, backends) -> int:
 
 def _run_online(args, backends, modes, scenes, ck, sampler) -> int:
     if args.precision == "bf16" and "torch-graph" in backends:
-        raise FlowplanError("--online --precision bf16 runs on --backend torch; torch-graph takes fp32 or bf16-encoder")
+        raise FlowplanError("--online --precision bf16 runs on --backend torch; torch-graph takes fp32, "
+                           "bf16-encoder or bf16-gemm")
     cached = [m for m in modes if m[2] and m[1] != "onnx"]
     if cached and load_checkpoint(ck).run.model.encoder.map_frame == "local":
         modes += (uncached_mode(cached[-1]),)  # the same row with every map token computed: the cache's A/B

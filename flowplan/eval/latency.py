@@ -85,8 +85,8 @@ def _stats(xs: list[float]) -> dict[str, float]:
 
 def bench_runs(backends, precision: str = "fp32") -> list[tuple[str, str]]:
     """(backend, precision) of each row: eager fp32 first (the speed-up baseline), then every
-    backend at ``precision`` where it supports it (onnx: fp32; torch-graph: fp32 or
-    bf16-encoder)."""
+    backend at ``precision`` where it supports it (onnx: fp32; torch-graph: fp32, bf16-encoder or
+    bf16-gemm)."""
     runs = [("torch", "fp32")]
     for be in backends:
         prec = "fp32" if be == "onnx" else precision

@@ -10,6 +10,7 @@ from the same forward pass (no extra NFE).
 
 from __future__ import annotations
 
+import copy
 import math
 
 import torch
@@ -36,20 +37,47 @@ def conv1d(layer: nn.Conv1d, x: torch.Tensor) -> torch.Tensor:
     the output is short: PyTorch's CPU convolution multiplies the weight with each sample's
     columns separately, with L_out as the GEMM's narrow side -- at the U-Net's coarse levels
     (4-8 steps, 256-512 channels) 2-4x slower than one x @ W^T over the whole batch (docs/planner.md).
-    Same values to float rounding (~1e-6 relative)."""
+    Same values to float rounding (~1e-6 relative). A layer whose weights were cast once to a
+    lower precision (:func:`bf16_convolutions`) always runs as that GEMM in its precision (oneDNN
+    accumulates in fp32) and returns x's dtype."""
     b, cin, n = x.shape
     k, stride, pad = layer.kernel_size[0], layer.stride[0], layer.padding[0]
     lout = (n + 2 * pad - k) // stride + 1
     plain = layer.groups == 1 and layer.dilation[0] == 1 and layer.padding_mode == "zeros"
+    if layer.weight.dtype != x.dtype:
+        low = x.to(layer.weight.dtype)
+        return (_gemm(layer, low, lout) if plain else layer(low)).to(x.dtype)
     if (lout > GEMM_MAX_STEPS or b * lout > GEMM_MAX_ROWS or cin * k < GEMM_MIN_K or not plain
             or torch.onnx.is_in_onnx_export()):  # an exported graph keeps Conv: its runtime picks the kernel
         return layer(x)
+    return _gemm(layer, x, lout)
+
+
+def _gemm(layer: nn.Conv1d, x: torch.Tensor, lout: int) -> torch.Tensor:
+    """The convolution ``layer`` (zero padding, no dilation or groups) of x (B, C_in, L) as one GEMM."""
+    b, cin, _ = x.shape
+    k, stride, pad = layer.kernel_size[0], layer.stride[0], layer.padding[0]
     if k == 1 and stride == 1 and pad == 0:
         cols = x.transpose(1, 2)  # (B, L, C)
     else:
         cols = nn.functional.pad(x, (pad, pad)).unfold(2, k, stride).transpose(1, 2)  # (B, L_out, C, k)
     out = nn.functional.linear(cols.reshape(b * lout, cin * k), layer.weight.reshape(layer.out_channels, -1), layer.bias)
     return out.view(b, lout, -1).transpose(1, 2)
+
+
+def bf16_convolutions(unet: nn.Module) -> nn.Module:
+    """A copy of ``unet`` whose convolutions keep their weights in bfloat16, cast once: each then
+    runs as one bf16 GEMM (:func:`conv1d`), which AMX runs at 2-3x the fp32 convolution's speed
+    for the paper U-Net's 256-512 channel layers, reading half the weight bytes. GroupNorm, FiLM,
+    the time embedding and the variance head stay fp32; ~1 % relative error in v (docs/planner.md).
+    The original is not changed."""
+    out = copy.deepcopy(unet).eval()
+    for m in out.modules():
+        if isinstance(m, nn.Conv1d):
+            m.weight = nn.Parameter(m.weight.detach().to(torch.bfloat16), requires_grad=False)
+            if m.bias is not None:
+                m.bias = nn.Parameter(m.bias.detach().to(torch.bfloat16), requires_grad=False)
+    return out
 
 
 class ResBlock(nn.Module):

@@ -18,9 +18,12 @@ import torch
 from flowplan.core.errors import FlowplanError
 from flowplan.model.flow import SceneNet
 from flowplan.model.inputs import ENCODER_INPUTS, EncoderInputs
+from flowplan.model.unet import VelocityUNet, bf16_convolutions
 
-#: "bf16-encoder": bf16 autocast for the encoder only (the U-Net at batch 1 was slower in bf16)
-PRECISIONS = ("fp32", "bf16", "bf16-encoder")
+#: "bf16-encoder": bf16 autocast for the encoder only (the U-Net at batch 1 was slower in bf16);
+#: "bf16-gemm": that, and the flow U-Net's convolutions as bf16 GEMMs on weights cast once
+#: (:func:`~flowplan.model.unet.bf16_convolutions`; the paper U-Net 1.5x at K = 1, 2x at K = 6)
+PRECISIONS = ("fp32", "bf16", "bf16-encoder", "bf16-gemm")
 
 
 class TorchBackend:
@@ -43,10 +46,16 @@ class TorchBackend:
         self.net = net.to(self.device).eval()
         self.family = net.method
         self.precision = precision
+        #: what ``velocity`` calls: the network, or with "bf16-gemm" its U-Net with bf16 convolutions
+        self.velocity_net = self.net
+        if precision == "bf16-gemm":
+            if not (hasattr(net, "velocity") and isinstance(getattr(net, "unet", None), VelocityUNet)):
+                raise FlowplanError("precision bf16-gemm casts a flow network's U-Net: this network has none")
+            self.velocity_net = _Bf16Velocity(net.unet)
 
     def autocast(self, encoder: bool = False):
         """The precision context of a network call (``encoder``: of the scene encoder)."""
-        on = self.precision == "bf16" or (encoder and self.precision == "bf16-encoder")
+        on = self.precision == "bf16" or (encoder and self.precision in ("bf16-encoder", "bf16-gemm"))
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=on)
 
     def _need(self, what: str):
@@ -89,9 +98,9 @@ class TorchBackend:
     @torch.no_grad()
     def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
         """(v like z, log_sigma (B,)) of the flow network, normalised units, flow time t (B,)."""
-        fn = self._need("velocity")
+        self._need("velocity")
         with self.autocast():
-            v, log_sigma = fn(z.to(self.device), t.to(self.device), c)
+            v, log_sigma = self.velocity_net.velocity(z.to(self.device), t.to(self.device), c)
         return v.float(), log_sigma.float()
 
     @torch.no_grad()
@@ -141,6 +150,18 @@ class _CachedEncoderGraph(torch.nn.Module):
         return c
 
 
+class _Bf16Velocity(torch.nn.Module):
+    """The velocity of a flow network whose U-Net's convolutions run in bf16 (a copy; the
+    network's own U-Net stays fp32)."""
+
+    def __init__(self, unet: VelocityUNet):
+        super().__init__()
+        self.unet = bf16_convolutions(unet)
+
+    def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
+        return self.unet(z, t, c)
+
+
 class _VelocityGraph(torch.nn.Module):
     def __init__(self, net: SceneNet):
         super().__init__()
@@ -165,9 +186,10 @@ class TorchGraphBackend(TorchBackend):
     name = "torch-graph"
 
     def __init__(self, net: SceneNet, threads: int | None = None, *, precision: str = "fp32", device: str = "cpu"):
-        if precision not in ("fp32", "bf16-encoder"):
+        if precision not in ("fp32", "bf16-encoder", "bf16-gemm"):
             raise FlowplanError("the torch-graph backend runs fp32 graphs, with the encoder optionally eager under "
-                                "bf16 autocast (--precision bf16-encoder); full bf16: --backend torch --precision bf16")
+                                "bf16 autocast (--precision bf16-encoder) and the U-Net's convolutions as bf16 GEMMs "
+                                "(bf16-gemm); full bf16: --backend torch --precision bf16")
         super().__init__(net, threads, precision=precision, device=device)
         self._graphs: dict[tuple, torch.jit.ScriptModule] = {}
 
@@ -198,7 +220,7 @@ class TorchGraphBackend(TorchBackend):
 
     @torch.no_grad()
     def encode(self, inputs: EncoderInputs, goal: torch.Tensor, map_tokens: torch.Tensor | None = None) -> torch.Tensor:
-        if self.precision == "bf16-encoder":  # a trace drops autocast's bf16 kernels: eager is faster here
+        if self.precision != "fp32":  # a trace drops autocast's bf16 kernels: eager is faster here
             return super().encode(inputs, goal, map_tokens)
         inputs = inputs.to(self.device)
         tensors = tuple(getattr(inputs, k) for k in ENCODER_INPUTS)
@@ -212,7 +234,7 @@ class TorchGraphBackend(TorchBackend):
     def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
         self._need("velocity")
         args = (z.to(self.device).contiguous(), t.to(self.device).contiguous(), c.contiguous())
-        module = _VelocityGraph(self.net)
+        module = _VelocityGraph(self.velocity_net)
         if self._key("velocity", args) not in self._graphs:
             # the adaptive sampler drops finished samples: batches K, then fewer; trace every size
             # below too, now, so no later step of this or the next plan pays for a trace

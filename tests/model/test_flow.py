@@ -156,3 +156,46 @@ def test_conv1d_gemm_path_equals_the_convolution(cin, cout, k, stride, b, n):
     long = torch.randn(1, cin, 4 * unet.GEMM_MAX_STEPS)
     with pytest.raises(AssertionError, match="not taken"):
         unet.conv1d(layer, long)  # too long for the GEMM: the layer's forward runs
+
+
+@pytest.mark.parametrize("cin,cout,k,stride,n", [(64, 128, 5, 1, 80), (128, 128, 3, 2, 40), (96, 32, 1, 1, 20)])
+def test_bf16_convolutions_are_one_bf16_gemm_close_to_fp32(cin, cout, k, stride, n):
+    """A U-Net copy with bf16 convolution weights: every length runs as a bf16 GEMM (the layer's own
+    forward is never called), returns fp32 within bf16 rounding of the fp32 convolution, and the
+    original keeps its fp32 weights and outputs."""
+    from flowplan.model import unet
+
+    torch.manual_seed(1)
+    model = torch.nn.Sequential(torch.nn.Conv1d(cin, cout, k, stride=stride, padding=k // 2))
+    x = torch.randn(2, cin, n)
+    with torch.no_grad():
+        ref = model[0](x)
+        low = unet.bf16_convolutions(model)
+        assert low[0].weight.dtype == torch.bfloat16 and model[0].weight.dtype == torch.float32
+
+        def refuse(_):
+            raise AssertionError("the layer's own forward ran")
+
+        low[0].forward = refuse
+        out = unet.conv1d(low[0], x)
+        again = unet.conv1d(model[0], x)
+    assert out.dtype == torch.float32 and out.shape == ref.shape
+    rel = ((out - ref).norm() / ref.norm()).item()
+    assert 1e-5 < rel < 1e-2  # bf16 rounding: present, and small
+    torch.testing.assert_close(again, ref, rtol=1e-5, atol=1e-5)
+
+
+def test_bf16_gemm_velocity_stays_close_and_leaves_the_network_fp32(net):
+    from flowplan.planner.backends import TorchBackend, TorchGraphBackend
+
+    torch.manual_seed(2)
+    for p in net.unet.out[-1].parameters():  # the zero-initialised output layer: give v a scale
+        torch.nn.init.normal_(p, std=0.05)
+    z, t, c = torch.randn(2, 6, 80, 4), torch.tensor([0.2, 0.7]), torch.randn(2, 32)
+    ref, ref_sigma = TorchBackend(net).velocity(z, t, c)
+    for be in (TorchBackend(net, precision="bf16-gemm"), TorchGraphBackend(net, precision="bf16-gemm")):
+        v, sigma = be.velocity(z, t, c)
+        rel = ((v - ref).norm() / ref.norm()).item()
+        assert 1e-5 < rel < 3e-2 and torch.allclose(sigma, ref_sigma, atol=0.05)
+    assert all(p.dtype == torch.float32 for p in net.parameters())
+    torch.testing.assert_close(TorchBackend(net).velocity(z, t, c)[0], ref)

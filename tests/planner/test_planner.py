@@ -76,7 +76,7 @@ def test_bf16_precision_runs_and_stays_close(tiny):
     sc = make_scenario(seed=5)
     kw = dict(sampler=SamplerConfig(method="euler", steps=3), qp=None)
     ref = build_planner("flow-adaptive", tiny[0], **kw).plan(sc, seed=0)
-    for precision in ("bf16", "bf16-encoder"):
+    for precision in ("bf16", "bf16-encoder", "bf16-gemm"):
         p = build_planner("flow-adaptive", tiny[0], precision=precision, **kw).plan(sc, seed=0)
         assert np.isfinite(p.ego_plan_world).all()
         assert np.abs(p.ego_plan_world - ref.ego_plan_world).max() < 2.0  # metres, bf16 rounding
