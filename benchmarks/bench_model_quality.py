@@ -16,6 +16,7 @@ curve to the recorded goal state (``goal-spline``) for the ego -- and the paper'
 
     python benchmarks/bench_model_quality.py --checkpoints cpu-small runs/new.pt \\
         --data runs/demo/cache ../shared/data/womd/*scenario*.tfrecord [--samples 6] [--json OUT]
+        [--precision bf16-gemm]   # a speed path's plans against fp32's
 """
 
 from __future__ import annotations
