@@ -2,7 +2,7 @@
 CUDA, for the paper preset (seeded untrained weights: fine for timing) and the shipped
 cpu-small model, K = 1 and K = 6, with the eager-fp32 CUDA row as the speed-up baseline.
 
-Rows: eager torch fp32 / bf16 autocast / bf16 encoder, torch-graph (frozen TorchScript
+Rows: eager torch fp32 / bf16 autocast / bf16 encoder / bf16 GEMM U-Net, torch-graph (frozen TorchScript
 graphs on CUDA), and onnxruntime on the exported graphs with the TensorRT and CUDA execution
 providers where the onnxruntime installed has them (onnxruntime-gpu; the plain CPU wheel has
 neither, and then those rows say so). Prints one markdown table per preset and writes JSON.
@@ -67,7 +67,7 @@ def main() -> int:
         log: list[dict] = []
         print(f"{preset}:", flush=True)
         tables = []
-        for prec in ("fp32", "bf16", "bf16-encoder"):
+        for prec in ("fp32", "bf16", "bf16-encoder", "bf16-gemm"):
             res = _run(f"torch + torch-graph, {prec}",
                        lambda prec=prec: bench(preset, backends=("torch", "torch-graph"), precision=prec, **common), log)
             if res is not None:
