@@ -73,13 +73,18 @@ class PointNet(nn.Module):
         n, p, f = x.shape
         flat = valid.reshape(-1).nonzero().squeeze(1)
         owner = flat // p
-        # index_select, not x[idx]: the row gathers of advanced indexing were the slower op inside ticks
-        h = torch.relu(self.first(torch.index_select(x.reshape(-1, f), 0, flat))
-                       + torch.index_select(self.poly(poly), 0, owner))
+        # index_select, not x[idx]: the row gathers of advanced indexing were the slower op inside ticks.
+        # The per-polyline term (with the first layer's bias) enters each point's GEMM as its
+        # addend (addmm): one kernel instead of a GEMM and a separate add over every point
+        # (the add alone took ~2 ms of the paper-size map PointNet under bf16)
+        per_poly = nn.functional.linear(poly, self.poly.weight, self.first.bias)
+        h = torch.relu(torch.addmm(torch.index_select(per_poly, 0, owner),
+                                   torch.index_select(x.reshape(-1, f), 0, flat), self.first.weight.t()))
         h = self.pre(h)
         pooled = self._pool(h, owner, n)
-        h2 = self._post(h, torch.index_select(self._pooled_term(pooled), 0, owner))
-        return self._pool(h2, owner, n)
+        lin = self.post[0]
+        h2 = torch.addmm(torch.index_select(self._pooled_term(pooled), 0, owner), h, lin.weight[:, :self.hidden].t())
+        return self._pool(self.post[1:](h2), owner, n)
 
     # post(cat([h, pooled])) with the first layer split into its two halves: the pooled
     # half is computed once per polyline instead of once per point (same parameters)
