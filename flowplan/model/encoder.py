@@ -14,6 +14,7 @@ be kept across an online planner's ticks (:mod:`flowplan.planner.map_tokens`).
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import torch
 from torch import nn
@@ -53,8 +54,10 @@ class PointNet(nn.Module):
         self.hidden = hidden
         self.first = nn.Linear(point_dim, hidden)
         self.poly = nn.Linear(poly_dim, hidden, bias=False)
-        self.pre = mlp([hidden] * layers, last_act=True) if layers > 1 else nn.Identity()
-        self.post = mlp([2 * hidden, hidden, hidden])
+        # in-place ReLUs: over every point, a new tensor per activation cost as much as the ReLU
+        relu = partial(nn.ReLU, inplace=True)
+        self.pre = mlp([hidden] * layers, act=relu, last_act=True) if layers > 1 else nn.Identity()
+        self.post = mlp([2 * hidden, hidden, hidden], act=relu)
 
     def _pool(self, h: torch.Tensor, owner: torch.Tensor, n: int) -> torch.Tensor:
         out = torch.full((n, self.hidden), float("-inf"), dtype=h.dtype, device=h.device)
@@ -78,8 +81,8 @@ class PointNet(nn.Module):
         # addend (addmm): one kernel instead of a GEMM and a separate add over every point
         # (the add alone took ~2 ms of the paper-size map PointNet under bf16)
         per_poly = nn.functional.linear(poly, self.poly.weight, self.first.bias)
-        h = torch.relu(torch.addmm(torch.index_select(per_poly, 0, owner),
-                                   torch.index_select(x.reshape(-1, f), 0, flat), self.first.weight.t()))
+        h = torch.relu_(torch.addmm(torch.index_select(per_poly, 0, owner),
+                                    torch.index_select(x.reshape(-1, f), 0, flat), self.first.weight.t()))
         h = self.pre(h)
         pooled = self._pool(h, owner, n)
         lin = self.post[0]
