@@ -13,6 +13,7 @@ be kept across an online planner's ticks (:mod:`flowplan.planner.map_tokens`).
 
 from __future__ import annotations
 
+import copy
 import math
 from functools import partial
 
@@ -469,3 +470,21 @@ class SceneEncoder(nn.Module):
         g = self.goal(b.goal if goal is None else goal)
         c = self.project(torch.cat([ego, agents, map_max, g], -1))
         return c, tok, valid
+
+
+def bf16_linear_weights(encoder: SceneEncoder) -> SceneEncoder:
+    """A copy of ``encoder`` whose linear layers (and attention projections) hold bfloat16
+    weights, cast once. Under bf16 autocast it computes bit for bit what the fp32 encoder does --
+    autocast casts each of those weights to bf16 on every call, which took ~1.5 ms of the paper
+    encoder's tick (docs/planner.md) -- and the layer norms keep their fp32 parameters. Only for
+    use under bf16 autocast; the original is not changed."""
+    out = copy.deepcopy(encoder).eval()
+    for m in out.modules():
+        if isinstance(m, nn.Linear):
+            m.weight = nn.Parameter(m.weight.detach().to(torch.bfloat16), requires_grad=False)
+            if m.bias is not None:
+                m.bias = nn.Parameter(m.bias.detach().to(torch.bfloat16), requires_grad=False)
+        elif isinstance(m, nn.MultiheadAttention):
+            m.in_proj_weight = nn.Parameter(m.in_proj_weight.detach().to(torch.bfloat16), requires_grad=False)
+            m.in_proj_bias = nn.Parameter(m.in_proj_bias.detach().to(torch.bfloat16), requires_grad=False)
+    return out

@@ -18,6 +18,7 @@ import torch
 from flowplan.core.errors import FlowplanError
 from flowplan.model.flow import SceneNet
 from flowplan.model.inputs import ENCODER_INPUTS, EncoderInputs
+from flowplan.model.encoder import SceneEncoder, bf16_linear_weights
 from flowplan.model.unet import VelocityUNet, bf16_convolutions
 
 #: "bf16-encoder": bf16 autocast for the encoder only (the U-Net at batch 1 was slower in bf16);
@@ -46,6 +47,11 @@ class TorchBackend:
         self.net = net.to(self.device).eval()
         self.family = net.method
         self.precision = precision
+        #: what the encoder calls run: the network's encoder, or under a bf16 precision a copy with its
+        #: linear weights cast to bf16 once (bit for bit what autocast computes, without its casts)
+        self.encoder_net = getattr(self.net, "encoder", None)
+        if precision != "fp32" and isinstance(self.encoder_net, SceneEncoder):
+            self.encoder_net = bf16_linear_weights(self.encoder_net)
         #: what ``velocity`` calls: the network, or with "bf16-gemm" its U-Net with bf16 convolutions
         self.velocity_net = self.net
         if precision == "bf16-gemm":
@@ -70,7 +76,7 @@ class TorchBackend:
         PointNet's tokens of these inputs (:meth:`map_tokens`), if known."""
         with self.autocast(encoder=True):
             mt = None if map_tokens is None else map_tokens.to(self.device)
-            c, _, _ = self.net.encoder(inputs.to(self.device), goal.to(self.device), map_tokens=mt)
+            c, _, _ = self.encoder_net(inputs.to(self.device), goal.to(self.device), map_tokens=mt)
         return c.float()
 
     @property
@@ -84,7 +90,7 @@ class TorchBackend:
     def map_tokens(self, inputs: EncoderInputs) -> torch.Tensor:
         """(B, M, d) the map PointNet's tokens of ``inputs`` (eager, in the encoder's precision)."""
         with self.autocast(encoder=True):
-            return self.net.encoder.map_tokens(inputs.to(self.device)).float()
+            return self.encoder_net.map_tokens(inputs.to(self.device)).float()
 
     @torch.no_grad()
     def encode_tokens(self, inputs: EncoderInputs, goal: torch.Tensor,
@@ -92,7 +98,7 @@ class TorchBackend:
         """(tokens (B, N, d), valid (B, N)) after the encoder's transformer layers."""
         with self.autocast(encoder=True):
             mt = None if map_tokens is None else map_tokens.to(self.device)
-            _, tokens, valid = self.net.encoder(inputs.to(self.device), goal.to(self.device), map_tokens=mt)
+            _, tokens, valid = self.encoder_net(inputs.to(self.device), goal.to(self.device), map_tokens=mt)
         return tokens.float(), valid
 
     @torch.no_grad()

@@ -181,3 +181,23 @@ def test_traced_compacted_encoder_follows_the_valid_count():
         out = graph(*[getattr(b, f.name) for f in dataclasses.fields(SceneBatch)])
         ref = enc(b)[0]
     torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("attention,frame", [("full", "ego"), ("knn", "ego"), ("full", "local")])
+def test_bf16_linear_weights_compute_what_autocast_computes(attention, frame):
+    """The encoder with its linear weights cast to bf16 once computes, under bf16 autocast, the
+    same context bit for bit as the fp32 encoder under autocast (which casts them every call);
+    the original keeps fp32 weights."""
+    from flowplan.model.encoder import bf16_linear_weights
+
+    torch.manual_seed(7)
+    enc = SceneEncoder(EncoderConfig(d_model=32, heads=4, layers=2, attention=attention, k_nearest=8,
+                                     map_frame=frame)).eval()
+    low = bf16_linear_weights(enc)
+    b = _scene_batch()
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        ref, out = enc(b)[0], low(b)[0]
+    assert torch.equal(ref, out) and torch.isfinite(out).all()
+    assert all(p.dtype == torch.float32 for p in enc.parameters())
+    assert low.layers[0].attn.in_proj_weight.dtype == torch.bfloat16
+    assert low.layers[0].norm1.weight.dtype == torch.float32
