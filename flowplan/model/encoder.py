@@ -197,7 +197,7 @@ class EncoderLayer(nn.Module):
         return self.attn.out_proj(o.new_empty(n, d).index_copy_(0, order, o)[None])
 
     def forward(self, x: torch.Tensor, attention) -> torch.Tensor:
-        """``attention``: from :meth:`SceneEncoder.attention` (or ``SceneEncoder._compact``)."""
+        """``attention``: from :meth:`SceneEncoder.attention` (or :meth:`SceneEncoder._compact_layers`)."""
         h = self.norm1(x)
         if attention[0] == "blocks":
             a = self._blocked(h, *attention[1:])

@@ -17,8 +17,8 @@ import torch
 
 from flowplan.core.errors import FlowplanError
 from flowplan.model.flow import SceneNet
-from flowplan.model.inputs import ENCODER_INPUTS, EncoderInputs
 from flowplan.model.encoder import SceneEncoder, bf16_linear_weights
+from flowplan.model.inputs import ENCODER_INPUTS, EncoderInputs
 from flowplan.model.unet import VelocityUNet, bf16_convolutions
 
 #: "bf16-encoder": bf16 autocast for the encoder only (the U-Net at batch 1 was slower in bf16);
