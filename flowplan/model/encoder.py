@@ -13,7 +13,6 @@ be kept across an online planner's ticks (:mod:`flowplan.planner.map_tokens`).
 
 from __future__ import annotations
 
-import copy
 import math
 from functools import partial
 
@@ -25,6 +24,7 @@ from flowplan.data.dataset import SceneBatch
 from flowplan.data.features import AgentChannel, MapType
 from flowplan.data.types import ObjectType
 from flowplan.model.config import EncoderConfig
+from flowplan.model.precision import cast_copy
 
 NUM_OBJECT_TYPES = len(ObjectType)
 NUM_LIGHTS = 4
@@ -478,13 +478,4 @@ def bf16_linear_weights(encoder: SceneEncoder) -> SceneEncoder:
     autocast casts each of those weights to bf16 on every call, which took ~1.5 ms of the paper
     encoder's tick (docs/planner.md) -- and the layer norms keep their fp32 parameters. Only for
     use under bf16 autocast; the original is not changed."""
-    out = copy.deepcopy(encoder).eval()
-    for m in out.modules():
-        if isinstance(m, nn.Linear):
-            m.weight = nn.Parameter(m.weight.detach().to(torch.bfloat16), requires_grad=False)
-            if m.bias is not None:
-                m.bias = nn.Parameter(m.bias.detach().to(torch.bfloat16), requires_grad=False)
-        elif isinstance(m, nn.MultiheadAttention):
-            m.in_proj_weight = nn.Parameter(m.in_proj_weight.detach().to(torch.bfloat16), requires_grad=False)
-            m.in_proj_bias = nn.Parameter(m.in_proj_bias.detach().to(torch.bfloat16), requires_grad=False)
-    return out
+    return cast_copy(encoder, (nn.Linear,), extra=("in_proj_weight", "in_proj_bias"))

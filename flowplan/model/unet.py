@@ -10,13 +10,13 @@ from the same forward pass (no extra NFE).
 
 from __future__ import annotations
 
-import copy
 import math
 
 import torch
 from torch import nn
 
 from flowplan.model.config import UNetConfig
+from flowplan.model.precision import cast_copy
 
 
 def time_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
@@ -71,13 +71,7 @@ def bf16_convolutions(unet: nn.Module) -> nn.Module:
     for the paper U-Net's 256-512 channel layers, reading half the weight bytes. GroupNorm, FiLM,
     the time embedding and the variance head stay fp32; ~1 % relative error in v (docs/planner.md).
     The original is not changed."""
-    out = copy.deepcopy(unet).eval()
-    for m in out.modules():
-        if isinstance(m, nn.Conv1d):
-            m.weight = nn.Parameter(m.weight.detach().to(torch.bfloat16), requires_grad=False)
-            if m.bias is not None:
-                m.bias = nn.Parameter(m.bias.detach().to(torch.bfloat16), requires_grad=False)
-    return out
+    return cast_copy(unet, (nn.Conv1d,))
 
 
 class ResBlock(nn.Module):
