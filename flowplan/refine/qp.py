@@ -77,9 +77,10 @@ import piqp
 import scipy.sparse as sp
 
 from flowplan.core.constants import DT, PAPER_LIMITS, VEHICLE_LIMITS
+from flowplan.refine import ipm
 from flowplan.refine.kinematics import Violations, car_directions, fill_directions, violations
 
-SOLVERS = ("piqp", "osqp", "clarabel")
+SOLVERS = ("ipm", "piqp", "osqp", "clarabel")
 _WIDE = 1e3  # m/s: the bound of a row that does not apply at a point
 
 
@@ -133,7 +134,7 @@ class QPConfig:
     #: solve each pass by constraint generation (PIQP only): start from the rows near their bound,
     #: add the ones the answer violates; the same optimum as with all rows, at a fraction of them
     working_set: bool = True
-    solver: str = "piqp"  # "osqp" and "clarabel" need the dev extras (pip install -e .[dev])
+    solver: str = "ipm"  # ours (refine.ipm); "piqp"; "osqp" and "clarabel" need the dev extras (pip install -e .[dev])
     eps: float = 1e-6  # absolute/relative accuracy asked of the solver
     max_iter: int = 200
 
@@ -322,6 +323,112 @@ class _Clarabel(_Backend):
         return None, f"failed: clarabel {sol.status}"
 
 
+class _BandedIpm(_Backend):
+    """Our interior-point method for this problem's banded structure
+    (:mod:`flowplan.refine.ipm`): all rows at once, nothing set up per plan. Set up here: the
+    cost reordered point by point into a band, and for every row the positions of its values in
+    ``G.data`` and of its slack, so a solve only gathers the new values."""
+
+    def setup(self, P, c, G, h_l, h_u, x_l, x_u, cfg):
+        self._ipm = ipm
+        G = G.tocsc()
+        n = G.shape[1]
+        diag = P.diagonal()
+        nd = int(np.count_nonzero(diag))
+        if nd % 2 or (diag[:nd] == 0).any() or (diag[nd:] != 0).any():
+            raise ValueError("ipm: the quadratic must cover the first 2T columns (x then y) and no slack")
+        T = nd // 2
+        # internal order point by point: internal 2k + axis <- column axis * T + k
+        self._orig = orig = (np.arange(nd) % 2) * T + np.arange(nd) // 2
+        inv = np.empty(nd, dtype=np.int64)
+        inv[orig] = np.arange(nd)
+        full = (P + P.T - sp.diags(diag)).tocsc()[:nd, :nd].toarray()[np.ix_(orig, orig)]
+        # rows: each entry's row and column from the CSC pattern
+        col_of = np.repeat(np.arange(n), np.diff(G.indptr))
+        row_of = G.indices
+        var = col_of < nd
+        per_row = np.bincount(row_of[var], minlength=G.shape[0])
+        K = int(per_row.max())
+        m = G.shape[0]
+        pad = G.nnz  # position of an appended zero
+        self._pos = np.full((m, K), pad, dtype=np.int64)
+        self._cols = np.full((m, K), -1, dtype=np.int64)
+        fill = np.zeros(m, dtype=np.int64)
+        self._slack_pos = np.full(m, pad, dtype=np.int64)
+        self._slack_col = np.zeros(m, dtype=np.int64)
+        for e in range(G.nnz):
+            r, j = row_of[e], col_of[e]
+            if j < nd:
+                self._pos[r, fill[r]], self._cols[r, fill[r]] = e, inv[j]
+                fill[r] += 1
+            elif self._slack_pos[r] != pad:
+                raise ValueError(f"ipm: row {r} has two slacks")
+            else:
+                self._slack_pos[r], self._slack_col[r] = e, j
+        # a row with fewer than K variables (point 0 is fixed) repeats its first with a zero value
+        short = self._cols < 0
+        self._cols = np.where(short, self._cols[:, :1], self._cols)
+        order = np.argsort(self._cols, axis=1, kind="stable")
+        self._cols = np.take_along_axis(self._cols, order, 1)
+        self._pos = np.take_along_axis(self._pos, order, 1)
+        if (self._cols < 0).any():
+            raise ValueError("ipm: every constraint row needs a point variable")
+        # the band: as wide as the quadratic's or the widest row's reach, whichever is wider
+        nz = np.argwhere(full != 0)
+        p = max(int(np.abs(nz[:, 0] - nz[:, 1]).max()), int((self._cols[:, -1] - self._cols[:, 0]).max()))
+        self._Hb = np.zeros((nd, p + 1))
+        for k in range(p + 1):
+            self._Hb[k:, k] = np.diagonal(full, -k)
+        self.nd, self.n, self.tol, self.max_iter = nd, n, cfg.eps * 1e-6, cfg.max_iter
+
+    def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True):
+        return self._solve(None, c, G_data, h_l, h_u, x_l, x_u)
+
+    subsets = True
+
+    def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False):
+        """Solve with only the rows ``rows`` (nothing is set up, so ``reuse`` changes nothing)."""
+        return self._solve(rows, c, G_data, h_l, h_u, x_l, x_u)
+
+    def _solve(self, rows, c, G_data, h_l, h_u, x_l, x_u):
+        data = np.append(G_data, 0.0)
+        pos, spos, scol = self._pos, self._slack_pos, self._slack_col
+        cols_all = self._cols
+        if rows is not None:
+            pos, spos, scol, cols_all, h_l, h_u = pos[rows], spos[rows], scol[rows], cols_all[rows], h_l[rows], h_u[rows]
+        V, sc = data[pos], data[spos]
+        up, lo = np.isfinite(h_u), np.isfinite(h_l)
+        w = c[scol] / np.maximum(np.abs(sc), 1e-300)
+        cols = [cols_all[up], cols_all[lo]]
+        vals = [V[up], -V[lo]]
+        b = [h_u[up], -h_l[lo]]
+        soft = [sc[up] < 0, sc[lo] > 0]
+        nd = self.nd
+        for bound, sign in ((x_u[:nd], 1.0), (x_l[:nd], -1.0)):  # finite deviation bounds: hard rows
+            at = np.flatnonzero(np.isfinite(bound))
+            if len(at):
+                rc = np.repeat(np.argsort(self._orig)[at][:, None], cols[0].shape[1], 1)
+                rv = np.zeros(rc.shape)
+                rv[:, 0] = sign
+                cols.append(rc), vals.append(rv), b.append(sign * bound[at]), soft.append(np.zeros(len(at), bool))
+        soft = np.concatenate(soft)
+        ws = np.concatenate([w[up], w[lo], np.zeros(len(soft) - up.sum() - lo.sum())])
+        x_int, s, status, _ = self._ipm.solve_banded_qp(
+            self._Hb, np.ascontiguousarray(c[self._orig]), np.concatenate(cols), np.concatenate(vals),
+            np.concatenate(b), np.where(soft, ws, 0.0), soft, self.tol, self.max_iter)
+        if status != self._ipm.SOLVED:
+            return None, f"failed: ipm {self._ipm.STATUS_NAMES[status]}"
+        x = np.zeros(self.n)
+        x[self._orig] = x_int
+        # each slack column: the larger of its rows' slacks (the two sides of one interval)
+        nu, nl = int(up.sum()), int(lo.sum())
+        one = np.concatenate([scol[up], scol[lo]])
+        scale = np.abs(np.concatenate([sc[up], sc[lo]]))
+        on = soft[:nu + nl]
+        np.maximum.at(x, one[on], s[:nu + nl][on] / scale[on])
+        return x, "solved"
+
+
 def smooth_path(path: np.ndarray, sigma: float) -> np.ndarray:
     """Gaussian filter (std ``sigma`` steps) along a (T + 1, 2) path, the first point kept;
     the ends are mirrored about their points so a straight line stays a straight line."""
@@ -348,6 +455,8 @@ def _stack_map(G: sp.csc_matrix, A: sp.csc_matrix, m: int) -> np.ndarray:
 
 
 def _backend(name: str) -> _Backend:
+    if name == "ipm":
+        return _BandedIpm()
     if name == "piqp":
         return _Piqp()
     if name == "osqp":

@@ -24,7 +24,7 @@ def wiggly(seed=0, speed=10.0):
 
 
 
-@pytest.mark.parametrize("solver", ["piqp", "osqp", "clarabel"])
+@pytest.mark.parametrize("solver", ["ipm", "piqp", "osqp", "clarabel"])
 def test_constraints_hold_after_two_passes(solver):
     ref = wiggly()
     cfg = paper_qp(solver=solver)

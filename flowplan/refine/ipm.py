@@ -1,0 +1,298 @@
+"""A primal-dual interior-point solver for the refinement QP's banded structure.
+
+The refinement QP (:mod:`flowplan.refine.qp`) is small and always has the same shape: a fixed
+positive-definite quadratic in the 2T point deviations, which couples a point only with its
+three neighbours on either side (the jerk term), and rows that each touch three consecutive
+points (alpha, omega, velocity rows) or one (the goal box), plus slacks with linear penalties.
+Ordered point by point (x_1, y_1, x_2, y_2, ...) every matrix the method needs is a band of
+half-width 7, so a Newton step is a banded Cholesky factorisation of a 160 x 160 matrix
+(~10 us compiled) instead of a general sparse KKT factorisation. Written for this problem, all
+rows are kept (no working set) and nothing is set up per plan.
+
+The problem, each row in one-sided form (a two-sided row of the caller becomes two rows):
+
+    min  1/2 x'Hx + q'x + sum_{i soft} w_i s_i
+    s.t. a_i'x - s_i <= b_i  (soft rows, s_i >= 0),   a_i'x <= b_i  (hard rows)
+
+A soft row's slack is its own: where the caller's two rows share one slack they are the two
+sides of one interval (|f(x)| <= r + s), and at most one side can be violated at a time, so one
+slack each is the same problem (the penalty is w times the excess either way). The method is
+Mehrotra's predictor-corrector on the KKT conditions
+
+    Hx + q + A'lam = 0,   w - lam - mu = 0 (soft),   a'x - s + z = b,   lam z = 0,   mu s = 0,
+
+with every per-row variable (z, s, lam, mu) eliminated, leaving (H + A' Theta^-1 A) dx = r with
+Theta_i = z_i / lam_i + s_i / mu_i, banded like H. It stops when the residuals are below
+``tol`` relative to the problem's own scale and the mean complementarity below ``tol``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: status codes of :func:`solve_banded_qp`
+SOLVED, MAX_ITER, NOT_PD = 0, 1, 2
+STATUS_NAMES = {SOLVED: "solved", MAX_ITER: "max_iter", NOT_PD: "not positive definite"}
+
+
+@njit(cache=True)
+def _factor(M, L):
+    """Cholesky factor of a banded SPD matrix: M[i, k] = M(i, i - k), k = 0 .. p (the lower band);
+    L gets the same layout. False where a pivot is not positive."""
+    n, w = M.shape
+    p = w - 1
+    for j in range(n):
+        s = M[j, 0]
+        for k in range(1, min(p, j) + 1):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        L[j, 0] = d
+        for i in range(j + 1, min(n, j + p + 1)):
+            off = i - j
+            t = M[i, off]
+            # L(i, j - k) L(j, j - k) for the columns j - k both rows reach
+            for k in range(1, p - off + 1):
+                if j - k < 0:
+                    break
+                t -= L[i, off + k] * L[j, k]
+            L[i, off] = t / d
+    return True
+
+
+@njit(cache=True)
+def _solve_factored(L, r, out):
+    """out = (L L')^-1 r for a banded factor L (layout of :func:`_factor`)."""
+    n, w = L.shape
+    p = w - 1
+    for i in range(n):
+        t = r[i]
+        for k in range(1, min(p, i) + 1):
+            t -= L[i, k] * out[i - k]
+        out[i] = t / L[i, 0]
+    for i in range(n - 1, -1, -1):
+        t = out[i]
+        for k in range(1, min(p, n - 1 - i) + 1):
+            t -= L[i + k, k] * out[i + k]
+        out[i] = t / L[i, 0]
+
+
+@njit(cache=True)
+def _band_matvec(Hb, x, out):
+    """out = H x for a symmetric banded H stored as its lower band."""
+    n, w = Hb.shape
+    p = w - 1
+    for i in range(n):
+        out[i] = Hb[i, 0] * x[i]
+    for i in range(n):
+        for k in range(1, min(p, i) + 1):
+            h = Hb[i, k]
+            out[i] += h * x[i - k]
+            out[i - k] += h * x[i]
+
+
+@njit(cache=True)
+def _step_to_boundary(v, dv, alpha):
+    """The largest step <= alpha keeping v + step dv >= 0."""
+    for i in range(v.shape[0]):
+        if dv[i] < 0.0:
+            a = -v[i] / dv[i]
+            if a < alpha:
+                alpha = a
+    return alpha
+
+
+@njit(cache=True)
+def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
+    """Solve the QP of the module docstring.
+
+    Hb (n, p + 1) lower band of H (Hb[i, k] = H(i, i - k)); q (n,); the m rows: cols (m, K) their
+    variables' indices, ascending within a row and within p of each other (a row with fewer
+    than K variables repeats one with a zero coefficient), vals (m, K) their coefficients,
+    b (m,) bounds, soft (m,) bool, w (m,) slack penalties (> 0 on soft rows). Converged: the
+    mean complementarity below ``tol`` x max(1, w), the primal and slack residuals below 1e-9
+    of their scales, and either the dual residual below 1e-9 of |Hx| + |q| or, once the last
+    step moved x by less than 1e3 ``tol``, below 1e-6 of it. (The second because the dual
+    residual stops falling -- and then grows -- in float64 once the barrier terms span ~30
+    orders of magnitude: the multipliers of the active rows carry the rounding, not x. On
+    degenerate problems x still converges linearly there, the error about a tenth of the last
+    step.) Returns (x (n,), s (m,) slacks, status, iterations)."""
+    n, w1 = Hb.shape
+    p = w1 - 1
+    m, K = cols.shape
+    x = np.zeros(n)
+    z = np.empty(m)
+    s = np.zeros(m)
+    lam = np.empty(m)
+    mu = np.zeros(m)
+    # start: x = 0; every complementary pair positive and the dual residual of the slacks zero
+    n_pairs = 0
+    for i in range(m):
+        if soft[i]:
+            s[i] = max(-b[i], 0.0) + 1.0
+            z[i] = s[i] + b[i]  # >= 1
+            lam[i] = 0.5 * w[i]
+            mu[i] = 0.5 * w[i]
+            n_pairs += 2
+        else:
+            z[i] = max(b[i], 1.0)
+            lam[i] = 1.0
+            n_pairs += 1
+    scale_q = 1.0
+    for j in range(n):
+        scale_q = max(scale_q, abs(q[j]))
+    scale_b = 1.0
+    scale_w = 1.0
+    for i in range(m):
+        scale_b = max(scale_b, abs(b[i]))
+        scale_w = max(scale_w, w[i])
+    rd = np.empty(n)
+    hx = np.empty(n)
+    rp = np.empty(m)
+    rs = np.empty(m)
+    theta = np.empty(m)
+    rho = np.empty(m)
+    rc1 = np.empty(m)
+    rc2 = np.empty(m)
+    M = np.empty_like(Hb)
+    L = np.empty_like(Hb)
+    rhs = np.empty(n)
+    dx = np.empty(n)
+    dlam = np.empty(m)
+    dz = np.empty(m)
+    dmu = np.zeros(m)
+    ds = np.zeros(m)
+    dlam_a = np.empty(m)
+    dz_a = np.empty(m)
+    dmu_a = np.zeros(m)
+    ds_a = np.zeros(m)
+    # the smallest Theta_i let into the Newton matrix: Theta_i^-1 |a_i|^2 <= 1e13 max diag(H), so
+    # the rounding of the factorisation stays far below the step (a row that binds is held to
+    # ~1e-13 of H's scale; below that the multipliers' update only amplifies rounding)
+    h_max = 0.0
+    for j in range(n):
+        h_max = max(h_max, Hb[j, 0])
+    theta_min = np.empty(m)
+    for i in range(m):
+        a2 = 0.0
+        for k in range(K):
+            a2 += vals[i, k] * vals[i, k]
+        theta_min[i] = a2 / (1e13 * h_max)
+    sigma = 0.0
+    step = np.inf  # the last iteration's largest change of x
+    for it in range(max_iter):
+        # residuals
+        _band_matvec(Hb, x, hx)
+        scale_d = scale_q
+        for j in range(n):
+            rd[j] = hx[j] + q[j]
+            scale_d = max(scale_d, abs(hx[j]))
+        err_p = 0.0
+        err_s = 0.0
+        gap = 0.0
+        for i in range(m):
+            t = 0.0
+            li = lam[i]
+            for k in range(K):
+                c = cols[i, k]
+                t += vals[i, k] * x[c]
+                rd[c] += vals[i, k] * li
+            rp[i] = t - s[i] + z[i] - b[i]
+            rs[i] = w[i] - li - mu[i] if soft[i] else 0.0
+            err_p = max(err_p, abs(rp[i]))
+            err_s = max(err_s, abs(rs[i]))
+            gap += li * z[i] + mu[i] * s[i]
+        gap /= n_pairs
+        err_d = 0.0
+        for j in range(n):
+            err_d = max(err_d, abs(rd[j]))
+        x_max = 0.0
+        for j in range(n):
+            x_max = max(x_max, abs(x[j]))
+        if gap <= tol * scale_w and err_p <= 1e-9 * scale_b and err_s <= 1e-9 * scale_w \
+                and (err_d <= 1e-9 * scale_d or step <= 1e-9 * (1.0 + x_max)):
+            return x, s, SOLVED, it
+        # the reduced Newton matrix H + A' Theta^-1 A
+        for j in range(n):
+            for k in range(p + 1):
+                M[j, k] = Hb[j, k]
+        for i in range(m):
+            th = z[i] / lam[i]
+            if soft[i]:
+                th += s[i] / mu[i]
+            th = max(th, theta_min[i])
+            theta[i] = th
+            d = 1.0 / th
+            for k1 in range(K):
+                c1 = cols[i, k1]
+                v1 = vals[i, k1] * d
+                for k2 in range(k1 + 1):
+                    M[c1, c1 - cols[i, k2]] += v1 * vals[i, k2]
+        if not _factor(M, L):
+            # near the optimum Theta spans ~30 orders of magnitude and rounding can cost the
+            # factorisation its last pivots: retry once with a relative diagonal shift
+            for j in range(n):
+                M[j, 0] *= 1.0 + 1e-10
+            if not _factor(M, L):
+                return x, s, NOT_PD, it
+        # predictor (affine) and corrector directions share the factorisation
+        for phase in range(2):
+            for i in range(m):
+                if phase == 0:
+                    rc1[i] = lam[i] * z[i]
+                    rc2[i] = mu[i] * s[i]
+                else:
+                    rc1[i] = lam[i] * z[i] + dlam_a[i] * dz_a[i] - sigma * gap
+                    rc2[i] = mu[i] * s[i] + dmu_a[i] * ds_a[i] - sigma * gap
+                r = rp[i] - rc1[i] / lam[i]
+                if soft[i]:
+                    r += (rc2[i] + s[i] * rs[i]) / mu[i]
+                rho[i] = r
+            for j in range(n):
+                rhs[j] = -rd[j]
+            for i in range(m):
+                f = rho[i] / theta[i]
+                for k in range(K):
+                    rhs[cols[i, k]] -= vals[i, k] * f
+            _solve_factored(L, rhs, dx)
+            for i in range(m):
+                t = 0.0
+                for k in range(K):
+                    t += vals[i, k] * dx[cols[i, k]]
+                dl = (t + rho[i]) / theta[i]
+                dlam[i] = dl
+                dz[i] = (-rc1[i] - z[i] * dl) / lam[i]
+                if soft[i]:
+                    dm = rs[i] - dl
+                    dmu[i] = dm
+                    ds[i] = (-rc2[i] - s[i] * dm) / mu[i]
+            alpha = _step_to_boundary(z, dz, 1.0)
+            alpha = _step_to_boundary(lam, dlam, alpha)
+            alpha = _step_to_boundary(s, ds, alpha)
+            alpha = _step_to_boundary(mu, dmu, alpha)
+            if phase == 0:
+                g_aff = 0.0
+                for i in range(m):
+                    g_aff += (lam[i] + alpha * dlam[i]) * (z[i] + alpha * dz[i]) \
+                        + (mu[i] + alpha * dmu[i]) * (s[i] + alpha * ds[i])
+                g_aff /= n_pairs
+                sigma = (g_aff / gap) ** 3 if gap > 0.0 else 0.0
+                for i in range(m):
+                    dlam_a[i] = dlam[i]
+                    dz_a[i] = dz[i]
+                    dmu_a[i] = dmu[i]
+                    ds_a[i] = ds[i]
+        alpha = min(1.0, 0.99 * alpha)
+        step = 0.0
+        for j in range(n):
+            x[j] += alpha * dx[j]
+            step = max(step, abs(alpha * dx[j]))
+        for i in range(m):
+            z[i] += alpha * dz[i]
+            lam[i] += alpha * dlam[i]
+            if soft[i]:
+                s[i] += alpha * ds[i]
+                mu[i] += alpha * dmu[i]
+    return x, s, MAX_ITER, max_iter

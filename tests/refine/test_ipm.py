@@ -1,0 +1,131 @@
+"""The banded interior-point solver (flowplan.refine.ipm): its factorisation against dense
+linear algebra, closed-form optima with hard and soft rows, the refinement QP against PIQP, and
+an infeasible problem that ends with a status instead of an answer."""
+
+import numpy as np
+import pytest
+
+from flowplan.refine import QPConfig, QPRefiner, ipm
+
+
+def _band(A: np.ndarray, p: int) -> np.ndarray:
+    """Lower band (layout of ipm: B[i, k] = A[i, i - k]) of a symmetric matrix."""
+    n = len(A)
+    B = np.zeros((n, p + 1))
+    for k in range(p + 1):
+        B[k:, k] = np.diagonal(A, -k)
+    return B
+
+
+def test_banded_cholesky_solves_like_dense_algebra():
+    rng = np.random.default_rng(0)
+    n, p = 40, 5
+    S = rng.normal(size=(n, n))
+    A = np.where(np.abs(np.subtract.outer(np.arange(n), np.arange(n))) <= p, S + S.T, 0.0)
+    A += np.diag(np.abs(A).sum(1) + 1.0)  # diagonally dominant, band p: SPD
+    L = np.zeros((n, p + 1))
+    assert ipm._factor(_band(A, p), L)
+    r = rng.normal(size=n)
+    out = np.empty(n)
+    ipm._solve_factored(L, r, out)
+    np.testing.assert_allclose(out, np.linalg.solve(A, r), rtol=1e-12, atol=1e-12)
+    Lfull = np.zeros((n, n))
+    for k in range(p + 1):
+        Lfull[np.arange(k, n), np.arange(n - k)] = L[k:, k]
+    np.testing.assert_allclose(Lfull, np.linalg.cholesky(A), atol=1e-12)
+    hx = np.empty(n)
+    ipm._band_matvec(_band(A, p), r, hx)
+    np.testing.assert_allclose(hx, A @ r, atol=1e-12)
+    assert not ipm._factor(_band(-A, p), L)  # not positive definite: reported, not NaN
+
+
+def _solve(H, q, rows, b, w=None, soft=None):
+    """The kernel on a tiny problem: rows as dense (m, n) coefficient arrays."""
+    H = np.asarray(H, float)
+    n = len(H)
+    rows = np.atleast_2d(np.asarray(rows, float))
+    cols = np.tile(np.arange(n), (len(rows), 1))
+    m = len(rows)
+    soft = np.zeros(m, bool) if soft is None else np.asarray(soft, bool)
+    w = np.zeros(m) if w is None else np.asarray(w, float)
+    return ipm.solve_banded_qp(_band(H, n - 1), np.asarray(q, float), cols, rows, np.asarray(b, float), w, soft,
+                               1e-12, 100)
+
+
+@pytest.mark.parametrize("w, x_opt, s_opt", [(None, 1.0, 0.0), (1.0, 2.0, 1.0), (5.0, 1.0, 0.0)])
+def test_hard_and_soft_rows_in_closed_form(w, x_opt, s_opt):
+    # min x^2 / 2 - 3 x  s.t.  x <= 1 (+ s, at w per unit): the unconstrained optimum x = 3 pays a
+    # marginal cost of 3 - x; a slack at w = 1 is cheaper from x = 2 on, at w = 5 never
+    soft = None if w is None else [True]
+    x, s, status, _ = _solve([[1.0]], [-3.0], [[1.0]], [1.0], None if w is None else [w], soft)
+    assert status == ipm.SOLVED
+    assert abs(x[0] - x_opt) < 1e-9 and abs(s[0] - s_opt) < 1e-9
+
+
+def test_two_variables_with_an_active_and_an_idle_row():
+    # min |x - (2, 1)|^2 s.t. x0 + x1 <= 2 (binds: projection onto the line), x0 - x1 <= 5 (idle)
+    H = 2 * np.eye(2)
+    q = -2 * np.array([2.0, 1.0])
+    x, _, status, _ = _solve(H, q, [[1.0, 1.0], [1.0, -1.0]], [2.0, 5.0])
+    assert status == ipm.SOLVED
+    np.testing.assert_allclose(x, [1.5, 0.5], atol=1e-9)
+
+
+def test_infeasible_hard_rows_end_with_a_status():
+    x, _, status, iters = _solve([[1.0]], [0.0], [[1.0], [-1.0]], [-1.0, -1.0])  # x <= -1 and x >= 1
+    assert status != ipm.SOLVED and iters <= 100
+
+
+def _plans(n, seed=0, T=80, dt=0.1):
+    """Noisy curved plans that break the limits (5 cm per point), some braking to a stop."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(1, T + 1) * dt
+    out = []
+    for i in range(n):
+        v0, acc, yaw = rng.uniform(1, 15), rng.uniform(-3, 1.5), rng.uniform(-0.3, 0.3)
+        speed = np.maximum(v0 + acc * t, 0)
+        heading = yaw * t
+        p = np.stack([np.cumsum(np.cos(heading) * speed * dt), np.cumsum(np.sin(heading) * speed * dt)], 1)
+        out.append(p + rng.normal(0, 0.05, (T, 2)))
+    return out
+
+
+def test_refinement_matches_piqp():
+    """The whole refinement (both passes, line search, working set) with our solver and with
+    PIQP: the same statuses and passes, plans within 1e-4 m and true excess within 1e-4."""
+    ours, piqp = QPRefiner(QPConfig(solver="ipm")), QPRefiner(QPConfig(solver="piqp"))
+    fallback = np.array([1.0, 0.0])
+    for ref in _plans(12):
+        a = ours.refine(ref, np.zeros(2), goal=ref[-1])
+        b = piqp.refine(ref, np.zeros(2), goal=ref[-1])
+        assert a.status == b.status == "solved" and a.passes == b.passes
+        assert np.abs(a.positions - b.positions).max() < 1e-4
+        pa, pb = (np.vstack([np.zeros(2), r.positions]) for r in (a, b))
+        assert abs(sum(ours.excess(pa, ref[-1], fallback)) - sum(ours.excess(pb, ref[-1], fallback))) < 1e-4
+
+
+def test_one_pass_is_as_optimal_as_piqp_on_all_rows():
+    """One linearised QP (all rows, no working set): feasible to 1e-6, an objective no worse than
+    PIQP's (at its 1e-6 accuracy) and the same point to 1e-3 m. (The cost is only 2-strongly
+    convex against ~1e3 in value: a relative gap of 1e-12 already leaves ~1e-5 m in x, so the
+    objective, not x, is what two solvers can agree on.)"""
+    ours = QPRefiner(QPConfig(solver="ipm", working_set=False, unconstrained_first=False, passes=1))
+    piqp = QPRefiner(QPConfig(solver="piqp", working_set=False, unconstrained_first=False, passes=1))
+    P = ours._P.toarray()
+    P = P + P.T - np.diag(np.diag(P))
+    Gm = ours._G.copy()
+    for ref in _plans(6, seed=1):
+        full = np.vstack([np.zeros(2), ref])
+        E = np.zeros_like(full)
+        G, h_l, h_u = ours._linear_rows(full, E, np.array([1.0, 0.0]), np.zeros(2))
+        c = ours._c0.copy()
+        x_l, x_u = ours._variable_bounds(E)
+        xa, sa = ours._solver.solve(c, G, h_l, h_u, x_l, x_u)
+        xb, sb = piqp._solver.solve(c, G, h_l, h_u, x_l, x_u)
+        assert sa == sb == "solved"
+        Gm.data[:] = G
+        for x in (xa, xb):  # both feasible, with the slacks they report
+            assert np.all(Gm @ x <= h_u + 1e-6) and np.all(Gm @ x >= h_l - 1e-6) and np.all(x[160:] >= -1e-9)
+        fa, fb = (0.5 * x @ P @ x + c @ x for x in (xa, xb))
+        assert fa <= fb + 1e-8 * abs(fb)
+        assert np.abs(xa[:160] - xb[:160]).max() < 1e-3
