@@ -37,9 +37,10 @@ STATUS_NAMES = {SOLVED: "solved", MAX_ITER: "max_iter", NOT_PD: "not positive de
 
 
 @njit(cache=True)
-def _factor(M, L):
+def _factor(M, L, inv_diag):
     """Cholesky factor of a banded SPD matrix: M[i, k] = M(i, i - k), k = 0 .. p (the lower band);
-    L gets the same layout. False where a pivot is not positive."""
+    L gets the same layout, ``inv_diag`` the reciprocals of its diagonal (the solves multiply).
+    False where a pivot is not positive."""
     n, w = M.shape
     p = w - 1
     for j in range(n):
@@ -50,20 +51,20 @@ def _factor(M, L):
             return False
         d = np.sqrt(s)
         L[j, 0] = d
+        r = 1.0 / d
+        inv_diag[j] = r
         for i in range(j + 1, min(n, j + p + 1)):
             off = i - j
             t = M[i, off]
             # L(i, j - k) L(j, j - k) for the columns j - k both rows reach
-            for k in range(1, p - off + 1):
-                if j - k < 0:
-                    break
+            for k in range(1, min(p - off, j) + 1):
                 t -= L[i, off + k] * L[j, k]
-            L[i, off] = t / d
+            L[i, off] = t * r
     return True
 
 
 @njit(cache=True)
-def _solve_factored(L, r, out):
+def _solve_factored(L, inv_diag, r, out):
     """out = (L L')^-1 r for a banded factor L (layout of :func:`_factor`)."""
     n, w = L.shape
     p = w - 1
@@ -71,12 +72,12 @@ def _solve_factored(L, r, out):
         t = r[i]
         for k in range(1, min(p, i) + 1):
             t -= L[i, k] * out[i - k]
-        out[i] = t / L[i, 0]
+        out[i] = t * inv_diag[i]
     for i in range(n - 1, -1, -1):
         t = out[i]
         for k in range(1, min(p, n - 1 - i) + 1):
             t -= L[i + k, k] * out[i + k]
-        out[i] = t / L[i, 0]
+        out[i] = t * inv_diag[i]
 
 
 @njit(cache=True)
@@ -97,10 +98,8 @@ def _band_matvec(Hb, x, out):
 def _step_to_boundary(v, dv, alpha):
     """The largest step <= alpha keeping v + step dv >= 0."""
     for i in range(v.shape[0]):
-        if dv[i] < 0.0:
-            a = -v[i] / dv[i]
-            if a < alpha:
-                alpha = a
+        if dv[i] < 0.0 and v[i] + alpha * dv[i] < 0.0:  # divides only where the bound is reached
+            alpha = -v[i] / dv[i]
     return alpha
 
 
@@ -152,12 +151,15 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
     hx = np.empty(n)
     rp = np.empty(m)
     rs = np.empty(m)
-    theta = np.empty(m)
+    inv_theta = np.empty(m)
+    inv_lam = np.empty(m)
+    inv_mu = np.zeros(m)
     rho = np.empty(m)
     rc1 = np.empty(m)
     rc2 = np.empty(m)
     M = np.empty_like(Hb)
     L = np.empty_like(Hb)
+    inv_diag = np.empty(n)
     rhs = np.empty(n)
     dx = np.empty(n)
     dlam = np.empty(m)
@@ -218,24 +220,27 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
         for j in range(n):
             for k in range(p + 1):
                 M[j, k] = Hb[j, k]
-        for i in range(m):
-            th = z[i] / lam[i]
+        for i in range(m):  # (reciprocals once: the divisions were most of an iteration's time)
+            il = 1.0 / lam[i]
+            inv_lam[i] = il
+            th = z[i] * il
             if soft[i]:
-                th += s[i] / mu[i]
-            th = max(th, theta_min[i])
-            theta[i] = th
-            d = 1.0 / th
+                im = 1.0 / mu[i]
+                inv_mu[i] = im
+                th += s[i] * im
+            d = 1.0 / max(th, theta_min[i])
+            inv_theta[i] = d
             for k1 in range(K):
                 c1 = cols[i, k1]
                 v1 = vals[i, k1] * d
                 for k2 in range(k1 + 1):
                     M[c1, c1 - cols[i, k2]] += v1 * vals[i, k2]
-        if not _factor(M, L):
+        if not _factor(M, L, inv_diag):
             # near the optimum Theta spans ~30 orders of magnitude and rounding can cost the
             # factorisation its last pivots: retry once with a relative diagonal shift
             for j in range(n):
                 M[j, 0] *= 1.0 + 1e-10
-            if not _factor(M, L):
+            if not _factor(M, L, inv_diag):
                 return x, s, NOT_PD, it
         # predictor (affine) and corrector directions share the factorisation
         for phase in range(2):
@@ -246,28 +251,28 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
                 else:
                     rc1[i] = lam[i] * z[i] + dlam_a[i] * dz_a[i] - sigma * gap
                     rc2[i] = mu[i] * s[i] + dmu_a[i] * ds_a[i] - sigma * gap
-                r = rp[i] - rc1[i] / lam[i]
+                r = rp[i] - rc1[i] * inv_lam[i]
                 if soft[i]:
-                    r += (rc2[i] + s[i] * rs[i]) / mu[i]
+                    r += (rc2[i] + s[i] * rs[i]) * inv_mu[i]
                 rho[i] = r
             for j in range(n):
                 rhs[j] = -rd[j]
             for i in range(m):
-                f = rho[i] / theta[i]
+                f = rho[i] * inv_theta[i]
                 for k in range(K):
                     rhs[cols[i, k]] -= vals[i, k] * f
-            _solve_factored(L, rhs, dx)
+            _solve_factored(L, inv_diag, rhs, dx)
             for i in range(m):
                 t = 0.0
                 for k in range(K):
                     t += vals[i, k] * dx[cols[i, k]]
-                dl = (t + rho[i]) / theta[i]
+                dl = (t + rho[i]) * inv_theta[i]
                 dlam[i] = dl
-                dz[i] = (-rc1[i] - z[i] * dl) / lam[i]
+                dz[i] = (-rc1[i] - z[i] * dl) * inv_lam[i]
                 if soft[i]:
                     dm = rs[i] - dl
                     dmu[i] = dm
-                    ds[i] = (-rc2[i] - s[i] * dm) / mu[i]
+                    ds[i] = (-rc2[i] - s[i] * dm) * inv_mu[i]
             alpha = _step_to_boundary(z, dz, 1.0)
             alpha = _step_to_boundary(lam, dlam, alpha)
             alpha = _step_to_boundary(s, ds, alpha)
@@ -296,3 +301,66 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
                 s[i] += alpha * ds[i]
                 mu[i] += alpha * dmu[i]
     return x, s, MAX_ITER, max_iter
+
+
+@njit(cache=True)
+def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_all, h_l, h_u, rows,
+                    extra_cols, extra_vals, extra_b, tol, max_iter):
+    """The refinement QP as its caller writes it, solved by :func:`solve_banded_qp`: rows
+    h_l <= G x <= h_u (either side may be infinite) whose values sit in ``data`` (G's values
+    with a zero appended) at ``pos`` (m, K) -- ``cols_all`` (m, K) their variables in the banded
+    order -- and whose slack, if any, at ``slack_pos`` (m,) (the appended zero: none) in column
+    ``slack_col``; only the rows ``rows`` are kept, and ``extra_*`` adds hard one-sided rows. The
+    cost is 1/2 x'Hx + c'x over the caller's n_all columns, the banded variables being columns
+    ``orig``. Each finite side becomes a one-sided row (soft where its slack loosens it, at the
+    slack's price in ``c`` per unit of the row). Returns (x (n_all,) in the caller's columns,
+    slacks included, status)."""
+    K = cols_all.shape[1]
+    nr = 0
+    for r in rows:
+        nr += (h_u[r] < np.inf) + (h_l[r] > -np.inf)
+    me = extra_b.shape[0]
+    m = nr + me
+    cols = np.empty((m, K), np.int64)
+    vals = np.empty((m, K))
+    b = np.empty(m)
+    w = np.zeros(m)
+    soft = np.zeros(m, np.bool_)
+    scol = np.full(m, -1, np.int64)
+    sscale = np.ones(m)
+    i = 0
+    for r in rows:
+        sc = data[slack_pos[r]]
+        for side in range(2):
+            bound = h_u[r] if side == 0 else -h_l[r]
+            if not bound < np.inf:
+                continue
+            sign = 1.0 if side == 0 else -1.0
+            for k in range(K):
+                cols[i, k] = cols_all[r, k]
+                vals[i, k] = sign * data[pos[r, k]]
+            b[i] = bound
+            if sign * sc < 0.0:  # the slack loosens this side
+                soft[i] = True
+                sscale[i] = abs(sc)
+                w[i] = c[slack_col[r]] / abs(sc)
+                scol[i] = slack_col[r]
+            i += 1
+    for e in range(me):
+        for k in range(K):
+            cols[i, k] = extra_cols[e, k]
+            vals[i, k] = extra_vals[e, k]
+        b[i] = extra_b[e]
+        i += 1
+    n = orig.shape[0]
+    q = np.empty(n)
+    for j in range(n):
+        q[j] = c[orig[j]]
+    x_int, s, status, _ = solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter)
+    x = np.zeros(n_all)
+    for j in range(n):
+        x[orig[j]] = x_int[j]
+    for i in range(m):  # a slack column shared by two sides of one interval: the larger
+        if soft[i]:
+            x[scol[i]] = max(x[scol[i]], s[i] / sscale[i])
+    return x, status

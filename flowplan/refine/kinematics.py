@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from flowplan.core.constants import DT, PAPER_LIMITS
 
@@ -56,24 +57,37 @@ class Kinematics:
 def fill_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     """(N, 2) unit directions: v / |v| where moving, else that of the nearest moving
     row (ties: the earlier one), else ``fallback`` (2,) for every row."""
-    n = len(v)
-    if moving.all():  # the common case (the QP's merit calls this several times per plan)
-        return v / np.sqrt((v * v).sum(1))[:, None]
-    out = np.empty((n, 2))
-    if not moving.any():
-        out[:] = fallback / max(np.linalg.norm(fallback), 1e-12)
-        return out
-    idx = np.flatnonzero(moving)
-    out[idx] = v[idx] / np.linalg.norm(v[idx], axis=1, keepdims=True)
-    if len(idx) < n:
-        rows = np.arange(n)
-        pos = np.searchsorted(idx, rows)
-        left = idx[np.clip(pos - 1, 0, len(idx) - 1)]
-        right = idx[np.clip(pos, 0, len(idx) - 1)]
-        nearest = np.where(np.abs(rows - left) <= np.abs(right - rows), left, right)
-        still = ~moving
-        out[still] = out[nearest[still]]
+    out = np.empty((len(v), 2))
+    _fill_directions(np.ascontiguousarray(v, np.float64), np.ascontiguousarray(moving, np.bool_),
+                     float(fallback[0]), float(fallback[1]), out)
     return out
+
+
+@njit(cache=True)
+def _fill_directions(v, moving, fx, fy, out):
+    """:func:`fill_directions` into ``out`` (compiled: the QP's merit runs it several times a plan)."""
+    n = v.shape[0]
+    left = -1
+    nearest = np.empty(n, np.int64)
+    for k in range(n):  # the last moving row at or before k
+        if moving[k]:
+            left = k
+        nearest[k] = left
+    right = -1
+    for k in range(n - 1, -1, -1):  # the first at or after k, if nearer (ties: the earlier)
+        if moving[k]:
+            right = k
+        if nearest[k] < 0 or (right >= 0 and right - k < k - nearest[k]):
+            nearest[k] = right
+    if right < 0:  # nothing moves
+        norm = max(math.sqrt(fx * fx + fy * fy), 1e-12)
+        for k in range(n):
+            out[k, 0], out[k, 1] = fx / norm, fy / norm
+        return
+    for k in range(n):
+        j = nearest[k]
+        sp = math.sqrt(v[j, 0] * v[j, 0] + v[j, 1] * v[j, 1])
+        out[k, 0], out[k, 1] = v[j, 0] / sp, v[j, 1] / sp
 
 
 def car_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray, max_turn: float = np.pi,
@@ -83,42 +97,32 @@ def car_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray, max_
     previous row's heading (the first row's previous heading: ``fallback`` (2,), the heading
     now), turning towards it by at most ``max_turn``; elsewhere it holds the previous heading.
     Held while the car stands or creeps, as the comfort metric holds it; a backwards step never
-    turns it round, and a path that turns on the spot leaves it behind. ``speed``: |v|, if known."""
-    h = fallback / max(math.hypot(float(fallback[0]), float(fallback[1])), 1e-12)
-    if speed is None:
-        speed = np.sqrt((v * v).sum(1))
-    own = v / np.maximum(speed, 1e-12)[:, None]
-    c = max(math.cos(max_turn), 0.0)
-    if moving.all():
-        ox, oy = own[:, 0], own[:, 1]
-        if ox[0] * h[0] + oy[0] * h[1] > c and ((ox[1:] * ox[:-1] + oy[1:] * oy[:-1]) > c).all():
-            return own  # the common case: moving forwards throughout, never turning faster
-    # next most common (plans that stop, creep or start): every moving row points ahead of the
-    # heading held since the last moving row, within max_turn of it -- then the heading is simply
-    # the last moving row's own direction, held forwards (checked here in numpy)
-    n = len(v)
-    last = np.maximum.accumulate(np.where(moving, np.arange(n), -1))
-    held = np.concatenate((h[None], own))[last + 1]  # row k's heading if every moving row up to k updated it
-    prev = np.concatenate((h[None], held[:-1]))
-    ok = ~moving | (own[:, 0] * prev[:, 0] + own[:, 1] * prev[:, 1] > c)
-    if ok.all():
-        return held
-    # else the rows before the first that breaks it are as held, and from there row by row, on
-    # angles in plain floats (this runs inside the QP's merit, several times per plan)
-    k0 = int(np.argmin(ok))
-    ang = math.atan2(float(prev[k0, 1]), float(prev[k0, 0]))
-    angs = []
-    tau, half = 2.0 * math.pi, 0.5 * math.pi
-    for th, mv in zip(np.arctan2(own[k0:, 1], own[k0:, 0]).tolist(), moving[k0:].tolist()):
-        if mv:
-            d = (th - ang + math.pi) % tau - math.pi  # the turn towards this row's direction
-            if -half < d < half:  # it points ahead of the heading
-                ang += min(max(d, -max_turn), max_turn)
-        angs.append(ang)
-    out = held.copy()
-    a = np.array(angs)
-    out[k0:, 0], out[k0:, 1] = np.cos(a), np.sin(a)
+    turns it round, and a path that turns on the spot leaves it behind. (``speed``: |v|; accepted
+    for callers that have it, recomputed here.)"""
+    out = np.empty((len(v), 2))
+    _car_directions(np.ascontiguousarray(v, np.float64), np.ascontiguousarray(moving, np.bool_),
+                    float(fallback[0]), float(fallback[1]), float(max_turn), out)
     return out
+
+
+@njit(cache=True)
+def _car_directions(v, moving, fx, fy, max_turn, out):
+    """:func:`car_directions` into ``out``, row by row (compiled: it runs inside the QP's merit)."""
+    norm = max(math.sqrt(fx * fx + fy * fy), 1e-12)
+    hx, hy = fx / norm, fy / norm
+    c = max(math.cos(max_turn), 0.0)
+    ct, st = math.cos(max_turn), math.sin(max_turn)
+    for k in range(v.shape[0]):
+        if moving[k]:
+            sp = max(math.sqrt(v[k, 0] * v[k, 0] + v[k, 1] * v[k, 1]), 1e-12)
+            ox, oy = v[k, 0] / sp, v[k, 1] / sp
+            ahead = ox * hx + oy * hy
+            if ahead > c:  # within max_turn of the heading: the car points where it goes
+                hx, hy = ox, oy
+            elif ahead > 0.0:  # ahead, but turning faster than it can: turn by max_turn towards it
+                sn = st if hx * oy - hy * ox > 0.0 else -st
+                hx, hy = ct * hx - sn * hy, sn * hx + ct * hy
+        out[k, 0], out[k, 1] = hx, hy
 
 
 def kinematics(positions: np.ndarray, dt: float = DT, *, min_speed: float = PAPER_LIMITS.min_speed,

@@ -68,6 +68,7 @@ for numerical trouble.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -75,10 +76,12 @@ from functools import cached_property
 import numpy as np
 import piqp
 import scipy.sparse as sp
+from numba import njit
 
 from flowplan.core.constants import DT, PAPER_LIMITS, VEHICLE_LIMITS
 from flowplan.refine import ipm
-from flowplan.refine.kinematics import Violations, car_directions, fill_directions, violations
+from flowplan.refine.kinematics import (Violations, _car_directions, _fill_directions, car_directions,
+                                         fill_directions, violations)
 
 SOLVERS = ("ipm", "piqp", "osqp", "clarabel")
 _WIDE = 1e3  # m/s: the bound of a row that does not apply at a point
@@ -391,41 +394,21 @@ class _BandedIpm(_Backend):
         return self._solve(rows, c, G_data, h_l, h_u, x_l, x_u)
 
     def _solve(self, rows, c, G_data, h_l, h_u, x_l, x_u):
-        data = np.append(G_data, 0.0)
-        pos, spos, scol = self._pos, self._slack_pos, self._slack_col
-        cols_all = self._cols
-        if rows is not None:
-            pos, spos, scol, cols_all, h_l, h_u = pos[rows], spos[rows], scol[rows], cols_all[rows], h_l[rows], h_u[rows]
-        V, sc = data[pos], data[spos]
-        up, lo = np.isfinite(h_u), np.isfinite(h_l)
-        w = c[scol] / np.maximum(np.abs(sc), 1e-300)
-        cols = [cols_all[up], cols_all[lo]]
-        vals = [V[up], -V[lo]]
-        b = [h_u[up], -h_l[lo]]
-        soft = [sc[up] < 0, sc[lo] > 0]
-        nd = self.nd
-        for bound, sign in ((x_u[:nd], 1.0), (x_l[:nd], -1.0)):  # finite deviation bounds: hard rows
-            at = np.flatnonzero(np.isfinite(bound))
-            if len(at):
-                rc = np.repeat(np.argsort(self._orig)[at][:, None], cols[0].shape[1], 1)
-                rv = np.zeros(rc.shape)
-                rv[:, 0] = sign
-                cols.append(rc), vals.append(rv), b.append(sign * bound[at]), soft.append(np.zeros(len(at), bool))
-        soft = np.concatenate(soft)
-        ws = np.concatenate([w[up], w[lo], np.zeros(len(soft) - up.sum() - lo.sum())])
-        x_int, s, status, _ = self._ipm.solve_banded_qp(
-            self._Hb, np.ascontiguousarray(c[self._orig]), np.concatenate(cols), np.concatenate(vals),
-            np.concatenate(b), np.where(soft, ws, 0.0), soft, self.tol, self.max_iter)
+        nd, K = self.nd, self._cols.shape[1]
+        extra = [np.zeros((0, K), np.int64), np.zeros((0, K)), np.zeros(0)]
+        if np.isfinite(x_l[:nd]).any() or np.isfinite(x_u[:nd]).any():  # the trust radius: hard rows
+            at_u, at_l = np.flatnonzero(np.isfinite(x_u[:nd])), np.flatnonzero(np.isfinite(x_l[:nd]))
+            where = np.argsort(self._orig)  # a column's banded index
+            cols = np.repeat(where[np.concatenate([at_u, at_l])][:, None], K, 1)
+            vals = np.zeros(cols.shape)
+            vals[:len(at_u), 0], vals[len(at_u):, 0] = 1.0, -1.0
+            extra = [cols, vals, np.concatenate([x_u[at_u], -x_l[at_l]])]
+        rows = np.arange(len(h_l)) if rows is None else np.asarray(rows, np.int64)
+        x, status = self._ipm.solve_two_sided(
+            self._Hb, self._orig, self.n, np.asarray(c, np.float64), np.append(G_data, 0.0), self._pos,
+            self._slack_pos, self._slack_col, self._cols, h_l, h_u, rows, *extra, self.tol, self.max_iter)
         if status != self._ipm.SOLVED:
             return None, f"failed: ipm {self._ipm.STATUS_NAMES[status]}"
-        x = np.zeros(self.n)
-        x[self._orig] = x_int
-        # each slack column: the larger of its rows' slacks (the two sides of one interval)
-        nu, nl = int(up.sum()), int(lo.sum())
-        one = np.concatenate([scol[up], scol[lo]])
-        scale = np.abs(np.concatenate([sc[up], sc[lo]]))
-        on = soft[:nu + nl]
-        np.maximum.at(x, one[on], s[:nu + nl][on] / scale[on])
         return x, "solved"
 
 
@@ -612,88 +595,20 @@ class QPRefiner:
     # -- one linearisation
     def _linear_rows(self, Q: np.ndarray, E: np.ndarray, fallback: np.ndarray, goal_dev: np.ndarray):
         """G values (CSC order), h_l, h_u for the linearisation path Q (T + 1, 2) whose
-        deviation from the reference is E (T + 1, 2); goal_dev = g - p^ref_T."""
-        cfg, R = self.cfg, self.R
+        deviation from the reference is E (T + 1, 2); goal_dev = g - p^ref_T (compiled:
+        :func:`_linearise`)."""
+        cfg = self.cfg
         dt = cfg.dt
         v = (Q[2:] - Q[:-2]) / (2 * dt)
-        a = (Q[2:] - 2 * Q[1:-1] + Q[:-2]) / dt**2
-        vx, vy, ax, ay = v[:, 0], v[:, 1], a[:, 0], a[:, 1]
-        speed = np.sqrt(vx * vx + vy * vy)
-        moving = speed >= cfg.min_speed
-        u = self._memo_directions(Q, v, moving, fallback, speed)
-        prev = np.concatenate((fallback[None], u[:-1])) if cfg.nonholonomic else u
-        # alpha = a . v / |v| and omega = (v x a) / |v|^2 at Q, and their gradients with respect to
-        # v and a, (R, 2) each (written on columns: this runs once or twice per plan)
-        inv = 1.0 / np.maximum(speed, 1e-9)
-        inv2 = inv * inv
-        av = ax * vx + ay * vy
-        alpha0 = av * inv
-        om0 = (vx * ay - vy * ax) * inv2
-        ga_a, ga_v, gw_a, gw_v = np.empty((R, 2)), np.empty((R, 2)), np.empty((R, 2)), np.empty((R, 2))
-        ga_a[:, 0], ga_a[:, 1] = vx * inv, vy * inv
-        k3 = av * inv2 * inv
-        ga_v[:, 0], ga_v[:, 1] = ax * inv - k3 * vx, ay * inv - k3 * vy
-        gw_a[:, 0], gw_a[:, 1] = -vy * inv2, vx * inv2
-        gw_v[:, 0], gw_v[:, 1] = (ay - 2 * om0 * vx) * inv2, (-ax - 2 * om0 * vy) * inv2
-        if not moving.all():
-            # below min_speed: the acceleration along the car's direction u and across it (a . n)
-            st = ~moving
-            ux, uy = u[st, 0], u[st, 1]
-            alpha0[st] = ax[st] * ux + ay[st] * uy
-            om0[st] = ay[st] * ux - ax[st] * uy
-            ga_a[st] = u[st]
-            gw_a[st, 0], gw_a[st, 1] = -uy, ux
-            ga_v[st] = 0.0
-            gw_v[st] = 0.0
-        cv = self._cv
-        ca = self._ca
-        # coefficient of point k-1+o, axis ax: (R, 3, 2)
-        Ja = ga_v[:, None, :] * cv[None, :, None] + ga_a[:, None, :] * ca[None, :, None]
-        Jw = gw_v[:, None, :] * cv[None, :, None] + gw_a[:, None, :] * ca[None, :, None]
-        # constant parts: value at Q minus J . E (so that alpha_lin(d) = const + J d); J . E is the
-        # gradient times E's own central velocity and second difference
-        vE = (E[2:] - E[:-2]) / (2 * dt)
-        aE = (E[2:] - 2 * E[1:-1] + E[:-2]) / dt**2
-        ca0 = alpha0 - (ga_v * vE + ga_a * aE).sum(1)
-        cw0 = om0 - (gw_v * vE + gw_a * aE).sum(1)
-        # non-holonomic rows (the headings held fixed): v_k . u_{k-1} >= -creep (no step backwards
-        # against the heading so far) and |v_k . n_{k-1}| <= tan(heading_step) v_k . u_{k-1} + creep
-        tan = self._tan_step
-        n_prev = np.empty((R, 2))
-        n_prev[:, 0], n_prev[:, 1] = -prev[:, 1], prev[:, 0]
-        left, right = n_prev - tan * prev, n_prev + tan * prev
-        Jf = prev[:, None, :] * cv[None, :, None]
-        Jl = left[:, None, :] * cv[None, :, None]
-        Jr = right[:, None, :] * cv[None, :, None]
-        w = v - vE  # the velocity of the reference path
-        cf0 = (w * prev).sum(1)
-        cl0 = (w * left).sum(1)
-        cr0 = (w * right).sum(1)
+        speed = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
+        u = self._memo_directions(Q, v, speed >= cfg.min_speed, fallback, speed)
+        lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
         vals = self._coo_values.copy()
-        for blk, J in ((0, Ja), (1, Ja), (2, Jw), (3, Jw), (4, Jf), (5, Jl), (6, Jr)):
-            dst, src = self._slot_fill[blk]
-            vals[dst] = J.reshape(-1)[src]
-        inf = np.inf
-        h_l = np.empty(self.m)
-        h_u = np.empty(self.m)
-        h_l[0:R], h_u[0:R] = -inf, self._accel_up - ca0
-        h_l[R:2 * R], h_u[R:2 * R] = -self._brake - ca0, inf
-        w_bound = self._w_bound(speed, moving)
-        h_l[2 * R:3 * R], h_u[2 * R:3 * R] = -inf, w_bound - cw0
-        h_l[3 * R:4 * R], h_u[3 * R:4 * R] = -w_bound - cw0, inf
-        # rows that do not apply get finite wide bounds (PIQP warns on rows free on both sides)
-        if cfg.nonholonomic:
-            h_l[4 * R:5 * R], h_u[4 * R:5 * R] = -cfg.creep - cf0, inf
-            h_l[5 * R:6 * R], h_u[5 * R:6 * R] = -inf, cfg.creep - cl0
-            h_l[6 * R:7 * R], h_u[6 * R:7 * R] = -cfg.creep - cr0, inf
-        else:
-            h_l[4 * R:7 * R], h_u[4 * R:7 * R] = -_WIDE, _WIDE
-        g = 7 * R
-        r = cfg.goal_radius
-        for ax in range(2):
-            # row 2ax: d_T - s <= r + goal_dev ; row 2ax+1: d_T + s >= -r + goal_dev
-            h_l[g + 2 * ax], h_u[g + 2 * ax] = -inf, r + goal_dev[ax]
-            h_l[g + 2 * ax + 1], h_u[g + 2 * ax + 1] = -r + goal_dev[ax], inf
+        h_l, h_u = np.empty(self.m), np.empty(self.m)
+        _linearise(np.ascontiguousarray(Q, np.float64), np.ascontiguousarray(E, np.float64), u, float(fallback[0]),
+                   float(fallback[1]), dt, cfg.min_speed, cfg.nonholonomic, self._tan_step, self._accel_up,
+                   self._brake, (1 - cfg.margin) * cfg.w_lim, lat, cfg.creep, cfg.goal_radius, float(goal_dev[0]),
+                   float(goal_dev[1]), self._cv, self._ca, self._slot_index, _WIDE, vals, h_l, h_u)
         return self._to_csc(vals), h_l, h_u
 
     def refine(self, ref: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
@@ -901,27 +816,153 @@ class QPRefiner:
     def excess(self, path: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> tuple[float, float, float]:
         """Summed excess of ``path`` (T + 1, 2) over the true (nonlinear) acceleration rows, yaw-rate
         rows and goal box: what the slacks would have to be. All zero: the path meets every limit.
-        (Called 3-5 times per plan: written on columns, with as few numpy calls as it takes.)"""
-        cfg, dt = self.cfg, self.cfg.dt
-        v = (path[2:] - path[:-2]) / (2 * dt)
-        a = (path[2:] - 2 * path[1:-1] + path[:-2]) / dt**2
-        vx, vy, ax, ay = v[:, 0], v[:, 1], a[:, 0], a[:, 1]
-        speed = np.sqrt(vx * vx + vy * vy)
-        moving = speed >= cfg.min_speed
-        all_moving = bool(moving.all())
-        u = self._memo_directions(path, v, moving, fallback, speed)
-        ux, uy = u[:, 0], u[:, 1]
+        (Called 3-5 times per plan: compiled, :func:`_path_excess`; the car's heading it computes
+        is remembered for the linearisation at the same path.)"""
+        cfg = self.cfg
+        path = np.ascontiguousarray(path, np.float64)
+        u = np.empty((len(path) - 2, 2))
+        lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
+        va, vw, vg = _path_excess(path, float(goal[0]), float(goal[1]), float(fallback[0]), float(fallback[1]),
+                                  cfg.dt, self._accel_up, self._brake, (1 - cfg.margin) * cfg.w_lim, lat, cfg.min_speed,
+                                  cfg.nonholonomic, self._heading_step, self._tan_step, cfg.creep, cfg.goal_radius, u)
+        if self._dirs is not None:
+            self._dirs = [(path, fallback, u), *self._dirs[:1]]
+        return va, vw, vg
+
+
+@njit(cache=True)
+def _path_excess(path, gx, gy, fx, fy, dt, accel_up, brake, w_keep, lat_keep, min_speed, nonholonomic,
+                 heading_step, tan_step, creep, goal_radius, u):
+    """:meth:`QPRefiner.excess` of ``path`` (T + 1, 2): the central velocity v and second
+    difference a at each interior point, the car's direction u (into ``u``: the held heading of
+    :func:`~flowplan.refine.kinematics.car_directions` with the non-holonomic rows, else the
+    nearest moving one), alpha = a . u, omega = (u x a) / |v| (below min_speed the lateral
+    acceleration u x a itself), the yaw-rate bound min(w_keep, lat_keep / |v|) (w_keep x min_speed
+    below min_speed; lat_keep < 0: no lateral limit), the non-holonomic rows against the previous
+    row's heading, and the goal box. Returns the summed excess (acceleration, yaw rate and
+    non-holonomic rows, goal box)."""
+    R = path.shape[0] - 2
+    v = np.empty((R, 2))
+    moving = np.empty(R, np.bool_)
+    for k in range(R):
+        v[k, 0] = (path[k + 2, 0] - path[k, 0]) / (2 * dt)
+        v[k, 1] = (path[k + 2, 1] - path[k, 1]) / (2 * dt)
+        moving[k] = math.sqrt(v[k, 0] * v[k, 0] + v[k, 1] * v[k, 1]) >= min_speed
+    if nonholonomic:
+        _car_directions(v, moving, fx, fy, heading_step, u)
+    else:
+        _fill_directions(v, moving, fx, fy, u)
+    viol_a = 0.0
+    viol_w = 0.0
+    px, py = fx, fy
+    for k in range(R):
+        ax = (path[k + 2, 0] - 2 * path[k + 1, 0] + path[k, 0]) / dt**2
+        ay = (path[k + 2, 1] - 2 * path[k + 1, 1] + path[k, 1]) / dt**2
+        vx, vy = v[k, 0], v[k, 1]
+        ux, uy = u[k, 0], u[k, 1]
         alpha = ax * ux + ay * uy
         lat = ux * ay - uy * ax
-        omega = lat / speed if all_moving else np.where(moving, lat / np.maximum(speed, 1e-9), lat)
-        w_bound = self._w_bound(speed, moving, all_moving)
-        viol_a = (np.maximum(alpha - self._accel_up, 0) + np.maximum(-alpha - self._brake, 0)).sum()
-        viol_w = np.maximum(np.abs(omega) - w_bound, 0).sum()
-        if cfg.nonholonomic:  # hard rows in the QP; here counted with the yaw-rate rows' weight
-            prev = np.concatenate((fallback[None], u[:-1]))
-            px, py = prev[:, 0], prev[:, 1]
+        speed = math.sqrt(vx * vx + vy * vy)
+        if moving[k]:
+            omega = lat / speed
+            bound = w_keep if lat_keep < 0 else min(w_keep, lat_keep / speed)
+        else:
+            omega = lat
+            bound = w_keep * min_speed
+        viol_a += max(alpha - accel_up, 0.0) + max(-alpha - brake, 0.0)
+        viol_w += max(abs(omega) - bound, 0.0)
+        if nonholonomic:  # hard rows in the QP; here counted with the yaw-rate rows' weight
             ahead = vx * px + vy * py
-            side = np.abs(px * vy - py * vx) - self._tan_step * ahead - cfg.creep
-            viol_w += np.maximum(-ahead - cfg.creep, 0).sum() + np.maximum(side, 0).sum()
-        viol_g = np.maximum(np.abs(path[-1] - goal) - cfg.goal_radius, 0).sum()
-        return float(viol_a), float(viol_w), float(viol_g)
+            side = abs(px * vy - py * vx) - tan_step * ahead - creep
+            viol_w += max(-ahead - creep, 0.0) + max(side, 0.0)
+            px, py = ux, uy
+    viol_g = max(abs(path[-1, 0] - gx) - goal_radius, 0.0) + max(abs(path[-1, 1] - gy) - goal_radius, 0.0)
+    return viol_a, viol_w, viol_g
+
+
+@njit(cache=True)
+def _linearise(Q, E, u, fx, fy, dt, min_speed, nonholonomic, tan, accel_up, brake, w_keep, lat_keep, creep,
+               goal_radius, gdx, gdy, cv, ca, slot_index, wide, vals, h_l, h_u):
+    """:meth:`QPRefiner._linear_rows` into ``vals`` (COO order) and the row bounds ``h_l``, ``h_u``.
+
+    Per interior point k (row r = k - 1) of the path Q: alpha = a . v / |v| and omega = (v x a) /
+    |v|^2 and their gradients in v and a (below min_speed the acceleration along the car's
+    direction u and across it, a . n), mapped onto the points k - 1, k, k + 1 by the central
+    differences ``cv`` and ``ca``; each row's constant part is its value at Q minus the gradient
+    times E's own central velocity and second difference, so that row(d) = const + J d. The
+    non-holonomic rows hold the previous row's heading fixed: v_k . u_{k-1} >= -creep and
+    |v_k . n_{k-1}| <= tan(heading_step) v_k . u_{k-1} + creep. ``slot_index`` (7, R, 3, 2): the
+    COO entry of each (row block, row, point offset, axis), -1 for the fixed point 0."""
+    R = Q.shape[0] - 2
+    J = np.empty((7, 3, 2))
+    for r in range(R):
+        vx = (Q[r + 2, 0] - Q[r, 0]) / (2 * dt)
+        vy = (Q[r + 2, 1] - Q[r, 1]) / (2 * dt)
+        ax = (Q[r + 2, 0] - 2 * Q[r + 1, 0] + Q[r, 0]) / dt**2
+        ay = (Q[r + 2, 1] - 2 * Q[r + 1, 1] + Q[r, 1]) / dt**2
+        speed = math.sqrt(vx * vx + vy * vy)
+        ux, uy = u[r, 0], u[r, 1]
+        if speed >= min_speed:
+            inv = 1.0 / max(speed, 1e-9)
+            inv2 = inv * inv
+            av = ax * vx + ay * vy
+            alpha0 = av * inv
+            om0 = (vx * ay - vy * ax) * inv2
+            gaa0, gaa1 = vx * inv, vy * inv
+            k3 = av * inv2 * inv
+            gav0, gav1 = ax * inv - k3 * vx, ay * inv - k3 * vy
+            gwa0, gwa1 = -vy * inv2, vx * inv2
+            gwv0, gwv1 = (ay - 2 * om0 * vx) * inv2, (-ax - 2 * om0 * vy) * inv2
+            w_bound = w_keep if lat_keep < 0 else min(w_keep, lat_keep / max(speed, 1e-9))
+        else:
+            alpha0 = ax * ux + ay * uy
+            om0 = ay * ux - ax * uy
+            gaa0, gaa1 = ux, uy
+            gwa0, gwa1 = -uy, ux
+            gav0 = gav1 = gwv0 = gwv1 = 0.0
+            w_bound = w_keep * min_speed
+        if nonholonomic:
+            px, py = (fx, fy) if r == 0 else (u[r - 1, 0], u[r - 1, 1])
+        else:
+            px, py = ux, uy
+        lx, ly = -py - tan * px, px - tan * py  # n_prev -/+ tan prev
+        rx, ry = -py + tan * px, px + tan * py
+        for o in range(3):
+            J[0, o, 0] = gav0 * cv[o] + gaa0 * ca[o]
+            J[0, o, 1] = gav1 * cv[o] + gaa1 * ca[o]
+            J[2, o, 0] = gwv0 * cv[o] + gwa0 * ca[o]
+            J[2, o, 1] = gwv1 * cv[o] + gwa1 * ca[o]
+            J[4, o, 0], J[4, o, 1] = px * cv[o], py * cv[o]
+            J[5, o, 0], J[5, o, 1] = lx * cv[o], ly * cv[o]
+            J[6, o, 0], J[6, o, 1] = rx * cv[o], ry * cv[o]
+        for blk in range(7):
+            src = blk - (blk == 1 or blk == 3)  # the lower alpha / omega rows repeat the upper ones
+            for o in range(3):
+                for a in range(2):
+                    e = slot_index[blk, r, o, a]
+                    if e >= 0:
+                        vals[e] = J[src, o, a]
+        vEx = (E[r + 2, 0] - E[r, 0]) / (2 * dt)
+        vEy = (E[r + 2, 1] - E[r, 1]) / (2 * dt)
+        aEx = (E[r + 2, 0] - 2 * E[r + 1, 0] + E[r, 0]) / dt**2
+        aEy = (E[r + 2, 1] - 2 * E[r + 1, 1] + E[r, 1]) / dt**2
+        ca0 = alpha0 - ((gav0 * vEx + gaa0 * aEx) + (gav1 * vEy + gaa1 * aEy))
+        cw0 = om0 - ((gwv0 * vEx + gwa0 * aEx) + (gwv1 * vEy + gwa1 * aEy))
+        h_l[r], h_u[r] = -np.inf, accel_up - ca0
+        h_l[R + r], h_u[R + r] = -brake - ca0, np.inf
+        h_l[2 * R + r], h_u[2 * R + r] = -np.inf, w_bound - cw0
+        h_l[3 * R + r], h_u[3 * R + r] = -w_bound - cw0, np.inf
+        if nonholonomic:
+            wx, wy = vx - vEx, vy - vEy  # the velocity of the reference path
+            h_l[4 * R + r], h_u[4 * R + r] = -creep - (wx * px + wy * py), np.inf
+            h_l[5 * R + r], h_u[5 * R + r] = -np.inf, creep - (wx * lx + wy * ly)
+            h_l[6 * R + r], h_u[6 * R + r] = -creep - (wx * rx + wy * ry), np.inf
+        else:  # rows that do not apply get finite wide bounds (PIQP warns on rows free on both sides)
+            for blk in range(4, 7):
+                h_l[blk * R + r], h_u[blk * R + r] = -wide, wide
+    g = 7 * R
+    # goal rows 2 ax: d_T - s <= r + goal_dev;  2 ax + 1: d_T + s >= -r + goal_dev
+    h_l[g], h_u[g] = -np.inf, goal_radius + gdx
+    h_l[g + 1], h_u[g + 1] = -goal_radius + gdx, np.inf
+    h_l[g + 2], h_u[g + 2] = -np.inf, goal_radius + gdy
+    h_l[g + 3], h_u[g + 3] = -goal_radius + gdy, np.inf

@@ -23,11 +23,11 @@ def test_banded_cholesky_solves_like_dense_algebra():
     S = rng.normal(size=(n, n))
     A = np.where(np.abs(np.subtract.outer(np.arange(n), np.arange(n))) <= p, S + S.T, 0.0)
     A += np.diag(np.abs(A).sum(1) + 1.0)  # diagonally dominant, band p: SPD
-    L = np.zeros((n, p + 1))
-    assert ipm._factor(_band(A, p), L)
+    L, inv_diag = np.zeros((n, p + 1)), np.zeros(n)
+    assert ipm._factor(_band(A, p), L, inv_diag)
     r = rng.normal(size=n)
     out = np.empty(n)
-    ipm._solve_factored(L, r, out)
+    ipm._solve_factored(L, inv_diag, r, out)
     np.testing.assert_allclose(out, np.linalg.solve(A, r), rtol=1e-12, atol=1e-12)
     Lfull = np.zeros((n, n))
     for k in range(p + 1):
@@ -36,7 +36,7 @@ def test_banded_cholesky_solves_like_dense_algebra():
     hx = np.empty(n)
     ipm._band_matvec(_band(A, p), r, hx)
     np.testing.assert_allclose(hx, A @ r, atol=1e-12)
-    assert not ipm._factor(_band(-A, p), L)  # not positive definite: reported, not NaN
+    assert not ipm._factor(_band(-A, p), L, inv_diag)  # not positive definite: reported, not NaN
 
 
 def _solve(H, q, rows, b, w=None, soft=None):
