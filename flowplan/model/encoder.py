@@ -24,7 +24,7 @@ from flowplan.data.dataset import SceneBatch
 from flowplan.data.features import AgentChannel, MapType
 from flowplan.data.types import ObjectType
 from flowplan.model.config import EncoderConfig
-from flowplan.model.precision import cast_copy
+from flowplan.model.precision import cast_copy, row_bucket
 
 NUM_OBJECT_TYPES = len(ObjectType)
 NUM_LIGHTS = 4
@@ -76,6 +76,10 @@ class PointNet(nn.Module):
             return self._dense(x, valid, poly)
         n, p, f = x.shape
         flat = valid.reshape(-1).nonzero().squeeze(1)
+        bucket = row_bucket(x)
+        pad = -flat.shape[0] % bucket if bucket > 1 else 0
+        if pad and flat.shape[0]:  # repeats of the last valid point: the max-pools do not change
+            flat = torch.cat([flat, flat[-1:].expand(pad)])
         owner = flat // p
         # index_select, not x[idx]: the row gathers of advanced indexing were the slower op inside ticks.
         # The per-polyline term (with the first layer's bias) enters each point's GEMM as its
@@ -193,8 +197,10 @@ class EncoderLayer(nn.Module):
         kg = torch.index_select(k[0], 0, keys.reshape(-1)).view(nb, kmax, self.heads, dh).transpose(1, 2)
         vg = torch.index_select(v[0], 0, keys.reshape(-1)).view(nb, kmax, self.heads, dh).transpose(1, 2)
         o = nn.functional.scaled_dot_product_attention(qg, kg, vg, attn_mask=bias.to(qg.dtype))
-        o = o.transpose(1, 2).reshape(nb * bq, d)[:n]  # the queries in ``order``; the rest is padding
-        return self.attn.out_proj(o.new_empty(n, d).index_copy_(0, order, o)[None])
+        m = order.shape[0]  # the tokens that are queries; h may carry zero rows after them (row_bucket)
+        o = o.transpose(1, 2).reshape(nb * bq, d)[:m]  # the queries in ``order``; the rest is padding
+        out = o.new_empty(n, d) if m == n else o.new_zeros(n, d)
+        return self.attn.out_proj(out.index_copy_(0, order, o)[None])
 
     def forward(self, x: torch.Tensor, attention) -> torch.Tensor:
         """``attention``: from :meth:`SceneEncoder.attention` (or :meth:`SceneEncoder._compact_layers`)."""
@@ -437,13 +443,18 @@ class SceneEncoder(nn.Module):
         first = torch.arange(valid.shape[1], device=valid.device) == 0
         sel = (valid[0] | (first & ~valid[0].any())).nonzero().squeeze(1)
         t = torch.index_select(tok, 1, sel)
+        n, bucket = t.shape[1], row_bucket(tok)
+        pad = -n % bucket if bucket > 1 else 0  # zero rows that are never keys (bf16 GEMMs: row_bucket)
+        if pad:
+            t = torch.cat([t, t.new_zeros(1, pad, t.shape[2])], 1)
         if self.cfg.attention == "knn":
             att = ("blocks", *knn_blocks(torch.index_select(pos[0], 0, sel), self.cfg.k_nearest, self.knn_block))
         else:
-            att = ("full", None, None)
+            keys = (torch.arange(n + pad, device=tok.device) < n).view(1, 1, 1, -1) if pad else None
+            att = ("full", keys, None)
         for layer in self.layers:
             t = layer(t, att)
-        return torch.zeros_like(tok).index_copy(1, sel, t)
+        return torch.zeros_like(tok).index_copy(1, sel, t[:, :n] if pad else t)
 
     def forward(self, b: SceneBatch, goal: torch.Tensor | None = None, map_tokens: torch.Tensor | None = None):
         """``map_tokens``: :meth:`map_tokens` of ``b`` if known (an online planner's cache)."""

@@ -201,3 +201,45 @@ def test_bf16_linear_weights_compute_what_autocast_computes(attention, frame):
     assert all(p.dtype == torch.float32 for p in enc.parameters())
     assert low.layers[0].attn.in_proj_weight.dtype == torch.bfloat16
     assert low.layers[0].norm1.weight.dtype == torch.float32
+
+
+@pytest.mark.parametrize("attention", ["full", "knn"])
+@pytest.mark.parametrize("empty", [False, True])
+def test_row_buckets_change_nothing(attention, empty, monkeypatch):
+    """Rounding the GEMMs' row counts up (row_bucket: zero tokens after the key tokens, repeats of
+    a polyline's last point in the PointNets) computes the same context and tokens: the padding
+    is never a key and never the maximum of a pool. Forced here in fp32, where it is otherwise off."""
+    import flowplan.model.encoder as encoder_module
+    from flowplan.model.precision import row_bucket
+
+    torch.manual_seed(11)
+    cfg = EncoderConfig(d_model=32, heads=4, layers=2, attention=attention, k_nearest=8)
+    enc = SceneEncoder(cfg).eval()
+    enc.knn_block = 8
+    b = _scene_batch(empty=empty)
+    assert row_bucket(torch.zeros(1)) == 1  # fp32 on the CPU: no rounding
+    with torch.no_grad():
+        c1, t1, _ = enc(b)
+        monkeypatch.setattr(encoder_module, "row_bucket", lambda x: 64)
+        c2, t2, _ = enc(b)
+    torch.testing.assert_close(c1, c2, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(t1, t2, rtol=1e-5, atol=1e-5)
+
+
+def test_row_buckets_under_bf16_autocast():
+    """Under bf16 autocast on the CPU the rounding is on (64 rows) and the context stays that of
+    the unrounded encoder to bf16's precision."""
+    import flowplan.model.precision as precision
+
+    torch.manual_seed(12)
+    enc = SceneEncoder(EncoderConfig(d_model=32, heads=4, layers=2, attention="knn", k_nearest=8)).eval()
+    b = _scene_batch()
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        assert precision.row_bucket(torch.zeros(1)) == precision.ROW_BUCKET == 64
+        c1 = enc(b)[0].float()
+        old, precision.ROW_BUCKET = precision.ROW_BUCKET, 1
+        try:
+            c2 = enc(b)[0].float()
+        finally:
+            precision.ROW_BUCKET = old
+    torch.testing.assert_close(c1, c2, rtol=5e-2, atol=5e-2)
