@@ -16,7 +16,9 @@ from __future__ import annotations
 import math
 from functools import partial
 
+import numpy as np
 import torch
+from scipy.spatial import cKDTree
 from torch import nn
 
 from flowplan.core.constants import NUM_AGENTS
@@ -217,6 +219,27 @@ class EncoderLayer(nn.Module):
         return x + self.ffn(self.norm2(x))
 
 
+def nearest(pos: torch.Tensor, k: int) -> torch.Tensor:
+    """(n, k) indices of each of the n positions' (n, 2) k nearest (itself included; k <= n), in
+    no particular order; of tokens tied at the k-th distance the lower indices. On the CPU a k-d
+    tree (scipy's, in float64): 1.0 ms for the paper's ~700 tokens against 2.5 ms for the
+    distance matrix and its top-k (docs/planner.md); elsewhere (or while tracing) that matrix,
+    whose ties -- and float32 near-ties -- fall as its top-k lets them."""
+    n = pos.shape[0]
+    if pos.device.type != "cpu" or torch.jit.is_tracing():
+        return torch.cdist(pos[None], pos[None])[0].topk(k, dim=-1, largest=False).indices
+    p = pos.detach().to(torch.float64).numpy()
+    tree, extra = cKDTree(p), min(n, k + 4)
+    while True:  # a few more than k, to break ties at the k-th distance by the lower index
+        dist, idx = tree.query(p, k=extra)
+        dist, idx = dist.reshape(n, extra), idx.reshape(n, extra)
+        if extra == n or (dist[:, -1] > dist[:, k - 1]).all():
+            break
+        extra = min(n, 2 * extra)
+    order = np.lexsort((idx, dist), axis=1)[:, :k]
+    return torch.from_numpy(np.take_along_axis(idx, order, 1)).to(torch.long)
+
+
 def knn_blocks(pos: torch.Tensor, k: int, block: int = 64):
     """Exact local attention of one sample's n tokens (every one valid), positions pos (n, 2),
     over each token's k nearest, laid out in blocks: the queries in Z-order (Morton code of their
@@ -227,7 +250,7 @@ def knn_blocks(pos: torch.Tensor, k: int, block: int = 64):
     queries (nb, block) padded with the last, keys (nb, kmax), bias (nb, 1, block, kmax) 0 / -inf)."""
     n = pos.shape[0]
     k = min(k, n)
-    idx = torch.cdist(pos[None], pos[None])[0].topk(k, dim=-1, largest=False).indices  # (n, k)
+    idx = nearest(pos, k)
     lo = pos.amin(0)
     cell = ((pos - lo) / (pos.amax(0) - lo).clamp_min(1e-6) * 1023).long()  # 10 bits per axis
     code = torch.zeros(n, dtype=torch.long, device=pos.device)

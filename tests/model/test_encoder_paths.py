@@ -125,9 +125,16 @@ def _scene_batch(num_context=8, num_polylines=64, seed=0, empty=False):
 
 @pytest.mark.parametrize("attention,k", [("full", 8), ("knn", 8), ("knn", 200)])
 @pytest.mark.parametrize("empty", [False, True])
-def test_compacted_layers_equal_the_padded_ones(attention, k, empty):
+def test_compacted_layers_equal_the_padded_ones(attention, k, empty, monkeypatch):
     """At batch 1 in inference the layers run on the key tokens alone (local attention in blocks,
-    k = 200 more than there are tokens); the context and every token equal the padded layers'."""
+    k = 200 more than there are tokens); the context and every token equal the padded layers'.
+    (Both find neighbours the same way here: the k-d tree of the blocks, exact in float64, and
+    the padded path's float32 distance matrix order near-ties ~1e-6 m apart differently; the
+    tree is checked against exact distances below.)"""
+    import flowplan.model.encoder as encoder_module
+
+    monkeypatch.setattr(encoder_module, "nearest",
+                        lambda pos, k: torch.cdist(pos[None], pos[None])[0].topk(k, dim=-1, largest=False).indices)
     torch.manual_seed(5)
     cfg = EncoderConfig(d_model=32, heads=4, layers=2, attention=attention, k_nearest=k)
     enc = SceneEncoder(cfg).eval()
@@ -142,6 +149,25 @@ def test_compacted_layers_equal_the_padded_ones(attention, k, empty):
     assert torch.isfinite(c1).all()
     torch.testing.assert_close(c1, c2, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(t1, t2, rtol=1e-5, atol=1e-5)
+
+
+def test_nearest_is_the_exact_k_nearest_with_ties_to_the_lower_index():
+    """The k-d tree's neighbours are those of exact (float64) distances; among tokens tied at the
+    k-th distance (duplicated positions, a regular grid) the lower indices."""
+    import numpy as np
+
+    from flowplan.model.encoder import nearest
+
+    g = torch.Generator().manual_seed(3)
+    grid = torch.stack(torch.meshgrid(torch.arange(6.0), torch.arange(6.0), indexing="ij"), -1).reshape(-1, 2)
+    for pos in (torch.randn(300, 2, generator=g) * 40, torch.cat([grid, grid[:10]]), grid):
+        for k in (1, 5, 16):
+            got = nearest(pos, k)
+            p = pos.double().numpy()
+            d = np.sqrt(((p[:, None] - p[None]) ** 2).sum(-1))
+            ref = np.lexsort((np.broadcast_to(np.arange(len(p)), d.shape), d), axis=1)[:, :k]  # by distance, then index
+            assert got.shape == (len(p), k) and got.dtype == torch.long
+            assert all(set(a) == set(b) for a, b in zip(got.tolist(), ref.tolist()))
 
 
 def test_knn_blocks_keep_each_query_to_its_own_neighbours():
