@@ -129,3 +129,17 @@ def test_one_pass_is_as_optimal_as_piqp_on_all_rows():
         fa, fb = (0.5 * x @ P @ x + c @ x for x in (xa, xb))
         assert fa <= fb + 1e-8 * abs(fb)
         assert np.abs(xa[:160] - xb[:160]).max() < 1e-3
+
+
+def test_trust_radius_bounds_are_hard_rows_of_ours():
+    """The optional trust radius bounds every deviation of a pass: ours takes the bounds as hard
+    rows, PIQP as variable bounds; the same refined plan, each pass's step inside the box."""
+    cfg = dict(trust_radius=0.05, passes=1, smooth_start=0.0, nonholonomic=False)  # no hard rows: feasible
+    ours, piqp = QPRefiner(QPConfig(solver="ipm", **cfg)), QPRefiner(QPConfig(solver="piqp", **cfg))
+    for ref in _plans(4, seed=2):
+        a = ours.refine(ref, np.zeros(2), goal=ref[-1])
+        b = piqp.refine(ref, np.zeros(2), goal=ref[-1])
+        assert a.status == b.status == "solved"
+        assert np.abs(a.positions - ref).max() <= 0.05 + 1e-6  # one pass from the raw plan: inside the box
+        assert np.abs(a.positions - ref).max() > 0.04  # and the box binds
+        assert np.abs(a.positions - b.positions).max() < 1e-4
