@@ -14,7 +14,6 @@ be kept across an online planner's ticks (:mod:`flowplan.planner.map_tokens`).
 from __future__ import annotations
 
 import math
-from functools import partial
 
 import numpy as np
 import torch
@@ -30,6 +29,25 @@ from flowplan.model.precision import cast_copy, row_bucket
 
 NUM_OBJECT_TYPES = len(ObjectType)
 NUM_LIGHTS = 4
+
+
+def relu_(x: torch.Tensor) -> torch.Tensor:
+    """In-place ReLU. A bf16 tensor on the CPU outside autograd goes through its int16 view: the
+    sign bit alone says whether a bf16 number is negative, and PyTorch's int16 clamp is
+    vectorised where its bf16 one is not -- 0.12 against 0.52 ms over the paper map PointNet's
+    9280 x 256 activations, the same values (but a NaN with its sign bit set becomes 0)."""
+    if (x.dtype == torch.bfloat16 and x.device.type == "cpu" and not torch.jit.is_tracing()
+            and not (x.requires_grad and torch.is_grad_enabled())):
+        x.view(torch.int16).clamp_min_(0)
+        return x
+    return torch.relu_(x)
+
+
+class InplaceReLU(nn.Module):
+    """:func:`relu_` as a layer (parameter-free: checkpoints of nn.ReLU layers load unchanged)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return relu_(x)
 
 
 def mlp(dims: list[int], act=nn.ReLU, last_act: bool = False) -> nn.Sequential:
@@ -58,9 +76,8 @@ class PointNet(nn.Module):
         self.first = nn.Linear(point_dim, hidden)
         self.poly = nn.Linear(poly_dim, hidden, bias=False)
         # in-place ReLUs: over every point, a new tensor per activation cost as much as the ReLU
-        relu = partial(nn.ReLU, inplace=True)
-        self.pre = mlp([hidden] * layers, act=relu, last_act=True) if layers > 1 else nn.Identity()
-        self.post = mlp([2 * hidden, hidden, hidden], act=relu)
+        self.pre = mlp([hidden] * layers, act=InplaceReLU, last_act=True) if layers > 1 else nn.Identity()
+        self.post = mlp([2 * hidden, hidden, hidden], act=InplaceReLU)
 
     def _pool(self, h: torch.Tensor, owner: torch.Tensor, n: int) -> torch.Tensor:
         out = torch.full((n, self.hidden), float("-inf"), dtype=h.dtype, device=h.device)
@@ -88,8 +105,8 @@ class PointNet(nn.Module):
         # addend (addmm): one kernel instead of a GEMM and a separate add over every point
         # (the add alone took ~2 ms of the paper-size map PointNet under bf16)
         per_poly = nn.functional.linear(poly, self.poly.weight, self.first.bias)
-        h = torch.relu_(torch.addmm(torch.index_select(per_poly, 0, owner),
-                                    torch.index_select(x.reshape(-1, f), 0, flat), self.first.weight.t()))
+        h = relu_(torch.addmm(torch.index_select(per_poly, 0, owner),
+                              torch.index_select(x.reshape(-1, f), 0, flat), self.first.weight.t()))
         h = self.pre(h)
         pooled = self._pool(h, owner, n)
         lin = self.post[0]

@@ -269,3 +269,17 @@ def test_row_buckets_under_bf16_autocast():
         finally:
             precision.ROW_BUCKET = old
     torch.testing.assert_close(c1, c2, rtol=5e-2, atol=5e-2)
+
+
+def test_bf16_relu_through_the_int16_view_is_relu():
+    from flowplan.model.encoder import relu_
+
+    g = torch.Generator().manual_seed(4)
+    x = (torch.randn(1000, 64, generator=g) * 10).to(torch.bfloat16)
+    x[0, :4] = torch.tensor([0.0, -0.0, float("inf"), float("-inf")])
+    ref = torch.relu(x)
+    out = relu_(x.clone())
+    assert torch.equal(out, ref) and out.dtype == torch.bfloat16
+    w = torch.randn(8, requires_grad=True)  # under autograd: the ordinary ReLU
+    relu_(w * 1.0).sum().backward()
+    assert torch.equal(w.grad, (w > 0).float())
