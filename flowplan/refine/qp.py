@@ -85,7 +85,7 @@ from flowplan.refine.kinematics import (Violations, _car_directions, _fill_direc
 
 SOLVERS = ("ipm", "piqp", "osqp", "clarabel")
 _WIDE = 1e3  # m/s: the bound of a row that does not apply at a point
-_WARM = [False]  # whether this process has run the compiled kernels once (QPRefiner._warm_up)
+_WARMED: set[str] = set()  # the solvers whose refinement this process has run once (QPRefiner._warm_up)
 
 
 @dataclass(frozen=True)
@@ -494,14 +494,14 @@ class QPRefiner:
         self._x_l, self._x_u = x_l, np.full(self.n, np.inf)
         self._solver = _backend(cfg.solver)
         self._solver.setup(self._P, self._c0.copy(), self._G, *self._bounds_placeholder(), x_l, self._x_u, cfg)
-        if cfg.solver == "ipm" and not _WARM[0]:
+        if cfg.solver not in _WARMED:
             self._warm_up()
 
     def _warm_up(self) -> None:
-        """Refine one plan that brakes too hard, once per process: numba compiles (or loads from
-        its cache, ~0.2 s) every kernel of the refinement here rather than inside the first plan
-        of a closed loop."""
-        _WARM[0] = True
+        """Refine one plan that brakes too hard, once per process and solver: numba compiles (or
+        loads from its cache, ~0.2 s) every kernel of the refinement here rather than inside the
+        first plan of a closed loop (and PIQP / OSQP load their libraries)."""
+        _WARMED.add(self.cfg.solver)
         t = np.arange(1, self.T + 1) * self.cfg.dt
         ref = np.stack([10 * t - 4 * t**2, 0.1 * t], 1)
         self.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]))
