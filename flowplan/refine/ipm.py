@@ -29,7 +29,8 @@ Theta_i = z_i / lam_i + s_i / mu_i, banded like H. It stops when the residuals a
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from flowplan.core.jit import njit
 
 #: status codes of :func:`solve_banded_qp`
 SOLVED, MAX_ITER, NOT_PD = 0, 1, 2
@@ -318,7 +319,7 @@ def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_al
     K = cols_all.shape[1]
     nr = 0
     for r in rows:
-        nr += (h_u[r] < np.inf) + (h_l[r] > -np.inf)
+        nr += int(h_u[r] < np.inf) + int(h_l[r] > -np.inf)
     me = extra_b.shape[0]
     m = nr + me
     cols = np.empty((m, K), np.int64)

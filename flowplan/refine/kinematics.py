@@ -30,9 +30,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from flowplan.core.constants import DT, PAPER_LIMITS
+from flowplan.core.jit import njit
 
 
 @dataclass(frozen=True)

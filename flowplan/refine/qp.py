@@ -76,9 +76,9 @@ from functools import cached_property
 import numpy as np
 import piqp
 import scipy.sparse as sp
-from numba import njit
 
 from flowplan.core.constants import DT, PAPER_LIMITS, VEHICLE_LIMITS
+from flowplan.core.jit import COMPILED, njit
 from flowplan.refine import ipm
 from flowplan.refine.kinematics import (Violations, _car_directions, _fill_directions, car_directions,
                                          fill_directions, violations)
@@ -138,7 +138,9 @@ class QPConfig:
     #: solve each pass by constraint generation (PIQP only): start from the rows near their bound,
     #: add the ones the answer violates; the same optimum as with all rows, at a fraction of them
     working_set: bool = True
-    solver: str = "ipm"  # ours (refine.ipm); "piqp"; "osqp" and "clarabel" need the dev extras (pip install -e .[dev])
+    #: "ipm": ours (refine.ipm), the default where numba compiles it (core.jit), else "piqp";
+    #: "osqp" and "clarabel" need the dev extras (pip install -e .[dev])
+    solver: str = "ipm" if COMPILED else "piqp"
     eps: float = 1e-6  # absolute/relative accuracy asked of the solver
     max_iter: int = 200
 

@@ -143,3 +143,42 @@ def test_trust_radius_bounds_are_hard_rows_of_ours():
         assert np.abs(a.positions - ref).max() <= 0.05 + 1e-6  # one pass from the raw plan: inside the box
         assert np.abs(a.positions - ref).max() > 0.04  # and the box binds
         assert np.abs(a.positions - b.positions).max() < 1e-4
+
+
+_PLAIN = """
+import sys, json, warnings
+sys.modules["numba"] = None  # as on an image without numba
+warnings.simplefilter("ignore", RuntimeWarning)
+import numpy as np
+from flowplan.core import jit
+from flowplan.refine import QPConfig, QPRefiner
+t = np.arange(1, 13) * 0.1
+ref = np.stack([8 * t - 6 * t**2, 0.3 * t**2], 1) + np.random.default_rng(0).normal(0, 0.03, (12, 2))
+out = {"compiled": jit.COMPILED, "default": QPConfig().solver}
+for solver, nh in (("ipm", True), ("ipm", False), ("piqp", True)):
+    q = QPRefiner(QPConfig(solver=solver, nonholonomic=nh, working_set=nh), horizon=12)
+    r = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([8.0, 0]))
+    out[f"{solver}-{nh}"] = [r.status, r.positions.tolist()]
+print(json.dumps(out))
+"""
+
+
+def test_the_kernels_run_as_plain_python_without_numba():
+    """Without numba (core.jit's stand-in) the same kernels run as plain Python: the same plans,
+    with both solvers (and all rows at once, some bounded on both sides: nonholonomic=False), as
+    compiled here."""
+    import json
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", _PLAIN], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    plain = json.loads(res.stdout.strip().splitlines()[-1])
+    assert plain["compiled"] is False and plain["default"] == "piqp"  # the fast solver of that image
+    t = np.arange(1, 13) * 0.1
+    ref = np.stack([8 * t - 6 * t**2, 0.3 * t**2], 1) + np.random.default_rng(0).normal(0, 0.03, (12, 2))
+    for solver, nh in (("ipm", True), ("ipm", False), ("piqp", True)):
+        q = QPRefiner(QPConfig(solver=solver, nonholonomic=nh, working_set=nh), horizon=12)
+        r = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([8.0, 0]))
+        assert plain[f"{solver}-{nh}"][0] == r.status
+        np.testing.assert_allclose(np.array(plain[f"{solver}-{nh}"][1]), r.positions, atol=1e-9)
