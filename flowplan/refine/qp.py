@@ -135,7 +135,7 @@ class QPConfig:
     #: first try the unconstrained minimiser of the cost (one fixed linear map, ~20 us) and return it
     #: when it meets every true limit: it is then the QP's exact optimum and no solver runs
     unconstrained_first: bool = True
-    #: solve each pass by constraint generation (PIQP only): start from the rows near their bound,
+    #: solve each pass by constraint generation (ours and PIQP): start from the rows near their bound,
     #: add the ones the answer violates; the same optimum as with all rows, at a fraction of them
     working_set: bool = True
     #: "ipm": ours (refine.ipm), the default where numba compiles it (core.jit), else "piqp";
