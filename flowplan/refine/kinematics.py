@@ -90,15 +90,13 @@ def _fill_directions(v, moving, fx, fy, out):
         out[k, 0], out[k, 1] = v[j, 0] / sp, v[j, 1] / sp
 
 
-def car_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray, max_turn: float = np.pi,
-                   speed: np.ndarray | None = None) -> np.ndarray:
+def car_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray, max_turn: float = np.pi) -> np.ndarray:
     """(N, 2) unit heading of a car that only drives forwards and turns at most ``max_turn`` rad
     per row: it follows the direction of v where the car moves and v points ahead of the
     previous row's heading (the first row's previous heading: ``fallback`` (2,), the heading
     now), turning towards it by at most ``max_turn``; elsewhere it holds the previous heading.
     Held while the car stands or creeps, as the comfort metric holds it; a backwards step never
-    turns it round, and a path that turns on the spot leaves it behind. (``speed``: |v|; accepted
-    for callers that have it, recomputed here.)"""
+    turns it round, and a path that turns on the spot leaves it behind."""
     out = np.empty((len(v), 2))
     _car_directions(np.ascontiguousarray(v, np.float64), np.ascontiguousarray(moving, np.bool_),
                     float(fallback[0]), float(fallback[1]), float(max_turn), out)

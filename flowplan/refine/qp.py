@@ -613,9 +613,7 @@ class QPRefiner:
         :func:`_linearise`)."""
         cfg = self.cfg
         dt = cfg.dt
-        v = (Q[2:] - Q[:-2]) / (2 * dt)
-        speed = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
-        u = self._memo_directions(Q, v, speed >= cfg.min_speed, fallback, speed)
+        u = self._memo_directions(Q, fallback)
         lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
         vals = self._coo_values.copy()
         h_l, h_u = np.empty(self.m), np.empty(self.m)
@@ -760,24 +758,26 @@ class QPRefiner:
             reuse = False
         return (*self._solver.solve(c, G_data, h_l, h_u, x_l, x_u, fresh=True), None)
 
-    def _directions(self, v: np.ndarray, moving: np.ndarray, fallback: np.ndarray,
-                    speed: np.ndarray | None = None) -> np.ndarray:
-        """The car's direction at each row: the velocity's where moving; below min_speed the held
-        one of a car driving forwards (non-holonomic rows) or the nearest moving one (the paper's QP)."""
+    def _directions(self, path: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+        """The car's direction at each interior row of ``path`` (T + 1, 2): the central velocity's
+        where it moves; below min_speed the held one of a car driving forwards (non-holonomic rows)
+        or the nearest moving one (the paper's QP)."""
+        v = (path[2:] - path[:-2]) / (2 * self.cfg.dt)
+        moving = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1]) >= self.cfg.min_speed
         if self.cfg.nonholonomic:
-            return car_directions(v, moving, fallback, self._heading_step, speed)
+            return car_directions(v, moving, fallback, self._heading_step)
         return fill_directions(v, moving, fallback)
 
-    def _memo_directions(self, path: np.ndarray, v, moving, fallback, speed) -> np.ndarray:
+    def _memo_directions(self, path: np.ndarray, fallback: np.ndarray) -> np.ndarray:
         """:meth:`_directions` of ``path``, remembered for the last two paths (by identity): a
-        pass linearises around the path whose merit was just computed, and the car's heading was
-        the costliest part of both."""
+        pass linearises around the path whose excess (:meth:`excess`, which records it) was just
+        computed, so this is nearly always a look-up."""
         if self._dirs is None:  # outside refine(): a caller's array may change between calls
-            return self._directions(v, moving, fallback, speed)
+            return self._directions(path, fallback)
         for p, f, u in self._dirs:
             if p is path and f is fallback:
                 return u
-        u = self._directions(v, moving, fallback, speed)
+        u = self._directions(path, fallback)
         self._dirs = [(path, fallback, u), *self._dirs[:1]]
         return u
 
@@ -793,18 +793,6 @@ class QPRefiner:
     @property
     def _brake(self) -> float:
         return (1 - self.cfg.margin) * self.cfg.a_lim
-
-    def _w_bound(self, speed: np.ndarray, moving: np.ndarray, all_moving: bool = False) -> np.ndarray:
-        """Bound of each omega row: the yaw rate (rad/s), tightened to lat_lim / speed where a
-        lateral-acceleration limit is set; below min_speed a lateral acceleration (m/s^2).
-        ``all_moving``: the caller knows every row moves (skips the low-speed branch)."""
-        cfg = self.cfg
-        keep = 1 - cfg.margin
-        if cfg.lat_lim is None:
-            w = np.full(len(speed), keep * cfg.w_lim)
-        else:
-            w = np.minimum(keep * cfg.w_lim, keep * cfg.lat_lim / (speed if all_moving else np.maximum(speed, 1e-9)))
-        return w if all_moving else np.where(moving, w, keep * cfg.w_lim * cfg.min_speed)
 
     def merit(self, path: np.ndarray, ref: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> float:
         """The QP's objective with the slacks replaced by the true violations of ``path``
