@@ -21,11 +21,12 @@ from scipy.spatial import cKDTree
 from torch import nn
 
 from flowplan.core.constants import NUM_AGENTS
+from flowplan.core.jit import COMPILED, njit
 from flowplan.data.dataset import SceneBatch
 from flowplan.data.features import AgentChannel, MapType
 from flowplan.data.types import ObjectType
 from flowplan.model.config import EncoderConfig
-from flowplan.model.precision import cast_copy, row_bucket
+from flowplan.model.precision import bf16_linear_copy, linear, row_bucket
 
 NUM_OBJECT_TYPES = len(ObjectType)
 NUM_LIGHTS = 4
@@ -159,7 +160,7 @@ class EncoderLayer(nn.Module):
 
     def _qkv(self, h: torch.Tensor):
         b, n, d = h.shape
-        q, k, v = nn.functional.linear(h, self.attn.in_proj_weight, self.attn.in_proj_bias).chunk(3, dim=-1)
+        q, k, v = linear(h, self.attn.in_proj_weight, self.attn.in_proj_bias, self.attn).chunk(3, dim=-1)
         dh = d // self.heads
         return (q.view(b, n, self.heads, dh), k.view(b, n, self.heads, dh), v.view(b, n, self.heads, dh), dh)
 
@@ -236,16 +237,93 @@ class EncoderLayer(nn.Module):
         return x + self.ffn(self.norm2(x))
 
 
+@njit(cache=True)
+def _nearest_exact(p: np.ndarray, k: int) -> np.ndarray:
+    """(n, k) the k nearest of each of p's (n, 2) points by exact float64 squared distance,
+    nearest first, ties to the lower index (k <= n). The points are binned into square cells
+    (~2 each); a query visits rings of cells around its own until the k-th distance it holds is
+    shorter than the way to any cell not visited yet. Equal to a scan of all pairs (tests)."""
+    n = p.shape[0]
+    x, y = p[:, 0].copy(), p[:, 1].copy()
+    x0, y0 = x.min(), y.min()
+    w, hgt = x.max() - x0, y.max() - y0
+    h = max(np.sqrt(max(w * hgt, 1e-12) / max(n / 2.0, 1.0)), max(w, hgt) / 1024.0, 1e-6)
+    nx, ny = int(w / h) + 1, int(hgt / h) + 1
+    cx, cy = np.empty(n, np.int64), np.empty(n, np.int64)
+    start = np.zeros(nx * ny + 1, np.int64)
+    for i in range(n):
+        cx[i] = min(int((x[i] - x0) / h), nx - 1)
+        cy[i] = min(int((y[i] - y0) / h), ny - 1)
+        start[cy[i] * nx + cx[i] + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    pts = np.empty(n, np.int64)  # by cell, each cell's points in index order
+    for i in range(n):
+        c = cy[i] * nx + cx[i]
+        pts[fill[c]] = i
+        fill[c] += 1
+    out = np.empty((n, k), np.int64)
+    best = np.empty(k)
+    slack = 1e-9 * (1.0 + abs(x0) + abs(y0) + w + hgt)  # the binning's rounding, on the safe side
+    for i in range(n):
+        xi, yi, ci, cj = x[i], y[i], cx[i], cy[i]
+        held, r = 0, 0
+        while True:
+            for gy in range(max(cj - r, 0), min(cj + r, ny - 1) + 1):
+                step = 1 if (gy == cj - r or gy == cj + r) else 2 * r  # ring r: its rim only
+                gx = ci - r
+                while gx <= ci + r:
+                    if 0 <= gx < nx:
+                        c = gy * nx + gx
+                        for q in range(start[c], start[c + 1]):
+                            j = pts[q]
+                            dx, dy = x[j] - xi, y[j] - yi
+                            d = dx * dx + dy * dy  # kept if before the k-th by (distance, index)
+                            if held == k and (d > best[k - 1] or (d == best[k - 1] and j > out[i, k - 1])):
+                                continue
+                            at = held if held < k else k - 1
+                            while at > 0 and (best[at - 1] > d or (best[at - 1] == d and out[i, at - 1] > j)):
+                                if at < k:
+                                    best[at] = best[at - 1]
+                                    out[i, at] = out[i, at - 1]
+                                at -= 1
+                            best[at] = d
+                            out[i, at] = j
+                            if held < k:
+                                held += 1
+                    gx += step
+            # every point not visited yet lies beyond a side of the square of rings 0..r
+            m = np.inf
+            if ci - r > 0:
+                m = min(m, xi - (x0 + (ci - r) * h))
+            if ci + r < nx - 1:
+                m = min(m, x0 + (ci + r + 1) * h - xi)
+            if cj - r > 0:
+                m = min(m, yi - (y0 + (cj - r) * h))
+            if cj + r < ny - 1:
+                m = min(m, y0 + (cj + r + 1) * h - yi)
+            if m == np.inf or (held == k and m - slack > 0 and (m - slack) ** 2 > best[k - 1]):
+                break
+            r += 1
+    return out
+
+
 def nearest(pos: torch.Tensor, k: int) -> torch.Tensor:
     """(n, k) indices of each of the n positions' (n, 2) k nearest (itself included; k <= n), in
-    no particular order; of tokens tied at the k-th distance the lower indices. On the CPU a k-d
-    tree (scipy's, in float64): 1.0 ms for the paper's ~700 tokens against 2.5 ms for the
-    distance matrix and its top-k (docs/planner.md); elsewhere (or while tracing) that matrix,
-    whose ties -- and float32 near-ties -- fall as its top-k lets them."""
+    no particular order; of tokens tied at the k-th distance the lower indices. On the CPU by
+    exact float64 distances: a compiled grid search (0.5 ms for the paper's ~700 tokens, against
+    1.5 ms for scipy's k-d tree query and 2.5 ms for a distance matrix and its top-k,
+    docs/planner.md), or without numba that k-d tree; elsewhere (or while tracing) the float32
+    distance matrix, whose ties -- and near-ties -- fall as its top-k lets them."""
     n = pos.shape[0]
+    if k > n:
+        raise ValueError(f"nearest: k = {k} neighbours of {n} positions")
     if pos.device.type != "cpu" or torch.jit.is_tracing():
         return torch.cdist(pos[None], pos[None])[0].topk(k, dim=-1, largest=False).indices
-    p = pos.detach().to(torch.float64).numpy()
+    p = np.ascontiguousarray(pos.detach().to(torch.float64).numpy())
+    if COMPILED:
+        return torch.from_numpy(_nearest_exact(p, k))
     tree, extra = cKDTree(p), min(n, k + 4)
     while True:  # a few more than k, to break ties at the k-th distance by the lower index
         dist, idx = tree.query(p, k=extra)
@@ -255,6 +333,55 @@ def nearest(pos: torch.Tensor, k: int) -> torch.Tensor:
         extra = min(n, 2 * extra)
     order = np.lexsort((idx, dist), axis=1)[:, :k]
     return torch.from_numpy(np.take_along_axis(idx, order, 1)).to(torch.long)
+
+
+@njit(cache=True)
+def _block_keys(nbr: np.ndarray, queries: np.ndarray, n: int):
+    """The keys of :func:`knn_blocks`' blocks: for block b of queries (nb, block) with neighbours
+    nbr (n, k), keys[b] its queries' neighbours in order of first appearance (padded with its
+    first), allowed[b, i, j] whether query i of b has key j among its own."""
+    nb, block = queries.shape
+    k = nbr.shape[1]
+    stamp = np.full(n, -1, np.int64)
+    col = np.zeros(n, np.int64)
+    members = np.empty((nb, block * k), np.int64)
+    count = np.zeros(nb, np.int64)
+    for b in range(nb):
+        c = 0
+        for i in range(block):
+            for j in range(k):
+                t = nbr[queries[b, i], j]
+                if stamp[t] != b:
+                    stamp[t] = b
+                    members[b, c] = t
+                    c += 1
+        count[b] = c
+    kmax = count.max()
+    keys = np.empty((nb, kmax), np.int64)
+    allowed = np.zeros((nb, block, kmax), np.bool_)
+    for b in range(nb):
+        for c in range(kmax):
+            t = members[b, c] if c < count[b] else members[b, 0]
+            keys[b, c] = t
+            if c < count[b]:
+                col[t] = c
+        for i in range(block):
+            for j in range(k):
+                allowed[b, i, col[nbr[queries[b, i], j]]] = True
+    return keys, allowed
+
+
+_WARMED = False  # whether this process has run the compiled neighbour kernels (warm_up)
+
+
+def warm_up() -> None:
+    """Run :func:`knn_blocks`' compiled kernels once per process: numba compiles them (~3 s on a
+    fresh install) or loads them from its cache (~0.2 s) here rather than in a planner's first
+    tick."""
+    global _WARMED
+    if not _WARMED and COMPILED:
+        _WARMED = True
+        knn_blocks(torch.arange(16.0).view(8, 2), 3, 4)
 
 
 def knn_blocks(pos: torch.Tensor, k: int, block: int = 64):
@@ -276,6 +403,10 @@ def knn_blocks(pos: torch.Tensor, k: int, block: int = 64):
     order = code.argsort()
     nb = -(-n // block)
     queries = torch.cat([order, order[-1:].expand(nb * block - n)]).view(nb, block)
+    if pos.device.type == "cpu" and COMPILED and not torch.jit.is_tracing():
+        keys, allowed = (torch.from_numpy(a) for a in _block_keys(idx.numpy(), queries.numpy(), n))
+        bias = torch.zeros(allowed.shape, dtype=pos.dtype).masked_fill_(~allowed, float("-inf"))
+        return order, queries, keys, bias[:, None]
     nbr = idx[queries].reshape(nb, block * k)  # every query's neighbours, per block
     member = torch.zeros(nb, n, dtype=torch.bool, device=pos.device).scatter_(1, nbr, True)
     kmax = int(member.sum(1).max())
@@ -524,9 +655,11 @@ class SceneEncoder(nn.Module):
 
 
 def bf16_linear_weights(encoder: SceneEncoder) -> SceneEncoder:
-    """A copy of ``encoder`` whose linear layers (and attention projections) hold bfloat16
-    weights, cast once. Under bf16 autocast it computes bit for bit what the fp32 encoder does --
-    autocast casts each of those weights to bf16 on every call, which took ~1.5 ms of the paper
-    encoder's tick (docs/planner.md) -- and the layer norms keep their fp32 parameters. Only for
-    use under bf16 autocast; the original is not changed."""
-    return cast_copy(encoder, (nn.Linear,), extra=("in_proj_weight", "in_proj_bias"))
+    """A copy of ``encoder`` for bf16 autocast on the CPU (:func:`~flowplan.model.precision.bf16_linear_copy`):
+    its linear layers and attention projections hold bfloat16 weights, cast once -- autocast
+    casts each fp32 weight on every call, which took ~1.5 ms of the paper encoder's tick -- and
+    run as oneDNN GEMMs on weights reordered once per row count with the ReLU / GELU after them
+    fused (docs/planner.md); the layer norms keep their fp32 parameters. The original is not
+    changed."""
+    # a PointNet's ``post`` runs its first layer by halves, outside the Sequential: its ReLU stays
+    return bf16_linear_copy(encoder, extra=("in_proj_weight", "in_proj_bias"), unfused=("post",))

@@ -16,7 +16,6 @@ import torch
 from torch import nn
 
 from flowplan.model.config import UNetConfig
-from flowplan.model.precision import cast_copy
 
 
 def time_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
@@ -37,16 +36,12 @@ def conv1d(layer: nn.Conv1d, x: torch.Tensor) -> torch.Tensor:
     the output is short: PyTorch's CPU convolution multiplies the weight with each sample's
     columns separately, with L_out as the GEMM's narrow side -- at the U-Net's coarse levels
     (4-8 steps, 256-512 channels) 2-4x slower than one x @ W^T over the whole batch (docs/planner.md).
-    Same values to float rounding (~1e-6 relative). A layer whose weights were cast once to a
-    lower precision (:func:`bf16_convolutions`) always runs as that GEMM in its precision (oneDNN
-    accumulates in fp32) and returns x's dtype."""
+    Same values to float rounding (~1e-6 relative). (The bf16 inference path is
+    :class:`~flowplan.model.unet_bf16.Bf16UNet`.)"""
     b, cin, n = x.shape
     k, stride, pad = layer.kernel_size[0], layer.stride[0], layer.padding[0]
     lout = (n + 2 * pad - k) // stride + 1
     plain = layer.groups == 1 and layer.dilation[0] == 1 and layer.padding_mode == "zeros"
-    if layer.weight.dtype != x.dtype:
-        low = x.to(layer.weight.dtype)
-        return (_gemm(layer, low, lout) if plain else layer(low)).to(x.dtype)
     if (lout > GEMM_MAX_STEPS or b * lout > GEMM_MAX_ROWS or cin * k < GEMM_MIN_K or not plain
             or torch.onnx.is_in_onnx_export()):  # an exported graph keeps Conv: its runtime picks the kernel
         return layer(x)
@@ -63,15 +58,6 @@ def _gemm(layer: nn.Conv1d, x: torch.Tensor, lout: int) -> torch.Tensor:
         cols = nn.functional.pad(x, (pad, pad)).unfold(2, k, stride).transpose(1, 2)  # (B, L_out, C, k)
     out = nn.functional.linear(cols.reshape(b * lout, cin * k), layer.weight.reshape(layer.out_channels, -1), layer.bias)
     return out.view(b, lout, -1).transpose(1, 2)
-
-
-def bf16_convolutions(unet: nn.Module) -> nn.Module:
-    """A copy of ``unet`` whose convolutions keep their weights in bfloat16, cast once: each then
-    runs as one bf16 GEMM (:func:`conv1d`), which AMX runs at 2-3x the fp32 convolution's speed
-    for the paper U-Net's 256-512 channel layers, reading half the weight bytes. GroupNorm, FiLM,
-    the time embedding and the variance head stay fp32; ~1 % relative error in v (docs/planner.md).
-    The original is not changed."""
-    return cast_copy(unet, (nn.Conv1d,))
 
 
 class ResBlock(nn.Module):

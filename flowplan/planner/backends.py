@@ -18,12 +18,14 @@ import torch
 from flowplan.core.errors import FlowplanError
 from flowplan.model.flow import SceneNet
 from flowplan.model.encoder import SceneEncoder, bf16_linear_weights
+from flowplan.model.encoder import warm_up as warm_up_encoder
 from flowplan.model.inputs import ENCODER_INPUTS, EncoderInputs
-from flowplan.model.unet import VelocityUNet, bf16_convolutions
+from flowplan.model.unet import VelocityUNet
+from flowplan.model.unet_bf16 import Bf16UNet
 
 #: "bf16-encoder": bf16 autocast for the encoder only (the U-Net at batch 1 was slower in bf16);
-#: "bf16-gemm": that, and the flow U-Net's convolutions as bf16 GEMMs on weights cast once
-#: (:func:`~flowplan.model.unet.bf16_convolutions`; the paper U-Net 1.5x at K = 1, 2x at K = 6)
+#: "bf16-gemm": that, and the flow U-Net's convolutions as bf16 GEMMs on weights cast (and, on the
+#: CPU, reordered for oneDNN) once, channels-last (:class:`~flowplan.model.unet_bf16.Bf16UNet`)
 PRECISIONS = ("fp32", "bf16", "bf16-encoder", "bf16-gemm")
 
 
@@ -50,6 +52,8 @@ class TorchBackend:
         #: what the encoder calls run: the network's encoder, or under a bf16 precision a copy with its
         #: linear weights cast to bf16 once (bit for bit what autocast computes, without its casts)
         self.encoder_net = getattr(self.net, "encoder", None)
+        if isinstance(self.encoder_net, SceneEncoder) and self.encoder_net.cfg.attention == "knn":
+            warm_up_encoder()  # its compiled neighbour search, before the first plan
         if precision != "fp32" and isinstance(self.encoder_net, SceneEncoder):
             self.encoder_net = bf16_linear_weights(self.encoder_net)
         #: what ``velocity`` calls: the network, or with "bf16-gemm" its U-Net with bf16 convolutions
@@ -157,12 +161,12 @@ class _CachedEncoderGraph(torch.nn.Module):
 
 
 class _Bf16Velocity(torch.nn.Module):
-    """The velocity of a flow network whose U-Net's convolutions run in bf16 (a copy; the
-    network's own U-Net stays fp32)."""
+    """The velocity of a flow network whose U-Net's convolutions run in bf16 (a copy,
+    :class:`~flowplan.model.unet_bf16.Bf16UNet`; the network's own U-Net stays fp32)."""
 
     def __init__(self, unet: VelocityUNet):
         super().__init__()
-        self.unet = bf16_convolutions(unet)
+        self.unet = Bf16UNet(unet)
 
     def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
         return self.unet(z, t, c)
@@ -186,7 +190,8 @@ class TorchGraphBackend(TorchBackend):
     (tests/planner/test_online.py). At batch 1 on two cores the velocity step of cpu-small took
     2.1 ms against 3.1 ms eager (docs/planner.md); tracing costs ~0.2 s per shape, once.
     ``precision="bf16-encoder"`` keeps the encoder eager under bf16 autocast (AMX: the paper
-    preset's encoder 2.4x faster) and the velocity graph fp32. Everything else (the other
+    preset's encoder 2.4x faster) and the velocity graph fp32; ``"bf16-gemm"`` runs both eagerly
+    (the U-Net as :class:`~flowplan.model.unet_bf16.Bf16UNet`). Everything else (the other
     families' networks) runs eagerly."""
 
     name = "torch-graph"
@@ -239,6 +244,8 @@ class TorchGraphBackend(TorchBackend):
     @torch.no_grad()
     def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
         self._need("velocity")
+        if self.precision == "bf16-gemm":  # oneDNN's reordered weights do not trace: Bf16UNet runs eagerly
+            return super().velocity(z, t, c)
         args = (z.to(self.device).contiguous(), t.to(self.device).contiguous(), c.contiguous())
         module = _VelocityGraph(self.velocity_net)
         if self._key("velocity", args) not in self._graphs:

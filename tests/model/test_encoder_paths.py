@@ -151,26 +151,48 @@ def test_compacted_layers_equal_the_padded_ones(attention, k, empty, monkeypatch
     torch.testing.assert_close(t1, t2, rtol=1e-5, atol=1e-5)
 
 
-def test_nearest_is_the_exact_k_nearest_with_ties_to_the_lower_index():
-    """The k-d tree's neighbours are those of exact (float64) distances; among tokens tied at the
-    k-th distance (duplicated positions, a regular grid) the lower indices."""
+@pytest.mark.parametrize("compiled", [True, False])
+def test_nearest_is_the_exact_k_nearest_with_ties_to_the_lower_index(compiled, monkeypatch):
+    """The neighbours (the compiled grid search, or scipy's k-d tree without numba) are those of
+    exact (float64) distances; among tokens tied at the k-th distance (duplicated positions, a
+    regular grid, points on a line) the lower indices -- also for a scene 1e-7 m wide 100 km out,
+    one far longer than wide, and a single token."""
     import numpy as np
 
-    from flowplan.model.encoder import nearest
+    import flowplan.model.encoder as encoder_module
 
+    if compiled and not encoder_module.COMPILED:
+        pytest.skip("numba is not installed")
+    monkeypatch.setattr(encoder_module, "COMPILED", compiled)
     g = torch.Generator().manual_seed(3)
     grid = torch.stack(torch.meshgrid(torch.arange(6.0), torch.arange(6.0), indexing="ij"), -1).reshape(-1, 2)
-    for pos in (torch.randn(300, 2, generator=g) * 40, torch.cat([grid, grid[:10]]), grid):
+    line = torch.stack([torch.arange(50.0), torch.zeros(50)], -1)
+    cases = (torch.randn(300, 2, generator=g) * 40, torch.cat([grid, grid[:10]]), grid, line,
+             torch.randn(100, 2, generator=g, dtype=torch.float64) * 1e-7 + 1e5,
+             torch.randn(600, 2, generator=g) * torch.tensor([300.0, 0.5]), torch.zeros(1, 2), torch.zeros(5, 2))
+    for pos in cases:
         for k in (1, 5, 16):
-            got = nearest(pos, k)
+            if k > len(pos):
+                continue
+            got = encoder_module.nearest(pos, k)
             p = pos.double().numpy()
-            d = np.sqrt(((p[:, None] - p[None]) ** 2).sum(-1))
+            d = ((p[:, None] - p[None]) ** 2).sum(-1)
             ref = np.lexsort((np.broadcast_to(np.arange(len(p)), d.shape), d), axis=1)[:, :k]  # by distance, then index
             assert got.shape == (len(p), k) and got.dtype == torch.long
             assert all(set(a) == set(b) for a, b in zip(got.tolist(), ref.tolist()))
+    with pytest.raises(ValueError, match="k = 3 neighbours of 2"):
+        encoder_module.nearest(torch.zeros(2, 2), 3)
 
 
-def test_knn_blocks_keep_each_query_to_its_own_neighbours():
+@pytest.mark.parametrize("compiled", [True, False])
+def test_knn_blocks_keep_each_query_to_its_own_neighbours(compiled, monkeypatch):
+    """Each query's unmasked keys are its own k nearest, on the compiled path that builds the
+    blocks' keys and on the torch one."""
+    import flowplan.model.encoder as encoder_module
+
+    if compiled and not encoder_module.COMPILED:
+        pytest.skip("numba is not installed")
+    monkeypatch.setattr(encoder_module, "COMPILED", compiled)
     g = torch.Generator().manual_seed(1)
     pos = torch.randn(150, 2, generator=g) * 30
     order, queries, keys, bias = knn_blocks(pos, 12, block=32)
@@ -210,23 +232,61 @@ def test_traced_compacted_encoder_follows_the_valid_count():
 
 
 @pytest.mark.parametrize("attention,frame", [("full", "ego"), ("knn", "ego"), ("full", "local")])
-def test_bf16_linear_weights_compute_what_autocast_computes(attention, frame):
+def test_bf16_linear_weights_compute_what_autocast_computes(attention, frame, monkeypatch):
     """The encoder with its linear weights cast to bf16 once computes, under bf16 autocast, the
-    same context bit for bit as the fp32 encoder under autocast (which casts them every call);
+    context of the fp32 encoder under autocast (which casts them every call): bit for bit where
+    its GEMMs are plain ones, to bf16 rounding on weights reordered for oneDNN with ReLU / GELU
+    fused (the PointNets' ``post`` ReLU, whose first layer runs outside its Sequential, kept);
     the original keeps fp32 weights."""
-    from flowplan.model.encoder import bf16_linear_weights
+    import flowplan.model.precision as precision
+    from flowplan.model.encoder import PointNet, bf16_linear_weights
 
     torch.manual_seed(7)
     enc = SceneEncoder(EncoderConfig(d_model=32, heads=4, layers=2, attention=attention, k_nearest=8,
                                      map_frame=frame)).eval()
     low = bf16_linear_weights(enc)
     b = _scene_batch()
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
-        ref, out = enc(b)[0], low(b)[0]
-    assert torch.equal(ref, out) and torch.isfinite(out).all()
+    with torch.no_grad():
+        exact = enc(b)[0]
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            ref, out = enc(b)[0], low(b)[0]
+            monkeypatch.setattr(precision, "packs_on_cpu", lambda: False)
+            plain = low(b)[0]
+    assert torch.equal(ref, plain) and torch.isfinite(out).all()
+    rel = ((out.float() - ref.float()).norm() / ref.float().norm()).item()
+    assert rel < 3e-2 and rel <= 3 * ((ref.float() - exact).norm() / exact.norm()).item() + 1e-3
     assert all(p.dtype == torch.float32 for p in enc.parameters())
     assert low.layers[0].attn.in_proj_weight.dtype == torch.bfloat16
     assert low.layers[0].norm1.weight.dtype == torch.float32
+    linears = [m for m in low.modules() if isinstance(m, torch.nn.Linear)]
+    assert all(isinstance(m, precision.Bf16Linear) for m in linears)
+    assert {m.act for m in linears} == {"none", "relu", "gelu"}
+    for pn in (m for m in low.modules() if isinstance(m, PointNet)):
+        assert pn.post[0].act == "none" and type(pn.post[1]).__name__ == "InplaceReLU"
+
+
+def test_packed_weights_keep_the_recent_row_counts():
+    """A layer keeps reordered weights for its PACKS_KEPT most recently used row counts; a copy
+    or a pickle of a module holding them starts without any."""
+    import copy
+    import pickle
+
+    from flowplan.model import precision
+
+    if not precision.packs_on_cpu():
+        pytest.skip("this PyTorch has no oneDNN")
+    lin = precision.bf16_linear_copy(torch.nn.Sequential(torch.nn.Linear(16, 8), torch.nn.ReLU()))
+    assert isinstance(lin[1], torch.nn.Identity) and lin[0].act == "relu"
+    x = torch.randn(40, 16)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        for rows in list(range(1, precision.PACKS_KEPT + 3)) + [3]:
+            y = lin(x[:rows])
+            assert y.dtype == torch.bfloat16 and (y >= 0).all()
+        packs = lin[0].__dict__["_packed_weights"]
+        assert list(packs) == list(range(4, precision.PACKS_KEPT + 3)) + [3]
+        for other in (copy.deepcopy(lin), pickle.loads(pickle.dumps(lin))):
+            assert len(other[0].__dict__["_packed_weights"]) == 0
+            torch.testing.assert_close(other(x[:5]), lin(x[:5]))
 
 
 @pytest.mark.parametrize("attention", ["full", "knn"])

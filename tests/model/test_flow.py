@@ -158,33 +158,6 @@ def test_conv1d_gemm_path_equals_the_convolution(cin, cout, k, stride, b, n):
         unet.conv1d(layer, long)  # too long for the GEMM: the layer's forward runs
 
 
-@pytest.mark.parametrize("cin,cout,k,stride,n", [(64, 128, 5, 1, 80), (128, 128, 3, 2, 40), (96, 32, 1, 1, 20)])
-def test_bf16_convolutions_are_one_bf16_gemm_close_to_fp32(cin, cout, k, stride, n):
-    """A U-Net copy with bf16 convolution weights: every length runs as a bf16 GEMM (the layer's own
-    forward is never called), returns fp32 within bf16 rounding of the fp32 convolution, and the
-    original keeps its fp32 weights and outputs."""
-    from flowplan.model import unet
-
-    torch.manual_seed(1)
-    model = torch.nn.Sequential(torch.nn.Conv1d(cin, cout, k, stride=stride, padding=k // 2))
-    x = torch.randn(2, cin, n)
-    with torch.no_grad():
-        ref = model[0](x)
-        low = unet.bf16_convolutions(model)
-        assert low[0].weight.dtype == torch.bfloat16 and model[0].weight.dtype == torch.float32
-
-        def refuse(_):
-            raise AssertionError("the layer's own forward ran")
-
-        low[0].forward = refuse
-        out = unet.conv1d(low[0], x)
-        again = unet.conv1d(model[0], x)
-    assert out.dtype == torch.float32 and out.shape == ref.shape
-    rel = ((out - ref).norm() / ref.norm()).item()
-    assert 1e-5 < rel < 1e-2  # bf16 rounding: present, and small
-    torch.testing.assert_close(again, ref, rtol=1e-5, atol=1e-5)
-
-
 def test_bf16_gemm_velocity_stays_close_and_leaves_the_network_fp32(net):
     from flowplan.planner.backends import TorchBackend, TorchGraphBackend
 
