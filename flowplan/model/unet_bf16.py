@@ -2,14 +2,16 @@
 
 :class:`Bf16UNet` computes what :class:`~flowplan.model.unet.VelocityUNet` computes, from a
 copy of its weights, with the same rounding points as running its convolutions as bf16 GEMMs
-(each convolution's input rounded to bf16, its product accumulated in fp32 and rounded to bf16,
-everything else in fp32). Three things make it faster at batch 1-6 (docs/planner.md):
+(each convolution's input rounded to bf16, its product accumulated in fp32 and rounded to bf16),
+the FiLM projections rounded the same way, and everything else in fp32. Three things make it
+faster at batch 1-6 (docs/planner.md):
 
 - activations stay channels-last, (B, L, C): a convolution's im2col columns are then windows of
   contiguous rows, gathered by one cheap copy, and its GEMM's output is already the next layer's
   layout -- the channels-first path spent ~25 % of a call in strided copies and transposes;
 - every GEMM reuses a weight reordered once for oneDNN (:class:`~flowplan.model.precision.PackedLinear`);
-- the FiLM projections of all residual blocks are one GEMV per call, not fourteen.
+- the FiLM projections of all residual blocks are one bf16 GEMV per call, not fourteen in fp32
+  (23.6 MB of weights read per call, now 11.8; the error in v did not move, 1.66e-2 -> 1.67e-2).
 """
 
 from __future__ import annotations
@@ -87,7 +89,7 @@ class Bf16UNet(nn.Module):
     """(z (B, S, Tf, D), t (B,), c (B, C)) -> (v (B, S, Tf, D), log_sigma (B,)), as the
     :class:`~flowplan.model.unet.VelocityUNet` it is built from (a copy: later changes to that
     network do not reach it). Inference only; the relative error in v against the fp32 U-Net is
-    that of bf16 convolutions (~1 %, tests/model/test_flow.py)."""
+    that of bf16 convolutions (~1.5 %, tests/model/test_unet_bf16.py)."""
 
     def __init__(self, unet: VelocityUNet):
         super().__init__()
@@ -100,14 +102,10 @@ class Bf16UNet(nn.Module):
         self.pool = [_Conv(p) if isinstance(p, nn.Conv1d) else None for p in src.pool]
         self.mid = [_Block(b) for b in src.mid]
         self.up = [[_Block(b) for b in blocks] for blocks in src.up]
-        # every block's FiLM as one (sum of 2 x width, cond) projection, in the order forward runs them
+        # every block's FiLM as one (sum of 2 x width, cond) bf16 projection, in the order forward runs them
         films = [b.film for blocks in src.down for b in blocks] + [b.film for b in src.mid] + \
                 [b.film for blocks in src.up for b in blocks]
-        self.film = nn.Linear(films[0].in_features, sum(f.out_features for f in films))
-        with torch.no_grad():
-            self.film.weight.copy_(torch.cat([f.weight for f in films]))
-            self.film.bias.copy_(torch.cat([f.bias for f in films]))
-        self.film.requires_grad_(False)
+        self.film = PackedLinear(torch.cat([f.weight for f in films]), torch.cat([f.bias for f in films]))
         self._widths = [b.width for b in self._blocks()]
 
     def _blocks(self) -> list[_Block]:
@@ -118,7 +116,7 @@ class Bf16UNet(nn.Module):
         b, s, tf, d = z.shape
         cond = self.cond(torch.cat([time_embedding(t, self.cfg.time_dim).to(c.dtype), c], dim=-1))
         # (1 + scale, shift) of each block, in forward order
-        film = iter(self.film(cond).split([w for w in self._widths for _ in (0, 1)], dim=1))
+        film = iter(self.film(cond.to(torch.bfloat16)).float().split([w for w in self._widths for _ in (0, 1)], dim=1))
         films = [(next(film) + 1.0, next(film)) for _ in self._widths]
         k = 0
 
