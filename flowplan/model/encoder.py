@@ -80,10 +80,16 @@ class PointNet(nn.Module):
         self.pre = mlp([hidden] * layers, act=InplaceReLU, last_act=True) if layers > 1 else nn.Identity()
         self.post = mlp([2 * hidden, hidden, hidden], act=InplaceReLU)
 
-    def _pool(self, h: torch.Tensor, owner: torch.Tensor, n: int) -> torch.Tensor:
+    def _pool(self, h: torch.Tensor, owner: torch.Tensor, n: int, empty: torch.Tensor | None) -> torch.Tensor:
+        """(n, H) the max over each polyline's rows of h (R, H) (owner (R,): their polylines), 0 for
+        a polyline without any. ``empty`` (n,): which have none; None where h >= 0 (after a ReLU):
+        a pool started at 0 then gives the same maxima (and 0 for an empty polyline) without the
+        -inf start and the pass that clears it (~0.4 of 0.7 ms over the paper map's points)."""
+        idx = owner[:, None].expand(-1, self.hidden)
+        if empty is None:
+            return h.new_zeros(n, self.hidden).scatter_reduce_(0, idx, h, reduce="amax", include_self=True)
         out = torch.full((n, self.hidden), float("-inf"), dtype=h.dtype, device=h.device)
-        out = out.scatter_reduce(0, owner[:, None].expand(-1, self.hidden), h, reduce="amax", include_self=True)
-        return torch.where(torch.isfinite(out), out, torch.zeros_like(out))
+        return out.scatter_reduce_(0, idx, h, reduce="amax", include_self=True).masked_fill(empty[:, None], 0.0)
 
     #: True: compute only the valid points (gather + scatter-max; fastest in eager PyTorch).
     #: False: compute every point slot and mask before the max -- the same values, but only
@@ -108,11 +114,11 @@ class PointNet(nn.Module):
         per_poly = nn.functional.linear(poly, self.poly.weight, self.first.bias)
         h = relu_(torch.addmm(torch.index_select(per_poly, 0, owner),
                               torch.index_select(x.reshape(-1, f), 0, flat), self.first.weight.t()))
-        h = self.pre(h)
-        pooled = self._pool(h, owner, n)
+        h = self.pre(h)  # >= 0: it ends in a ReLU
+        pooled = self._pool(h, owner, n, None)
         lin = self.post[0]
         h2 = torch.addmm(torch.index_select(self._pooled_term(pooled), 0, owner), h, lin.weight[:, :self.hidden].t())
-        return self._pool(self.post[1:](h2), owner, n)
+        return self._pool(self.post[1:](h2), owner, n, ~valid.any(-1))
 
     # post(cat([h, pooled])) with the first layer split into its two halves: the pooled
     # half is computed once per polyline instead of once per point (same parameters)
