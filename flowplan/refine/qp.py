@@ -87,6 +87,11 @@ SOLVERS = ("ipm", "piqp", "osqp", "clarabel")
 _WIDE = 1e3  # m/s: the bound of a row that does not apply at a point
 _WARMED: set[str] = set()  # the solvers whose refinement this process has run once (QPRefiner._warm_up)
 
+#: summed excess (m/s) over the non-holonomic rows (beyond their ``creep``) that the line search
+#: treats as none: the rows are linearised with the heading held, so a step meets them only to
+#: about this, and no step is refused for a rounding-sized rise
+NONHOLONOMIC_TOL = 1e-3
+
 
 @dataclass(frozen=True)
 class QPConfig:
@@ -673,14 +678,14 @@ class QPRefiner:
                 ms = (time.perf_counter() - t0) * 1e3
                 return RefineResult(free[1:] + current, "solved", 0, ms, (full_rel, free, *limits))
         E, Q = np.zeros_like(full_rel), full_rel  # the deviation from the reference, and the path there
-        merit = self.merit(full_rel, full_rel, g_rel, fallback)
+        merit, _, nh = self._merit_parts(full_rel, full_rel, g_rel, fallback)
         if cfg.smooth_start > 0:
             # linearise the first pass around a low-pass filtered plan when that is better by the
             # merit: a jittery flow output gives alpha/omega directions that change every step
             sm = smooth_path(full_rel, cfg.smooth_start)
-            m_sm = self.merit(sm, full_rel, g_rel, fallback)
+            m_sm, _, nh_sm = self._merit_parts(sm, full_rel, g_rel, fallback)
             if m_sm < merit:
-                E, Q, merit = sm - full_rel, sm, m_sm
+                E, Q, merit, nh = sm - full_rel, sm, m_sm, nh_sm
         best, passes, status, rows = None, 0, "failed", None
         for k in range(cfg.passes):
             G_data, h_l, h_u = self._linear_rows(Q, E, fallback, goal_dev)
@@ -700,16 +705,20 @@ class QPRefiner:
             step = np.zeros_like(full_rel)
             step[1:, 0], step[1:, 1] = x[:T] - E[1:, 0], x[T:2 * T] - E[1:, 1]
             # backtracking on the true (nonlinear) merit: the linearised rows can promise a
-            # reduction the real alpha/omega do not deliver far from the linearisation point
+            # reduction the real alpha/omega do not deliver far from the linearisation point.
+            # The non-holonomic rows are hard in the QP, so they come first here too: a step
+            # that halves their excess is taken whatever the merit (the merit weighs them like
+            # the yaw-rate rows, and on a reference that reverses it preferred to keep reversing
+            # than to leave the reference), and no step may raise it beyond NONHOLONOMIC_TOL
             for lam in (1.0, 0.5, 0.25, 0.125):
                 cand = Q + lam * step
-                m, excess = self._merit_parts(cand, full_rel, g_rel, fallback)
-                if m <= merit:
+                m, excess, nh_c = self._merit_parts(cand, full_rel, g_rel, fallback)
+                if (nh > NONHOLONOMIC_TOL and nh_c <= 0.5 * nh) or (m <= merit and nh_c <= max(nh, NONHOLONOMIC_TOL)):
                     break
             else:
-                lam, cand, m = 0.0, Q, merit
+                lam, cand, m, nh_c = 0.0, Q, merit, nh
             E, Q = cand - full_rel, cand
-            merit = m
+            merit, nh = m, nh_c
             best = cand
             passes += 1
             status = "solved"
@@ -799,9 +808,9 @@ class QPRefiner:
         (T + 1, 2) -- an exact-penalty merit function; ``ref`` the reference, ``goal`` (2,)."""
         return self._merit_parts(path, ref, goal, fallback)[0]
 
-    def _merit_parts(self, path, ref, goal, fallback) -> tuple[float, tuple[float, float, float]]:
-        """(merit, :meth:`excess`) of ``path``: the line search's early stop reads the excess
-        the merit already computed."""
+    def _merit_parts(self, path, ref, goal, fallback) -> tuple[float, tuple[float, float, float], float]:
+        """(merit, :meth:`excess`, the non-holonomic rows' excess) of ``path``: the line search
+        reads the excess the merit already computed."""
         cfg = self.cfg
         dev = path - ref
         d = dev[1:]
@@ -811,25 +820,32 @@ class QPRefiner:
         if cfg.w_jerk > 0:
             jerk = self._J_fixed @ self._ghost + self._J_var @ path[1:]
             cost += cfg.w_jerk * (jerk ** 2).sum()
-        excess = self.excess(path, goal, fallback)
-        viol_a, viol_w, viol_g = excess
-        return float(cost + cfg.w_acc * viol_a + cfg.w_omega * viol_w + cfg.w_goal * viol_g), excess
+        viol_a, viol_w, viol_g, viol_nh = self._excess_parts(path, goal, fallback)
+        merit = cost + cfg.w_acc * viol_a + cfg.w_omega * (viol_w + viol_nh) + cfg.w_goal * viol_g
+        return float(merit), (viol_a, viol_w + viol_nh, viol_g), viol_nh
 
     def excess(self, path: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> tuple[float, float, float]:
         """Summed excess of ``path`` (T + 1, 2) over the true (nonlinear) acceleration rows, yaw-rate
-        rows and goal box: what the slacks would have to be. All zero: the path meets every limit.
-        (Called 3-5 times per plan: compiled, :func:`_path_excess`; the car's heading it computes
-        is remembered for the linearisation at the same path.)"""
+        rows (the non-holonomic rows' with them) and goal box: what the slacks would have to be.
+        All zero: the path meets every limit. (Called 3-5 times per plan: compiled,
+        :func:`_path_excess`; the car's heading it computes is remembered for the linearisation at
+        the same path.)"""
+        va, vw, vg, vnh = self._excess_parts(path, goal, fallback)
+        return va, vw + vnh, vg
+
+    def _excess_parts(self, path, goal, fallback) -> tuple[float, float, float, float]:
+        """(acceleration, yaw rate, goal box, non-holonomic) excess of ``path``: :meth:`excess`
+        with the non-holonomic rows apart."""
         cfg = self.cfg
         path = np.ascontiguousarray(path, np.float64)
         u = np.empty((len(path) - 2, 2))
         lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
-        va, vw, vg = _path_excess(path, float(goal[0]), float(goal[1]), float(fallback[0]), float(fallback[1]),
+        va, vw, vg, vnh = _path_excess(path, float(goal[0]), float(goal[1]), float(fallback[0]), float(fallback[1]),
                                   cfg.dt, self._accel_up, self._brake, (1 - cfg.margin) * cfg.w_lim, lat, cfg.min_speed,
                                   cfg.nonholonomic, self._heading_step, self._tan_step, cfg.creep, cfg.goal_radius, u)
         if self._dirs is not None:
             self._dirs = [(path, fallback, u), *self._dirs[:1]]
-        return va, vw, vg
+        return va, vw, vg, vnh
 
 
 @njit(cache=True)
@@ -841,8 +857,8 @@ def _path_excess(path, gx, gy, fx, fy, dt, accel_up, brake, w_keep, lat_keep, mi
     nearest moving one), alpha = a . u, omega = (u x a) / |v| (below min_speed the lateral
     acceleration u x a itself), the yaw-rate bound min(w_keep, lat_keep / |v|) (w_keep x min_speed
     below min_speed; lat_keep < 0: no lateral limit), the non-holonomic rows against the previous
-    row's heading, and the goal box. Returns the summed excess (acceleration, yaw rate and
-    non-holonomic rows, goal box)."""
+    row's heading, and the goal box. Returns the summed excess (acceleration, yaw rate, goal box,
+    non-holonomic rows)."""
     R = path.shape[0] - 2
     v = np.empty((R, 2))
     moving = np.empty(R, np.bool_)
@@ -856,6 +872,7 @@ def _path_excess(path, gx, gy, fx, fy, dt, accel_up, brake, w_keep, lat_keep, mi
         _fill_directions(v, moving, fx, fy, u)
     viol_a = 0.0
     viol_w = 0.0
+    viol_nh = 0.0
     px, py = fx, fy
     for k in range(R):
         ax = (path[k + 2, 0] - 2 * path[k + 1, 0] + path[k, 0]) / dt**2
@@ -873,13 +890,13 @@ def _path_excess(path, gx, gy, fx, fy, dt, accel_up, brake, w_keep, lat_keep, mi
             bound = w_keep * min_speed
         viol_a += max(alpha - accel_up, 0.0) + max(-alpha - brake, 0.0)
         viol_w += max(abs(omega) - bound, 0.0)
-        if nonholonomic:  # hard rows in the QP; here counted with the yaw-rate rows' weight
+        if nonholonomic:  # hard rows in the QP
             ahead = vx * px + vy * py
             side = abs(px * vy - py * vx) - tan_step * ahead - creep
-            viol_w += max(-ahead - creep, 0.0) + max(side, 0.0)
+            viol_nh += max(-ahead - creep, 0.0) + max(side, 0.0)
             px, py = ux, uy
     viol_g = max(abs(path[-1, 0] - gx) - goal_radius, 0.0) + max(abs(path[-1, 1] - gy) - goal_radius, 0.0)
-    return viol_a, viol_w, viol_g
+    return viol_a, viol_w, viol_g, viol_nh
 
 
 @njit(cache=True)

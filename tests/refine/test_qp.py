@@ -244,6 +244,22 @@ def test_nonholonomic_rows_stop_reversing_sliding_and_turning_on_the_spot():
     assert not comfort(np.vstack([np.zeros(2), free.positions])).ok  # without the rows it slides off sideways
 
 
+def test_a_reference_that_reverses_fast_is_not_followed_backwards():
+    """A plan at 10 m/s that brakes at 8 m/s^2 and keeps going, backwards, to a goal 176 m
+    behind: the full QP step stops the car, but scores worse on the merit (the tracking cost of
+    staying far from the reference outweighs the reversal's penalty), so the line search used to
+    keep a half step that reversed at 27 m/s. The non-holonomic rows come first in the line
+    search now: the plan stops and never goes back faster than the creep."""
+    cfg = QPConfig()
+    t = np.arange(1, T + 1) * DT
+    for lateral in (0.0, 0.1):
+        ref = np.stack([10 * t - 4 * t**2, lateral * t], 1)
+        res = QPRefiner(cfg, T).refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]))
+        ahead, _ = _heading_steps(np.vstack([np.zeros(2), res.positions]))
+        assert res.ok and res.passes >= 1
+        assert ahead.min() >= -cfg.creep - 0.01 and res.positions[:, 0].min() > 0
+
+
 def test_working_set_gives_the_all_rows_optimum():
     for ref, vel in ((wiggly(), None), (u_turn()[1:], np.array([4.0, 0.0]))):
         a = QPRefiner(QPConfig(working_set=False, unconstrained_first=False), T).refine(ref, np.zeros(2), goal=ref[-1],
