@@ -87,10 +87,11 @@ SOLVERS = ("ipm", "piqp", "osqp", "clarabel")
 _WIDE = 1e3  # m/s: the bound of a row that does not apply at a point
 _WARMED: set[str] = set()  # the solvers whose refinement this process has run once (QPRefiner._warm_up)
 
-#: summed excess (m/s) over the non-holonomic rows (beyond their ``creep``) that the line search
-#: treats as none: the rows are linearised with the heading held, so a step meets them only to
-#: about this, and no step is refused for a rounding-sized rise
-NONHOLONOMIC_TOL = 1e-3
+#: summed excess (m/s, over the plan's rows, beyond their ``creep``) of the non-holonomic rows
+#: above which the line search puts them first: a path that really reverses or slides. Below it
+#: the plain merit decides (the rows are linearised with the heading held, so a step meets them
+#: only approximately, and a small excess is a linearisation's, not a reversal)
+NONHOLONOMIC_FIRST = 1.0
 
 
 @dataclass(frozen=True)
@@ -706,14 +707,14 @@ class QPRefiner:
             step[1:, 0], step[1:, 1] = x[:T] - E[1:, 0], x[T:2 * T] - E[1:, 1]
             # backtracking on the true (nonlinear) merit: the linearised rows can promise a
             # reduction the real alpha/omega do not deliver far from the linearisation point.
-            # The non-holonomic rows are hard in the QP, so they come first here too: a step
-            # that halves their excess is taken whatever the merit (the merit weighs them like
-            # the yaw-rate rows, and on a reference that reverses it preferred to keep reversing
-            # than to leave the reference), and no step may raise it beyond NONHOLONOMIC_TOL
+            # The non-holonomic rows are hard in the QP; where the path really reverses or slides
+            # (their excess above NONHOLONOMIC_FIRST) a step that halves it is taken whatever the
+            # merit, which weighs them like the yaw-rate rows: on a reference that reverses, it
+            # preferred to keep reversing over leaving the reference behind
             for lam in (1.0, 0.5, 0.25, 0.125):
                 cand = Q + lam * step
                 m, excess, nh_c = self._merit_parts(cand, full_rel, g_rel, fallback)
-                if (nh > NONHOLONOMIC_TOL and nh_c <= 0.5 * nh) or (m <= merit and nh_c <= max(nh, NONHOLONOMIC_TOL)):
+                if m <= merit or (nh > NONHOLONOMIC_FIRST and nh_c <= 0.5 * nh):
                     break
             else:
                 lam, cand, m, nh_c = 0.0, Q, merit, nh
