@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import copy
+import functools
 
 import torch
 from torch import nn
@@ -67,9 +68,20 @@ class PackedWeights(dict):
         return (PackedWeights, ())
 
 
+@functools.cache
 def packs_on_cpu() -> bool:
-    """Whether this PyTorch can reorder weights for oneDNN (:class:`PackedWeights`)."""
-    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+    """Whether this PyTorch can reorder weights for oneDNN and multiply with them
+    (:class:`PackedWeights`; private ops of PyTorch's own inductor, so probed once on a 2 x 2
+    product rather than assumed): where not, every packed path is the plain linear."""
+    if not torch.backends.mkldnn.is_available():
+        return False
+    try:
+        w = torch.ones(2, 2, dtype=torch.bfloat16)
+        packed = torch.ops.mkldnn._reorder_linear_weight(w, 1)
+        y = torch.ops.mkldnn._linear_pointwise(torch.ones(1, 2, dtype=torch.bfloat16), packed, None, "none", [], "")
+    except (RuntimeError, AttributeError, NotImplementedError):
+        return False
+    return bool(torch.equal(y.float(), torch.full((1, 2), 2.0)))
 
 
 #: the activations a packed linear can apply inside its GEMM (oneDNN post-ops)
