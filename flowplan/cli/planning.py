@@ -54,6 +54,8 @@ def run_bench(args) -> int:
     bad = set(backends) - set(BACKENDS)
     if bad:
         raise FlowplanError(f"--backend: unknown {', '.join(sorted(bad))} ({', '.join(BACKENDS)})")
+    if "torch-compile" in backends and args.precision != "bf16-gemm":
+        raise FlowplanError("--backend torch-compile compiles the bf16 U-Net: add --precision bf16-gemm")
     if "torch" not in backends:
         backends = ("torch", *backends)  # the baseline of the speed-up
     if args.samples < 1 or args.repeats < 1:
@@ -98,7 +100,8 @@ def _bench_online(args, backends) -> int:
     steps = 1 if args.warm_steps is None else args.warm_steps
     check_warm_start(args.warm_start, steps)
     if args.warm_start is not None:
-        modes += tuple(warm_mode(args.warm_start, b, steps) for b in ("torch", "torch-graph") if b in backends)
+        modes += tuple(warm_mode(args.warm_start, b, steps) for b in ("torch", "torch-graph", "torch-compile")
+                       if b in backends)
     scenes = list(itertools.islice(read_scenarios(args.online), args.scenes))
     model, preset = _untrained_model(args)
     ck = args.checkpoint or ("cpu-small" if preset == "cpu-small" and model is None else None)

@@ -16,8 +16,8 @@ from flowplan.core.errors import FlowplanError
 #: the checkpoint families (a run config's ``method``: the network that is trained)
 FAMILIES = ("flow", "diffusion", "consistency", "transformer")
 #: inference backends of the flow methods' networks (planner.backends; docs/planner.md measures each):
-#: eager PyTorch, frozen TorchScript graphs, onnxruntime
-BACKENDS = ("torch", "torch-graph", "onnx")
+#: eager PyTorch, frozen TorchScript graphs, the bf16 U-Net compiled by torch.compile, onnxruntime
+BACKENDS = ("torch", "torch-graph", "torch-compile", "onnx")
 #: methods of this family need no checkpoint (closed-form reference planners)
 REFERENCE = "reference"
 #: generators: "flow-calibrated" (variance-adaptive Euler at the checkpoint's eta), "euler" /

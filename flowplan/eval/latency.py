@@ -190,7 +190,8 @@ def format_table(result: dict) -> str:
 #: the rows of the online benchmark: (label, backend, online[, warm-start t0]); the first is the
 #: speed-up baseline
 ONLINE_MODES = (("cold, eager torch", "torch", False), ("online, eager torch", "torch", True),
-                ("online, torch-graph", "torch-graph", True), ("online, onnx", "onnx", True))
+                ("online, torch-graph", "torch-graph", True), ("online, torch-compile", "torch-compile", True),
+                ("online, onnx", "onnx", True))
 
 
 def warm_mode(t0: float, backend: str = "torch-graph", steps: int = 1) -> tuple:

@@ -29,14 +29,16 @@ class _Conv:
     """A Conv1d (zero padding, no dilation or groups) on channels-last bf16 input (B, L, C_in)
     -> (B, L_out, C_out) bf16, as one GEMM over windows of rows: output step l reads input rows
     l * stride - pad ... + k - 1, so its columns are k x C_in consecutive values of the padded
-    input, and the weight is stored in that (k, C_in) order."""
+    input, and the weight is stored in that (k, C_in) order. ``packed``: reorder the weight for
+    oneDNN (:class:`~flowplan.model.precision.PackedLinear`), else plain bf16 GEMMs."""
 
-    def __init__(self, conv: nn.Conv1d):
+    def __init__(self, conv: nn.Conv1d, packed: bool = True):
         if conv.groups != 1 or conv.dilation[0] != 1 or conv.padding_mode != "zeros":
             raise ValueError("Bf16UNet: a convolution with groups, dilation or non-zero padding")
         self.k, self.stride, self.pad = conv.kernel_size[0], conv.stride[0], conv.padding[0]
         w = conv.weight.detach()  # (C_out, C_in, k)
         self.linear = PackedLinear(w.permute(0, 2, 1).reshape(w.shape[0], -1), conv.bias)
+        self.linear.packs &= packed
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         b, n, c = x.shape
@@ -71,10 +73,10 @@ class _Block:
     """:class:`~flowplan.model.unet.ResBlock` on channels-last fp32 x; its FiLM (scale, shift)
     come precomputed (the U-Net's one FiLM GEMV)."""
 
-    def __init__(self, blk: ResBlock):
-        self.conv1, self.conv2 = _Conv(blk.conv1), _Conv(blk.conv2)
+    def __init__(self, blk: ResBlock, packed: bool):
+        self.conv1, self.conv2 = _Conv(blk.conv1, packed), _Conv(blk.conv2, packed)
         self.norm1, self.norm2 = blk.norm1, blk.norm2
-        self.skip = _Conv(blk.skip) if isinstance(blk.skip, nn.Conv1d) else None
+        self.skip = _Conv(blk.skip, packed) if isinstance(blk.skip, nn.Conv1d) else None
         self.width = blk.conv1.out_channels
 
     def __call__(self, x: torch.Tensor, scale: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
@@ -89,23 +91,25 @@ class Bf16UNet(nn.Module):
     """(z (B, S, Tf, D), t (B,), c (B, C)) -> (v (B, S, Tf, D), log_sigma (B,)), as the
     :class:`~flowplan.model.unet.VelocityUNet` it is built from (a copy: later changes to that
     network do not reach it). Inference only; the relative error in v against the fp32 U-Net is
-    that of bf16 convolutions (~1.5 %, tests/model/test_unet_bf16.py)."""
+    that of bf16 convolutions (~1.5 %, tests/model/test_unet_bf16.py). ``packed=False``: plain
+    bf16 GEMMs, for a compiler that reorders the weights itself (the torch-compile backend)."""
 
-    def __init__(self, unet: VelocityUNet):
+    def __init__(self, unet: VelocityUNet, packed: bool = True):
         super().__init__()
         src = copy.deepcopy(unet).eval().requires_grad_(False)
         self.cfg = src.cfg
         self.cond, self.variance = src.cond, src.variance  # fp32, as in the source
         self.out_norm = src.out[0]
-        self.inp, self.out_conv = _Conv(src.inp), _Conv(src.out[2])
-        self.down = [[_Block(b) for b in blocks] for blocks in src.down]
-        self.pool = [_Conv(p) if isinstance(p, nn.Conv1d) else None for p in src.pool]
-        self.mid = [_Block(b) for b in src.mid]
-        self.up = [[_Block(b) for b in blocks] for blocks in src.up]
+        self.inp, self.out_conv = _Conv(src.inp, packed), _Conv(src.out[2], packed)
+        self.down = [[_Block(b, packed) for b in blocks] for blocks in src.down]
+        self.pool = [_Conv(p, packed) if isinstance(p, nn.Conv1d) else None for p in src.pool]
+        self.mid = [_Block(b, packed) for b in src.mid]
+        self.up = [[_Block(b, packed) for b in blocks] for blocks in src.up]
         # every block's FiLM as one (sum of 2 x width, cond) bf16 projection, in the order forward runs them
         films = [b.film for blocks in src.down for b in blocks] + [b.film for b in src.mid] + \
                 [b.film for blocks in src.up for b in blocks]
         self.film = PackedLinear(torch.cat([f.weight for f in films]), torch.cat([f.bias for f in films]))
+        self.film.packs &= packed
         self._widths = [b.width for b in self._blocks()]
 
     def _blocks(self) -> list[_Block]:

@@ -11,6 +11,7 @@ onnxruntime backend (:class:`flowplan.export.runtime.OnnxBackend`) offers
 
 from __future__ import annotations
 
+import sys
 import warnings
 
 import torch
@@ -255,3 +256,51 @@ class TorchGraphBackend(TorchBackend):
                 self._graph("velocity", module, tuple(a[:b] for a in args))
         v, log_sigma = self._graph("velocity", module, args)(*args)
         return v.float(), log_sigma.float()
+
+
+class TorchCompileBackend(TorchBackend):
+    """:class:`TorchBackend` at ``precision="bf16-gemm"`` (the only one it takes) whose flow
+    velocity step is :class:`~flowplan.model.unet_bf16.Bf16UNet` compiled by ``torch.compile``
+    (inductor, with its weights frozen into the graph and reordered for oneDNN by the compiler,
+    and the elementwise passes between the GEMMs fused): the paper U-Net's call at K = 1 took
+    7.4 ms against 12.8 eager (docs/planner.md). The encoder runs as under ``bf16-gemm``.
+
+    Each new batch size is compiled on its first call -- 15-30 s on two cores (inductor keeps
+    what it can on disk for later processes) -- so it suits a planner that plans at one K, an
+    online drive at K = 1 above all; the adaptive sampler at K = 6 meets six sizes. Where the
+    compiler fails (no C++ compiler, an unsupported PyTorch), one warning says why and the
+    eager U-Net runs instead."""
+
+    name = "torch-compile"
+
+    def __init__(self, net: SceneNet, threads: int | None = None, *, precision: str = "bf16-gemm",
+                 device: str = "cpu"):
+        if precision != "bf16-gemm":
+            raise FlowplanError("the torch-compile backend compiles the bf16 U-Net: use --precision bf16-gemm "
+                                f"(or leave it out; got {precision!r})")
+        super().__init__(net, threads, precision=precision, device=device)
+        unet = Bf16UNet(net.unet, packed=False)
+        self._compiled = torch.compile(unet, dynamic=False, options={"freezing": True})
+        self._sizes: set[tuple[int, ...]] = set()
+        self._failed: str | None = None
+
+    @torch.no_grad()
+    def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):
+        self._need("velocity")
+        if self._failed is None:
+            args = (z.to(self.device).contiguous(), t.to(self.device).contiguous(), c.contiguous())
+            size = tuple(args[0].shape)
+            if size not in self._sizes:
+                print(f"torch-compile: compiling the velocity step for a batch of {size[0]} (once per size)",
+                      file=sys.stderr, flush=True)
+            try:
+                v, log_sigma = self._compiled(*args)
+            except Exception as e:  # noqa: BLE001 - any compiler failure: run eagerly, say so once
+                self._failed = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+                warnings.warn(f"torch-compile could not compile the velocity step ({self._failed}); "
+                              "running it eagerly (as --backend torch --precision bf16-gemm)", RuntimeWarning,
+                              stacklevel=2)
+            else:
+                self._sizes.add(size)
+                return v.float(), log_sigma.float()
+        return super().velocity(z, t, c)

@@ -14,7 +14,7 @@ from flowplan.core.methods import BACKENDS, DEFAULT_METHOD, METHODS, REFERENCE, 
 from flowplan.data.features import FEATURE_PRESETS
 from flowplan.export import OnnxBackend, export_onnx
 from flowplan.model.space import TrajectorySpace
-from flowplan.planner.backends import TorchBackend, TorchGraphBackend
+from flowplan.planner.backends import TorchBackend, TorchCompileBackend, TorchGraphBackend
 from flowplan.planner.generators import (ConsistencyGenerator, DiffusionGenerator, FlowGenerator, SamplerConfig,
                                          TransformerGenerator)
 from flowplan.planner.planner import ScenePlanner
@@ -72,8 +72,11 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     model's name, a loaded :class:`Checkpoint`; default: the method's shipped model).
     ``sampler`` overrides a flow method's sampler; ``qp`` a QPConfig, None (no refinement) or
     "method" (the method's own). ``backend="torch-graph"`` (flow methods) runs the encoder and
-    the velocity step as frozen TorchScript graphs. ``backend="onnx"`` (flow methods) runs onnxruntime on the
-    graphs of ``onnx_dir``, exported there first if missing (default: the user cache), on
+    the velocity step as frozen TorchScript graphs; ``"torch-compile"`` (flow methods) the bf16
+    U-Net's velocity step compiled by torch.compile (precision "bf16-gemm", also for the default
+    "fp32"; another one is an error). ``backend="onnx"``
+    (flow methods) runs onnxruntime on the graphs of ``onnx_dir``, exported there first if
+    missing (default: the user cache), on
     ``onnx_providers`` (default the CPU; CUDA / TensorRT with onnxruntime-gpu).
     ``first_sample``: "mode" (the first sample starts at zero noise) or "random"."""
     spec = method(name)
@@ -100,10 +103,14 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
             if not (out / "meta.json").exists():
                 export_onnx(ck.source, out)
         be = OnnxBackend(out, threads, onnx_providers)
-    elif backend == "torch-graph":
+    elif backend in ("torch-graph", "torch-compile"):
         if spec.family != "flow":
-            raise FlowplanError(f"method {name}: the torch-graph backend runs the flow methods (torch for the others)")
-        be = TorchGraphBackend(build_net(ck), threads, precision=precision, device=device)
+            raise FlowplanError(f"method {name}: the {backend} backend runs the flow methods (torch for the others)")
+        if backend == "torch-graph":
+            be = TorchGraphBackend(build_net(ck), threads, precision=precision, device=device)
+        else:  # its one precision, also where the caller left the default
+            be = TorchCompileBackend(build_net(ck), threads, precision="bf16-gemm" if precision == "fp32" else precision,
+                                     device=device)
     else:
         be = TorchBackend(build_net(ck), threads, precision=precision, device=device)
     run = ck.run

@@ -172,3 +172,39 @@ def test_bf16_gemm_velocity_stays_close_and_leaves_the_network_fp32(net):
         assert 1e-5 < rel < 3e-2 and torch.allclose(sigma, ref_sigma, atol=0.05)
     assert all(p.dtype == torch.float32 for p in net.parameters())
     torch.testing.assert_close(TorchBackend(net).velocity(z, t, c)[0], ref)
+
+
+def test_torch_compile_backend_compiles_the_bf16_unet(net, capsys):
+    """The velocity step compiled by torch.compile (one batch size: ~20 s on two cores) computes
+    the eager bf16 U-Net's v to bf16 rounding and says once per size that it compiles."""
+    from flowplan.planner.backends import TorchBackend, TorchCompileBackend
+
+    torch.manual_seed(3)
+    for p in net.unet.out[-1].parameters():
+        torch.nn.init.normal_(p, std=0.05)
+    z, t, c = torch.randn(2, 6, 80, 4), torch.tensor([0.2, 0.7]), torch.randn(2, 32)
+    be = TorchCompileBackend(net)
+    v, sigma = be.velocity(z, t, c)
+    assert be._failed is None, be._failed
+    ref, ref_sigma = TorchBackend(net, precision="bf16-gemm").velocity(z, t, c)
+    assert ((v - ref).norm() / ref.norm()).item() < 1e-2 and torch.allclose(sigma, ref_sigma, atol=1e-3)
+    be.velocity(z, t, c)
+    assert capsys.readouterr().err.count("compiling the velocity step for a batch of 2") == 1
+
+
+def test_torch_compile_backend_takes_bf16_gemm_and_falls_back_when_the_compiler_fails(net):
+    from flowplan.core.errors import FlowplanError
+    from flowplan.planner.backends import TorchBackend, TorchCompileBackend
+
+    with pytest.raises(FlowplanError, match="precision bf16-gemm"):
+        TorchCompileBackend(net, precision="fp32")
+    be = TorchCompileBackend(net)
+
+    def no_compiler(*args):
+        raise RuntimeError("InvalidCxxCompiler: No working C++ compiler found")
+
+    be._compiled = no_compiler
+    z, t, c = torch.randn(1, 6, 80, 4), torch.tensor([0.4]), torch.randn(1, 32)
+    with pytest.warns(RuntimeWarning, match="InvalidCxxCompiler.*running it eagerly"):
+        v, _ = be.velocity(z, t, c)
+    torch.testing.assert_close(v, TorchBackend(net, precision="bf16-gemm").velocity(z, t, c)[0])

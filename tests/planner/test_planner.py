@@ -68,6 +68,12 @@ def test_unplannable_ego_and_bad_names_are_clear_errors(tiny, tiny_checkpoints):
         build_planner("flow-adaptive", tiny_checkpoints["diffusion"])
     with pytest.raises(FlowplanError, match="torch backend only"):
         build_planner("ddim", tiny_checkpoints["diffusion"], backend="onnx")
+    with pytest.raises(FlowplanError, match="torch-compile backend runs the flow methods"):
+        build_planner("ddim", tiny_checkpoints["diffusion"], backend="torch-compile", precision="bf16-gemm")
+    with pytest.raises(FlowplanError, match="use --precision bf16-gemm"):
+        build_planner("flow-adaptive", tiny[0], backend="torch-compile", precision="bf16-encoder")
+    be = build_planner("flow-adaptive", tiny[0], backend="torch-compile").backend  # its one precision
+    assert be.name == "torch-compile" and be.precision == "bf16-gemm"
     with pytest.raises(FlowplanError, match="flow methods only"):
         build_planner("ddim", tiny_checkpoints["diffusion"], sampler=SamplerConfig())
 
