@@ -267,9 +267,10 @@ class TorchCompileBackend(TorchBackend):
 
     Each new batch size is compiled on its first call -- 15-30 s on two cores (inductor keeps
     what it can on disk for later processes) -- so it suits a planner that plans at one K, an
-    online drive at K = 1 above all; the adaptive sampler at K = 6 meets six sizes. Where the
-    compiler fails (no C++ compiler, an unsupported PyTorch), one warning says why and the
-    eager U-Net runs instead."""
+    online drive at K = 1 above all; the adaptive sampler at K = 6 meets six sizes.
+    :meth:`precompile` (``ScenePlanner.warm_up``, which ``flowplan drive`` calls) compiles them
+    before the first plan. Where the compiler fails (no C++ compiler, an unsupported PyTorch),
+    one warning says why and the eager U-Net runs instead."""
 
     name = "torch-compile"
 
@@ -283,6 +284,14 @@ class TorchCompileBackend(TorchBackend):
         self._compiled = torch.compile(unet, dynamic=False, options={"freezing": True})
         self._sizes: set[tuple[int, ...]] = set()
         self._failed: str | None = None
+
+    def precompile(self, shape: tuple[int, ...]) -> None:
+        """Compile the velocity step for z of ``shape`` (K, S, L, D) and every smaller batch, on
+        zero inputs (:meth:`ScenePlanner.warm_up`)."""
+        context = self.net.encoder.cfg.context_dim
+        for b in range(shape[0], 0, -1):
+            if self._failed is None:
+                self.velocity(torch.zeros(b, *shape[1:]), torch.full((b,), 0.5), torch.zeros(b, context))
 
     @torch.no_grad()
     def velocity(self, z: torch.Tensor, t: torch.Tensor, c: torch.Tensor):

@@ -216,6 +216,15 @@ class ScenePlanner:
             z[0] = 0.0
         return z
 
+    def warm_up(self, num_samples: int = 1) -> None:
+        """Pay a backend's first-call costs for plans of up to ``num_samples`` samples now, not in
+        the first tick of a drive: the torch-compile backend compiles its velocity step for every
+        batch size the sampler can meet (the adaptive one drops finished samples). Other backends
+        have nothing to do here."""
+        precompile = getattr(self.backend, "precompile", None)
+        if precompile is not None:
+            precompile(tuple(self.noise(num_samples, None).shape))
+
     def describe(self) -> dict:
         """The generator and refinement in plain values (for benchmark and evaluation records)."""
         return {"name": self.name, **self.generator.describe(), "refine": self.refiner.describe(),

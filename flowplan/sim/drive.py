@@ -96,7 +96,9 @@ class _Planners:
         if name not in self._built:
             spec = METHODS[name]
             backend = self.cfg.backend if spec.family == "flow" else "torch"
-            self._built[name] = build_planner(name, self.cfg.checkpoints.get(spec.family), backend=backend)
+            planner = self._built[name] = build_planner(name, self.cfg.checkpoints.get(spec.family), backend=backend)
+            if hasattr(planner, "warm_up"):  # e.g. torch-compile's compiles, before the first tick
+                planner.warm_up(self.cfg.samples)
         return self._built[name]
 
 

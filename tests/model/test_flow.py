@@ -208,3 +208,21 @@ def test_torch_compile_backend_takes_bf16_gemm_and_falls_back_when_the_compiler_
     with pytest.warns(RuntimeWarning, match="InvalidCxxCompiler.*running it eagerly"):
         v, _ = be.velocity(z, t, c)
     torch.testing.assert_close(v, TorchBackend(net, precision="bf16-gemm").velocity(z, t, c)[0])
+
+
+def test_torch_compile_precompiles_every_batch_size_up_to_k(net):
+    """ScenePlanner.warm_up -> precompile runs the velocity step once for K, K - 1, ..., 1 (the
+    sizes the adaptive sampler meets), so no compile lands in a drive's tick."""
+    from flowplan.planner.backends import TorchCompileBackend
+
+    be = TorchCompileBackend(net)
+    seen = []
+
+    def fake_compiled(z, t, c):  # stands in for the compiled U-Net: records the sizes asked for
+        seen.append((tuple(z.shape), tuple(t.shape), tuple(c.shape)))
+        return torch.zeros_like(z), torch.zeros(z.shape[0])
+
+    be._compiled = fake_compiled
+    be.precompile((3, 6, 80, 4))
+    assert seen == [((b, 6, 80, 4), (b,), (b, 32)) for b in (3, 2, 1)]
+    assert be._sizes == {(b, 6, 80, 4) for b in (1, 2, 3)}
