@@ -6,7 +6,8 @@
 are written in torch), under ``no_grad`` and the configured precision. The
 onnxruntime backend (:class:`flowplan.export.runtime.OnnxBackend`) offers
 ``encode`` and ``velocity``, which is all the flow methods need.
-:class:`TorchGraphBackend` runs those two as frozen TorchScript graphs.
+:class:`TorchGraphBackend` runs those two as frozen TorchScript graphs;
+:class:`TorchCompileBackend` the bf16 velocity step compiled by ``torch.compile``.
 """
 
 from __future__ import annotations
