@@ -84,10 +84,6 @@ def packs_on_cpu() -> bool:
     return bool(torch.equal(y.float(), torch.full((1, 2), 2.0)))
 
 
-#: the activations a packed linear can apply inside its GEMM (oneDNN post-ops)
-FUSED_ACTIVATIONS = ("none", "relu", "gelu")
-
-
 def packed_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, packs: PackedWeights,
                   act: str = "none") -> torch.Tensor:
     """``act(x @ weight^T + bias)`` for bf16 x (..., K) and weight (N, K) on the CPU, as one oneDNN
