@@ -842,8 +842,9 @@ class QPRefiner:
         u = np.empty((len(path) - 2, 2))
         lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
         va, vw, vg, vnh = _path_excess(path, float(goal[0]), float(goal[1]), float(fallback[0]), float(fallback[1]),
-                                  cfg.dt, self._accel_up, self._brake, (1 - cfg.margin) * cfg.w_lim, lat, cfg.min_speed,
-                                  cfg.nonholonomic, self._heading_step, self._tan_step, cfg.creep, cfg.goal_radius, u)
+                                       cfg.dt, self._accel_up, self._brake, (1 - cfg.margin) * cfg.w_lim, lat,
+                                       cfg.min_speed, cfg.nonholonomic, self._heading_step, self._tan_step, cfg.creep,
+                                       cfg.goal_radius, u)
         if self._dirs is not None:
             self._dirs = [(path, fallback, u), *self._dirs[:1]]
         return va, vw, vg, vnh
