@@ -122,6 +122,21 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
     n, w1 = Hb.shape
     p = w1 - 1
     m, K = cols.shape
+    # each row's nonzero coefficients first (their order kept): the loops below skip the zeros
+    # a row with fewer variables than K was padded with (~30 % of the entries here)
+    nk = np.empty(m, np.int64)
+    cols_c = np.empty_like(cols)
+    vals_c = np.empty_like(vals)
+    for i in range(m):
+        c = 0
+        for k in range(K):
+            if vals[i, k] != 0.0:
+                cols_c[i, c] = cols[i, k]
+                vals_c[i, c] = vals[i, k]
+                c += 1
+        nk[i] = c
+    cols = cols_c
+    vals = vals_c
     x = np.zeros(n)
     z = np.empty(m)
     s = np.zeros(m)
@@ -180,7 +195,7 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
     theta_min = np.empty(m)
     for i in range(m):
         a2 = 0.0
-        for k in range(K):
+        for k in range(nk[i]):
             a2 += vals[i, k] * vals[i, k]
         theta_min[i] = a2 / (1e13 * h_max)
     sigma = 0.0
@@ -198,7 +213,7 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
         for i in range(m):
             t = 0.0
             li = lam[i]
-            for k in range(K):
+            for k in range(nk[i]):
                 c = cols[i, k]
                 t += vals[i, k] * x[c]
                 rd[c] += vals[i, k] * li
@@ -231,7 +246,7 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
                 th += s[i] * im
             d = 1.0 / max(th, theta_min[i])
             inv_theta[i] = d
-            for k1 in range(K):
+            for k1 in range(nk[i]):
                 c1 = cols[i, k1]
                 v1 = vals[i, k1] * d
                 for k2 in range(k1 + 1):
@@ -260,12 +275,12 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
                 rhs[j] = -rd[j]
             for i in range(m):
                 f = rho[i] * inv_theta[i]
-                for k in range(K):
+                for k in range(nk[i]):
                     rhs[cols[i, k]] -= vals[i, k] * f
             _solve_factored(L, inv_diag, rhs, dx)
             for i in range(m):
                 t = 0.0
-                for k in range(K):
+                for k in range(nk[i]):
                     t += vals[i, k] * dx[cols[i, k]]
                 dl = (t + rho[i]) * inv_theta[i]
                 dlam[i] = dl

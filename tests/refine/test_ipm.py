@@ -71,6 +71,22 @@ def test_two_variables_with_an_active_and_an_idle_row():
     np.testing.assert_allclose(x, [1.5, 0.5], atol=1e-9)
 
 
+def test_zero_coefficients_anywhere_in_a_row_change_nothing():
+    """The kernel skips a row's zero coefficients (the padding of rows with fewer variables): a
+    zero between two variables, a row of zeros only (0 <= 1, hard or soft) and the same rows
+    without their zero columns give the same optimum, the closed-form projection."""
+    # min |x - (2, 5, 1)|^2 s.t. x0 + x2 <= 2 (binds), x1 <= 9 (idle), 0 <= 1 (both kinds)
+    H, q = 2 * np.eye(3), -2 * np.array([2.0, 5.0, 1.0])
+    rows = [[1.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    x, s, status, _ = _solve(H, q, rows, [2.0, 9.0, 1.0, 1.0], [0.0, 0.0, 0.0, 3.0], [False, False, False, True])
+    assert status == ipm.SOLVED
+    np.testing.assert_allclose(x, [1.5, 5.0, 0.5], atol=1e-9)
+    assert abs(s[3]) < 1e-9
+    x2, _, status2, _ = _solve(H, q, rows[:2], [2.0, 9.0])
+    assert status2 == ipm.SOLVED
+    np.testing.assert_allclose(x, x2, atol=1e-9)
+
+
 def test_infeasible_hard_rows_end_with_a_status():
     x, _, status, iters = _solve([[1.0]], [0.0], [[1.0], [-1.0]], [-1.0, -1.0])  # x <= -1 and x >= 1
     assert status != ipm.SOLVED and iters <= 100
