@@ -266,12 +266,14 @@ class TorchCompileBackend(TorchBackend):
     and the elementwise passes between the GEMMs fused): the paper U-Net's call at K = 1 took
     7.4 ms against 12.8 eager (docs/planner.md). The encoder runs as under ``bf16-gemm``.
 
-    Each new batch size is compiled on its first call -- 15-30 s on two cores (inductor keeps
-    what it can on disk for later processes) -- so it suits a planner that plans at one K, an
-    online drive at K = 1 above all; the adaptive sampler at K = 6 meets six sizes.
-    :meth:`precompile` (``ScenePlanner.warm_up``, which ``flowplan drive`` calls) compiles them
-    before the first plan. Where the compiler fails (no C++ compiler, an unsupported PyTorch),
-    one warning says why and the eager U-Net runs instead."""
+    It compiles twice, on first use: for a batch of one sample (an online drive's K = 1) and
+    once for every batch of two or more (the batch dimension marked dynamic: the adaptive
+    sampler drops finished samples, so K = 6 meets six sizes) -- 10-40 s each on two cores
+    (inductor keeps what it can on disk for later processes). The batch-dynamic graph was as
+    fast as one compiled per size (K = 2, 3, 6, interleaved). :meth:`precompile`
+    (``ScenePlanner.warm_up``, which ``flowplan drive`` calls) compiles both before the first
+    plan. Where the compiler fails (no C++ compiler, an unsupported PyTorch), one warning says
+    why and the eager U-Net runs instead."""
 
     name = "torch-compile"
 
@@ -282,15 +284,17 @@ class TorchCompileBackend(TorchBackend):
                                 f"(or leave it out; got {precision!r})")
         super().__init__(net, threads, precision=precision, device=device)
         unet = Bf16UNet(net.unet, packed=False)
-        self._compiled = torch.compile(unet, dynamic=False, options={"freezing": True})
+        # shapes static but for the batch, which velocity() marks dynamic from 2 samples on
+        self._compiled = torch.compile(unet, options={"freezing": True})
+        #: the graphs compiled: (1, *z.shape[1:]) for one sample, (2, ...) for two or more
         self._sizes: set[tuple[int, ...]] = set()
         self._failed: str | None = None
 
     def precompile(self, shape: tuple[int, ...]) -> None:
-        """Compile the velocity step for z of ``shape`` (K, S, L, D) and every smaller batch, on
-        zero inputs (:meth:`ScenePlanner.warm_up`)."""
+        """Compile the velocity step for z of ``shape`` (K, S, L, D): for one sample and, where
+        K > 1, for batches of two or more, on zero inputs (:meth:`ScenePlanner.warm_up`)."""
         context = self.net.encoder.cfg.context_dim
-        for b in range(shape[0], 0, -1):
+        for b in sorted({1, shape[0]}):
             if self._failed is None:
                 self.velocity(torch.zeros(b, *shape[1:]), torch.full((b,), 0.5), torch.zeros(b, context))
 
@@ -299,10 +303,13 @@ class TorchCompileBackend(TorchBackend):
         self._need("velocity")
         if self._failed is None:
             args = (z.to(self.device).contiguous(), t.to(self.device).contiguous(), c.contiguous())
-            size = tuple(args[0].shape)
+            size = (min(args[0].shape[0], 2), *args[0].shape[1:])
+            if size[0] > 1:
+                for a in args:  # one graph for every batch of two or more, not one per size
+                    torch._dynamo.mark_dynamic(a, 0)
             if size not in self._sizes:
-                print(f"torch-compile: compiling the velocity step for a batch of {size[0]} (once per size)",
-                      file=sys.stderr, flush=True)
+                which = "a batch of 1" if size[0] == 1 else "batches of 2 or more"
+                print(f"torch-compile: compiling the velocity step for {which} (once)", file=sys.stderr, flush=True)
             try:
                 v, log_sigma = self._compiled(*args)
             except Exception as e:  # noqa: BLE001 - any compiler failure: run eagerly, say so once

@@ -175,21 +175,27 @@ def test_bf16_gemm_velocity_stays_close_and_leaves_the_network_fp32(net):
 
 
 def test_torch_compile_backend_compiles_the_bf16_unet(net, capsys):
-    """The velocity step compiled by torch.compile (one batch size: ~20 s on two cores) computes
-    the eager bf16 U-Net's v to bf16 rounding and says once per size that it compiles."""
+    """The velocity step compiled by torch.compile (~20 s on two cores) computes the eager bf16
+    U-Net's v to bf16 rounding, with one graph for every batch of two or more: it says once
+    that it compiles, and a batch of 3 after one of 2 compiles nothing new."""
+    import torch._dynamo
+
     from flowplan.planner.backends import TorchBackend, TorchCompileBackend
 
     torch.manual_seed(3)
     for p in net.unet.out[-1].parameters():
         torch.nn.init.normal_(p, std=0.05)
-    z, t, c = torch.randn(2, 6, 80, 4), torch.tensor([0.2, 0.7]), torch.randn(2, 32)
-    be = TorchCompileBackend(net)
-    v, sigma = be.velocity(z, t, c)
-    assert be._failed is None, be._failed
-    ref, ref_sigma = TorchBackend(net, precision="bf16-gemm").velocity(z, t, c)
-    assert ((v - ref).norm() / ref.norm()).item() < 1e-2 and torch.allclose(sigma, ref_sigma, atol=1e-3)
-    be.velocity(z, t, c)
-    assert capsys.readouterr().err.count("compiling the velocity step for a batch of 2") == 1
+    be, eager = TorchCompileBackend(net), TorchBackend(net, precision="bf16-gemm")
+    for k in (2, 3, 2):
+        z, t, c = torch.randn(k, 6, 80, 4), torch.rand(k), torch.randn(k, 32)
+        v, sigma = be.velocity(z, t, c)
+        assert be._failed is None, be._failed
+        if k == 2:
+            graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
+        ref, ref_sigma = eager.velocity(z, t, c)
+        assert ((v - ref).norm() / ref.norm()).item() < 1e-2 and torch.allclose(sigma, ref_sigma, atol=1e-3)
+    assert torch._dynamo.utils.counters["stats"]["unique_graphs"] == graphs  # batch 3: no new graph
+    assert capsys.readouterr().err.count("compiling the velocity step for batches of 2 or more") == 1
 
 
 def test_torch_compile_backend_takes_bf16_gemm_and_falls_back_when_the_compiler_fails(net):
@@ -210,9 +216,10 @@ def test_torch_compile_backend_takes_bf16_gemm_and_falls_back_when_the_compiler_
     torch.testing.assert_close(v, TorchBackend(net, precision="bf16-gemm").velocity(z, t, c)[0])
 
 
-def test_torch_compile_precompiles_every_batch_size_up_to_k(net):
-    """ScenePlanner.warm_up -> precompile runs the velocity step once for K, K - 1, ..., 1 (the
-    sizes the adaptive sampler meets), so no compile lands in a drive's tick."""
+def test_torch_compile_precompiles_one_sample_and_batches_up_to_k(net):
+    """ScenePlanner.warm_up -> precompile runs the velocity step once for one sample and once
+    for K (the graph of every batch from 2 to K, the sizes the adaptive sampler meets), so no
+    compile lands in a drive's tick."""
     from flowplan.planner.backends import TorchCompileBackend
 
     be = TorchCompileBackend(net)
@@ -224,5 +231,7 @@ def test_torch_compile_precompiles_every_batch_size_up_to_k(net):
 
     be._compiled = fake_compiled
     be.precompile((3, 6, 80, 4))
-    assert seen == [((b, 6, 80, 4), (b,), (b, 32)) for b in (3, 2, 1)]
-    assert be._sizes == {(b, 6, 80, 4) for b in (1, 2, 3)}
+    assert seen == [((b, 6, 80, 4), (b,), (b, 32)) for b in (1, 3)]
+    assert be._sizes == {(1, 6, 80, 4), (2, 6, 80, 4)}
+    be.precompile((1, 6, 80, 4))
+    assert len(seen) == 3 and seen[-1][0][0] == 1
