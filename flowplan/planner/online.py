@@ -11,6 +11,13 @@ What is kept, and why it is safe:
   QP's fixed sparsity pattern and solver set-up -- these already live in the wrapped planner for
   its lifetime; the online planner is the object a drive keeps, so they are built once per drive.
 
+- the QP's working set (``carry_qp_rows``, on by default): each tick's first working set also
+  holds the rows the last tick's plan ended with, moved on by the steps between the ticks
+  (:meth:`~flowplan.refine.qp.QPRefiner.shift_rows`). The working set still ends only when no
+  row is violated, so the answer is the same QP optimum -- equal to a cold call's to the
+  solver's tolerance (~1e-6 m), not bit for bit; it halved the solves of the paper preset's
+  online ticks (docs/planner.md). ``carry_qp_rows=False``: bit for bit a cold call's plans.
+
 Not kept: the scene encoding. The encoder sees the map in the ego frame, which moves every
 tick, so its map tokens change with the ego's pose; caching them would change the plan.
 
@@ -46,14 +53,15 @@ def check_warm_start(t0: float | None, steps: int = 1) -> None:
 
 class OnlinePlanner:
     """A :class:`~flowplan.planner.planner.Planner` for a sequence of ticks. ``plan`` returns
-    what the wrapped planner's ``plan`` returns for the same call; ``ticks`` records each call's
+    what the wrapped planner's ``plan`` returns for the same call (to the QP solver's tolerance
+    with ``carry_qp_rows``, bit for bit without); ``ticks`` records each call's
     stage timings (ms) for :meth:`latency`. Planners that are not generative are wrapped too
     and timed; every planner with a ``map_cache`` attribute gets the map cache. A generative
     planner whose encoder sees polylines in their own frames also keeps their encoder tokens
     across ticks (``cache_tokens``; :mod:`flowplan.planner.map_tokens`)."""
 
     def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int = 1,
-                 cache_tokens: bool = True):
+                 cache_tokens: bool = True, carry_qp_rows: bool = True):
         check_warm_start(warm_start, warm_steps)
         self.planner = planner
         if hasattr(planner, "map_cache"):  # every planner that builds samples from scenes declares one
@@ -63,6 +71,7 @@ class OnlinePlanner:
         self.ticks: list[dict[str, float]] = []
         self.warm_start = warm_start if isinstance(planner, ScenePlanner) else None
         self.warm_steps = warm_steps
+        self.carry_qp_rows = carry_qp_rows
         self._last: tuple[str, int, float, Plan] | None = None  # scenario id, ego track, time (s), plan
 
     @staticmethod
@@ -75,10 +84,15 @@ class OnlinePlanner:
         return getattr(self.planner, "map_cache", None)
 
     def plan(self, scene, goal: Goal | None = None, num_samples: int = 1, seed: int | None = None) -> Plan:
-        warm, now = None, None
-        if self.warm_start is not None and isinstance(scene, Scenario) and len(scene.timestamps):
+        warm, now, steps = None, None, None
+        if isinstance(scene, Scenario) and len(scene.timestamps):
             now = float(scene.timestamps[scene.current_time_index])
-            warm = self._warm(scene, now)
+            steps = self._steps_since(scene, now)
+            if self.warm_start is not None and steps is not None:
+                warm = WarmStart(self._last[3], steps, self.warm_start, self.warm_steps or None)
+        carry = getattr(getattr(self.planner, "refiner", None), "carry_rows", None)
+        if carry is not None:  # the QP's working set from the last tick, moved on (module docstring)
+            carry(steps if self.carry_qp_rows else None)
         if warm is None:
             plan = self.planner.plan(scene, goal=goal, num_samples=num_samples, seed=seed)
         else:
@@ -88,16 +102,17 @@ class OnlinePlanner:
         self.ticks.append(dict(plan.timings_ms))
         return plan
 
-    def _warm(self, scene: Scenario, now: float) -> WarmStart | None:
-        """The previous plan as a warm start, when it was made for this drive's ego 1 to Tf / 2
-        steps ago (anything else -- a new scene, a jump back in time -- starts from noise)."""
+    def _steps_since(self, scene: Scenario, now: float) -> int | None:
+        """How many steps ago the last plan was made, when it was for this drive's ego 1 to
+        Tf / 2 steps ago: the warm start's previous plan and the QP's carried working set
+        (anything else -- a new scene, a jump back in time -- starts afresh: None)."""
         if self._last is None:
             return None
-        sid, ego, then, plan = self._last
+        sid, ego, then, _ = self._last
         steps = round((now - then) / DT)
         if sid != scene.scenario_id or ego != int(scene.sdc_index) or not 1 <= steps <= FUTURE // 2:
             return None
-        return WarmStart(plan, steps, self.warm_start, self.warm_steps or None)
+        return steps
 
     def describe(self) -> dict:
         return self.planner.describe()

@@ -30,6 +30,8 @@ class QPRefinement:
     def __init__(self, cfg: QPConfig = QPConfig(), horizon: int = 80):
         self.cfg = cfg
         self.refiner = QPRefiner(cfg, horizon)
+        self._rows: list[np.ndarray | None] = []  # per sample: the working set the last call ended with
+        self._steps: int | None = None
 
     def describe(self) -> str:
         return "qp"
@@ -37,10 +39,23 @@ class QPRefinement:
     def config(self) -> dict:
         return asdict(self.cfg)
 
+    def carry_rows(self, steps: int | None) -> None:
+        """For the next call only: it continues the last one ``steps`` steps later on the same
+        drive (an online planner's tick; None: it does not), so each sample's first working set
+        also gets the rows the last call's same sample ended with, moved on by ``steps``
+        (:meth:`~flowplan.refine.qp.QPRefiner.shift_rows`). The answers do not change; the
+        working set's rounds do (docs/planner.md)."""
+        self._steps = steps
+
     def refine(self, ego_xy, goal_xy, velocity=None):
-        out, status = ego_xy.copy(), []
+        steps, self._steps = self._steps, None
+        last = self._rows if steps is not None else []
+        out, status, self._rows = ego_xy.copy(), [], []
         for i in range(len(ego_xy)):
-            r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=goal_xy, heading=0.0, velocity=velocity)
+            hint = self.refiner.shift_rows(last[i], steps) if i < len(last) and last[i] is not None else None
+            r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=goal_xy, heading=0.0, velocity=velocity,
+                                    rows_hint=hint)
+            self._rows.append(self.refiner.last_rows)
             out[i] = r.positions
             status.append(r.status)
         return out, status
@@ -83,6 +98,11 @@ class RouteRefinement:
     def config(self) -> dict:
         return {"half_width": self.half_width, "guard": self.guard,
                 **(self.inner.config() if hasattr(self.inner, "config") else {})}
+
+    def carry_rows(self, steps: int | None) -> None:
+        """``inner``'s :meth:`QPRefinement.carry_rows`, where it has one."""
+        if hasattr(self.inner, "carry_rows"):
+            self.inner.carry_rows(steps)
 
     def refine(self, ego_xy, goal_xy, velocity=None, route: np.ndarray | None = None,
                envelope: np.ndarray | None = None):

@@ -629,19 +629,43 @@ class QPRefiner:
                    float(goal_dev[1]), self._cv, self._ca, self._slot_index, _WIDE, vals, h_l, h_u)
         return self._to_csc(vals), h_l, h_u
 
+    #: the rows (a (m,) mask) of the working set the last :meth:`refine` ended with; None where it
+    #: ended without one (the short cut, all rows, a failure) -- what an online planner carries
+    #: into its next tick's first working set (:meth:`shift_rows`)
+    last_rows: np.ndarray | None = None
+
     def refine(self, ref: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
-               heading: float = 0.0, velocity: np.ndarray | None = None) -> RefineResult:
+               heading: float = 0.0, velocity: np.ndarray | None = None,
+               rows_hint: np.ndarray | None = None) -> RefineResult:
         """Refine one plan: ref (T, 2) planned points after the current position ``current``
         (2,), ``goal`` (2,) (None: the plan's own end), ``heading`` the ego's heading now
         (direction used while the whole plan stands still), ``velocity`` (2,) the ego's
-        velocity now, which the comfort term's first steps continue (None: the plan's own)."""
+        velocity now, which the comfort term's first steps continue (None: the plan's own).
+        ``rows_hint`` (m,) bool: rows to put in the first working set besides those near their
+        bound (the last tick's, :meth:`shift_rows`). It changes how many rounds the working set
+        takes, not the answer: the rounds end only when no row is violated."""
         self._dirs = []  # the arrays refine() makes are never changed in place once evaluated
+        self.last_rows = None
         try:
-            return self._refine(ref, current, goal, heading, velocity)
+            return self._refine(ref, current, goal, heading, velocity, rows_hint)
         finally:
             self._dirs = None
 
-    def _refine(self, ref, current, goal, heading, velocity) -> RefineResult:
+    def shift_rows(self, rows: np.ndarray, steps: int) -> np.ndarray:
+        """The rows (m,) of a plan made ``steps`` steps earlier, moved to the same moments of
+        time in a plan made now: each block's row of interior point k + steps becomes that of
+        point k (the last ``steps`` of each block start empty); the goal box rows stay."""
+        rows = np.asarray(rows, bool)
+        if rows.shape != (self.m,):
+            raise ValueError(f"rows must be ({self.m},), got {rows.shape}")
+        out = np.zeros_like(rows)
+        out[7 * self.R:] = rows[7 * self.R:]
+        if 0 <= steps < self.R:
+            blocks, moved = rows[:7 * self.R].reshape(7, self.R), out[:7 * self.R].reshape(7, self.R)
+            moved[:, :self.R - steps] = blocks[:, steps:]
+        return out
+
+    def _refine(self, ref, current, goal, heading, velocity, rows_hint=None) -> RefineResult:
         cfg, T = self.cfg, self.T
         ref = np.asarray(ref, dtype=np.float64)
         current = np.asarray(current, dtype=np.float64).reshape(2)
@@ -695,7 +719,9 @@ class QPRefiner:
                 if cfg.working_set and self._solver.subsets:
                     # rows near their bound at the linearisation point or at the unconstrained optimum
                     starts = [E] if free is None else [E, free - full_rel]
-                    x, status_k, rows = self._solve_working_set(c, G_data, h_l, h_u, x_l, x_u, starts, rows)
+                    x, status_k, rows = self._solve_working_set(c, G_data, h_l, h_u, x_l, x_u, starts, rows,
+                                                                rows_hint if k == 0 else None)
+                    self.last_rows = rows
                 else:
                     x, status_k = self._solver.solve(c, G_data, h_l, h_u, x_l, x_u, fresh=k == 0)
             except Exception as e:  # a solver error must not stop the planning loop
@@ -732,7 +758,7 @@ class QPRefiner:
             return RefineResult(ref.copy(), status, 0, ms, (full_rel, full_rel, *limits))
         return RefineResult(best[1:] + current, status, passes, ms, (full_rel, best, *limits))
 
-    def _solve_working_set(self, c, G_data, h_l, h_u, x_l, x_u, starts, warm=None):
+    def _solve_working_set(self, c, G_data, h_l, h_u, x_l, x_u, starts, warm=None, hint=None):
         """Constraint generation: solve with the rows that bind or nearly bind at any of the start
         points (deviations (T + 1, 2)), add every row the answer violates, repeat; when
         none is violated the answer is the full QP's optimum (its feasible set contains the full
@@ -741,7 +767,8 @@ class QPRefiner:
         ``warm``: the final rows of this plan's previous pass, whose solver is still set up: the
         second pass starts from exactly those and updates that solver's values in place (no new
         set-up, 0.17 ms) -- re-linearised at the first pass's answer, the rows that bind there
-        are the likeliest to bind again. Returns (x, status, the final rows as a mask or None)."""
+        are the likeliest to bind again. ``hint``: more rows (a mask) for the first set (a new
+        solver set-up either way). Returns (x, status, the final rows as a mask or None)."""
         G = self._G
         G.data[:] = G_data
         band = self._row_scale
@@ -752,6 +779,8 @@ class QPRefiner:
             x0[:self.T], x0[self.T:2 * self.T] = E[1:, 0], E[1:, 1]
             g0 = G @ x0
             keep |= (g0 > h_u - band) | (g0 < h_l + band)
+        if hint is not None:
+            keep |= hint
         reuse = warm is not None and not (keep & ~warm).any()
         if warm is not None:
             keep |= warm

@@ -69,18 +69,59 @@ def test_static_map_is_frame_invariant():
 
 
 def test_online_planner_plans_like_a_cold_one(tiny):
+    """Bit for bit without the carried QP working set; with it (the default) the same QP optima
+    to the solver's tolerance, the agents' predictions (not refined) bit for bit."""
     sc = make_scenario(seed=2, num_agents=4)
     cold = build_planner("flow-adaptive", tiny[0])
     online = OnlinePlanner(build_planner("flow-adaptive", tiny[0]))
+    exact = OnlinePlanner(build_planner("flow-adaptive", tiny[0]), carry_qp_rows=False)
     for k, obs in enumerate(_ticks(sc, 4)):
         goal = Goal(float(obs.tracks.xyz[0, 10, 0]) + 40.0, float(obs.tracks.xyz[0, 10, 1]))
         a = cold.plan(obs, goal=goal, num_samples=2, seed=k)
         b = online.plan(obs, goal=goal, num_samples=2, seed=k)
-        assert np.array_equal(a.ego_plan_world, b.ego_plan_world) and np.array_equal(a.nfe, b.nfe)
+        c = exact.plan(obs, goal=goal, num_samples=2, seed=k)
+        assert np.array_equal(a.ego_plan_world, c.ego_plan_world) and np.array_equal(a.nfe, c.nfe)
+        assert np.abs(a.ego_samples_world - b.ego_samples_world).max() < 1e-4 and np.array_equal(a.nfe, b.nfe)
+        assert np.array_equal(a.agents_pred_world, b.agents_pred_world)
     assert online.map_cache.hits == 3
     lat = online.latency()
     assert set(lat) == {"features", "encode", "sample", "qp", "total"} and lat["total"]["n"] == 4
     assert lat["total"]["p50"] <= lat["total"]["p99"] <= lat["total"]["max"]
+
+
+def test_online_planner_carries_the_qp_working_set_within_a_drive(tiny):
+    """The refinement hears how many steps lie between two ticks of one drive (1 here), nothing
+    on the first tick, on a new scene or with carry_qp_rows=False; with it the QP's solves on
+    the later ticks fall, on the same plans to the solver's tolerance."""
+    sc = make_scenario(seed=2, num_agents=4)
+    ticks = _ticks(sc, 4)
+    goal = Goal(float(ticks[0].tracks.xyz[0, 10, 0]) + 40.0, float(ticks[0].tracks.xyz[0, 10, 1]))
+    other = World.of_scenario(make_scenario(seed=5, num_agents=3)).observe(10)
+    solves, heard = {}, {}
+    for carry in (True, False):
+        online = OnlinePlanner(build_planner("flow-adaptive", tiny[0]), carry_qp_rows=carry)
+        refinement = online.planner.refiner
+        inner, told = refinement.refiner, []
+        real_carry, real_solve = refinement.carry_rows, inner._solver.solve_rows
+        count = [0]
+
+        def solve_rows(*args, _real=real_solve, _count=count, **kw):
+            _count[0] += 1
+            return _real(*args, **kw)
+
+        def carry_rows(steps, _real=real_carry, _told=told):
+            _told.append(steps)
+            _real(steps)
+
+        inner._solver.solve_rows, refinement.carry_rows = solve_rows, carry_rows
+        for k, obs in enumerate(ticks):
+            online.plan(obs, goal=goal, num_samples=1, seed=k)
+            if k == 0:
+                count[0] = 0  # the later ticks only
+        online.plan(other, goal=goal, num_samples=1, seed=0)
+        solves[carry], heard[carry] = count[0], told
+    assert heard[True] == [None, 1, 1, 1, None] and heard[False] == [None] * 5
+    assert solves[True] < solves[False]
 
 
 def test_graph_backend_agrees_with_eager(tiny):

@@ -269,6 +269,44 @@ def test_working_set_gives_the_all_rows_optimum():
         assert np.abs(a.positions - b.positions).max() < 1e-4
 
 
+def test_shift_rows_moves_each_block_on_and_keeps_the_goal_rows():
+    q = QPRefiner(QPConfig(), T)
+    R = q.R
+    rows = np.zeros(q.m, bool)
+    rows[[0, 5, R + R - 1, 3 * R + 2, 6 * R + 1, q.m - 1]] = True
+    moved = q.shift_rows(rows, 2)
+    assert set(np.flatnonzero(moved)) == {3, R + R - 3, 3 * R, q.m - 1}  # row 0 and point 2 of block 6 fall off
+    assert np.array_equal(q.shift_rows(rows, 0), rows)
+    assert set(np.flatnonzero(q.shift_rows(rows, R))) == {q.m - 1}
+    with pytest.raises(ValueError, match="rows must be"):
+        q.shift_rows(rows[:-1], 1)
+
+
+def test_a_rows_hint_changes_the_rounds_not_the_answer():
+    """Seeded with the rows its own solve ended with, a one-pass plan takes one solve (the
+    optimum over those rows meets every row: a superset changes nothing) and gives the same
+    optimum; seeded with every row, or with rows moved far on, the same optimum."""
+    ref = wiggly(seed=0, speed=10.0)
+    q = QPRefiner(paper_qp(unconstrained_first=False, passes=1), T)
+    calls = []
+    real = q._solver.solve_rows
+
+    def counting(*args, **kw):
+        calls.append(len(args[0]))
+        return real(*args, **kw)
+
+    q._solver.solve_rows = counting
+    base = q.refine(ref, np.zeros(2), goal=ref[-1])
+    rows, rounds = q.last_rows.copy(), len(calls)
+    assert base.ok and rows is not None and rounds == 3  # the plain start needed two more rounds
+    for hint in (rows, np.ones(q.m, bool), q.shift_rows(rows, 30)):
+        calls.clear()
+        r = q.refine(ref, np.zeros(2), goal=ref[-1], rows_hint=hint)
+        assert r.ok and np.abs(r.positions - base.positions).max() < 1e-5
+        if hint is rows:
+            assert len(calls) == 1
+
+
 def test_margin_keeps_the_smoothed_acceleration_inside_the_comfort_bound():
     from flowplan.eval.metrics import COMFORT_BOUNDS, comfort
 
