@@ -54,8 +54,9 @@ def test_online_bench_rows_and_quality(tiny):
     cold, online, graph, warm = res["rows"]
     assert warm["nfe"] == 1.0 and warm["dev"] > 0  # every timed tick warm-started: one step, another plan
     assert all(np.isfinite(r["agents_ade"]) for r in res["rows"])
-    assert online["dev"] == 0.0 and graph["dev"] < 1e-3  # the cache changes nothing, the graph ~1e-6
-    assert cold["ade"] == online["ade"] and cold["speedup"] == 1.0
+    # the caches change nothing but the QP's carried working set, to the solver's tolerance; the graph ~1e-6
+    assert online["dev"] < 1e-5 and graph["dev"] < 1e-3
+    assert abs(cold["ade"] - online["ade"]) < 1e-5 and cold["speedup"] == 1.0
     for r in res["rows"]:
         assert r["total"]["median"] <= r["total"]["p99"]
     assert "| online, torch-graph |" in format_online(res)
@@ -72,7 +73,7 @@ def test_online_bench_times_the_map_token_cache_against_recomputing(tiny_local):
     cold, online, recomputed = res["rows"]
     assert recomputed["mode"] == "online, eager torch, map tokens recomputed"
     assert online["map_token_hits"] > 0.5 and "map_token_hits" not in recomputed and "map_token_hits" not in cold
-    assert online["dev"] < 1e-3 and recomputed["dev"] == 0.0
+    assert online["dev"] < 1e-3 and recomputed["dev"] < 1e-5  # the QP's carried working set: its tolerance
     assert "map tokens reused from earlier ticks" in format_online(res)
 
 
