@@ -10,6 +10,7 @@ Shapes: Tf future steps (dt = 0.1 s), R route points, N agents.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -62,21 +63,31 @@ def idm_accel(v, gap, v_lead, p: IdmParams, v0=None):
     return np.clip(a, -p.max_brake, p.max_accel)
 
 
+def _accel_one(v: float, gap: float, v_lead: float, p: IdmParams, v0: float) -> float:
+    """:func:`idm_accel` of one driver in float arithmetic: the same numbers (the same IEEE
+    operations), ~10x faster than numpy on scalars -- :func:`idm_profile` calls it every step."""
+    v0 = max(v0, 0.1)
+    gap = max(gap, 0.1)
+    s_star = p.min_gap + max(0.0, v * p.headway + v * (v - v_lead) / (2 * math.sqrt(p.max_accel * p.decel)))
+    a = p.max_accel * (1 - (v / v0) ** p.exponent - ((s_star / gap) ** 2 if math.isfinite(gap) else 0.0))
+    return min(max(a, -p.max_brake), p.max_accel)
+
+
 def idm_profile(v: float, gap: float, v_lead: float, p: IdmParams, v0, steps: int, dt: float = DT):
     """Arc lengths (steps,) travelled and speeds (steps,) of an IDM driver for ``steps`` steps
     behind a leader ``gap`` metres ahead moving at constant ``v_lead`` (inf gap: none). ``v0``:
     the desired speed, a number or an array over the distance ahead at 1 m steps (a curve's cap)."""
     s = np.zeros(steps)
     speed = np.zeros(steps)
-    x, vv, lead = 0.0, float(v), float(gap)
-    cap = np.atleast_1d(np.asarray(v0, np.float64))
+    x, vv, lead, v_lead = 0.0, float(v), float(gap), float(v_lead)
+    cap = np.atleast_1d(np.asarray(v0, np.float64)).tolist()
     for k in range(steps):
-        v0_here = float(cap[min(int(x), len(cap) - 1)])
-        a = float(idm_accel(vv, lead - x if np.isfinite(lead) else np.inf, v_lead, p, v0_here))
+        v0_here = cap[min(int(x), len(cap) - 1)]
+        a = _accel_one(vv, lead - x if math.isfinite(lead) else math.inf, v_lead, p, v0_here)
         nv = max(0.0, vv + a * dt)
         x += 0.5 * (vv + nv) * dt
         vv = nv
-        if np.isfinite(lead):
+        if math.isfinite(lead):
             lead += v_lead * dt
         s[k], speed[k] = x, vv
     return s, speed

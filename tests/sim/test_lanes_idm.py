@@ -40,6 +40,32 @@ def test_idm_law_closed_forms():
     assert v[-1] < 0.05 and 30.0 - 2.0 - 1.0 < s[-1] < 30.0
 
 
+def test_the_profile_steps_idm_law_exactly():
+    """idm_profile's per-step law in float arithmetic gives idm_accel's numbers on scalars to the
+    bit (free road and leaders, gaps under the 0.1 m floor, desired speeds under 0.1 m/s, hard
+    braking), and the profile integrates them: each speed the last plus a dt, floored at 0."""
+    from flowplan.planner.idm import _accel_one
+
+    rng = np.random.default_rng(0)
+    for p in IDM_PRESETS.values():
+        v, v_lead, v0 = rng.uniform(0, 35, 500), rng.uniform(0, 35, 500), rng.uniform(-1, 35, 500)
+        gap = np.where(rng.random(500) < 0.3, np.inf, rng.uniform(-5, 150, 500))
+        for a, g, b, c in zip(v.tolist(), gap.tolist(), v_lead.tolist(), v0.tolist()):
+            # against idm_accel on scalars (the profile's old step; numpy's array loops may round
+            # a power differently in the last bit)
+            assert _accel_one(a, g, b, p, c) == float(idm_accel(a, g, b, p, c))
+    p = IDM_PRESETS["planner"]
+    s, speed = idm_profile(12.0, 25.0, 3.0, p, 15.0, 80)
+    prev, x, lead = 12.0, 0.0, 25.0
+    for k in range(80):
+        a = float(idm_accel(prev, lead - x, 3.0, p, 15.0))
+        nv = max(0.0, prev + a * 0.1)
+        x += 0.5 * (prev + nv) * 0.1
+        lead += 3.0 * 0.1
+        assert speed[k] == nv and s[k] == x
+        prev = nv
+
+
 def test_curve_cap():
     theta = np.linspace(0, np.pi / 2, 40)  # a quarter circle of radius 10 m after 100 m straight
     arc = np.stack([100 + 10 * np.sin(theta), 10 - 10 * np.cos(theta)], 1)
