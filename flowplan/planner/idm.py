@@ -53,24 +53,27 @@ IDM_PRESETS = {
 }
 
 
-def idm_accel(v, gap, v_lead, p: IdmParams, v0=None):
-    """IDM acceleration (vectorised). ``gap`` bumper-to-bumper metres (inf: free road)."""
-    v = np.asarray(v, np.float64)
-    v0 = np.maximum(np.asarray(p.desired_speed if v0 is None else v0, np.float64), 0.1)
-    gap = np.maximum(np.asarray(gap, np.float64), 0.1)
-    s_star = p.min_gap + np.maximum(0.0, v * p.headway + v * (v - v_lead) / (2 * np.sqrt(p.max_accel * p.decel)))
-    a = p.max_accel * (1 - (v / v0) ** p.exponent - np.where(np.isfinite(gap), (s_star / gap) ** 2, 0.0))
-    return np.clip(a, -p.max_brake, p.max_accel)
-
-
 def _accel_one(v: float, gap: float, v_lead: float, p: IdmParams, v0: float) -> float:
-    """:func:`idm_accel` of one driver in float arithmetic: the same numbers (the same IEEE
-    operations), ~10x faster than numpy on scalars -- :func:`idm_profile` calls it every step."""
+    """The IDM law of the module docstring for one driver, in float arithmetic (~10x faster than
+    numpy on scalars; :func:`idm_profile` calls it every step)."""
     v0 = max(v0, 0.1)
     gap = max(gap, 0.1)
     s_star = p.min_gap + max(0.0, v * p.headway + v * (v - v_lead) / (2 * math.sqrt(p.max_accel * p.decel)))
     a = p.max_accel * (1 - (v / v0) ** p.exponent - ((s_star / gap) ** 2 if math.isfinite(gap) else 0.0))
     return min(max(a, -p.max_brake), p.max_accel)
+
+
+def idm_accel(v, gap, v_lead, p: IdmParams, v0=None):
+    """IDM acceleration (m/s^2) of one driver (numbers: a float) or of many (arrays, broadcast:
+    an array). ``gap`` bumper-to-bumper metres (inf: free road); ``v0`` the desired speed (None:
+    ``p.desired_speed``). Every element is :func:`_accel_one`'s, so one driver's answer does not
+    depend on how it was asked."""
+    v0 = p.desired_speed if v0 is None else v0
+    if np.ndim(v) == np.ndim(gap) == np.ndim(v_lead) == np.ndim(v0) == 0:
+        return _accel_one(float(v), float(gap), float(v_lead), p, float(v0))
+    one = np.vectorize(lambda a, g, b, c: _accel_one(a, g, b, p, c), otypes=[np.float64])
+    return one(np.asarray(v, np.float64), np.asarray(gap, np.float64), np.asarray(v_lead, np.float64),
+               np.asarray(v0, np.float64))
 
 
 def idm_profile(v: float, gap: float, v_lead: float, p: IdmParams, v0, steps: int, dt: float = DT):

@@ -41,19 +41,24 @@ def test_idm_law_closed_forms():
 
 
 def test_the_profile_steps_idm_law_exactly():
-    """idm_profile's per-step law in float arithmetic gives idm_accel's numbers on scalars to the
-    bit (free road and leaders, gaps under the 0.1 m floor, desired speeds under 0.1 m/s, hard
-    braking), and the profile integrates them: each speed the last plus a dt, floored at 0."""
-    from flowplan.planner.idm import _accel_one
+    """idm_accel -- one driver, or many as arrays -- gives the IDM law written out on numpy
+    float64 scalars to the bit (free road and leaders, gaps under the 0.1 m floor, desired
+    speeds under 0.1 m/s, hard braking), and idm_profile integrates it: each speed the last
+    plus a dt, floored at 0."""
+    def law(v, gap, v_lead, p, v0):  # the module docstring's formula, numpy scalars
+        v, gap, v_lead, v0 = (np.float64(x) for x in (v, gap, v_lead, v0))
+        v0, gap = np.maximum(v0, 0.1), np.maximum(gap, 0.1)
+        s_star = p.min_gap + np.maximum(0.0, v * p.headway + v * (v - v_lead) / (2 * np.sqrt(p.max_accel * p.decel)))
+        a = p.max_accel * (1 - (v / v0) ** p.exponent - ((s_star / gap) ** 2 if np.isfinite(gap) else 0.0))
+        return float(np.clip(a, -p.max_brake, p.max_accel))
 
     rng = np.random.default_rng(0)
     for p in IDM_PRESETS.values():
         v, v_lead, v0 = rng.uniform(0, 35, 500), rng.uniform(0, 35, 500), rng.uniform(-1, 35, 500)
         gap = np.where(rng.random(500) < 0.3, np.inf, rng.uniform(-5, 150, 500))
-        for a, g, b, c in zip(v.tolist(), gap.tolist(), v_lead.tolist(), v0.tolist()):
-            # against idm_accel on scalars (the profile's old step; numpy's array loops may round
-            # a power differently in the last bit)
-            assert _accel_one(a, g, b, p, c) == float(idm_accel(a, g, b, p, c))
+        many = idm_accel(v, gap, v_lead, p, v0)
+        for i, (a, g, b, c) in enumerate(zip(v.tolist(), gap.tolist(), v_lead.tolist(), v0.tolist())):
+            assert idm_accel(a, g, b, p, c) == law(a, g, b, p, c) == many[i]
     p = IDM_PRESETS["planner"]
     s, speed = idm_profile(12.0, 25.0, 3.0, p, 15.0, 80)
     prev, x, lead = 12.0, 0.0, 25.0
