@@ -71,7 +71,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import piqp
@@ -424,14 +424,38 @@ class _BandedIpm(_Backend):
 def smooth_path(path: np.ndarray, sigma: float) -> np.ndarray:
     """Gaussian filter (std ``sigma`` steps) along a (T + 1, 2) path, the first point kept;
     the ends are mirrored about their points so a straight line stays a straight line."""
+    return _smooth(np.ascontiguousarray(path, np.float64), _gauss_weights(float(sigma)))
+
+
+@lru_cache(maxsize=8)
+def _gauss_weights(sigma: float) -> np.ndarray:
     r = max(1, int(round(3 * sigma)))
     w = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
-    w /= w.sum()
-    head = 2 * path[0] - path[r:0:-1]
-    tail = 2 * path[-1] - path[-2:-r - 2:-1]
-    ext = np.vstack([head, path, tail])
-    out = np.stack([np.convolve(ext[:, i], w, mode="valid") for i in range(2)], 1)
-    out[0] = path[0]
+    return w / w.sum()
+
+
+@njit(cache=True)
+def _smooth(path, w):
+    """:func:`smooth_path` with the filter ``w`` (2r + 1,): the path mirrored about each end
+    point (index -i is 2 p_0 - p_i, index n - 1 + i is 2 p_(n-1) - p_(n-1-i)), filtered, the first
+    point kept."""
+    n = path.shape[0]
+    r = (w.shape[0] - 1) // 2
+    out = np.empty_like(path)
+    for a in range(2):
+        for i in range(n):
+            t = 0.0
+            for j in range(-r, r + 1):
+                k = i + j
+                if k < 0:
+                    v = 2 * path[0, a] - path[min(-k, n - 1), a]
+                elif k > n - 1:
+                    v = 2 * path[n - 1, a] - path[max(2 * (n - 1) - k, 0), a]
+                else:
+                    v = path[k, a]
+                t += w[j + r] * v
+            out[i, a] = t
+        out[0, a] = path[0, a]
     return out
 
 
@@ -475,7 +499,7 @@ class QPRefiner:
         self._sw = 2 * T + R
         self._sg = 2 * T + 2 * R
         # jerk rows over [p_-2, p_-1, p_0, p_1 .. p_T]: the fixed three points' part and the variables'
-        d3 = np.array([-1.0, 3.0, -3.0, 1.0]) / cfg.dt**3
+        self._d3 = d3 = np.array([-1.0, 3.0, -3.0, 1.0]) / cfg.dt**3
         full = np.zeros((T, T + 3))
         for k in range(T):
             full[k, k:k + 4] = d3
@@ -497,6 +521,7 @@ class QPRefiner:
         scale[2 * R:4 * R] = 0.25 * cfg.w_lim
         scale[4 * R:7 * R] = 0.05
         self._row_scale = scale
+        self._tol_rows = np.full(self.m, 10 * cfg.eps)  # a row the working set's answer violates by more
         x_l = np.full(self.n, -1.0)
         x_l[self._sa:] = 0.0
         self._x_l, self._x_u = x_l, np.full(self.n, np.inf)
@@ -771,29 +796,24 @@ class QPRefiner:
         solver set-up either way). Returns (x, status, the final rows as a mask or None)."""
         G = self._G
         G.data[:] = G_data
-        band = self._row_scale
         keep = np.zeros(self.m, bool)
         keep[self.m - 4:] = True  # the goal box
+        g = np.empty(self.m)
         for E in starts:
             x0 = np.zeros(self.n)
             x0[:self.T], x0[self.T:2 * self.T] = E[1:, 0], E[1:, 1]
-            g0 = G @ x0
-            keep |= (g0 > h_u - band) | (g0 < h_l + band)
+            _mark_rows(G.indptr, G.indices, G_data, x0, h_l, h_u, -self._row_scale, keep, g)
         if hint is not None:
             keep |= hint
         reuse = warm is not None and not (keep & ~warm).any()
         if warm is not None:
             keep |= warm
-        tol = 10 * self.cfg.eps
         for _ in range(4):
             x, status = self._solver.solve_rows(np.flatnonzero(keep), c, G_data, h_l, h_u, x_l, x_u, reuse=reuse)
             if x is None:
                 return x, status, None
-            gx = G @ x
-            bad = ~keep & ((gx > h_u + tol) | (gx < h_l - tol))
-            if not bad.any():
+            if not _mark_rows(G.indptr, G.indices, G_data, x, h_l, h_u, self._tol_rows, keep, g):
                 return x, status, keep
-            keep |= bad
             reuse = False
         return (*self._solver.solve(c, G_data, h_l, h_u, x_l, x_u, fresh=True), None)
 
@@ -842,14 +862,9 @@ class QPRefiner:
         """(merit, :meth:`excess`, the non-holonomic rows' excess) of ``path``: the line search
         reads the excess the merit already computed."""
         cfg = self.cfg
-        dev = path - ref
-        d = dev[1:]
-        dd = dev[1:] - dev[:-1]
-        cost = cfg.w_track * (d[:-1] ** 2).sum() + cfg.w_terminal * ((path[-1] - goal) ** 2).sum() \
-            + cfg.w_smooth * (dd ** 2).sum()
-        if cfg.w_jerk > 0:
-            jerk = self._J_fixed @ self._ghost + self._J_var @ path[1:]
-            cost += cfg.w_jerk * (jerk ** 2).sum()
+        path = np.ascontiguousarray(path, np.float64)
+        cost = _path_cost(path, np.ascontiguousarray(ref, np.float64), float(goal[0]), float(goal[1]), self._ghost,
+                          cfg.w_track, cfg.w_terminal, cfg.w_smooth, cfg.w_jerk, self._d3)
         viol_a, viol_w, viol_g, viol_nh = self._excess_parts(path, goal, fallback)
         merit = cost + cfg.w_acc * viol_a + cfg.w_omega * (viol_w + viol_nh) + cfg.w_goal * viol_g
         return float(merit), (viol_a, viol_w + viol_nh, viol_g), viol_nh
@@ -877,6 +892,61 @@ class QPRefiner:
         if self._dirs is not None:
             self._dirs = [(path, fallback, u), *self._dirs[:1]]
         return va, vw, vg, vnh
+
+
+@njit(cache=True)
+def _mark_rows(indptr, indices, data, x, h_l, h_u, margin, keep, g):
+    """g = G x (G in CSC: ``indptr``, ``indices``, ``data``) and every row outside ``keep`` whose
+    g is beyond its bounds widened by ``margin`` (m,) -- h_l - margin <= g <= h_u + margin -- added
+    to ``keep``. Returns whether one was added. (The working set's test of its start points,
+    with a negative margin, and of its answers; compiled, as scipy's product and numpy's masks
+    cost ~15 us a test here.)"""
+    m = g.shape[0]
+    for i in range(m):
+        g[i] = 0.0
+    for j in range(x.shape[0]):
+        xj = x[j]
+        if xj != 0.0:
+            for e in range(indptr[j], indptr[j + 1]):
+                g[indices[e]] += data[e] * xj
+    added = False
+    for i in range(m):
+        if not keep[i] and (g[i] > h_u[i] + margin[i] or g[i] < h_l[i] - margin[i]):
+            keep[i] = True
+            added = True
+    return added
+
+
+@njit(cache=True)
+def _path_cost(path, ref, gx, gy, ghost, w_track, w_terminal, w_smooth, w_jerk, d3):
+    """The QP's cost (module docstring) of ``path`` (T + 1, 2) against ``ref``: tracking of the
+    points 1 .. T - 1, the terminal point against the goal (gx, gy), the deviations' differences,
+    and (w_jerk > 0) the jerk ``d3`` (4,) of [ghost (3, 2), path[1:]]. One compiled loop: the
+    merit line search evaluates it 3-5 times per plan, where numpy's temporaries cost ~30 us."""
+    T = path.shape[0] - 1
+    track = 0.0
+    smooth = 0.0
+    for a in range(2):
+        prev = path[0, a] - ref[0, a]
+        for k in range(1, T + 1):
+            d = path[k, a] - ref[k, a]
+            if k < T:
+                track += d * d
+            e = d - prev
+            smooth += e * e
+            prev = d
+    tx, ty = path[T, 0] - gx, path[T, 1] - gy
+    cost = w_track * track + w_terminal * (tx * tx + ty * ty) + w_smooth * smooth
+    if w_jerk > 0:
+        jerk = 0.0
+        for a in range(2):
+            for k in range(T):
+                j = 0.0
+                for i in range(4):  # the point k + i of [p_-2, p_-1, p_0 (the ghost), p_1 .. p_T]
+                    j += d3[i] * (ghost[k + i, a] if k + i < 3 else path[k + i - 2, a])
+                jerk += j * j
+        cost += w_jerk * jerk
+    return cost
 
 
 @njit(cache=True)
