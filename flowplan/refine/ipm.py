@@ -105,7 +105,7 @@ def _step_to_boundary(v, dv, alpha):
 
 
 @njit(cache=True)
-def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
+def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter, x0, lam0, delta):
     """Solve the QP of the module docstring.
 
     Hb (n, p + 1) lower band of H (Hb[i, k] = H(i, i - k)); q (n,); the m rows: cols (m, K) their
@@ -118,7 +118,15 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
     residual stops falling -- and then grows -- in float64 once the barrier terms span ~30
     orders of magnitude: the multipliers of the active rows carry the rounding, not x. On
     degenerate problems x still converges linearly there, the error about a tenth of the last
-    step.) Returns (x (n,), s (m,) slacks, status, iterations)."""
+    step.)
+
+    Start: x = 0 with every row's z and lam positive (``delta`` <= 0), or -- ``delta`` > 0, a
+    warm start -- x = ``x0`` (n,), each row's multiplier ``lam0`` (m,) (0 for a row the guess
+    has none for) and z, s the row's values at x0, every one moved at least ``delta`` into the
+    interior (a soft row's lam into [delta w, (1 - delta) w]). From the answer of a similar
+    problem (the refinement's second pass, linearised at the first's answer) that takes ~30 %
+    fewer iterations than the cold start; the answer is the same to the tolerance.
+    Returns (x (n,), s (m,) slacks, status, iterations, lam (m,) the rows' multipliers)."""
     n, w1 = Hb.shape
     p = w1 - 1
     m, K = cols.shape
@@ -144,8 +152,27 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
     mu = np.zeros(m)
     # start: x = 0; every complementary pair positive and the dual residual of the slacks zero
     n_pairs = 0
+    warm = delta > 0.0
+    if warm:
+        for j in range(n):
+            x[j] = x0[j]
     for i in range(m):
-        if soft[i]:
+        if warm:  # the guess, each pair at least delta inside (a'x - s + z = b where it can)
+            t = 0.0
+            for k in range(nk[i]):
+                t += vals[i, k] * x[cols[i, k]]
+            if soft[i]:
+                s[i] = max(t - b[i], 0.0) + delta
+                z[i] = max(b[i] - t + s[i], delta)
+                li = min(max(lam0[i], delta * w[i]), (1.0 - delta) * w[i])
+                lam[i] = li
+                mu[i] = w[i] - li
+                n_pairs += 2
+            else:
+                z[i] = max(b[i] - t, delta)
+                lam[i] = max(lam0[i], delta)
+                n_pairs += 1
+        elif soft[i]:
             s[i] = max(-b[i], 0.0) + 1.0
             z[i] = s[i] + b[i]  # >= 1
             lam[i] = 0.5 * w[i]
@@ -231,7 +258,7 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
             x_max = max(x_max, abs(x[j]))
         if gap <= tol * scale_w and err_p <= 1e-9 * scale_b and err_s <= 1e-9 * scale_w \
                 and (err_d <= 1e-9 * scale_d or step <= 1e-9 * (1.0 + x_max)):
-            return x, s, SOLVED, it
+            return x, s, SOLVED, it, lam
         # the reduced Newton matrix H + A' Theta^-1 A
         for j in range(n):
             for k in range(p + 1):
@@ -257,7 +284,7 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
             for j in range(n):
                 M[j, 0] *= 1.0 + 1e-10
             if not _factor(M, L, inv_diag):
-                return x, s, NOT_PD, it
+                return x, s, NOT_PD, it, lam
         # predictor (affine) and corrector directions share the factorisation
         for phase in range(2):
             for i in range(m):
@@ -316,12 +343,12 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter):
             if soft[i]:
                 s[i] += alpha * ds[i]
                 mu[i] += alpha * dmu[i]
-    return x, s, MAX_ITER, max_iter
+    return x, s, MAX_ITER, max_iter, lam
 
 
 @njit(cache=True)
 def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_all, h_l, h_u, rows,
-                    extra_cols, extra_vals, extra_b, tol, max_iter):
+                    extra_cols, extra_vals, extra_b, tol, max_iter, x_warm, lam_warm, delta):
     """The refinement QP as its caller writes it, solved by :func:`solve_banded_qp`: rows
     h_l <= G x <= h_u (either side may be infinite) whose values sit in ``data`` (G's values
     with a zero appended) at ``pos`` (m, K) -- ``cols_all`` (m, K) their variables in the banded
@@ -329,8 +356,11 @@ def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_al
     ``slack_col``; only the rows ``rows`` are kept, and ``extra_*`` adds hard one-sided rows. The
     cost is 1/2 x'Hx + c'x over the caller's n_all columns, the banded variables being columns
     ``orig``. Each finite side becomes a one-sided row (soft where its slack loosens it, at the
-    slack's price in ``c`` per unit of the row). Returns (x (n_all,) in the caller's columns,
-    slacks included, status)."""
+    slack's price in ``c`` per unit of the row). ``delta`` > 0: start from the answer of a
+    similar problem, ``x_warm`` (n_all,) and ``lam_warm`` (m_all, 2), the multipliers of each
+    row's upper and lower side (:func:`solve_banded_qp`'s warm start; the extra rows start at
+    zero). Returns (x (n_all,) in the caller's columns, slacks included, status, the multipliers
+    (m_all, 2) of the rows ``rows``, zero elsewhere, the iterations)."""
     K = cols_all.shape[1]
     nr = 0
     for r in rows:
@@ -344,6 +374,9 @@ def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_al
     soft = np.zeros(m, np.bool_)
     scol = np.full(m, -1, np.int64)
     sscale = np.ones(m)
+    row_of = np.full(m, -1, np.int64)  # the caller's row and side of each one-sided row
+    side_of = np.zeros(m, np.int64)
+    lam0 = np.zeros(m)
     i = 0
     for r in rows:
         sc = data[slack_pos[r]]
@@ -356,6 +389,9 @@ def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_al
                 cols[i, k] = cols_all[r, k]
                 vals[i, k] = sign * data[pos[r, k]]
             b[i] = bound
+            row_of[i], side_of[i] = r, side
+            if delta > 0.0:
+                lam0[i] = lam_warm[r, side]
             if sign * sc < 0.0:  # the slack loosens this side
                 soft[i] = True
                 sscale[i] = abs(sc)
@@ -370,13 +406,19 @@ def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_al
         i += 1
     n = orig.shape[0]
     q = np.empty(n)
+    x0 = np.zeros(n)
     for j in range(n):
         q[j] = c[orig[j]]
-    x_int, s, status, _ = solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter)
+        if delta > 0.0:
+            x0[j] = x_warm[orig[j]]
+    x_int, s, status, iters, lam = solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter, x0, lam0, delta)
     x = np.zeros(n_all)
     for j in range(n):
         x[orig[j]] = x_int[j]
+    lam_rows = np.zeros((h_l.shape[0], 2))
     for i in range(m):  # a slack column shared by two sides of one interval: the larger
         if soft[i]:
             x[scol[i]] = max(x[scol[i]], s[i] / sscale[i])
-    return x, status
+        if row_of[i] >= 0:
+            lam_rows[row_of[i], side_of[i]] = lam[i]
+    return x, status, lam_rows, iters

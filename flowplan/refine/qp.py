@@ -85,6 +85,10 @@ from flowplan.refine.kinematics import (Violations, _car_directions, _fill_direc
 
 SOLVERS = ("ipm", "piqp", "osqp", "clarabel")
 _WIDE = 1e3  # m/s: the bound of a row that does not apply at a point
+#: how far (in each row's units) a warm start of the interior-point solver moves the last answer's
+#: row values and multipliers into the interior (:func:`~flowplan.refine.ipm.solve_banded_qp`):
+#: 0.01-0.1 took the same ~11 iterations on the second passes of model plans (cold: ~16)
+WARM_DELTA = 0.03
 _WARMED: set[str] = set()  # the solvers whose refinement this process has run once (QPRefiner._warm_up)
 
 #: summed excess (m/s, over the plan's rows, beyond their ``creep``) of the non-holonomic rows
@@ -211,7 +215,10 @@ class _Backend:
     #: whether :meth:`solve_rows` solves with a subset of the rows (else the QP keeps them all)
     subsets = False
 
-    def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u):  # pragma: no cover - interface
+    def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False, warm=False):  # pragma: no cover
+        """``reuse``: the rows are those of the last solve (a solver may update it in place);
+        ``warm``: the last solve was of the same plan (its previous pass or working-set round),
+        so its answer may start this one. Neither may change the answer beyond the tolerance."""
         raise NotImplementedError
 
 
@@ -249,7 +256,7 @@ class _Piqp(_Backend):
 
     subsets = True
 
-    def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False):
+    def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False, warm=False):
         """Solve with only the constraint rows ``rows`` (sorted index array): set up afresh, or
         with ``reuse`` (the rows of this solver's last solve, so the same sparsity pattern)
         by updating the values in place -- no new symbolic factorisation."""
@@ -392,17 +399,22 @@ class _BandedIpm(_Backend):
         for k in range(p + 1):
             self._Hb[k:, k] = np.diagonal(full, -k)
         self.nd, self.n, self.tol, self.max_iter = nd, n, cfg.eps * 1e-6, cfg.max_iter
+        self._last = None  # (x, multipliers (m, 2)) of the last solve, for a warm one
+        self.warm_delta = WARM_DELTA  # 0: every solve starts cold
+        self.iterations = 0  # interior-point iterations of the solved solves so far (benchmarks read it)
+        self._no_x, self._no_lam = np.zeros(n), np.zeros((0, 2))
 
     def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True):
-        return self._solve(None, c, G_data, h_l, h_u, x_l, x_u)
+        return self._solve(None, c, G_data, h_l, h_u, x_l, x_u, warm=not fresh)
 
     subsets = True
 
-    def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False):
-        """Solve with only the rows ``rows`` (nothing is set up, so ``reuse`` changes nothing)."""
-        return self._solve(rows, c, G_data, h_l, h_u, x_l, x_u)
+    def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False, warm=False):
+        """Solve with only the rows ``rows`` (nothing is set up, so ``reuse`` changes nothing);
+        ``warm``: start from the last solve's answer and multipliers (:data:`WARM_DELTA`)."""
+        return self._solve(rows, c, G_data, h_l, h_u, x_l, x_u, warm)
 
-    def _solve(self, rows, c, G_data, h_l, h_u, x_l, x_u):
+    def _solve(self, rows, c, G_data, h_l, h_u, x_l, x_u, warm=False):
         nd, K = self.nd, self._cols.shape[1]
         extra = [np.zeros((0, K), np.int64), np.zeros((0, K)), np.zeros(0)]
         if np.isfinite(x_l[:nd]).any() or np.isfinite(x_u[:nd]).any():  # the trust radius: hard rows
@@ -413,11 +425,16 @@ class _BandedIpm(_Backend):
             vals[:len(at_u), 0], vals[len(at_u):, 0] = 1.0, -1.0
             extra = [cols, vals, np.concatenate([x_u[at_u], -x_l[at_l]])]
         rows = np.arange(len(h_l)) if rows is None else np.asarray(rows, np.int64)
-        x, status = self._ipm.solve_two_sided(
+        last, self._last = (self._last if warm else None), None
+        x_w, lam_w, delta = (*last, self.warm_delta) if last is not None else (self._no_x, self._no_lam, 0.0)
+        x, status, lam, iters = self._ipm.solve_two_sided(
             self._Hb, self._orig, self.n, np.asarray(c, np.float64), np.append(G_data, 0.0), self._pos,
-            self._slack_pos, self._slack_col, self._cols, h_l, h_u, rows, *extra, self.tol, self.max_iter)
+            self._slack_pos, self._slack_col, self._cols, h_l, h_u, rows, *extra, self.tol, self.max_iter,
+            x_w, lam_w, delta)
         if status != self._ipm.SOLVED:
             return None, f"failed: ipm {self._ipm.STATUS_NAMES[status]}"
+        self._last = (x, lam)
+        self.iterations += iters
         return x, "solved"
 
 
@@ -792,8 +809,10 @@ class QPRefiner:
         ``warm``: the final rows of this plan's previous pass, whose solver is still set up: the
         second pass starts from exactly those and updates that solver's values in place (no new
         set-up, 0.17 ms) -- re-linearised at the first pass's answer, the rows that bind there
-        are the likeliest to bind again. ``hint``: more rows (a mask) for the first set (a new
-        solver set-up either way). Returns (x, status, the final rows as a mask or None)."""
+        are the likeliest to bind again; our interior-point solver starts from that pass's answer
+        and multipliers, as every later round does from the last round's. ``hint``: more rows (a
+        mask) for the first set (a new solver set-up either way). Returns (x, status, the final
+        rows as a mask or None)."""
         G = self._G
         G.data[:] = G_data
         keep = np.zeros(self.m, bool)
@@ -808,13 +827,15 @@ class QPRefiner:
         reuse = warm is not None and not (keep & ~warm).any()
         if warm is not None:
             keep |= warm
+        start = warm is not None  # the solver's last solve was this plan's previous pass
         for _ in range(4):
-            x, status = self._solver.solve_rows(np.flatnonzero(keep), c, G_data, h_l, h_u, x_l, x_u, reuse=reuse)
+            x, status = self._solver.solve_rows(np.flatnonzero(keep), c, G_data, h_l, h_u, x_l, x_u, reuse=reuse,
+                                                warm=start)
             if x is None:
                 return x, status, None
             if not _mark_rows(G.indptr, G.indices, G_data, x, h_l, h_u, self._tol_rows, keep, g):
                 return x, status, keep
-            reuse = False
+            reuse, start = False, True
         return (*self._solver.solve(c, G_data, h_l, h_u, x_l, x_u, fresh=True), None)
 
     def _directions(self, path: np.ndarray, fallback: np.ndarray) -> np.ndarray:

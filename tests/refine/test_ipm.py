@@ -39,8 +39,9 @@ def test_banded_cholesky_solves_like_dense_algebra():
     assert not ipm._factor(_band(-A, p), L, inv_diag)  # not positive definite: reported, not NaN
 
 
-def _solve(H, q, rows, b, w=None, soft=None):
-    """The kernel on a tiny problem: rows as dense (m, n) coefficient arrays."""
+def _solve(H, q, rows, b, w=None, soft=None, x0=None, lam0=None, delta=0.0, lam=False):
+    """The kernel on a tiny problem: rows as dense (m, n) coefficient arrays; (x, s, status,
+    iterations), and the multipliers with ``lam``. ``delta`` > 0: warm from x0, lam0."""
     H = np.asarray(H, float)
     n = len(H)
     rows = np.atleast_2d(np.asarray(rows, float))
@@ -48,8 +49,11 @@ def _solve(H, q, rows, b, w=None, soft=None):
     m = len(rows)
     soft = np.zeros(m, bool) if soft is None else np.asarray(soft, bool)
     w = np.zeros(m) if w is None else np.asarray(w, float)
-    return ipm.solve_banded_qp(_band(H, n - 1), np.asarray(q, float), cols, rows, np.asarray(b, float), w, soft,
-                               1e-12, 100)
+    x0 = np.zeros(n) if x0 is None else np.asarray(x0, float)
+    lam0 = np.zeros(m) if lam0 is None else np.asarray(lam0, float)
+    out = ipm.solve_banded_qp(_band(H, n - 1), np.asarray(q, float), cols, rows, np.asarray(b, float), w, soft,
+                              1e-12, 100, x0, lam0, delta)
+    return out if lam else out[:4]
 
 
 @pytest.mark.parametrize("w, x_opt, s_opt", [(None, 1.0, 0.0), (1.0, 2.0, 1.0), (5.0, 1.0, 0.0)])
@@ -85,6 +89,50 @@ def test_zero_coefficients_anywhere_in_a_row_change_nothing():
     x2, _, status2, _ = _solve(H, q, rows[:2], [2.0, 9.0])
     assert status2 == ipm.SOLVED
     np.testing.assert_allclose(x, x2, atol=1e-9)
+
+
+def test_a_warm_start_reaches_the_same_optimum_from_any_guess():
+    """The warm start (delta > 0) from the answer itself, from a perturbed problem's answer and
+    from a guess that violates every row: the closed-form optimum each time, with the KKT
+    multipliers; from the answer it takes fewer iterations than cold."""
+    # min |x - (2, 1)|^2  s.t.  x0 + x1 <= 2 (hard), x0 - x1 <= 5 (idle), x0 <= 1.2 + s at w = 0.5 per
+    # unit (soft). Holding x0 at 1.2 would need lam2 = 1.2 > w, so the slack is used: lam2 = 0.5, and
+    # 2 (x0 - 2) + lam0 + 0.5 = 0, 2 (x1 - 1) + lam0 = 0, x0 + x1 = 2  ->  x = (1.375, 0.625), lam0 = 0.75
+    H, q = 2 * np.eye(2), -2 * np.array([2.0, 1.0])
+    rows, b, w, soft = [[1.0, 1.0], [1.0, -1.0], [1.0, 0.0]], [2.0, 5.0, 1.2], [0.0, 0.0, 0.5], [False, False, True]
+    x_opt, lam_opt = np.array([1.375, 0.625]), np.array([0.75, 0.0, 0.5])
+    x, s, status, cold_iters, lam = _solve(H, q, rows, b, w, soft, lam=True)
+    assert status == ipm.SOLVED
+    np.testing.assert_allclose(x, x_opt, atol=1e-9)
+    np.testing.assert_allclose(lam, lam_opt, atol=1e-8)
+    assert abs(s[2] - 0.175) < 1e-9
+    guesses = [(x, lam), (x + 0.05, lam * 1.3), (np.array([5.0, 5.0]), np.zeros(3))]
+    for k, (x0, lam0) in enumerate(guesses):
+        for delta in (0.01, 0.1):
+            xw, sw, st, iters, lw = _solve(H, q, rows, b, w, soft, x0=x0, lam0=lam0, delta=delta, lam=True)
+            assert st == ipm.SOLVED
+            np.testing.assert_allclose(xw, x_opt, atol=1e-9)
+            np.testing.assert_allclose(lw, lam_opt, atol=1e-8)
+            assert abs(sw[2] - 0.175) < 1e-9
+            if k == 0:
+                assert iters < cold_iters
+
+
+def test_the_second_pass_warm_start_keeps_the_plans_to_the_tolerance():
+    """The refinement's second pass (and later working-set rounds) start from the last solve's
+    answer: against every solve started cold, the same statuses and passes, plans within 1e-5 m,
+    and fewer interior-point iterations in all."""
+    warm, cold = QPRefiner(QPConfig(solver="ipm")), QPRefiner(QPConfig(solver="ipm"))
+    cold._solver.warm_delta = 0.0
+    warm._solver.iterations = cold._solver.iterations = 0  # the first refiner of a process warms up numba
+    two_pass = 0
+    for ref in _plans(12, seed=3):
+        a, b = warm.refine(ref, np.zeros(2), goal=ref[-1]), cold.refine(ref, np.zeros(2), goal=ref[-1])
+        assert a.status == b.status == "solved" and a.passes == b.passes
+        assert np.abs(a.positions - b.positions).max() < 1e-5
+        two_pass += a.passes == 2
+    assert two_pass >= 3
+    assert warm._solver.iterations < 0.85 * cold._solver.iterations  # 254 against 316 when written
 
 
 def test_infeasible_hard_rows_end_with_a_status():
