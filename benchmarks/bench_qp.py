@@ -95,8 +95,8 @@ def _residual_probe(q: QPRefiner) -> list[float]:
         check(x, G_data, h_l, h_u)
         return x, st
 
-    def solve_rows(rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False):
-        x, st = sub(rows, c, G_data, h_l, h_u, x_l, x_u, reuse)
+    def solve_rows(rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False, warm=False):
+        x, st = sub(rows, c, G_data, h_l, h_u, x_l, x_u, reuse=reuse, warm=warm)
         check(x, G_data, h_l, h_u, rows)
         return x, st
 

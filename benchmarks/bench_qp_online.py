@@ -26,24 +26,12 @@ from flowplan.data.sources import read_scenarios
 from flowplan.eval.latency import untrained_checkpoint
 from flowplan.planner import build_planner
 from flowplan.planner.online import OnlinePlanner
-from flowplan.refine import ipm
 from flowplan.sim.replay import NotDrivable, ReplaySim
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = [REPO.parent / "shared" / "data" / "womd" / "womd_scenario_input.tfrecord",
         REPO.parent / "shared" / "data" / "womd" / "motion_data_one_scenario.tfrecord",
         REPO / "runs" / "demo" / "data" / "scenarios-0002.tfrecord"]
-
-
-class _Solves:
-    """Counts the interior-point solves (the compiled solver's entry point, wrapped)."""
-
-    def __init__(self):
-        self.n, self._real = 0, ipm.solve_two_sided
-
-    def __call__(self, *args):
-        self.n += 1
-        return self._real(*args)
 
 
 def main() -> None:
@@ -62,8 +50,6 @@ def main() -> None:
     files = [f for f in (args.data or DATA) if Path(f).exists()]
     if not files:
         raise SystemExit("bench_qp_online: none of the scenario files exists (--data)")
-    counter = _Solves()
-    ipm.solve_two_sided = counter  # the refiner's solver calls it through the module
     with tempfile.TemporaryDirectory(prefix="flowplan-qp-online-") as tmp:
         ck = args.checkpoint or untrained_checkpoint(args.preset, Path(tmp) / f"{args.preset}-untrained.pt")
         precision = "bf16-gemm" if args.checkpoint is None else "fp32"
@@ -88,14 +74,14 @@ def main() -> None:
                 for carry, online in planners.items():
                     sim = sims[carry]
                     obs = sim.world.observe(sim.t)
-                    counter.n = 0
+                    solver = online.planner.refiner.refiner._solver  # the interior-point solver's counters
+                    before = solver.solves
                     plans[carry] = online.plan(obs, goal=sim.goal(obs), num_samples=1, seed=k)
                     if k >= args.skip:
-                        stats[carry]["solves"].append(counter.n)
+                        stats[carry]["solves"].append(solver.solves - before)
                         stats[carry]["qp_ms"].append(plans[carry].timings_ms["qp"])
                     sim.advance(None)
                 diff = max(diff, float(np.abs(plans[True].ego_plan_world - plans[False].ego_plan_world).max()))
-    ipm.solve_two_sided = counter._real
     rows = []
     print(f"checkpoint {args.checkpoint or args.preset + ' (seeded, untrained)'}, {used} scene(s) x {args.ticks} "
           f"ticks ({args.skip} skipped each), warm start {args.warm_start}, {args.threads} threads")

@@ -401,8 +401,12 @@ class _BandedIpm(_Backend):
         self.nd, self.n, self.tol, self.max_iter = nd, n, cfg.eps * 1e-6, cfg.max_iter
         self._last = None  # (x, multipliers (m, 2)) of the last solve, for a warm one
         self.warm_delta = WARM_DELTA  # 0: every solve starts cold
-        self.iterations = 0  # interior-point iterations of the solved solves so far (benchmarks read it)
+        # counters for tests and benchmarks: interior-point solves so far, and the iterations of
+        # those that were solved
+        self.solves = self.iterations = 0
         self._no_x, self._no_lam = np.zeros(n), np.zeros((0, 2))
+        K = self._cols.shape[1]
+        self._no_extra = (np.zeros((0, K), np.int64), np.zeros((0, K)), np.zeros(0))
 
     def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True):
         return self._solve(None, c, G_data, h_l, h_u, x_l, x_u, warm=not fresh)
@@ -415,27 +419,37 @@ class _BandedIpm(_Backend):
         return self._solve(rows, c, G_data, h_l, h_u, x_l, x_u, warm)
 
     def _solve(self, rows, c, G_data, h_l, h_u, x_l, x_u, warm=False):
-        nd, K = self.nd, self._cols.shape[1]
-        extra = [np.zeros((0, K), np.int64), np.zeros((0, K)), np.zeros(0)]
-        if np.isfinite(x_l[:nd]).any() or np.isfinite(x_u[:nd]).any():  # the trust radius: hard rows
-            at_u, at_l = np.flatnonzero(np.isfinite(x_u[:nd])), np.flatnonzero(np.isfinite(x_l[:nd]))
-            where = np.argsort(self._orig)  # a column's banded index
-            cols = np.repeat(where[np.concatenate([at_u, at_l])][:, None], K, 1)
-            vals = np.zeros(cols.shape)
-            vals[:len(at_u), 0], vals[len(at_u):, 0] = 1.0, -1.0
-            extra = [cols, vals, np.concatenate([x_u[at_u], -x_l[at_l]])]
         rows = np.arange(len(h_l)) if rows is None else np.asarray(rows, np.int64)
-        last, self._last = (self._last if warm else None), None
-        x_w, lam_w, delta = (*last, self.warm_delta) if last is not None else (self._no_x, self._no_lam, 0.0)
         x, status, lam, iters = self._ipm.solve_two_sided(
             self._Hb, self._orig, self.n, np.asarray(c, np.float64), np.append(G_data, 0.0), self._pos,
-            self._slack_pos, self._slack_col, self._cols, h_l, h_u, rows, *extra, self.tol, self.max_iter,
-            x_w, lam_w, delta)
+            self._slack_pos, self._slack_col, self._cols, h_l, h_u, rows, *self._extra(x_l, x_u), self.tol,
+            self.max_iter, *self._start(warm))
+        return self._finish(x, status, lam, iters)
+
+    def _start(self, warm: bool):
+        """(x, multipliers, delta) a solve starts from: the last solve's answer where ``warm``."""
+        last, self._last = (self._last if warm else None), None
+        return (*last, self.warm_delta) if last is not None else (self._no_x, self._no_lam, 0.0)
+
+    def _finish(self, x, status, lam, iters):
+        self.solves += 1
         if status != self._ipm.SOLVED:
             return None, f"failed: ipm {self._ipm.STATUS_NAMES[status]}"
         self._last = (x, lam)
         self.iterations += iters
         return x, "solved"
+
+    def _extra(self, x_l, x_u):
+        """The trust radius's variable bounds as hard rows (cols, vals, b), or none."""
+        nd, K = self.nd, self._cols.shape[1]
+        if not (np.isfinite(x_l[:nd]).any() or np.isfinite(x_u[:nd]).any()):
+            return self._no_extra
+        at_u, at_l = np.flatnonzero(np.isfinite(x_u[:nd])), np.flatnonzero(np.isfinite(x_l[:nd]))
+        where = np.argsort(self._orig)  # a column's banded index
+        cols = np.repeat(where[np.concatenate([at_u, at_l])][:, None], K, 1)
+        vals = np.zeros(cols.shape)
+        vals[:len(at_u), 0], vals[len(at_u):, 0] = 1.0, -1.0
+        return cols, vals, np.concatenate([x_u[at_u], -x_l[at_l]])
 
 
 def smooth_path(path: np.ndarray, sigma: float) -> np.ndarray:
@@ -562,7 +576,6 @@ class QPRefiner:
     def _build_pattern(self):
         T, R = self.T, self.R
         rows, cols = [], []
-        self._pt_slots = []  # (row block, k) -> entries for points k-1, k, k+1 (x and y)
         entry = 0
         slot_index = np.full((7, R, 3, 2), -1, dtype=np.int64)  # block, row, offset, axis -> COO entry
         slack_entries = []
@@ -599,24 +612,17 @@ class QPRefiner:
         order = np.lexsort((rows, cols))  # CSC order: by column, then row
         csc_pos = np.empty(len(rows), dtype=np.int64)
         csc_pos[order] = np.arange(len(rows))
-        self._csc_pos = csc_pos
-        self._coo_values = np.zeros(len(rows))
+        coo_values = np.zeros(len(rows))
         for e, val in slack_entries:
-            self._coo_values[e] = val
-        self._slot_index = slot_index
-        # per row block: the COO entries its (row, offset, axis) slots fill, and which slots exist
-        # (point 0 is fixed), flattened once here instead of masked on every linearisation
-        self._slot_fill = [(slot_index[b][slot_index[b] >= 0], np.flatnonzero(slot_index[b].reshape(-1) >= 0))
-                           for b in range(7)]
+            coo_values[e] = val
+        # the fixed values (slack and goal coefficients) and each slot's entry, in G.data's order
+        self._csc_const = np.empty_like(coo_values)
+        self._csc_const[csc_pos] = coo_values
+        self._slot_csc = np.where(slot_index >= 0, csc_pos[np.maximum(slot_index, 0)], -1)
         self._G = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(self.m, self.n))
         self._G.sort_indices()
         assert self._G.nnz == len(rows)
-        self._G.data[:] = self._to_csc(self._coo_values)
-
-    def _to_csc(self, coo_values: np.ndarray) -> np.ndarray:
-        out = np.empty_like(coo_values)
-        out[self._csc_pos] = coo_values
-        return out
+        self._G.data[:] = self._csc_const
 
     def _build_cost(self):
         cfg, T = self.cfg, self.T
@@ -663,13 +669,13 @@ class QPRefiner:
         dt = cfg.dt
         u = self._memo_directions(Q, fallback)
         lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
-        vals = self._coo_values.copy()
+        vals = self._csc_const.copy()
         h_l, h_u = np.empty(self.m), np.empty(self.m)
         _linearise(np.ascontiguousarray(Q, np.float64), np.ascontiguousarray(E, np.float64), u, float(fallback[0]),
                    float(fallback[1]), dt, cfg.min_speed, cfg.nonholonomic, self._tan_step, self._accel_up,
                    self._brake, (1 - cfg.margin) * cfg.w_lim, lat, cfg.creep, cfg.goal_radius, float(goal_dev[0]),
-                   float(goal_dev[1]), self._cv, self._ca, self._slot_index, _WIDE, vals, h_l, h_u)
-        return self._to_csc(vals), h_l, h_u
+                   float(goal_dev[1]), self._cv, self._ca, self._slot_csc, _WIDE, vals, h_l, h_u)
+        return vals, h_l, h_u
 
     #: the rows (a (m,) mask) of the working set the last :meth:`refine` ended with; None where it
     #: ended without one (the short cut, all rows, a failure) -- what an online planner carries
@@ -1024,7 +1030,7 @@ def _path_excess(path, gx, gy, fx, fy, dt, accel_up, brake, w_keep, lat_keep, mi
 @njit(cache=True)
 def _linearise(Q, E, u, fx, fy, dt, min_speed, nonholonomic, tan, accel_up, brake, w_keep, lat_keep, creep,
                goal_radius, gdx, gdy, cv, ca, slot_index, wide, vals, h_l, h_u):
-    """:meth:`QPRefiner._linear_rows` into ``vals`` (COO order) and the row bounds ``h_l``, ``h_u``.
+    """:meth:`QPRefiner._linear_rows` into ``vals`` (G.data's order) and the row bounds ``h_l``, ``h_u``.
 
     Per interior point k (row r = k - 1) of the path Q: alpha = a . v / |v| and omega = (v x a) /
     |v|^2 and their gradients in v and a (below min_speed the acceleration along the car's
@@ -1033,7 +1039,7 @@ def _linearise(Q, E, u, fx, fy, dt, min_speed, nonholonomic, tan, accel_up, brak
     times E's own central velocity and second difference, so that row(d) = const + J d. The
     non-holonomic rows hold the previous row's heading fixed: v_k . u_{k-1} >= -creep and
     |v_k . n_{k-1}| <= tan(heading_step) v_k . u_{k-1} + creep. ``slot_index`` (7, R, 3, 2): the
-    COO entry of each (row block, row, point offset, axis), -1 for the fixed point 0."""
+    entry of G.data of each (row block, row, point offset, axis), -1 for the fixed point 0."""
     R = Q.shape[0] - 2
     J = np.empty((7, 3, 2))
     for r in range(R):

@@ -102,24 +102,20 @@ def test_online_planner_carries_the_qp_working_set_within_a_drive(tiny):
         online = OnlinePlanner(build_planner("flow-adaptive", tiny[0]), carry_qp_rows=carry)
         refinement = online.planner.refiner
         inner, told = refinement.refiner, []
-        real_carry, real_solve = refinement.carry_rows, inner._solver.solve_rows
-        count = [0]
-
-        def solve_rows(*args, _real=real_solve, _count=count, **kw):
-            _count[0] += 1
-            return _real(*args, **kw)
+        real_carry = refinement.carry_rows
 
         def carry_rows(steps, _real=real_carry, _told=told):
             _told.append(steps)
             _real(steps)
 
-        inner._solver.solve_rows, refinement.carry_rows = solve_rows, carry_rows
+        refinement.carry_rows = carry_rows
         for k, obs in enumerate(ticks):
             online.plan(obs, goal=goal, num_samples=1, seed=k)
             if k == 0:
-                count[0] = 0  # the later ticks only
+                inner._solver.solves = 0  # the later ticks only
+        count = inner._solver.solves
         online.plan(other, goal=goal, num_samples=1, seed=0)
-        solves[carry], heard[carry] = count[0], told
+        solves[carry], heard[carry] = count, told
     assert heard[True] == [None, 1, 1, 1, None] and heard[False] == [None] * 5
     assert solves[True] < solves[False]
 

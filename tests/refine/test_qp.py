@@ -288,23 +288,16 @@ def test_a_rows_hint_changes_the_rounds_not_the_answer():
     optimum; seeded with every row, or with rows moved far on, the same optimum."""
     ref = wiggly(seed=0, speed=10.0)
     q = QPRefiner(paper_qp(unconstrained_first=False, passes=1), T)
-    calls = []
-    real = q._solver.solve_rows
-
-    def counting(*args, **kw):
-        calls.append(len(args[0]))
-        return real(*args, **kw)
-
-    q._solver.solve_rows = counting
+    q._solver.solves = 0
     base = q.refine(ref, np.zeros(2), goal=ref[-1])
-    rows, rounds = q.last_rows.copy(), len(calls)
+    rows, rounds = q.last_rows.copy(), q._solver.solves
     assert base.ok and rows is not None and rounds == 3  # the plain start needed two more rounds
     for hint in (rows, np.ones(q.m, bool), q.shift_rows(rows, 30)):
-        calls.clear()
+        q._solver.solves = 0
         r = q.refine(ref, np.zeros(2), goal=ref[-1], rows_hint=hint)
         assert r.ok and np.abs(r.positions - base.positions).max() < 1e-5
         if hint is rows:
-            assert len(calls) == 1
+            assert q._solver.solves == 1
 
 
 def test_margin_keeps_the_smoothed_acceleration_inside_the_comfort_bound():
