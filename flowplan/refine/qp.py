@@ -889,8 +889,8 @@ class QPRefiner:
         """(merit, :meth:`excess`, the non-holonomic rows' excess) of ``path``: the line search
         reads the excess the merit already computed."""
         cfg = self.cfg
-        path = np.ascontiguousarray(path, np.float64)
-        cost = _path_cost(path, np.ascontiguousarray(ref, np.float64), float(goal[0]), float(goal[1]), self._ghost,
+        cost = _path_cost(np.ascontiguousarray(path, np.float64), np.ascontiguousarray(ref, np.float64),
+                          float(goal[0]), float(goal[1]), self._ghost,
                           cfg.w_track, cfg.w_terminal, cfg.w_smooth, cfg.w_jerk, self._d3)
         viol_a, viol_w, viol_g, viol_nh = self._excess_parts(path, goal, fallback)
         merit = cost + cfg.w_acc * viol_a + cfg.w_omega * (viol_w + viol_nh) + cfg.w_goal * viol_g
@@ -909,14 +909,13 @@ class QPRefiner:
         """(acceleration, yaw rate, goal box, non-holonomic) excess of ``path``: :meth:`excess`
         with the non-holonomic rows apart."""
         cfg = self.cfg
-        path = np.ascontiguousarray(path, np.float64)
         u = np.empty((len(path) - 2, 2))
         lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
-        va, vw, vg, vnh = _path_excess(path, float(goal[0]), float(goal[1]), float(fallback[0]), float(fallback[1]),
+        va, vw, vg, vnh = _path_excess(np.ascontiguousarray(path, np.float64), float(goal[0]), float(goal[1]), float(fallback[0]), float(fallback[1]),
                                        cfg.dt, self._accel_up, self._brake, (1 - cfg.margin) * cfg.w_lim, lat,
                                        cfg.min_speed, cfg.nonholonomic, self._heading_step, self._tan_step, cfg.creep,
                                        cfg.goal_radius, u)
-        if self._dirs is not None:
+        if self._dirs is not None:  # keyed by the caller's array (a converted copy would be a new object)
             self._dirs = [(path, fallback, u), *self._dirs[:1]]
         return va, vw, vg, vnh
 

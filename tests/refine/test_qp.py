@@ -313,3 +313,25 @@ def test_margin_keeps_the_smoothed_acceleration_inside_the_comfort_bound():
         res = QPRefiner(QPConfig(margin=m), T).refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([2.0, 0.0]))
         peak[m] = comfort(np.vstack([np.zeros(2), res.positions])).lon_accel_max
     assert abs(peak[0.0] - up) < 1e-6 and abs(peak[0.05] - 0.95 * up) < 1e-6  # held at (1 - margin) x the bound
+
+
+def test_each_pass_linearises_at_a_path_whose_directions_the_merit_already_found():
+    """The car's directions at a pass's linearisation path are looked up from the merit that
+    just evaluated it, keyed by the caller's array (numpy's conversion of an array the compiled
+    filter made is a new object, which once made every lookup miss), so a refinement of jittery
+    plans -- linearised around the filtered plan, then around the first pass's answer --
+    computes none afresh."""
+    t = np.arange(1, T + 1) * DT
+    rng = np.random.default_rng(0)
+    braking = np.stack([12 * t - 3 * t**2, 0.5 * t**2], 1) + rng.normal(0, 0.05, (T, 2))
+    weaving = wiggly(seed=0, speed=10.0) + rng.normal(0, 0.1, (T, 2))
+    passes = []
+    for ref in (braking, weaving):
+        q = QPRefiner(QPConfig(), T)
+        computed = []
+        real = q._directions
+        q._directions = lambda path, fallback, _real=real, _out=computed: _out.append(1) or _real(path, fallback)
+        r = q.refine(ref, np.zeros(2), goal=ref[-1])
+        assert r.status == "solved" and computed == []
+        passes.append(r.passes)
+    assert passes[0] == 2  # the braking plan takes both passes
