@@ -347,24 +347,26 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter, x0, lam0, delt
 
 
 @njit(cache=True)
-def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_all, h_l, h_u, rows,
+def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_all, h_l, h_u, keep,
                     extra_cols, extra_vals, extra_b, tol, max_iter, x_warm, lam_warm, delta):
     """The refinement QP as its caller writes it, solved by :func:`solve_banded_qp`: rows
-    h_l <= G x <= h_u (either side may be infinite) whose values sit in ``data`` (G's values
-    with a zero appended) at ``pos`` (m, K) -- ``cols_all`` (m, K) their variables in the banded
-    order -- and whose slack, if any, at ``slack_pos`` (m,) (the appended zero: none) in column
-    ``slack_col``; only the rows ``rows`` are kept, and ``extra_*`` adds hard one-sided rows. The
+    h_l <= G x <= h_u (either side may be infinite) whose values sit in ``data`` (G's values)
+    at ``pos`` (m, K) (-1: a zero) -- ``cols_all`` (m, K) their variables in the banded order --
+    and whose slack, if any, at ``slack_pos`` (m,) (-1: none) in column ``slack_col``; only the
+    rows where ``keep`` (m,) is True are kept, and ``extra_*`` adds hard one-sided rows. The
     cost is 1/2 x'Hx + c'x over the caller's n_all columns, the banded variables being columns
     ``orig``. Each finite side becomes a one-sided row (soft where its slack loosens it, at the
     slack's price in ``c`` per unit of the row). ``delta`` > 0: start from the answer of a
     similar problem, ``x_warm`` (n_all,) and ``lam_warm`` (m_all, 2), the multipliers of each
     row's upper and lower side (:func:`solve_banded_qp`'s warm start; the extra rows start at
     zero). Returns (x (n_all,) in the caller's columns, slacks included, status, the multipliers
-    (m_all, 2) of the rows ``rows``, zero elsewhere, the iterations)."""
+    (m_all, 2) of the kept rows, zero elsewhere, the iterations)."""
     K = cols_all.shape[1]
+    m_all = h_l.shape[0]
     nr = 0
-    for r in rows:
-        nr += int(h_u[r] < np.inf) + int(h_l[r] > -np.inf)
+    for r in range(m_all):
+        if keep[r]:
+            nr += int(h_u[r] < np.inf) + int(h_l[r] > -np.inf)
     me = extra_b.shape[0]
     m = nr + me
     cols = np.empty((m, K), np.int64)
@@ -378,8 +380,10 @@ def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_al
     side_of = np.zeros(m, np.int64)
     lam0 = np.zeros(m)
     i = 0
-    for r in rows:
-        sc = data[slack_pos[r]]
+    for r in range(m_all):
+        if not keep[r]:
+            continue
+        sc = data[slack_pos[r]] if slack_pos[r] >= 0 else 0.0
         for side in range(2):
             bound = h_u[r] if side == 0 else -h_l[r]
             if not bound < np.inf:
@@ -387,7 +391,7 @@ def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_al
             sign = 1.0 if side == 0 else -1.0
             for k in range(K):
                 cols[i, k] = cols_all[r, k]
-                vals[i, k] = sign * data[pos[r, k]]
+                vals[i, k] = sign * data[pos[r, k]] if pos[r, k] >= 0 else 0.0
             b[i] = bound
             row_of[i], side_of[i] = r, side
             if delta > 0.0:
@@ -415,7 +419,7 @@ def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_al
     x = np.zeros(n_all)
     for j in range(n):
         x[orig[j]] = x_int[j]
-    lam_rows = np.zeros((h_l.shape[0], 2))
+    lam_rows = np.zeros((m_all, 2))
     for i in range(m):  # a slack column shared by two sides of one interval: the larger
         if soft[i]:
             x[scol[i]] = max(x[scol[i]], s[i] / sscale[i])

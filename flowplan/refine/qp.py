@@ -96,6 +96,9 @@ _WARMED: set[str] = set()  # the solvers whose refinement this process has run o
 #: the plain merit decides (the rows are linearised with the heading held, so a step meets them
 #: only approximately, and a small excess is a linearisation's, not a reversal)
 NONHOLONOMIC_FIRST = 1.0
+# positions in QPRefiner._params, the scalars of the compiled merit
+(_P_DT, _P_ACCEL_UP, _P_BRAKE, _P_W_KEEP, _P_LAT_KEEP, _P_MIN_SPEED, _P_NONHOLONOMIC, _P_HEADING_STEP, _P_TAN_STEP,
+ _P_CREEP, _P_GOAL_RADIUS, _P_W_TRACK, _P_W_TERMINAL, _P_W_SMOOTH, _P_W_JERK, _P_W_ACC, _P_W_OMEGA, _P_W_GOAL) = range(18)
 
 
 @dataclass(frozen=True)
@@ -216,9 +219,10 @@ class _Backend:
     subsets = False
 
     def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False, warm=False):  # pragma: no cover
-        """``reuse``: the rows are those of the last solve (a solver may update it in place);
-        ``warm``: the last solve was of the same plan (its previous pass or working-set round),
-        so its answer may start this one. Neither may change the answer beyond the tolerance."""
+        """Solve with only the rows where the mask ``rows`` (m,) is True. ``reuse``: the rows are
+        those of the last solve (a solver may update it in place); ``warm``: the last solve was
+        of the same plan (its previous pass or working-set round), so its answer may start this
+        one. Neither may change the answer beyond the tolerance."""
         raise NotImplementedError
 
 
@@ -257,9 +261,10 @@ class _Piqp(_Backend):
     subsets = True
 
     def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False, warm=False):
-        """Solve with only the constraint rows ``rows`` (sorted index array): set up afresh, or
-        with ``reuse`` (the rows of this solver's last solve, so the same sparsity pattern)
+        """Solve with only the constraint rows where the mask ``rows`` is True: set up afresh,
+        or with ``reuse`` (the rows of this solver's last solve, so the same sparsity pattern)
         by updating the values in place -- no new symbolic factorisation."""
+        rows = np.flatnonzero(rows)
         sub = self._rows(rows, G_data)
         if reuse:
             self.s.update(c=c, G=sub, h_l=h_l[rows], h_u=h_u[rows], x_l=x_l, x_u=x_u)
@@ -369,7 +374,7 @@ class _BandedIpm(_Backend):
         per_row = np.bincount(row_of[var], minlength=G.shape[0])
         K = int(per_row.max())
         m = G.shape[0]
-        pad = G.nnz  # position of an appended zero
+        pad = -1  # no value: a zero
         self._pos = np.full((m, K), pad, dtype=np.int64)
         self._cols = np.full((m, K), -1, dtype=np.int64)
         fill = np.zeros(m, dtype=np.int64)
@@ -407,6 +412,8 @@ class _BandedIpm(_Backend):
         self._no_x, self._no_lam = np.zeros(n), np.zeros((0, 2))
         K = self._cols.shape[1]
         self._no_extra = (np.zeros((0, K), np.int64), np.zeros((0, K)), np.zeros(0))
+        self._bounded = cfg.trust_radius is not None  # else the point variables are free: no extra rows
+        self._all_rows = np.ones(m, bool)
 
     def solve(self, c, G_data, h_l, h_u, x_l, x_u, fresh=True):
         return self._solve(None, c, G_data, h_l, h_u, x_l, x_u, warm=not fresh)
@@ -414,16 +421,16 @@ class _BandedIpm(_Backend):
     subsets = True
 
     def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False, warm=False):
-        """Solve with only the rows ``rows`` (nothing is set up, so ``reuse`` changes nothing);
-        ``warm``: start from the last solve's answer and multipliers (:data:`WARM_DELTA`)."""
+        """Solve with only the rows where the mask ``rows`` is True (nothing is set up, so
+        ``reuse`` changes nothing); ``warm``: start from the last solve's answer and multipliers
+        (:data:`WARM_DELTA`)."""
         return self._solve(rows, c, G_data, h_l, h_u, x_l, x_u, warm)
 
     def _solve(self, rows, c, G_data, h_l, h_u, x_l, x_u, warm=False):
-        rows = np.arange(len(h_l)) if rows is None else np.asarray(rows, np.int64)
+        keep = self._all_rows if rows is None else rows
         x, status, lam, iters = self._ipm.solve_two_sided(
-            self._Hb, self._orig, self.n, np.asarray(c, np.float64), np.append(G_data, 0.0), self._pos,
-            self._slack_pos, self._slack_col, self._cols, h_l, h_u, rows, *self._extra(x_l, x_u), self.tol,
-            self.max_iter, *self._start(warm))
+            self._Hb, self._orig, self.n, c, G_data, self._pos, self._slack_pos, self._slack_col, self._cols, h_l,
+            h_u, keep, *self._extra(x_l, x_u), self.tol, self.max_iter, *self._start(warm))
         return self._finish(x, status, lam, iters)
 
     def _start(self, warm: bool):
@@ -442,7 +449,7 @@ class _BandedIpm(_Backend):
     def _extra(self, x_l, x_u):
         """The trust radius's variable bounds as hard rows (cols, vals, b), or none."""
         nd, K = self.nd, self._cols.shape[1]
-        if not (np.isfinite(x_l[:nd]).any() or np.isfinite(x_u[:nd]).any()):
+        if not self._bounded or not (np.isfinite(x_l[:nd]).any() or np.isfinite(x_u[:nd]).any()):
             return self._no_extra
         at_u, at_l = np.flatnonzero(np.isfinite(x_u[:nd])), np.flatnonzero(np.isfinite(x_l[:nd]))
         where = np.argsort(self._orig)  # a column's banded index
@@ -537,11 +544,17 @@ class QPRefiner:
         self._J_fixed, self._J_var = full[:, :3], full[:, 3:]
         self._ghost = np.zeros((3, 2))
         self._tan_step = float(np.tan(self._heading_step))
+        lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
+        #: the scalars the compiled merit and line search read, as one array (_P_* indices)
+        self._params = np.array([cfg.dt, self._accel_up, self._brake, (1 - cfg.margin) * cfg.w_lim, lat,
+                                 cfg.min_speed, float(cfg.nonholonomic), self._heading_step, self._tan_step,
+                                 cfg.creep, cfg.goal_radius, cfg.w_track, cfg.w_terminal, cfg.w_smooth, cfg.w_jerk,
+                                 cfg.w_acc, cfg.w_omega, cfg.w_goal])
+        # the start filter (cfg.smooth_start > 0; an empty array: none)
+        self._smooth_weights = _gauss_weights(float(cfg.smooth_start)) if cfg.smooth_start > 0 else np.zeros(0)
         # central velocity and second difference over the points k-1, k, k+1 of a row
         self._cv = np.array([-1.0 / (2 * cfg.dt), 0.0, 1.0 / (2 * cfg.dt)])
         self._ca = np.array([1.0, -2.0, 1.0]) / cfg.dt**2
-        #: (path, fallback, directions) of the last two paths while refine() runs, else None (_memo_directions)
-        self._dirs: list[tuple] | None = None
         self._build_pattern()
         self._build_cost()
         # per row: how close (in its own units) to its bound a row must be at the start point to
@@ -552,10 +565,17 @@ class QPRefiner:
         scale[2 * R:4 * R] = 0.25 * cfg.w_lim
         scale[4 * R:7 * R] = 0.05
         self._row_scale = scale
+        self._no_rows = np.zeros(0, bool)
+        self._nan2 = np.full(2, np.nan)
+        self._nan2.flags.writeable = False
         self._tol_rows = np.full(self.m, 10 * cfg.eps)  # a row the working set's answer violates by more
         x_l = np.full(self.n, -1.0)
         x_l[self._sa:] = 0.0
         self._x_l, self._x_u = x_l, np.full(self.n, np.inf)
+        self._x_l_free = x_l.copy()
+        self._x_l_free[:2 * T] = -np.inf
+        for a in (self._x_l, self._x_u, self._x_l_free):
+            a.flags.writeable = False
         self._solver = _backend(cfg.solver)
         self._solver.setup(self._P, self._c0.copy(), self._G, *self._bounds_placeholder(), x_l, self._x_u, cfg)
         if cfg.solver not in _WARMED:
@@ -647,27 +667,30 @@ class QPRefiner:
         self._c0 = c
 
     def _variable_bounds(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Slacks >= 0; deviations within the trust radius of the linearisation point."""
-        x_l, x_u = self._x_l.copy(), self._x_u.copy()
+        """Slacks >= 0; deviations within the trust radius of the linearisation point (without
+        one: the same two arrays every pass, which the solvers only read)."""
         T, tr = self.T, self.cfg.trust_radius
         if tr is None:
-            x_l[:2 * T] = -np.inf
-        else:
-            e = np.concatenate([E[1:, 0], E[1:, 1]])
-            x_l[:2 * T], x_u[:2 * T] = e - tr, e + tr
+            return self._x_l_free, self._x_u
+        x_l, x_u = self._x_l.copy(), self._x_u.copy()
+        e = np.concatenate([E[1:, 0], E[1:, 1]])
+        x_l[:2 * T], x_u[:2 * T] = e - tr, e + tr
         return x_l, x_u
 
     def _bounds_placeholder(self):
         return np.full(self.m, -1.0), np.full(self.m, 1.0)
 
     # -- one linearisation
-    def _linear_rows(self, Q: np.ndarray, E: np.ndarray, fallback: np.ndarray, goal_dev: np.ndarray):
+    def _linear_rows(self, Q: np.ndarray, E: np.ndarray, fallback: np.ndarray, goal_dev: np.ndarray,
+                     u: np.ndarray | None = None):
         """G values (CSC order), h_l, h_u for the linearisation path Q (T + 1, 2) whose
-        deviation from the reference is E (T + 1, 2); goal_dev = g - p^ref_T (compiled:
-        :func:`_linearise`)."""
+        deviation from the reference is E (T + 1, 2); goal_dev = g - p^ref_T; ``u`` (T - 1, 2)
+        the car's directions along Q where the caller has them (the merit that evaluated Q
+        found them; None: computed here). Compiled: :func:`_linearise`."""
         cfg = self.cfg
         dt = cfg.dt
-        u = self._memo_directions(Q, fallback)
+        if u is None:
+            u = self._directions(Q, fallback)
         lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
         vals = self._csc_const.copy()
         h_l, h_u = np.empty(self.m), np.empty(self.m)
@@ -692,12 +715,8 @@ class QPRefiner:
         ``rows_hint`` (m,) bool: rows to put in the first working set besides those near their
         bound (the last tick's, :meth:`shift_rows`). It changes how many rounds the working set
         takes, not the answer: the rounds end only when no row is violated."""
-        self._dirs = []  # the arrays refine() makes are never changed in place once evaluated
         self.last_rows = None
-        try:
-            return self._refine(ref, current, goal, heading, velocity, rows_hint)
-        finally:
-            self._dirs = None
+        return self._refine(ref, current, goal, heading, velocity, rows_hint)
 
     def shift_rows(self, rows: np.ndarray, steps: int) -> np.ndarray:
         """The rows (m,) of a plan made ``steps`` steps earlier, moved to the same moments of
@@ -719,55 +738,28 @@ class QPRefiner:
         current = np.asarray(current, dtype=np.float64).reshape(2)
         if ref.shape != (T, 2):
             raise ValueError(f"ref must be ({T}, 2), got {ref.shape}")
-        full = np.vstack([current, ref])
-        if not np.isfinite(full).all() or (goal is not None and not np.isfinite(goal).all()):
-            return RefineResult(ref.copy(), "invalid_input", 0, 0.0)
-        # work relative to the current position (conditioning at world coordinates of 1e5 m)
-        full_rel = full - current
-        g_rel = (np.asarray(goal, dtype=np.float64).reshape(2) - current) if goal is not None else full_rel[-1]
-        fallback = np.array([np.cos(heading), np.sin(heading)])
-        c = self._c0.copy()
-        goal_dev = g_rel - full_rel[-1]
-        c[T - 1] = -2 * cfg.w_terminal * goal_dev[0]
-        c[2 * T - 1] = -2 * cfg.w_terminal * goal_dev[1]
-        v0 = full_rel[1] / cfg.dt if velocity is None or not np.isfinite(velocity).all() else \
-            np.asarray(velocity, np.float64).reshape(2)
-        vx0, vy0, dt = float(v0[0]), float(v0[1]), cfg.dt
-        self._ghost = np.array([[-2 * vx0 * dt, -2 * vy0 * dt], [-vx0 * dt, -vy0 * dt], [0.0, 0.0]])
-        if cfg.w_jerk > 0:  # the jerk of the reference itself (with the ghost points) enters linearly
-            const = self._J_fixed @ self._ghost + self._J_var @ full_rel[1:]
-            lin = 2 * cfg.w_jerk * (self._J_var.T @ const)
-            c[:T] += lin[:, 0]
-            c[T:2 * T] += lin[:, 1]
+        goal_in = self._nan2 if goal is None else np.asarray(goal, np.float64).reshape(2)
+        vel_in = self._nan2 if velocity is None else np.asarray(velocity, np.float64).reshape(2)
         limits = (cfg.dt, cfg.a_lim, cfg.w_lim, cfg.min_speed, heading)
         t0 = time.perf_counter()
-        free = None
-        if cfg.unconstrained_first and cfg.trust_radius is None:
-            # the cost's minimiser with zero slacks: when it meets every true limit, no feasible
-            # point costs less (the slack terms are >= 0), so it is the exact optimum of the QP
-            free = full_rel.copy()
-            free[1:] -= self._Pa_inv @ np.stack([c[:T], c[T:2 * T]], 1)
-            if not any(self.excess(free, g_rel, fallback)):
-                ms = (time.perf_counter() - t0) * 1e3
-                return RefineResult(free[1:] + current, "solved", 0, ms, (full_rel, free, *limits))
-        E, Q = np.zeros_like(full_rel), full_rel  # the deviation from the reference, and the path there
-        merit, _, nh = self._merit_parts(full_rel, full_rel, g_rel, fallback)
-        if cfg.smooth_start > 0:
-            # linearise the first pass around a low-pass filtered plan when that is better by the
-            # merit: a jittery flow output gives alpha/omega directions that change every step
-            sm = smooth_path(full_rel, cfg.smooth_start)
-            m_sm, _, nh_sm = self._merit_parts(sm, full_rel, g_rel, fallback)
-            if m_sm < merit:
-                E, Q, merit, nh = sm - full_rel, sm, m_sm, nh_sm
+        shortcut = cfg.unconstrained_first and cfg.trust_radius is None
+        (valid, full_rel, g_rel, fallback, c, ghost, goal_dev, free, free_dev, free_ok, E, Q, u, merit, nh) = _prepare(
+            ref, current, goal_in, goal is not None, vel_in, float(heading), self._params, self._d3, self._c0,
+            self._Pa_inv, shortcut, self._smooth_weights)
+        if not valid:
+            return RefineResult(ref.copy(), "invalid_input", 0, 0.0)
+        self._ghost = ghost
+        if free_ok:
+            ms = (time.perf_counter() - t0) * 1e3
+            return RefineResult(free[1:] + current, "solved", 0, ms, (full_rel, free, *limits))
         best, passes, status, rows = None, 0, "failed", None
         for k in range(cfg.passes):
-            G_data, h_l, h_u = self._linear_rows(Q, E, fallback, goal_dev)
+            G_data, h_l, h_u = self._linear_rows(Q, E, fallback, goal_dev, u)
             x_l, x_u = self._variable_bounds(E)
             try:
                 if cfg.working_set and self._solver.subsets:
                     # rows near their bound at the linearisation point or at the unconstrained optimum
-                    starts = [E] if free is None else [E, free - full_rel]
-                    x, status_k, rows = self._solve_working_set(c, G_data, h_l, h_u, x_l, x_u, starts, rows,
+                    x, status_k, rows = self._solve_working_set(c, G_data, h_l, h_u, x_l, x_u, E, free_dev, rows,
                                                                 rows_hint if k == 0 else None)
                     self.last_rows = rows
                 else:
@@ -777,21 +769,11 @@ class QPRefiner:
             if x is None or not np.isfinite(x).all():
                 status = status_k if best is None else "solved_first_pass"
                 break
-            step = np.zeros_like(full_rel)
-            step[1:, 0], step[1:, 1] = x[:T] - E[1:, 0], x[T:2 * T] - E[1:, 1]
-            # backtracking on the true (nonlinear) merit: the linearised rows can promise a
-            # reduction the real alpha/omega do not deliver far from the linearisation point.
-            # The non-holonomic rows are hard in the QP; where the path really reverses or slides
-            # (their excess above NONHOLONOMIC_FIRST) a step that halves it is taken whatever the
-            # merit, which weighs them like the yaw-rate rows: on a reference that reverses, it
-            # preferred to keep reversing over leaving the reference behind
-            for lam in (1.0, 0.5, 0.25, 0.125):
-                cand = Q + lam * step
-                m, excess, nh_c = self._merit_parts(cand, full_rel, g_rel, fallback)
-                if m <= merit or (nh > NONHOLONOMIC_FIRST and nh_c <= 0.5 * nh):
-                    break
-            else:
-                lam, cand, m, nh_c = 0.0, Q, merit, nh
+            # backtracking on the true (nonlinear) merit (_line_search); u gets the directions
+            # along the accepted path, where the next pass linearises
+            lam, cand, m, va, vw, vg, nh_c = _line_search(Q, E, x, full_rel, g_rel, fallback, self._ghost, self._params,
+                                                          self._d3, merit, nh, NONHOLONOMIC_FIRST, u)
+            excess = (va, vw, vg)
             E, Q = cand - full_rel, cand
             merit, nh = m, nh_c
             best = cand
@@ -806,9 +788,10 @@ class QPRefiner:
             return RefineResult(ref.copy(), status, 0, ms, (full_rel, full_rel, *limits))
         return RefineResult(best[1:] + current, status, passes, ms, (full_rel, best, *limits))
 
-    def _solve_working_set(self, c, G_data, h_l, h_u, x_l, x_u, starts, warm=None, hint=None):
-        """Constraint generation: solve with the rows that bind or nearly bind at any of the start
-        points (deviations (T + 1, 2)), add every row the answer violates, repeat; when
+    def _solve_working_set(self, c, G_data, h_l, h_u, x_l, x_u, start, free_dev, warm=None, hint=None):
+        """Constraint generation: solve with the rows that bind or nearly bind at the start points
+        (deviations (T + 1, 2): the linearisation point's ``start`` and the unconstrained
+        optimum's ``free_dev``, empty where not computed), add every row the answer violates, repeat; when
         none is violated the answer is the full QP's optimum (its feasible set contains the full
         one's, and the answer lies in the full one). Falls back to all rows after 4 rounds.
 
@@ -820,23 +803,13 @@ class QPRefiner:
         mask) for the first set (a new solver set-up either way). Returns (x, status, the final
         rows as a mask or None)."""
         G = self._G
-        G.data[:] = G_data
-        keep = np.zeros(self.m, bool)
-        keep[self.m - 4:] = True  # the goal box
+        none = self._no_rows
+        keep, reuse = _start_rows(G.indptr, G.indices, G_data, start, free_dev, h_l, h_u, self._row_scale,
+                                  none if hint is None else hint, none if warm is None else warm, self.n)
         g = np.empty(self.m)
-        for E in starts:
-            x0 = np.zeros(self.n)
-            x0[:self.T], x0[self.T:2 * self.T] = E[1:, 0], E[1:, 1]
-            _mark_rows(G.indptr, G.indices, G_data, x0, h_l, h_u, -self._row_scale, keep, g)
-        if hint is not None:
-            keep |= hint
-        reuse = warm is not None and not (keep & ~warm).any()
-        if warm is not None:
-            keep |= warm
         start = warm is not None  # the solver's last solve was this plan's previous pass
         for _ in range(4):
-            x, status = self._solver.solve_rows(np.flatnonzero(keep), c, G_data, h_l, h_u, x_l, x_u, reuse=reuse,
-                                                warm=start)
+            x, status = self._solver.solve_rows(keep, c, G_data, h_l, h_u, x_l, x_u, reuse=reuse, warm=start)
             if x is None:
                 return x, status, None
             if not _mark_rows(G.indptr, G.indices, G_data, x, h_l, h_u, self._tol_rows, keep, g):
@@ -853,19 +826,6 @@ class QPRefiner:
         if self.cfg.nonholonomic:
             return car_directions(v, moving, fallback, self._heading_step)
         return fill_directions(v, moving, fallback)
-
-    def _memo_directions(self, path: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-        """:meth:`_directions` of ``path``, remembered for the last two paths (by identity): a
-        pass linearises around the path whose excess (:meth:`excess`, which records it) was just
-        computed, so this is nearly always a look-up."""
-        if self._dirs is None:  # outside refine(): a caller's array may change between calls
-            return self._directions(path, fallback)
-        for p, f, u in self._dirs:
-            if p is path and f is fallback:
-                return u
-        u = self._directions(path, fallback)
-        self._dirs = [(path, fallback, u), *self._dirs[:1]]
-        return u
 
     @property
     def _accel_up(self) -> float:
@@ -886,38 +846,189 @@ class QPRefiner:
         return self._merit_parts(path, ref, goal, fallback)[0]
 
     def _merit_parts(self, path, ref, goal, fallback) -> tuple[float, tuple[float, float, float], float]:
-        """(merit, :meth:`excess`, the non-holonomic rows' excess) of ``path``: the line search
-        reads the excess the merit already computed."""
-        cfg = self.cfg
-        cost = _path_cost(np.ascontiguousarray(path, np.float64), np.ascontiguousarray(ref, np.float64),
-                          float(goal[0]), float(goal[1]), self._ghost,
-                          cfg.w_track, cfg.w_terminal, cfg.w_smooth, cfg.w_jerk, self._d3)
-        viol_a, viol_w, viol_g, viol_nh = self._excess_parts(path, goal, fallback)
-        merit = cost + cfg.w_acc * viol_a + cfg.w_omega * (viol_w + viol_nh) + cfg.w_goal * viol_g
-        return float(merit), (viol_a, viol_w + viol_nh, viol_g), viol_nh
+        """(merit, :meth:`excess`, the non-holonomic rows' excess) of ``path`` (compiled: :func:`_merit`)."""
+        path = np.ascontiguousarray(path, np.float64)
+        m, va, vw, vg, vnh = _merit(path, np.ascontiguousarray(ref, np.float64), float(goal[0]), float(goal[1]),
+                                    float(fallback[0]), float(fallback[1]), self._ghost, self._params, self._d3,
+                                    np.empty((len(path) - 2, 2)))
+        return float(m), (va, vw, vg), vnh
 
     def excess(self, path: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> tuple[float, float, float]:
         """Summed excess of ``path`` (T + 1, 2) over the true (nonlinear) acceleration rows, yaw-rate
         rows (the non-holonomic rows' with them) and goal box: what the slacks would have to be.
-        All zero: the path meets every limit. (Called 3-5 times per plan: compiled,
-        :func:`_path_excess`; the car's heading it computes is remembered for the linearisation at
-        the same path.)"""
-        va, vw, vg, vnh = self._excess_parts(path, goal, fallback)
-        return va, vw + vnh, vg
+        All zero: the path meets every limit (compiled: :func:`_path_excess`)."""
+        return self._merit_parts(path, path, goal, fallback)[1]
 
-    def _excess_parts(self, path, goal, fallback) -> tuple[float, float, float, float]:
-        """(acceleration, yaw rate, goal box, non-holonomic) excess of ``path``: :meth:`excess`
-        with the non-holonomic rows apart."""
-        cfg = self.cfg
-        u = np.empty((len(path) - 2, 2))
-        lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
-        va, vw, vg, vnh = _path_excess(np.ascontiguousarray(path, np.float64), float(goal[0]), float(goal[1]), float(fallback[0]), float(fallback[1]),
-                                       cfg.dt, self._accel_up, self._brake, (1 - cfg.margin) * cfg.w_lim, lat,
-                                       cfg.min_speed, cfg.nonholonomic, self._heading_step, self._tan_step, cfg.creep,
-                                       cfg.goal_radius, u)
-        if self._dirs is not None:  # keyed by the caller's array (a converted copy would be a new object)
-            self._dirs = [(path, fallback, u), *self._dirs[:1]]
-        return va, vw, vg, vnh
+
+@njit(cache=True)
+def _merit(path, ref, gx, gy, fx, fy, ghost, prm, d3, u):
+    """The QP's objective at ``path`` (T + 1, 2) with its slacks replaced by the true violations
+    -- an exact-penalty merit -- against ``ref``, goal (gx, gy), the heading now (fx, fy) and the
+    ghost points; ``prm`` QPRefiner._params. Returns (merit, acceleration, yaw-rate (with the
+    non-holonomic rows), goal box, non-holonomic excess); ``u`` (T - 1, 2) gets the car's
+    directions along the path (:func:`_path_excess`), where a pass linearises."""
+    cost = _path_cost(path, ref, gx, gy, ghost, prm[_P_W_TRACK], prm[_P_W_TERMINAL], prm[_P_W_SMOOTH],
+                      prm[_P_W_JERK], d3)
+    va, vw, vg, vnh = _path_excess(path, gx, gy, fx, fy, prm[_P_DT], prm[_P_ACCEL_UP], prm[_P_BRAKE],
+                                   prm[_P_W_KEEP], prm[_P_LAT_KEEP], prm[_P_MIN_SPEED], prm[_P_NONHOLONOMIC] > 0.0,
+                                   prm[_P_HEADING_STEP], prm[_P_TAN_STEP], prm[_P_CREEP], prm[_P_GOAL_RADIUS], u)
+    merit = cost + prm[_P_W_ACC] * va + prm[_P_W_OMEGA] * (vw + vnh) + prm[_P_W_GOAL] * vg
+    return merit, va, vw + vnh, vg, vnh
+
+
+@njit(cache=True)
+def _prepare(ref, current, goal, has_goal, velocity, heading, prm, d3, c0, Pa_inv, shortcut, smooth_w):
+    """Everything a refinement computes before its first pass, in one compiled call (in a
+    planning tick the Python version's ~60 small numpy operations took ~0.3 ms more than
+    here, their code cold after the network ran).
+
+    ``ref`` (T, 2), ``current`` (2,), ``goal`` (2,) (``has_goal`` False: the plan's own end),
+    ``velocity`` (2,) (not finite: the plan's first step), ``heading``; ``c0`` the cost's fixed
+    linear term, ``Pa_inv`` the inverse of one axis's quadratic, ``smooth_w`` the start filter
+    (empty: none). Works relative to ``current`` (conditioning at world coordinates of 1e5 m).
+    Returns (valid (False: a point or the goal is not finite, and nothing else is computed),
+    full_rel (T + 1, 2) the reference with the current point first, g_rel, fallback (the
+    heading as a unit vector), c (the linear term: the terminal pull and the jerk of the
+    reference with its ghost points, Eq. of the comfort term), ghost (3, 2), goal_dev (2,),
+    free (the unconstrained minimiser where ``shortcut``, else full_rel), free_dev (its
+    deviation from full_rel; empty without ``shortcut``), free_ok (it meets every limit: the
+    QP's exact optimum), E and Q (the first pass's deviation and path: the
+    filtered plan where its merit is lower), u (Q's directions), merit, nh (Q's merit and
+    non-holonomic excess))."""
+    T = ref.shape[0]
+    R = T - 1
+    none = np.zeros((0, 2))
+    valid = np.isfinite(current[0]) and np.isfinite(current[1])
+    for k in range(T):
+        valid = valid and np.isfinite(ref[k, 0]) and np.isfinite(ref[k, 1])
+    if has_goal:
+        valid = valid and np.isfinite(goal[0]) and np.isfinite(goal[1])
+    if not valid:
+        z2, z = np.zeros(2), np.zeros((T + 1, 2))
+        return (False, z, z2, z2, c0, z, z2, z, none, False, z, z, np.zeros((R, 2)), 0.0, 0.0)
+    full_rel = np.zeros((T + 1, 2))
+    for k in range(T):
+        full_rel[k + 1, 0] = ref[k, 0] - current[0]
+        full_rel[k + 1, 1] = ref[k, 1] - current[1]
+    if has_goal:
+        g_rel = np.array([goal[0] - current[0], goal[1] - current[1]])
+    else:
+        g_rel = full_rel[T].copy()
+    fallback = np.array([math.cos(heading), math.sin(heading)])
+    goal_dev = np.array([g_rel[0] - full_rel[T, 0], g_rel[1] - full_rel[T, 1]])
+    c = c0.copy()
+    c[T - 1] = -2 * prm[_P_W_TERMINAL] * goal_dev[0]
+    c[2 * T - 1] = -2 * prm[_P_W_TERMINAL] * goal_dev[1]
+    dt = prm[_P_DT]
+    if np.isfinite(velocity[0]) and np.isfinite(velocity[1]):
+        vx0, vy0 = velocity[0], velocity[1]
+    else:
+        vx0, vy0 = full_rel[1, 0] / dt, full_rel[1, 1] / dt
+    ghost = np.array([[-2 * vx0 * dt, -2 * vy0 * dt], [-vx0 * dt, -vy0 * dt], [0.0, 0.0]])
+    w_jerk = prm[_P_W_JERK]
+    if w_jerk > 0:  # the jerk of the reference itself (with the ghost points) enters linearly
+        const = np.empty((T, 2))
+        for a in range(2):
+            for k in range(T):  # jerk row k over [p_-2, p_-1, p_0 (the ghost), p_1 .. p_T]
+                j = 0.0
+                for i in range(4):
+                    j += d3[i] * (ghost[k + i, a] if k + i < 3 else full_rel[k + i - 2, a])
+                const[k, a] = j
+            for j in range(T):  # 2 w J_var' const: variable j (point j + 1) is in rows j .. j + 3
+                t = 0.0
+                for k in range(j, min(j + 4, T)):
+                    t += d3[j + 3 - k] * const[k, a]
+                c[a * T + j] += 2 * w_jerk * t
+    fx, fy = fallback[0], fallback[1]
+    u = np.empty((R, 2))
+    free, free_dev = full_rel, none
+    if shortcut:
+        # the cost's minimiser with zero slacks: when it meets every true limit, no feasible
+        # point costs less (the slack terms are >= 0), so it is the exact optimum of the QP
+        free = full_rel.copy()
+        for a in range(2):
+            for i in range(T):
+                t = 0.0
+                for j in range(T):
+                    t += Pa_inv[i, j] * c[a * T + j]
+                free[i + 1, a] -= t
+        free_dev = free - full_rel
+        _, va, vw, vg, _ = _merit(free, full_rel, g_rel[0], g_rel[1], fx, fy, ghost, prm, d3, u)
+        if va == 0.0 and vw == 0.0 and vg == 0.0:
+            return (True, full_rel, g_rel, fallback, c, ghost, goal_dev, free, free_dev, True, np.zeros_like(full_rel),
+                    full_rel, u, 0.0, 0.0)
+    merit, _, _, _, nh = _merit(full_rel, full_rel, g_rel[0], g_rel[1], fx, fy, ghost, prm, d3, u)
+    E, Q = np.zeros_like(full_rel), full_rel
+    if smooth_w.shape[0] > 0:
+        # linearise the first pass around a low-pass filtered plan when that is better by the
+        # merit: a jittery flow output gives alpha/omega directions that change every step
+        sm = _smooth(full_rel, smooth_w)
+        u_sm = np.empty((R, 2))
+        m_sm, _, _, _, nh_sm = _merit(sm, full_rel, g_rel[0], g_rel[1], fx, fy, ghost, prm, d3, u_sm)
+        if m_sm < merit:
+            E, Q, merit, nh, u = sm - full_rel, sm, m_sm, nh_sm, u_sm
+    return True, full_rel, g_rel, fallback, c, ghost, goal_dev, free, free_dev, False, E, Q, u, merit, nh
+
+
+@njit(cache=True)
+def _line_search(Q, E, x, full_rel, g_rel, fallback, ghost, prm, d3, merit, nh, nh_first, u):
+    """Backtracking on the true (nonlinear) merit from the linearisation path ``Q`` (deviation
+    ``E``) towards a pass's answer ``x``: the linearised rows can promise a reduction the real
+    alpha/omega do not deliver far from the linearisation point. The non-holonomic rows are hard
+    in the QP; where the path really reverses or slides (their excess ``nh`` above
+    ``nh_first``) a step that halves it is taken whatever the merit, which weighs them like the
+    yaw-rate rows: on a reference that reverses, it preferred to keep reversing over leaving the
+    reference behind. Returns (step length (0: none taken), the path, its merit, acceleration,
+    yaw-rate and goal excess, non-holonomic excess); ``u`` gets the path's directions (where no
+    step is taken: unchanged)."""
+    T = Q.shape[0] - 1
+    step = np.zeros_like(Q)
+    for k in range(T):
+        step[k + 1, 0] = x[k] - E[k + 1, 0]
+        step[k + 1, 1] = x[T + k] - E[k + 1, 1]
+    u_c = np.empty_like(u)
+    for lam in (1.0, 0.5, 0.25, 0.125):
+        cand = Q + lam * step
+        m, va, vw, vg, nh_c = _merit(cand, full_rel, g_rel[0], g_rel[1], fallback[0], fallback[1], ghost, prm, d3,
+                                     u_c)
+        if m <= merit or (nh > nh_first and nh_c <= 0.5 * nh):
+            u[:] = u_c
+            return lam, cand, m, va, vw, vg, nh_c
+    return 0.0, Q, merit, 0.0, 0.0, 0.0, nh
+
+
+@njit(cache=True)
+def _start_rows(indptr, indices, data, start, free_dev, h_l, h_u, scale, hint, warm, n):
+    """The first working set (:meth:`QPRefiner._solve_working_set`) as a mask (m,): the goal box,
+    every row within ``scale`` (m,) of its bound at the deviations ``start`` or ``free_dev``
+    (T + 1, 2; empty: none), and the masks ``hint`` and ``warm`` (empty: none). Also whether the
+    set is ``warm`` itself (the solver may then update its last problem in place)."""
+    m = h_l.shape[0]
+    keep = np.zeros(m, np.bool_)
+    keep[m - 4:] = True
+    g = np.empty(m)
+    x = np.empty(n)
+    margin = -scale
+    for E in (start, free_dev):
+        if E.shape[0] == 0:
+            continue
+        T = E.shape[0] - 1
+        for j in range(n):
+            x[j] = 0.0
+        for k in range(T):
+            x[k] = E[k + 1, 0]
+            x[T + k] = E[k + 1, 1]
+        _mark_rows(indptr, indices, data, x, h_l, h_u, margin, keep, g)
+    if hint.shape[0] > 0:
+        for i in range(m):
+            keep[i] = keep[i] or hint[i]
+    reuse = warm.shape[0] > 0
+    if reuse:
+        for i in range(m):
+            if keep[i] and not warm[i]:
+                reuse = False
+            keep[i] = keep[i] or warm[i]
+    return keep, reuse
 
 
 @njit(cache=True)
