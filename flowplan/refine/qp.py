@@ -80,6 +80,7 @@ import scipy.sparse as sp
 from flowplan.core.constants import DT, PAPER_LIMITS, VEHICLE_LIMITS
 from flowplan.core.jit import COMPILED, njit
 from flowplan.refine import ipm
+from flowplan.refine.ipm import SOLVED as ipm_SOLVED, solve_two_sided
 from flowplan.refine.kinematics import (Violations, _car_directions, _fill_directions, car_directions,
                                          fill_directions, violations)
 
@@ -96,6 +97,8 @@ _WARMED: set[str] = set()  # the solvers whose refinement this process has run o
 #: the plain merit decides (the rows are linearised with the heading held, so a step meets them
 #: only approximately, and a small excess is a linearisation's, not a reversal)
 NONHOLONOMIC_FIRST = 1.0
+# outcomes of _passes_ipm
+_SOLVED, _NO_PASS, _FIRST_PASS = 0, 1, 2
 # positions in QPRefiner._params, the scalars of the compiled merit
 (_P_DT, _P_ACCEL_UP, _P_BRAKE, _P_W_KEEP, _P_LAT_KEEP, _P_MIN_SPEED, _P_NONHOLONOMIC, _P_HEADING_STEP, _P_TAN_STEP,
  _P_CREEP, _P_GOAL_RADIUS, _P_W_TRACK, _P_W_TERMINAL, _P_W_SMOOTH, _P_W_JERK, _P_W_ACC, _P_W_OMEGA, _P_W_GOAL) = range(18)
@@ -459,14 +462,9 @@ class _BandedIpm(_Backend):
         return cols, vals, np.concatenate([x_u[at_u], -x_l[at_l]])
 
 
-def smooth_path(path: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian filter (std ``sigma`` steps) along a (T + 1, 2) path, the first point kept;
-    the ends are mirrored about their points so a straight line stays a straight line."""
-    return _smooth(np.ascontiguousarray(path, np.float64), _gauss_weights(float(sigma)))
-
-
 @lru_cache(maxsize=8)
 def _gauss_weights(sigma: float) -> np.ndarray:
+    """A Gaussian filter of std ``sigma`` steps, 2 round(3 sigma) + 1 taps summing to 1."""
     r = max(1, int(round(3 * sigma)))
     w = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
     return w / w.sum()
@@ -474,9 +472,9 @@ def _gauss_weights(sigma: float) -> np.ndarray:
 
 @njit(cache=True)
 def _smooth(path, w):
-    """:func:`smooth_path` with the filter ``w`` (2r + 1,): the path mirrored about each end
-    point (index -i is 2 p_0 - p_i, index n - 1 + i is 2 p_(n-1) - p_(n-1-i)), filtered, the first
-    point kept."""
+    """``path`` (T + 1, 2) filtered along its length by ``w`` (2r + 1,) (:func:`_gauss_weights`),
+    the first point kept; the ends are mirrored about their points (index -i is 2 p_0 - p_i,
+    index n - 1 + i is 2 p_(n-1) - p_(n-1-i)) so a straight line stays a straight line."""
     n = path.shape[0]
     r = (w.shape[0] - 1) // 2
     out = np.empty_like(path)
@@ -577,6 +575,9 @@ class QPRefiner:
         for a in (self._x_l, self._x_u, self._x_l_free):
             a.flags.writeable = False
         self._solver = _backend(cfg.solver)
+        #: the passes as one compiled call (_refine_compiled) where our solver runs them with the
+        #: working set and no trust radius (the default); False: the Python passes (the same plans)
+        self._compiled_passes = cfg.solver == "ipm" and cfg.working_set and cfg.trust_radius is None
         self._solver.setup(self._P, self._c0.copy(), self._G, *self._bounds_placeholder(), x_l, self._x_u, cfg)
         if cfg.solver not in _WARMED:
             self._warm_up()
@@ -752,6 +753,9 @@ class QPRefiner:
         if free_ok:
             ms = (time.perf_counter() - t0) * 1e3
             return RefineResult(free[1:] + current, "solved", 0, ms, (full_rel, free, *limits))
+        if self._compiled_passes:
+            return self._refine_compiled(ref, current, rows_hint, t0, limits, full_rel, g_rel, fallback, c, ghost,
+                                         goal_dev, free_dev, E, Q, u, merit, nh)
         best, passes, status, rows = None, 0, "failed", None
         for k in range(cfg.passes):
             G_data, h_l, h_u = self._linear_rows(Q, E, fallback, goal_dev, u)
@@ -786,6 +790,33 @@ class QPRefiner:
         ms = (time.perf_counter() - t0) * 1e3
         if best is None:
             return RefineResult(ref.copy(), status, 0, ms, (full_rel, full_rel, *limits))
+        return RefineResult(best[1:] + current, status, passes, ms, (full_rel, best, *limits))
+
+    def _refine_compiled(self, ref, current, rows_hint, t0, limits, full_rel, g_rel, fallback, c, ghost, goal_dev,
+                         free_dev, E, Q, u, merit, nh) -> RefineResult:
+        """The passes of :meth:`_refine` as one compiled call (:func:`_passes_ipm`): our solver,
+        the working set, no trust radius -- the default. The same arithmetic as the Python
+        passes, so the same plans bit for bit (a test holds them to it)."""
+        s, cfg = self._solver, self.cfg
+        try:
+            outcome, ipm_status, passes, best, rows, solves, iters = _passes_ipm(
+                full_rel, g_rel, fallback, c, ghost, goal_dev, free_dev, E, Q, u, merit, nh, self._params, self._d3,
+                self._cv, self._ca, self._slot_csc, _WIDE, self._csc_const, self._G.indptr, self._G.indices,
+                self._row_scale, self._tol_rows, self._no_rows if rows_hint is None else np.asarray(rows_hint, bool),
+                cfg.passes, NONHOLONOMIC_FIRST, s._Hb, s._orig, s.n, s._pos, s._slack_pos, s._slack_col, s._cols,
+                *s._no_extra, s.tol, s.max_iter, s.warm_delta)
+        except Exception as e:  # a solver error must not stop the planning loop
+            return RefineResult(ref.copy(), f"failed: {type(e).__name__}: {e}", 0, (time.perf_counter() - t0) * 1e3,
+                                (full_rel, full_rel, *limits))
+        s.solves += solves
+        s.iterations += iters
+        s._last = None
+        self.last_rows = rows if rows.shape[0] else None
+        ms = (time.perf_counter() - t0) * 1e3
+        if outcome == _NO_PASS:
+            status = "solved" if ipm_status == ipm.SOLVED else f"failed: ipm {ipm.STATUS_NAMES[ipm_status]}"
+            return RefineResult(ref.copy(), status, 0, ms, (full_rel, full_rel, *limits))
+        status = "solved" if outcome == _SOLVED else "solved_first_pass"
         return RefineResult(best[1:] + current, status, passes, ms, (full_rel, best, *limits))
 
     def _solve_working_set(self, c, G_data, h_l, h_u, x_l, x_u, start, free_dev, warm=None, hint=None):
@@ -995,6 +1026,92 @@ def _line_search(Q, E, x, full_rel, g_rel, fallback, ghost, prm, d3, merit, nh, 
             u[:] = u_c
             return lam, cand, m, va, vw, vg, nh_c
     return 0.0, Q, merit, 0.0, 0.0, 0.0, nh
+
+
+@njit(cache=True)
+def _passes_ipm(full_rel, g_rel, fallback, c, ghost, goal_dev, free_dev, E, Q, u, merit, nh, prm, d3, cv, ca,
+                slot_csc, wide, csc_const, indptr, indices, row_scale, tol_rows, hint, passes, nh_first, Hb, orig,
+                n_all, pos, slack_pos, slack_col, cols_all, extra_cols, extra_vals, extra_b, tol, max_iter,
+                warm_delta):
+    """The passes of :meth:`QPRefiner._refine` with our solver and the working set, compiled:
+    per pass the rows linearised at ``Q`` (:func:`_linearise`), the first working set
+    (:func:`_start_rows`; the hint on the first pass, the last pass's rows on the second), the
+    rounds of :meth:`QPRefiner._solve_working_set` (each later solve warm from the one before;
+    all rows, cold, after four), the merit line search; the same steps in the same order as
+    the Python passes. Returns (outcome: _SOLVED, _NO_PASS (the solver's status says why) or
+    _FIRST_PASS (the second failed), the solver's last status, passes, the best path, the last
+    working set (empty: none), solves, iterations of the solved solves)."""
+    m = h_l_len = tol_rows.shape[0]
+    empty_rows = np.zeros(0, np.bool_)
+    all_rows = np.ones(m, np.bool_)
+    rows = empty_rows
+    best = full_rel
+    done_passes = 0
+    solves = 0
+    iters = 0
+    status = ipm_SOLVED
+    x_last = np.zeros(n_all)
+    lam_last = np.zeros((0, 2))
+    have_last = False
+    g = np.empty(m)
+    for k in range(passes):
+        vals = csc_const.copy()
+        h_l, h_u = np.empty(h_l_len), np.empty(h_l_len)
+        _linearise(Q, E, u, fallback[0], fallback[1], prm[_P_DT], prm[_P_MIN_SPEED], prm[_P_NONHOLONOMIC] > 0.0,
+                   prm[_P_TAN_STEP], prm[_P_ACCEL_UP], prm[_P_BRAKE], prm[_P_W_KEEP], prm[_P_LAT_KEEP], prm[_P_CREEP],
+                   prm[_P_GOAL_RADIUS], goal_dev[0], goal_dev[1], cv, ca, slot_csc, wide, vals, h_l, h_u)
+        keep, _ = _start_rows(indptr, indices, vals, E, free_dev, h_l, h_u, row_scale,
+                              hint if k == 0 else empty_rows, rows, n_all)
+        warm = rows.shape[0] > 0 and have_last  # the solver's last solve was this plan's previous pass
+        found = False
+        x = x_last
+        for _ in range(4):
+            if warm:
+                x, status, lam, it = solve_two_sided(Hb, orig, n_all, c, vals, pos, slack_pos, slack_col, cols_all,
+                                                     h_l, h_u, keep, extra_cols, extra_vals, extra_b, tol, max_iter,
+                                                     x_last, lam_last, warm_delta)
+            else:
+                x, status, lam, it = solve_two_sided(Hb, orig, n_all, c, vals, pos, slack_pos, slack_col, cols_all,
+                                                     h_l, h_u, keep, extra_cols, extra_vals, extra_b, tol, max_iter,
+                                                     x_last, lam_last, 0.0)
+            solves += 1
+            have_last = status == ipm_SOLVED
+            if not have_last:
+                break
+            iters += it
+            x_last, lam_last = x, lam
+            warm = True
+            if not _mark_rows(indptr, indices, vals, x, h_l, h_u, tol_rows, keep, g):
+                found = True
+                break
+        rows = keep if found else empty_rows
+        if have_last and not found:  # four rounds: all rows, afresh
+            x, status, lam, it = solve_two_sided(Hb, orig, n_all, c, vals, pos, slack_pos, slack_col, cols_all, h_l,
+                                                 h_u, all_rows, extra_cols, extra_vals, extra_b, tol, max_iter,
+                                                 x_last, lam_last, 0.0)
+            solves += 1
+            have_last = status == ipm_SOLVED
+            if have_last:
+                iters += it
+                x_last, lam_last = x, lam
+        finite = have_last
+        for j in range(x.shape[0]):
+            finite = finite and np.isfinite(x[j])
+        if not finite:
+            if not have_last:
+                rows = empty_rows
+            return (_NO_PASS if done_passes == 0 else _FIRST_PASS), status, done_passes, best, rows, solves, iters
+        lam_s, cand, m_c, va, vw, vg, nh_c = _line_search(Q, E, x, full_rel, g_rel, fallback, ghost, prm, d3, merit,
+                                                          nh, nh_first, u)
+        E, Q = cand - full_rel, cand
+        merit, nh = m_c, nh_c
+        best = cand
+        done_passes += 1
+        if lam_s == 0.0:
+            break
+        if lam_s == 1.0 and va == 0.0 and vw == 0.0 and vg == 0.0:
+            break  # the full step meets every true limit: a re-linearisation would barely move it
+    return _SOLVED, status, done_passes, best, rows, solves, iters
 
 
 @njit(cache=True)

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from flowplan.refine import QPConfig, QPRefiner, violations
+from flowplan.refine.qp import _gauss_weights, _smooth
 
 T = 80
 
@@ -335,3 +336,48 @@ def test_each_pass_linearises_at_a_path_whose_directions_the_merit_already_found
         assert r.status == "solved" and computed == []
         passes.append(r.passes)
     assert passes[0] == 2  # the braking plan takes both passes
+
+
+def test_the_compiled_passes_give_the_python_passes_plans_bit_for_bit():
+    """With our solver and the working set the passes run as one compiled call; with it off
+    (the Python passes, which PIQP uses) the same plans bit for bit, the same statuses, passes,
+    final working sets, solves and iterations -- on noisy plans taking one and two passes, and
+    with a rows hint."""
+    t = np.arange(1, T + 1) * DT
+    rng = np.random.default_rng(4)
+    refs = [np.stack([v * t - a * t**2, 0.3 * t**2], 1) + rng.normal(0, 0.05, (T, 2))
+            for v, a in ((12.0, 3.0), (8.0, 0.5), (3.0, 1.0))] + [wiggly(seed=1, speed=6.0)]
+    fast, slow = QPRefiner(QPConfig(), T), QPRefiner(QPConfig(), T)
+    assert fast._compiled_passes
+    slow._compiled_passes = False
+    for q in (fast, slow):
+        q._solver.solves = q._solver.iterations = 0
+    two = 0
+    for ref in refs:
+        for hint in (None, "own"):
+            h = None if hint is None else fast.last_rows
+            a = fast.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([5.0, 0.0]), rows_hint=h)
+            b = slow.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([5.0, 0.0]), rows_hint=h)
+            assert a.status == b.status and a.passes == b.passes
+            assert np.array_equal(a.positions, b.positions)
+            if fast.last_rows is None:
+                assert slow.last_rows is None
+            else:
+                assert np.array_equal(fast.last_rows, slow.last_rows)
+            two += a.passes == 2
+    assert two >= 2
+    assert fast._solver.solves == slow._solver.solves and fast._solver.iterations == slow._solver.iterations
+
+
+def test_the_start_filter_keeps_lines_and_the_first_point_and_averages_noise():
+    """The Gaussian start filter (mirrored ends): a straight line at constant speed comes out
+    unchanged, the first point is kept, and white noise about a line loses most of its
+    variance; its taps sum to one."""
+    w = _gauss_weights(3.0)
+    assert len(w) == 19 and abs(w.sum() - 1.0) < 1e-15 and np.allclose(w, w[::-1])
+    line = np.stack([np.linspace(0, 40, 81), np.linspace(5, -3, 81)], 1)
+    np.testing.assert_allclose(_smooth(line, w), line, atol=1e-12)
+    noisy = line + np.random.default_rng(0).normal(0, 0.1, line.shape)
+    out = _smooth(noisy, w)
+    assert np.array_equal(out[0], noisy[0])
+    assert np.var(out[10:-10] - line[10:-10]) < 0.1 * np.var(noisy[10:-10] - line[10:-10])
