@@ -76,8 +76,11 @@ def model_plans(data: str, checkpoint: str, n: int) -> list[tuple]:
 
 def _residual_probe(q: QPRefiner) -> list[float]:
     """Record, for every solve of ``q``'s solver, the largest excess of its answer (slacks
-    included) over the rows it was given: the QP's own constraint residual."""
+    included) over the rows it was given: the QP's own constraint residual. (Our solver's
+    passes run compiled, out of reach of these wrappers; the probe switches ``q`` to the Python
+    passes, whose plans are the same bit for bit.)"""
     out: list[float] = []
+    q._compiled_passes = False
     solver = q._solver
     G = q._G.copy()
 
