@@ -892,6 +892,17 @@ class QPRefiner:
 
 
 @njit(cache=True)
+def _minus(a, b):
+    """a - b for (N, 2) arrays, as a loop: numba's array expressions compile its broadcasting
+    errors' message formatting, which was ~5 s of a fresh install's first compile."""
+    out = np.empty_like(a)
+    for k in range(a.shape[0]):
+        out[k, 0] = a[k, 0] - b[k, 0]
+        out[k, 1] = a[k, 1] - b[k, 1]
+    return out
+
+
+@njit(cache=True)
 def _merit(path, ref, gx, gy, fx, fy, ghost, prm, d3, u):
     """The QP's objective at ``path`` (T + 1, 2) with its slacks replaced by the true violations
     -- an exact-penalty merit -- against ``ref``, goal (gx, gy), the heading now (fx, fy) and the
@@ -983,7 +994,7 @@ def _prepare(ref, current, goal, has_goal, velocity, heading, prm, d3, c0, Pa_in
                 for j in range(T):
                     t += Pa_inv[i, j] * c[a * T + j]
                 free[i + 1, a] -= t
-        free_dev = free - full_rel
+        free_dev = _minus(free, full_rel)
         _, va, vw, vg, _ = _merit(free, full_rel, g_rel[0], g_rel[1], fx, fy, ghost, prm, d3, u)
         if va == 0.0 and vw == 0.0 and vg == 0.0:
             return (True, full_rel, g_rel, fallback, c, ghost, goal_dev, free, free_dev, True, np.zeros_like(full_rel),
@@ -997,7 +1008,7 @@ def _prepare(ref, current, goal, has_goal, velocity, heading, prm, d3, c0, Pa_in
         u_sm = np.empty((R, 2))
         m_sm, _, _, _, nh_sm = _merit(sm, full_rel, g_rel[0], g_rel[1], fx, fy, ghost, prm, d3, u_sm)
         if m_sm < merit:
-            E, Q, merit, nh, u = sm - full_rel, sm, m_sm, nh_sm, u_sm
+            E, Q, merit, nh, u = _minus(sm, full_rel), sm, m_sm, nh_sm, u_sm
     return True, full_rel, g_rel, fallback, c, ghost, goal_dev, free, free_dev, False, E, Q, u, merit, nh
 
 
@@ -1018,12 +1029,16 @@ def _line_search(Q, E, x, full_rel, g_rel, fallback, ghost, prm, d3, merit, nh, 
         step[k + 1, 0] = x[k] - E[k + 1, 0]
         step[k + 1, 1] = x[T + k] - E[k + 1, 1]
     u_c = np.empty_like(u)
+    cand = np.empty_like(Q)
     for lam in (1.0, 0.5, 0.25, 0.125):
-        cand = Q + lam * step
+        for k in range(T + 1):
+            cand[k, 0] = Q[k, 0] + lam * step[k, 0]
+            cand[k, 1] = Q[k, 1] + lam * step[k, 1]
         m, va, vw, vg, nh_c = _merit(cand, full_rel, g_rel[0], g_rel[1], fallback[0], fallback[1], ghost, prm, d3,
                                      u_c)
         if m <= merit or (nh > nh_first and nh_c <= 0.5 * nh):
-            u[:] = u_c
+            for k in range(u.shape[0]):
+                u[k, 0], u[k, 1] = u_c[k, 0], u_c[k, 1]
             return lam, cand, m, va, vw, vg, nh_c
     return 0.0, Q, merit, 0.0, 0.0, 0.0, nh
 
@@ -1103,7 +1118,7 @@ def _passes_ipm(full_rel, g_rel, fallback, c, ghost, goal_dev, free_dev, E, Q, u
             return (_NO_PASS if done_passes == 0 else _FIRST_PASS), status, done_passes, best, rows, solves, iters
         lam_s, cand, m_c, va, vw, vg, nh_c = _line_search(Q, E, x, full_rel, g_rel, fallback, ghost, prm, d3, merit,
                                                           nh, nh_first, u)
-        E, Q = cand - full_rel, cand
+        E, Q = _minus(cand, full_rel), cand
         merit, nh = m_c, nh_c
         best = cand
         done_passes += 1
@@ -1125,7 +1140,9 @@ def _start_rows(indptr, indices, data, start, free_dev, h_l, h_u, scale, hint, w
     keep[m - 4:] = True
     g = np.empty(m)
     x = np.empty(n)
-    margin = -scale
+    margin = np.empty(m)
+    for i in range(m):
+        margin[i] = -scale[i]
     for E in (start, free_dev):
         if E.shape[0] == 0:
             continue
