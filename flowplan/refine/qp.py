@@ -735,12 +735,16 @@ class QPRefiner:
 
     def _refine(self, ref, current, goal, heading, velocity, rows_hint=None) -> RefineResult:
         cfg, T = self.cfg, self.T
-        ref = np.asarray(ref, dtype=np.float64)
-        current = np.asarray(current, dtype=np.float64).reshape(2)
+        # contiguous float64 throughout: the compiled calls would compile (and run) a slower
+        # variant for strided arrays, such as a planner's (K, T, 4) states' x, y
+        ref = np.ascontiguousarray(ref, dtype=np.float64)
+        current = np.ascontiguousarray(current, dtype=np.float64).reshape(2)
         if ref.shape != (T, 2):
             raise ValueError(f"ref must be ({T}, 2), got {ref.shape}")
-        goal_in = self._nan2 if goal is None else np.asarray(goal, np.float64).reshape(2)
-        vel_in = self._nan2 if velocity is None else np.asarray(velocity, np.float64).reshape(2)
+        goal_in = self._nan2 if goal is None else np.ascontiguousarray(goal, np.float64).reshape(2)
+        vel_in = self._nan2 if velocity is None else np.ascontiguousarray(velocity, np.float64).reshape(2)
+        if rows_hint is not None:
+            rows_hint = np.ascontiguousarray(rows_hint, bool)
         limits = (cfg.dt, cfg.a_lim, cfg.w_lim, cfg.min_speed, heading)
         t0 = time.perf_counter()
         shortcut = cfg.unconstrained_first and cfg.trust_radius is None
@@ -802,7 +806,7 @@ class QPRefiner:
             outcome, ipm_status, passes, best, rows, solves, iters = _passes_ipm(
                 full_rel, g_rel, fallback, c, ghost, goal_dev, free_dev, E, Q, u, merit, nh, self._params, self._d3,
                 self._cv, self._ca, self._slot_csc, _WIDE, self._csc_const, self._G.indptr, self._G.indices,
-                self._row_scale, self._tol_rows, self._no_rows if rows_hint is None else np.asarray(rows_hint, bool),
+                self._row_scale, self._tol_rows, self._no_rows if rows_hint is None else rows_hint,
                 cfg.passes, NONHOLONOMIC_FIRST, s._Hb, s._orig, s.n, s._pos, s._slack_pos, s._slack_col, s._cols,
                 *s._no_extra, s.tol, s.max_iter, s.warm_delta)
         except Exception as e:  # a solver error must not stop the planning loop

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from flowplan.refine import QPConfig, QPRefiner, violations
+from flowplan.refine import qp as qpm
 from flowplan.refine.qp import _gauss_weights, _smooth
 
 T = 80
@@ -381,3 +382,18 @@ def test_the_start_filter_keeps_lines_and_the_first_point_and_averages_noise():
     out = _smooth(noisy, w)
     assert np.array_equal(out[0], noisy[0])
     assert np.var(out[10:-10] - line[10:-10]) < 0.1 * np.var(noisy[10:-10] - line[10:-10])
+
+
+def test_strided_or_integer_inputs_reuse_the_compiled_passes():
+    """A planner hands the QP strided views (the x, y of its (K, T, 4) states) and may hand
+    integer or list inputs: each is converted once, so the compiled set-up and passes keep
+    the one variant the warm-up compiled (a second one would compile inside a drive)."""
+    q = QPRefiner(QPConfig(), T)
+    q.refine(wiggly(seed=0, speed=10.0), np.zeros(2))  # compiled (or loaded) here, contiguous
+    before = (len(qpm._prepare.signatures), len(qpm._passes_ipm.signatures))
+    states = np.zeros((2, T, 4))
+    states[..., :2] = wiggly(seed=2, speed=8.0) + np.random.default_rng(1).normal(0, 0.05, (T, 2))
+    r = q.refine(states[1, :, :2], [0, 0], goal=states[1, -1, :2], velocity=[8, 0], rows_hint=np.ones(q.m, int))
+    assert r.status == "solved"
+    if hasattr(qpm._prepare, "signatures"):  # compiled by numba
+        assert (len(qpm._prepare.signatures), len(qpm._passes_ipm.signatures)) == before
