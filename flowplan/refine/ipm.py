@@ -120,8 +120,8 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter, x0, lam0, delt
     degenerate problems x still converges linearly there, the error about a tenth of the last
     step.)
 
-    Start: x = 0 with every row's z and lam positive (``delta`` <= 0), or -- ``delta`` > 0, a
-    warm start -- x = ``x0`` (n,), each row's multiplier ``lam0`` (m,) (0 for a row the guess
+    Start: x = 0 with every row's z and lam positive (``delta`` <= 0), or -- 0 < ``delta`` < 0.5,
+    a warm start -- x = ``x0`` (n,), each row's multiplier ``lam0`` (m,) (0 for a row the guess
     has none for) and z, s the row's values at x0, every one moved at least ``delta`` into the
     interior (a soft row's lam into [delta w, (1 - delta) w]). From the answer of a similar
     problem (the refinement's second pass, linearised at the first's answer) that takes ~30 %

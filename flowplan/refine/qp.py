@@ -266,7 +266,8 @@ class _Piqp(_Backend):
     def solve_rows(self, rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False, warm=False):
         """Solve with only the constraint rows where the mask ``rows`` is True: set up afresh,
         or with ``reuse`` (the rows of this solver's last solve, so the same sparsity pattern)
-        by updating the values in place -- no new symbolic factorisation."""
+        by updating the values in place -- no new symbolic factorisation. ``warm`` is not
+        used."""
         rows = np.flatnonzero(rows)
         sub = self._rows(rows, G_data)
         if reuse:
