@@ -689,18 +689,11 @@ class QPRefiner:
         deviation from the reference is E (T + 1, 2); goal_dev = g - p^ref_T; ``u`` (T - 1, 2)
         the car's directions along Q where the caller has them (the merit that evaluated Q
         found them; None: computed here). Compiled: :func:`_linearise`."""
-        cfg = self.cfg
-        dt = cfg.dt
         if u is None:
             u = self._directions(Q, fallback)
-        lat = -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim
-        vals = self._csc_const.copy()
-        h_l, h_u = np.empty(self.m), np.empty(self.m)
-        _linearise(np.ascontiguousarray(Q, np.float64), np.ascontiguousarray(E, np.float64), u, float(fallback[0]),
-                   float(fallback[1]), dt, cfg.min_speed, cfg.nonholonomic, self._tan_step, self._accel_up,
-                   self._brake, (1 - cfg.margin) * cfg.w_lim, lat, cfg.creep, cfg.goal_radius, float(goal_dev[0]),
-                   float(goal_dev[1]), self._cv, self._ca, self._slot_csc, _WIDE, vals, h_l, h_u)
-        return vals, h_l, h_u
+        return _pass_rows(np.ascontiguousarray(Q, np.float64), np.ascontiguousarray(E, np.float64), u,
+                          np.ascontiguousarray(fallback, np.float64), np.ascontiguousarray(goal_dev, np.float64),
+                          self._params, self._cv, self._ca, self._slot_csc, _WIDE, self._csc_const)
 
     #: the rows (a (m,) mask) of the working set the last :meth:`refine` ended with; None where it
     #: ended without one (the short cut, all rows, a failure) -- what an online planner carries
@@ -1049,6 +1042,20 @@ def _line_search(Q, E, x, full_rel, g_rel, fallback, ghost, prm, d3, merit, nh, 
 
 
 @njit(cache=True)
+def _pass_rows(Q, E, u, fallback, goal_dev, prm, cv, ca, slot_csc, wide, csc_const):
+    """(G values in G.data's order, h_l, h_u) linearised at ``Q`` (:func:`_linearise`) with the
+    limits of ``prm`` (QPRefiner._params): the rows of one pass, for the Python and the
+    compiled passes alike."""
+    vals = csc_const.copy()
+    m = 7 * (Q.shape[0] - 2) + 4
+    h_l, h_u = np.empty(m), np.empty(m)
+    _linearise(Q, E, u, fallback[0], fallback[1], prm[_P_DT], prm[_P_MIN_SPEED], prm[_P_NONHOLONOMIC] > 0.0,
+               prm[_P_TAN_STEP], prm[_P_ACCEL_UP], prm[_P_BRAKE], prm[_P_W_KEEP], prm[_P_LAT_KEEP], prm[_P_CREEP],
+               prm[_P_GOAL_RADIUS], goal_dev[0], goal_dev[1], cv, ca, slot_csc, wide, vals, h_l, h_u)
+    return vals, h_l, h_u
+
+
+@njit(cache=True)
 def _passes_ipm(full_rel, g_rel, fallback, c, ghost, goal_dev, free_dev, E, Q, u, merit, nh, prm, d3, cv, ca,
                 slot_csc, wide, csc_const, indptr, indices, row_scale, tol_rows, hint, passes, nh_first, Hb, orig,
                 n_all, pos, slack_pos, slack_col, cols_all, extra_cols, extra_vals, extra_b, tol, max_iter,
@@ -1061,7 +1068,7 @@ def _passes_ipm(full_rel, g_rel, fallback, c, ghost, goal_dev, free_dev, E, Q, u
     the Python passes. Returns (outcome: _SOLVED, _NO_PASS (the solver's status says why) or
     _FIRST_PASS (the second failed), the solver's last status, passes, the best path, the last
     working set (empty: none), solves, iterations of the solved solves)."""
-    m = h_l_len = tol_rows.shape[0]
+    m = tol_rows.shape[0]
     empty_rows = np.zeros(0, np.bool_)
     all_rows = np.ones(m, np.bool_)
     rows = empty_rows
@@ -1075,25 +1082,16 @@ def _passes_ipm(full_rel, g_rel, fallback, c, ghost, goal_dev, free_dev, E, Q, u
     have_last = False
     g = np.empty(m)
     for k in range(passes):
-        vals = csc_const.copy()
-        h_l, h_u = np.empty(h_l_len), np.empty(h_l_len)
-        _linearise(Q, E, u, fallback[0], fallback[1], prm[_P_DT], prm[_P_MIN_SPEED], prm[_P_NONHOLONOMIC] > 0.0,
-                   prm[_P_TAN_STEP], prm[_P_ACCEL_UP], prm[_P_BRAKE], prm[_P_W_KEEP], prm[_P_LAT_KEEP], prm[_P_CREEP],
-                   prm[_P_GOAL_RADIUS], goal_dev[0], goal_dev[1], cv, ca, slot_csc, wide, vals, h_l, h_u)
+        vals, h_l, h_u = _pass_rows(Q, E, u, fallback, goal_dev, prm, cv, ca, slot_csc, wide, csc_const)
         keep, _ = _start_rows(indptr, indices, vals, E, free_dev, h_l, h_u, row_scale,
                               hint if k == 0 else empty_rows, rows, n_all)
         warm = rows.shape[0] > 0 and have_last  # the solver's last solve was this plan's previous pass
         found = False
         x = x_last
         for _ in range(4):
-            if warm:
-                x, status, lam, it = solve_two_sided(Hb, orig, n_all, c, vals, pos, slack_pos, slack_col, cols_all,
-                                                     h_l, h_u, keep, extra_cols, extra_vals, extra_b, tol, max_iter,
-                                                     x_last, lam_last, warm_delta)
-            else:
-                x, status, lam, it = solve_two_sided(Hb, orig, n_all, c, vals, pos, slack_pos, slack_col, cols_all,
-                                                     h_l, h_u, keep, extra_cols, extra_vals, extra_b, tol, max_iter,
-                                                     x_last, lam_last, 0.0)
+            x, status, lam, it = solve_two_sided(Hb, orig, n_all, c, vals, pos, slack_pos, slack_col, cols_all, h_l,
+                                                 h_u, keep, extra_cols, extra_vals, extra_b, tol, max_iter, x_last,
+                                                 lam_last, warm_delta if warm else 0.0)
             solves += 1
             have_last = status == ipm_SOLVED
             if not have_last:
