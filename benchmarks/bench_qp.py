@@ -1,5 +1,5 @@
-"""QP refinement: solver choice (ours -- ``ipm``, flowplan.refine.ipm -- / PIQP / OSQP / Clarabel),
-one or two passes, and the exact unconstrained short cut (``QPConfig.unconstrained_first``).
+"""QP refinement (our banded interior-point solver, flowplan.refine.ipm): one or two passes, and
+the exact unconstrained short cut (``QPConfig.unconstrained_first``).
 
 Per solve wall time (``QPRefiner.refine``: both linearisations, line search and
 bookkeeping included) and the violations left, one thread, on
@@ -10,9 +10,10 @@ bookkeeping included) and the violations left, one thread, on
   the recorded goal and the ego's velocity now -- the plans the planner really refines.
 
 The ``short cut`` column is the share of plans whose unconstrained optimum already met every
-limit (returned without a solver); ``max excess`` the largest true limit excess left on those;
-``max row residual`` the largest excess of any solve's answer (slacks included) over the rows it
-was given. The ipm and piqp rows are timed interleaved, plan by plan, ``--repeats`` times.
+limit (returned without a solver); ``max excess`` the largest true limit excess left on those.
+The configurations are timed interleaved, plan by plan, ``--repeats`` times. (PIQP, OSQP and
+Clarabel were measured against ours here before ours became the only solver: PIQP, the fastest of
+them, took 0.73 ms median on the model plans against our 0.23; PIQP stays the tests' referee.)
 
     python benchmarks/bench_qp.py [--plans 200] [--data runs/demo/cache --checkpoint cpu-small]
         [--repeats 3] [--json OUT]
@@ -74,45 +75,9 @@ def model_plans(data: str, checkpoint: str, n: int) -> list[tuple]:
     return out
 
 
-def _residual_probe(q: QPRefiner) -> list[float]:
-    """Record, for every solve of ``q``'s solver, the largest excess of its answer (slacks
-    included) over the rows it was given: the QP's own constraint residual. (Our solver's
-    passes run compiled, out of reach of these wrappers; the probe switches ``q`` to the Python
-    passes, whose plans are the same bit for bit.)"""
-    out: list[float] = []
-    q._compiled_passes = False
-    solver = q._solver
-    G = q._G.copy()
-
-    def check(x, G_data, h_l, h_u, rows=None):
-        if x is not None:
-            G.data[:] = G_data
-            gx = G @ x
-            r = np.maximum(gx - h_u, 0) + np.maximum(h_l - gx, 0)
-            out.append(float((r if rows is None else r[rows]).max()))
-
-    full, sub = solver.solve, getattr(solver, "solve_rows", None)
-
-    def solve(c, G_data, h_l, h_u, x_l, x_u, fresh=True):
-        x, st = full(c, G_data, h_l, h_u, x_l, x_u, fresh)
-        check(x, G_data, h_l, h_u)
-        return x, st
-
-    def solve_rows(rows, c, G_data, h_l, h_u, x_l, x_u, reuse=False, warm=False):
-        x, st = sub(rows, c, G_data, h_l, h_u, x_l, x_u, reuse=reuse, warm=warm)
-        check(x, G_data, h_l, h_u, rows)
-        return x, st
-
-    solver.solve = solve
-    if sub is not None:
-        solver.solve_rows = solve_rows
-    return out
-
-
 def measure(cases: list[tuple], configs: list[QPConfig], repeats: int = 1) -> list[dict]:
     """Every config on every plan, interleaved plan by plan (the machine's speed drifts between
-    minutes: a config measured a minute later is not comparable), ``repeats`` times; the
-    residual column from a separate, untimed pass."""
+    minutes: a config measured a minute later is not comparable), ``repeats`` times."""
     qs = [QPRefiner(cfg, T) for cfg in configs]
     for q in qs:
         q.refine(*cases[0][:2], goal=cases[0][2], velocity=cases[0][3])  # warm-up
@@ -126,9 +91,6 @@ def measure(cases: list[tuple], configs: list[QPConfig], repeats: int = 1) -> li
                 ms[j].append((time.perf_counter() - t0) * 1e3)
     rows = []
     for j, (cfg, q) in enumerate(zip(configs, qs)):
-        residuals = _residual_probe(q)
-        for ref, cur, goal, vel in cases:
-            q.refine(ref, cur, goal=goal, velocity=vel)
         acc, om, okc, short, excess = [], [], 0, 0, 0.0
         for (ref, cur, goal, vel), r in zip(cases, results[j]):
             okc += r.ok
@@ -139,11 +101,11 @@ def measure(cases: list[tuple], configs: list[QPConfig], repeats: int = 1) -> li
                 path = np.vstack([cur, r.positions]) - cur
                 excess = max(excess, *q.excess(path, goal - cur, np.array([1.0, 0.0])))
         t = np.array(ms[j])
-        rows.append({"solver": cfg.solver, "passes": cfg.passes, "short_cut": cfg.unconstrained_first,
+        rows.append({"passes": cfg.passes, "short_cut": cfg.unconstrained_first,
                      "plans": len(cases), "repeats": repeats, "solved": okc, "short_cut_share": short / len(cases),
                      "short_cut_max_excess": excess, "median_ms": float(np.median(t)),
                      "p90_ms": float(np.percentile(t, 90)), "p99_ms": float(np.percentile(t, 99)),
-                     "mean_ms": float(t.mean()), "max_row_residual": max(residuals, default=0.0),
+                     "mean_ms": float(t.mean()),
                      "acc_viol_mean": float(np.nanmean(acc)), "omega_viol_mean": float(np.nanmean(om))})
     return rows
 
@@ -153,7 +115,7 @@ def main() -> None:
     ap.add_argument("--plans", type=int, default=200)
     ap.add_argument("--data", default=None, help="a sample cache: also measure a checkpoint's raw plans on it")
     ap.add_argument("--checkpoint", default="cpu-small")
-    ap.add_argument("--repeats", type=int, default=3, help="timed passes over the plans (ipm and piqp rows)")
+    ap.add_argument("--repeats", type=int, default=3, help="timed passes over the plans")
     ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "qp.json")
     args = ap.parse_args()
     sets = {"synthetic": [(p[1:], p[0], p[-1], None) for p in plans(args.plans)]}
@@ -161,26 +123,19 @@ def main() -> None:
         sets["model"] = model_plans(args.data, args.checkpoint, args.plans)
     rows = []
     for name, cases in sets.items():
-        configs = [QPConfig(solver=sv, passes=p, unconstrained_first=f) for sv in ("ipm", "piqp") for p in (1, 2)
-                   for f in (False, True)]
+        configs = [QPConfig(passes=p, unconstrained_first=f) for p in (1, 2) for f in (False, True)]
         rows += [{"plans_from": name, **r} for r in measure(cases, configs, args.repeats)]
-        if name == "synthetic":
-            others = [QPConfig(solver=sv, passes=p, unconstrained_first=False) for sv in ("osqp", "clarabel")
-                      for p in (1, 2)]
-            rows += [{"plans_from": name, **r} for r in measure(cases, others)]
     from flowplan.refine import violations
 
     b = [violations(np.vstack([c[1], c[0]]), DT, 6.0, 0.3) for c in sets["synthetic"]]
     print(f"synthetic before refinement: acc violation mean {np.mean([v.acc_mean for v in b]):.3f} m/s^2, "
           f"omega violation mean {np.mean([v.omega_mean for v in b]):.3f} rad/s")
-    print("| plans | solver | passes | short cut | solved | median ms | p90 ms | p99 ms | max row residual | "
-          "acc viol (m/s^2) | omega viol (rad/s) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| plans | passes | short cut | solved | median ms | p90 ms | p99 ms | acc viol (m/s^2) | omega viol (rad/s) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         cut = f"{100 * r['short_cut_share']:.0f} % (excess {r['short_cut_max_excess']:.0e})" if r["short_cut"] else "off"
-        print(f"| {r['plans_from']} | {r['solver']} | {r['passes']} | {cut} | {r['solved']}/{r['plans']} | "
-              f"{r['median_ms']:.2f} | {r['p90_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_row_residual']:.1e} | "
-              f"{r['acc_viol_mean']:.4f} | "
+        print(f"| {r['plans_from']} | {r['passes']} | {cut} | {r['solved']}/{r['plans']} | "
+              f"{r['median_ms']:.2f} | {r['p90_ms']:.2f} | {r['p99_ms']:.2f} | {r['acc_viol_mean']:.4f} | "
               f"{r['omega_viol_mean']:.4f} |")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"before": {"acc_viol_mean": float(np.mean([v.acc_mean for v in b])),

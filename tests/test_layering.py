@@ -30,7 +30,7 @@ RANK = {name: i for i, names in enumerate(LAYERS) for name in names}
 #: (``flowplan --help`` stays fast), and SUMO's modules load only where a simulation runs
 #: (libsumo and traci are alternatives chosen at run time)
 LOCAL_OK_MODULES = {"flowplan.cli.main"}
-LOCAL_OK_EXTERNAL = {"sumo", "sumolib", "libsumo", "traci", "osqp", "clarabel"}
+LOCAL_OK_EXTERNAL = {"sumo", "sumolib", "libsumo", "traci"}
 
 
 def modules():

@@ -175,8 +175,8 @@ def _add_planner_options(p) -> None:
                    help="default: the checkpoint's calibrated adaptive sampler (else adaptive, eta 0.1)")
     p.add_argument("--eta", type=float, default=None, help="adaptive step-size scale (paper eq. step_size)")
     p.add_argument("--steps", type=int, default=None, help="steps of euler / heun (default 5)")
-    p.add_argument("--qp", default=None, help="QP preset replacing the method's refinement: default (PIQP, two "
-                   "passes) | fast (one pass) | paper (OSQP, one pass around the raw plan; needs the dev extras)")
+    p.add_argument("--qp", default=None, help="QP preset replacing the method's refinement: default (two passes) | "
+                   "fast (one pass) | paper (the paper's QP: one pass around the raw plan, its limits, no comfort term)")
     p.add_argument("--no-qp", action="store_true", help="no refinement at all (QP or guidance)")
     p.add_argument("--threads", type=int, default=None,
                    help="inference threads (torch default: all cores; onnx default: 1)")

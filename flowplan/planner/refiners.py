@@ -55,7 +55,7 @@ class QPRefinement:
             hint = self.refiner.shift_rows(last[i], steps) if i < len(last) and last[i] is not None else None
             r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=goal_xy, heading=0.0, velocity=velocity,
                                     rows_hint=hint)
-            self._rows.append(self.refiner.last_rows)
+            self._rows.append(r.rows)
             out[i] = r.positions
             status.append(r.status)
         return out, status

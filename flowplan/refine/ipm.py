@@ -6,8 +6,9 @@ three neighbours on either side (the jerk term), and rows that each touch three 
 points (alpha, omega, velocity rows) or one (the goal box), plus slacks with linear penalties.
 Ordered point by point (x_1, y_1, x_2, y_2, ...) every matrix the method needs is a band of
 half-width 7, so a Newton step is a banded Cholesky factorisation of a 160 x 160 matrix
-(~10 us compiled) instead of a general sparse KKT factorisation. Written for this problem, all
-rows are kept (no working set) and nothing is set up per plan.
+(~10 us compiled) instead of a general sparse KKT factorisation. Written for this problem:
+nothing is set up per plan (:func:`setup_band` once per horizon), and a solve takes whichever
+rows its caller keeps (the refinement's working set, :mod:`flowplan.refine.qp`).
 
 The problem, each row in one-sided form (a two-sided row of the caller becomes two rows):
 
@@ -28,13 +29,82 @@ Theta_i = z_i / lam_i + s_i / mu_i, banded like H. It stops when the residuals a
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
+import scipy.sparse as sp
 
 from flowplan.core.jit import njit
 
 #: status codes of :func:`solve_banded_qp`
 SOLVED, MAX_ITER, NOT_PD = 0, 1, 2
 STATUS_NAMES = {SOLVED: "solved", MAX_ITER: "max_iter", NOT_PD: "not positive definite"}
+
+
+class Band(NamedTuple):
+    """The refinement QP as :func:`solve_two_sided` reads it, set up once per horizon by
+    :func:`setup_band`: the cost reordered point by point into a band, and for every row of G
+    the positions of its values in ``G.data`` and of its slack, so a solve only gathers values."""
+
+    Hb: np.ndarray  # (nd, p + 1) lower band of the quadratic in the banded order
+    orig: np.ndarray  # (nd,) the caller's column of each banded variable
+    n_all: int  # the caller's columns, slacks included
+    pos: np.ndarray  # (m, K) each row's entries in G.data (-1: a zero), banded columns ascending
+    slack_pos: np.ndarray  # (m,) the row's slack entry in G.data (-1: none)
+    slack_col: np.ndarray  # (m,) the slack's column
+    cols: np.ndarray  # (m, K) each row's variables in the banded order
+    tol: float
+    max_iter: int
+    warm_delta: float  # how far a warm start moves into the interior (solve_banded_qp's delta)
+
+
+def setup_band(P: sp.spmatrix, G: sp.csc_matrix, tol: float, max_iter: int, warm_delta: float) -> Band:
+    """The :class:`Band` of the QP min 1/2 x'Px + c'x s.t. h_l <= Gx <= h_u whose quadratic
+    (P, upper triangle) covers the first 2T columns (x then y deviations) and no slack, and whose
+    rows each have at most one slack column."""
+    G = G.tocsc()
+    n = G.shape[1]
+    diag = P.diagonal()
+    nd = int(np.count_nonzero(diag))
+    if nd % 2 or (diag[:nd] == 0).any() or (diag[nd:] != 0).any():
+        raise ValueError("ipm: the quadratic must cover the first 2T columns (x then y) and no slack")
+    T = nd // 2
+    orig = (np.arange(nd) % 2) * T + np.arange(nd) // 2  # internal 2k + axis <- column axis * T + k
+    inv = np.empty(nd, dtype=np.int64)
+    inv[orig] = np.arange(nd)
+    full = (P + P.T - sp.diags(diag)).tocsc()[:nd, :nd].toarray()[np.ix_(orig, orig)]
+    col_of = np.repeat(np.arange(n), np.diff(G.indptr))  # each entry's row and column
+    row_of = G.indices
+    m = G.shape[0]
+    K = int(np.bincount(row_of[col_of < nd], minlength=m).max())
+    pos = np.full((m, K), -1, dtype=np.int64)
+    cols = np.full((m, K), -1, dtype=np.int64)
+    fill = np.zeros(m, dtype=np.int64)
+    slack_pos = np.full(m, -1, dtype=np.int64)
+    slack_col = np.zeros(m, dtype=np.int64)
+    for e in range(G.nnz):
+        r, j = row_of[e], col_of[e]
+        if j < nd:
+            pos[r, fill[r]], cols[r, fill[r]] = e, inv[j]
+            fill[r] += 1
+        elif slack_pos[r] != -1:
+            raise ValueError(f"ipm: row {r} has two slacks")
+        else:
+            slack_pos[r], slack_col[r] = e, j
+    # a row with fewer than K variables (point 0 is fixed) repeats its first with a zero value
+    cols = np.where(cols < 0, cols[:, :1], cols)
+    order = np.argsort(cols, axis=1, kind="stable")
+    cols = np.take_along_axis(cols, order, 1)
+    pos = np.take_along_axis(pos, order, 1)
+    if (cols < 0).any():
+        raise ValueError("ipm: every constraint row needs a point variable")
+    # the band: as wide as the quadratic's or the widest row's reach, whichever is wider
+    nz = np.argwhere(full != 0)
+    p = max(int(np.abs(nz[:, 0] - nz[:, 1]).max()), int((cols[:, -1] - cols[:, 0]).max()))
+    Hb = np.zeros((nd, p + 1))
+    for k in range(p + 1):
+        Hb[k:, k] = np.diagonal(full, -k)
+    return Band(Hb, orig, n, pos, slack_pos, slack_col, cols, float(tol), int(max_iter), float(warm_delta))
 
 
 @njit(cache=True)
@@ -347,28 +417,24 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter, x0, lam0, delt
 
 
 @njit(cache=True)
-def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_all, h_l, h_u, keep,
-                    extra_cols, extra_vals, extra_b, tol, max_iter, x_warm, lam_warm, delta):
+def solve_two_sided(band, c, data, h_l, h_u, keep, x_warm, lam_warm, delta):
     """The refinement QP as its caller writes it, solved by :func:`solve_banded_qp`: rows
-    h_l <= G x <= h_u (either side may be infinite) whose values sit in ``data`` (G's values)
-    at ``pos`` (m, K) (-1: a zero) -- ``cols_all`` (m, K) their variables in the banded order --
-    and whose slack, if any, at ``slack_pos`` (m,) (-1: none) in column ``slack_col``; only the
-    rows where ``keep`` (m,) is True are kept, and ``extra_*`` adds hard one-sided rows. The
-    cost is 1/2 x'Hx + c'x over the caller's n_all columns, the banded variables being columns
-    ``orig``. Each finite side becomes a one-sided row (soft where its slack loosens it, at the
-    slack's price in ``c`` per unit of the row). ``delta`` > 0: start from the answer of a
-    similar problem, ``x_warm`` (n_all,) and ``lam_warm`` (m_all, 2), the multipliers of each
-    row's upper and lower side (:func:`solve_banded_qp`'s warm start; the extra rows start at
-    zero). Returns (x (n_all,) in the caller's columns, slacks included, status, the multipliers
-    (m_all, 2) of the kept rows, zero elsewhere, the iterations)."""
+    h_l <= G x <= h_u (either side may be infinite) with G's values ``data`` laid out as
+    ``band`` (:class:`Band`) says; only the rows where ``keep`` (m,) is True are kept. The cost
+    is 1/2 x'Hx + c'x over the caller's columns. Each finite side becomes a one-sided row (soft
+    where its slack loosens it, at the slack's price in ``c`` per unit of the row). ``delta`` >
+    0: start from the answer of a similar problem, ``x_warm`` (n_all,) and ``lam_warm`` (m, 2),
+    the multipliers of each row's upper and lower side (:func:`solve_banded_qp`'s warm start).
+    Returns (x (n_all,) in the caller's columns, slacks included, status, the multipliers
+    (m, 2) of the kept rows, zero elsewhere, the iterations)."""
+    pos, slack_pos, slack_col, cols_all, orig = band.pos, band.slack_pos, band.slack_col, band.cols, band.orig
     K = cols_all.shape[1]
     m_all = h_l.shape[0]
     nr = 0
     for r in range(m_all):
         if keep[r]:
             nr += int(h_u[r] < np.inf) + int(h_l[r] > -np.inf)
-    me = extra_b.shape[0]
-    m = nr + me
+    m = nr
     cols = np.empty((m, K), np.int64)
     vals = np.empty((m, K))
     b = np.empty(m)
@@ -402,12 +468,6 @@ def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_al
                 w[i] = c[slack_col[r]] / abs(sc)
                 scol[i] = slack_col[r]
             i += 1
-    for e in range(me):
-        for k in range(K):
-            cols[i, k] = extra_cols[e, k]
-            vals[i, k] = extra_vals[e, k]
-        b[i] = extra_b[e]
-        i += 1
     n = orig.shape[0]
     q = np.empty(n)
     x0 = np.zeros(n)
@@ -415,8 +475,9 @@ def solve_two_sided(Hb, orig, n_all, c, data, pos, slack_pos, slack_col, cols_al
         q[j] = c[orig[j]]
         if delta > 0.0:
             x0[j] = x_warm[orig[j]]
-    x_int, s, status, iters, lam = solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter, x0, lam0, delta)
-    x = np.zeros(n_all)
+    x_int, s, status, iters, lam = solve_banded_qp(band.Hb, q, cols, vals, b, w, soft, band.tol, band.max_iter, x0,
+                                                   lam0, delta)
+    x = np.zeros(band.n_all)
     for j in range(n):
         x[orig[j]] = x_int[j]
     lam_rows = np.zeros((m_all, 2))

@@ -1,11 +1,12 @@
 """The banded interior-point solver (flowplan.refine.ipm): its factorisation against dense
-linear algebra, closed-form optima with hard and soft rows, the refinement QP against PIQP, and
+linear algebra, closed-form optima with hard and soft rows, the refinement QP against the referee PIQP, and
 an infeasible problem that ends with a status instead of an answer."""
 
 import numpy as np
 import pytest
 
 from flowplan.refine import QPConfig, QPRefiner, ipm
+import referee  # tests/refine/referee.py
 
 
 def _band(A: np.ndarray, p: int) -> np.ndarray:
@@ -122,17 +123,17 @@ def test_the_second_pass_warm_start_keeps_the_plans_to_the_tolerance():
     """The refinement's second pass (and later working-set rounds) start from the last solve's
     answer: against every solve started cold, the same statuses and passes, plans within 1e-5 m,
     and fewer interior-point iterations in all."""
-    warm, cold = QPRefiner(QPConfig(solver="ipm")), QPRefiner(QPConfig(solver="ipm"))
-    cold._solver.warm_delta = 0.0
-    warm._solver.iterations = cold._solver.iterations = 0  # the first refiner of a process warms up numba
-    two_pass = 0
+    warm, cold = QPRefiner(QPConfig()), QPRefiner(QPConfig())
+    cold._band = cold._band._replace(warm_delta=0.0)  # every solve cold
+    two_pass = iters_warm = iters_cold = 0
     for ref in _plans(12, seed=3):
         a, b = warm.refine(ref, np.zeros(2), goal=ref[-1]), cold.refine(ref, np.zeros(2), goal=ref[-1])
         assert a.status == b.status == "solved" and a.passes == b.passes
         assert np.abs(a.positions - b.positions).max() < 1e-5
         two_pass += a.passes == 2
+        iters_warm, iters_cold = iters_warm + a.iterations, iters_cold + b.iterations
     assert two_pass >= 3
-    assert warm._solver.iterations < 0.85 * cold._solver.iterations  # 254 against 316 when written
+    assert iters_warm < 0.85 * iters_cold  # 254 against 316 when written
 
 
 def test_infeasible_hard_rows_end_with_a_status():
@@ -154,59 +155,41 @@ def _plans(n, seed=0, T=80, dt=0.1):
     return out
 
 
-def test_refinement_matches_piqp():
-    """The whole refinement (both passes, line search, working set) with our solver and with
-    PIQP: the same statuses and passes, plans within 1e-4 m and true excess within 1e-4."""
-    ours, piqp = QPRefiner(QPConfig(solver="ipm")), QPRefiner(QPConfig(solver="piqp"))
-    fallback = np.array([1.0, 0.0])
-    for ref in _plans(12):
-        a = ours.refine(ref, np.zeros(2), goal=ref[-1])
-        b = piqp.refine(ref, np.zeros(2), goal=ref[-1])
-        assert a.status == b.status == "solved" and a.passes == b.passes
-        assert np.abs(a.positions - b.positions).max() < 1e-4
-        pa, pb = (np.vstack([np.zeros(2), r.positions]) for r in (a, b))
-        assert abs(sum(ours.excess(pa, ref[-1], fallback)) - sum(ours.excess(pb, ref[-1], fallback))) < 1e-4
-
-
 def test_one_pass_is_as_optimal_as_piqp_on_all_rows():
-    """One linearised QP (all rows, no working set): feasible to 1e-6, an objective no worse than
-    PIQP's (at its 1e-6 accuracy) and the same point to 1e-3 m. (The cost is only 2-strongly
-    convex against ~1e3 in value: a relative gap of 1e-12 already leaves ~1e-5 m in x, so the
-    objective, not x, is what two solvers can agree on.)"""
-    ours = QPRefiner(QPConfig(solver="ipm", working_set=False, unconstrained_first=False, passes=1))
-    piqp = QPRefiner(QPConfig(solver="piqp", working_set=False, unconstrained_first=False, passes=1))
-    P = ours._P.toarray()
-    P = P + P.T - np.diag(np.diag(P))
-    Gm = ours._G.copy()
-    for ref in _plans(6, seed=1):
-        full = np.vstack([np.zeros(2), ref])
-        E = np.zeros_like(full)
-        G, h_l, h_u = ours._linear_rows(full, E, np.array([1.0, 0.0]), np.zeros(2))
-        c = ours._c0.copy()
-        x_l, x_u = ours._variable_bounds(E)
-        xa, sa = ours._solver.solve(c, G, h_l, h_u, x_l, x_u)
-        xb, sb = piqp._solver.solve(c, G, h_l, h_u, x_l, x_u)
-        assert sa == sb == "solved"
-        Gm.data[:] = G
-        for x in (xa, xb):  # both feasible, with the slacks they report
-            assert np.all(Gm @ x <= h_u + 1e-6) and np.all(Gm @ x >= h_l - 1e-6) and np.all(x[160:] >= -1e-9)
-        fa, fb = (0.5 * x @ P @ x + c @ x for x in (xa, xb))
-        assert fa <= fb + 1e-8 * abs(fb)
-        assert np.abs(xa[:160] - xb[:160]).max() < 1e-3
+    """One linearised QP (all rows, no working set), ours against the referee PIQP: both
+    feasible to 1e-6, an objective no worse than PIQP's (at its 1e-6 accuracy) and the same point
+    to 1e-3 m. (The cost is only 2-strongly convex against ~1e3 in value: a relative gap of 1e-12
+    already leaves ~1e-5 m in x, so the objective, not x, is what two solvers can agree on.)"""
+    pytest.importorskip("piqp", reason="PIQP is the referee of the dev extras (pip install -e .[dev])")
+    for nonholonomic in (True, False):
+        q = QPRefiner(QPConfig(unconstrained_first=False, passes=1, smooth_start=0.0, nonholonomic=nonholonomic))
+        P = referee.quadratic(q).toarray()
+        P = P + P.T - np.diag(np.diag(P))
+        for ref in _plans(6, seed=1):
+            c, G, h_l, h_u = referee.first_pass(q, ref, goal=ref[-1])
+            xa, xb = referee.ours_solve(q, c, G, h_l, h_u), referee.piqp_solve(q, c, G, h_l, h_u)
+            for x in (xa, xb):  # both feasible, with the slacks they report
+                assert np.all(G @ x <= h_u + 1e-6) and np.all(G @ x >= h_l - 1e-6) and np.all(x[160:] >= -1e-9)
+            fa, fb = (0.5 * x @ P @ x + c @ x for x in (xa, xb))
+            assert fa <= fb + 1e-8 * abs(fb)
+            assert np.abs(xa[:160] - xb[:160]).max() < 1e-3
 
 
-def test_trust_radius_bounds_are_hard_rows_of_ours():
-    """The optional trust radius bounds every deviation of a pass: ours takes the bounds as hard
-    rows, PIQP as variable bounds; the same refined plan, each pass's step inside the box."""
-    cfg = dict(trust_radius=0.05, passes=1, smooth_start=0.0, nonholonomic=False)  # no hard rows: feasible
-    ours, piqp = QPRefiner(QPConfig(solver="ipm", **cfg)), QPRefiner(QPConfig(solver="piqp", **cfg))
-    for ref in _plans(4, seed=2):
-        a = ours.refine(ref, np.zeros(2), goal=ref[-1])
-        b = piqp.refine(ref, np.zeros(2), goal=ref[-1])
-        assert a.status == b.status == "solved"
-        assert np.abs(a.positions - ref).max() <= 0.05 + 1e-6  # one pass from the raw plan: inside the box
-        assert np.abs(a.positions - ref).max() > 0.04  # and the box binds
-        assert np.abs(a.positions - b.positions).max() < 1e-4
+def test_one_pass_refinement_is_the_referees_step():
+    """A one-pass refinement around the raw plan (the paper's QP) whose full step the line search
+    takes: the plan is the reference plus PIQP's answer of that pass, to 1e-3 m (the two solvers agree on
+    the objective to 1e-8; on x to what the weakly convex cost leaves, above)."""
+    pytest.importorskip("piqp", reason="PIQP is the referee of the dev extras (pip install -e .[dev])")
+    q = QPRefiner(QPConfig(unconstrained_first=False, passes=1, smooth_start=0.0))
+    checked = 0
+    for ref in _plans(8, seed=4):
+        r = q.refine(ref, np.zeros(2), goal=ref[-1])
+        x = referee.piqp_solve(q, *referee.first_pass(q, ref, goal=ref[-1]))
+        step = np.stack([x[:q.T], x[q.T:2 * q.T]], 1)
+        if r.status == "solved" and np.abs(r.positions - (ref + step)).max() < 1e-2:  # the full step taken
+            assert np.abs(r.positions - (ref + step)).max() < 1e-3
+            checked += 1
+    assert checked >= 4
 
 
 _PLAIN = """
@@ -218,19 +201,18 @@ from flowplan.core import jit
 from flowplan.refine import QPConfig, QPRefiner
 t = np.arange(1, 13) * 0.1
 ref = np.stack([8 * t - 6 * t**2, 0.3 * t**2], 1) + np.random.default_rng(0).normal(0, 0.03, (12, 2))
-out = {"compiled": jit.COMPILED, "default": QPConfig().solver}
-for solver, nh in (("ipm", True), ("ipm", False), ("piqp", True)):
-    q = QPRefiner(QPConfig(solver=solver, nonholonomic=nh, working_set=nh), horizon=12)
+out = {"compiled": jit.COMPILED}
+for nh in (True, False):
+    q = QPRefiner(QPConfig(nonholonomic=nh), horizon=12)
     r = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([8.0, 0]))
-    out[f"{solver}-{nh}"] = [r.status, r.positions.tolist()]
+    out[str(nh)] = [r.status, r.positions.tolist()]
 print(json.dumps(out))
 """
 
 
 def test_the_kernels_run_as_plain_python_without_numba():
     """Without numba (core.jit's stand-in) the same kernels run as plain Python: the same plans,
-    with both solvers (and all rows at once, some bounded on both sides: nonholonomic=False), as
-    compiled here."""
+    with and without the non-holonomic rows (rows bounded on both sides), as compiled here."""
     import json
     import subprocess
     import sys
@@ -238,11 +220,11 @@ def test_the_kernels_run_as_plain_python_without_numba():
     res = subprocess.run([sys.executable, "-c", _PLAIN], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     plain = json.loads(res.stdout.strip().splitlines()[-1])
-    assert plain["compiled"] is False and plain["default"] == "piqp"  # the fast solver of that image
+    assert plain["compiled"] is False
     t = np.arange(1, 13) * 0.1
     ref = np.stack([8 * t - 6 * t**2, 0.3 * t**2], 1) + np.random.default_rng(0).normal(0, 0.03, (12, 2))
-    for solver, nh in (("ipm", True), ("ipm", False), ("piqp", True)):
-        q = QPRefiner(QPConfig(solver=solver, nonholonomic=nh, working_set=nh), horizon=12)
+    for nh in (True, False):
+        q = QPRefiner(QPConfig(nonholonomic=nh), horizon=12)
         r = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([8.0, 0]))
-        assert plain[f"{solver}-{nh}"][0] == r.status
-        np.testing.assert_allclose(np.array(plain[f"{solver}-{nh}"][1]), r.positions, atol=1e-9)
+        assert plain[str(nh)][0] == r.status
+        np.testing.assert_allclose(np.array(plain[str(nh)][1]), r.positions, atol=1e-9)

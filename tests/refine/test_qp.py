@@ -26,10 +26,9 @@ def wiggly(seed=0, speed=10.0):
 
 
 
-@pytest.mark.parametrize("solver", ["ipm", "piqp", "osqp", "clarabel"])
-def test_constraints_hold_after_two_passes(solver):
+def test_constraints_hold_after_two_passes():
     ref = wiggly()
-    cfg = paper_qp(solver=solver)
+    cfg = paper_qp()
     before = violations(np.vstack([np.zeros(2), ref]), DT, cfg.a_lim, cfg.w_lim)
     assert before.acc_max > 10 and before.omega_max > 1  # the noisy plan is far outside the limits
     res = QPRefiner(cfg, T).refine(ref, np.zeros(2), goal=ref[-1])
@@ -187,18 +186,19 @@ def test_unconstrained_optimum_is_returned_when_it_meets_every_limit():
     assert fast.status == "solved" and fast.passes == 0 and slow.passes >= 1
     assert np.abs(fast.positions - slow.positions).max() < 1e-5
     # closed form: the gradient of the cost vanishes at the returned deviations (P d + c = 0)
-    q = QPRefiner(QPConfig(), T)
-    q.refine(ref, np.zeros(2), goal=ref[-1], velocity=v)
+    cfg = QPConfig()
     d = fast.positions - ref
-    x = np.concatenate([d[:, 0], d[:, 1], np.zeros(q.n - 2 * T)])
-    P = (q._P + q._P.T).toarray() - np.diag(q._P.diagonal())
-    c = q._c0.copy()
-    c[T - 1], c[2 * T - 1] = 0.0, 0.0  # the goal is the plan's own end: no terminal pull
-    const = q._J_fixed @ q._ghost + q._J_var @ ref
-    lin = 2 * q.cfg.w_jerk * (q._J_var.T @ const)
-    c[:T] += lin[:, 0]
-    c[T:2 * T] += lin[:, 1]
-    assert np.abs((P @ x + c)[:2 * T]).max() < 1e-6 * np.abs(c[:2 * T]).max()
+    D = np.eye(T) - np.eye(T, k=-1)  # d_1, d_2 - d_1, ...
+    J = np.zeros((T, T + 3))  # jerk rows over [p_-2, p_-1, p_0, p_1 .. p_T]
+    for k in range(T):
+        J[k, k:k + 4] = np.array([-1.0, 3.0, -3.0, 1.0]) / DT**3
+    Jf, Jv = J[:, :3], J[:, 3:]
+    track = np.diag(np.r_[np.ones(T - 1), 0.0])  # the goal is the plan's own end: no terminal pull
+    Pa = 2 * (cfg.w_track * track + cfg.w_terminal * np.diag(np.r_[np.zeros(T - 1), 1.0]) + cfg.w_smooth * D.T @ D
+              + cfg.w_jerk * Jv.T @ Jv)
+    ghost = np.array([-2 * v * DT, -v * DT, np.zeros(2)])
+    grad = Pa @ d + 2 * cfg.w_jerk * Jv.T @ (Jf @ ghost + Jv @ ref)
+    assert np.abs(grad).max() < 1e-6 * np.abs(2 * cfg.w_jerk * Jv.T @ (Jf @ ghost + Jv @ ref)).max()
     # a plan outside the limits is not short-cut: the solver runs and the limits hold
     hard = QPRefiner(paper_qp(), T).refine(wiggly(), np.zeros(2), goal=wiggly()[-1])
     assert hard.passes >= 1 and hard.after.acc_max < 0.01
@@ -263,11 +263,13 @@ def test_a_reference_that_reverses_fast_is_not_followed_backwards():
 
 
 def test_working_set_gives_the_all_rows_optimum():
+    """The working set grown from the rows near their bound ends at the optimum of a solve that
+    starts with every row (a hint of all rows: one round per pass)."""
+    q = QPRefiner(QPConfig(unconstrained_first=False), T)
     for ref, vel in ((wiggly(), None), (u_turn()[1:], np.array([4.0, 0.0]))):
-        a = QPRefiner(QPConfig(working_set=False, unconstrained_first=False), T).refine(ref, np.zeros(2), goal=ref[-1],
-                                                                                        velocity=vel)
-        b = QPRefiner(QPConfig(unconstrained_first=False), T).refine(ref, np.zeros(2), goal=ref[-1], velocity=vel)
-        assert a.ok and b.ok and b.passes >= 1
+        a = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=vel, rows_hint=np.ones(q.m, bool))
+        b = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=vel)
+        assert a.ok and b.ok and b.passes >= 1 and a.solves == a.passes
         assert np.abs(a.positions - b.positions).max() < 1e-4
 
 
@@ -290,16 +292,14 @@ def test_a_rows_hint_changes_the_rounds_not_the_answer():
     optimum; seeded with every row, or with rows moved far on, the same optimum."""
     ref = wiggly(seed=0, speed=10.0)
     q = QPRefiner(paper_qp(unconstrained_first=False, passes=1), T)
-    q._solver.solves = 0
     base = q.refine(ref, np.zeros(2), goal=ref[-1])
-    rows, rounds = q.last_rows.copy(), q._solver.solves
-    assert base.ok and rows is not None and rounds == 3  # the plain start needed two more rounds
+    rows = base.rows
+    assert base.ok and rows is not None and base.solves == 3  # the plain start needed two more rounds
     for hint in (rows, np.ones(q.m, bool), q.shift_rows(rows, 30)):
-        q._solver.solves = 0
         r = q.refine(ref, np.zeros(2), goal=ref[-1], rows_hint=hint)
         assert r.ok and np.abs(r.positions - base.positions).max() < 1e-5
         if hint is rows:
-            assert q._solver.solves == 1
+            assert r.solves == 1
 
 
 def test_margin_keeps_the_smoothed_acceleration_inside_the_comfort_bound():
@@ -317,57 +317,22 @@ def test_margin_keeps_the_smoothed_acceleration_inside_the_comfort_bound():
     assert abs(peak[0.0] - up) < 1e-6 and abs(peak[0.05] - 0.95 * up) < 1e-6  # held at (1 - margin) x the bound
 
 
-def test_each_pass_linearises_at_a_path_whose_directions_the_merit_already_found():
-    """The car's directions at a pass's linearisation path are looked up from the merit that
-    just evaluated it, keyed by the caller's array (numpy's conversion of an array the compiled
-    filter made is a new object, which once made every lookup miss), so a refinement of jittery
-    plans -- linearised around the filtered plan, then around the first pass's answer --
-    computes none afresh."""
-    t = np.arange(1, T + 1) * DT
-    rng = np.random.default_rng(0)
-    braking = np.stack([12 * t - 3 * t**2, 0.5 * t**2], 1) + rng.normal(0, 0.05, (T, 2))
-    weaving = wiggly(seed=0, speed=10.0) + rng.normal(0, 0.1, (T, 2))
-    passes = []
-    for ref in (braking, weaving):
-        q = QPRefiner(QPConfig(), T)
-        computed = []
-        real = q._directions
-        q._directions = lambda path, fallback, _real=real, _out=computed: _out.append(1) or _real(path, fallback)
-        r = q.refine(ref, np.zeros(2), goal=ref[-1])
-        assert r.status == "solved" and computed == []
-        passes.append(r.passes)
-    assert passes[0] == 2  # the braking plan takes both passes
-
-
-def test_the_compiled_passes_give_the_python_passes_plans_bit_for_bit():
-    """With our solver and the working set the passes run as one compiled call; with it off
-    (the Python passes, which PIQP uses) the same plans bit for bit, the same statuses, passes,
-    final working sets, solves and iterations -- on noisy plans taking one and two passes, and
-    with a rows hint."""
+def test_golden_seeded_plans():
+    """Three seeded noisy plans (one brakes into reverse, which the non-holonomic rows refuse):
+    statuses, passes, three refined points and the final working set's size, as computed when
+    the passes became one compiled call (the same values as the Python passes before it)."""
     t = np.arange(1, T + 1) * DT
     rng = np.random.default_rng(4)
     refs = [np.stack([v * t - a * t**2, 0.3 * t**2], 1) + rng.normal(0, 0.05, (T, 2))
-            for v, a in ((12.0, 3.0), (8.0, 0.5), (3.0, 1.0))] + [wiggly(seed=1, speed=6.0)]
-    fast, slow = QPRefiner(QPConfig(), T), QPRefiner(QPConfig(), T)
-    assert fast._compiled_passes
-    slow._compiled_passes = False
-    for q in (fast, slow):
-        q._solver.solves = q._solver.iterations = 0
-    two = 0
-    for ref in refs:
-        for hint in (None, "own"):
-            h = None if hint is None else fast.last_rows
-            a = fast.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([5.0, 0.0]), rows_hint=h)
-            b = slow.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([5.0, 0.0]), rows_hint=h)
-            assert a.status == b.status and a.passes == b.passes
-            assert np.array_equal(a.positions, b.positions)
-            if fast.last_rows is None:
-                assert slow.last_rows is None
-            else:
-                assert np.array_equal(fast.last_rows, slow.last_rows)
-            two += a.passes == 2
-    assert two >= 2
-    assert fast._solver.solves == slow._solver.solves and fast._solver.iterations == slow._solver.iterations
+            for v, a in ((12.0, 3.0), (8.0, 0.5), (3.0, 1.0))]
+    golden = [([[3.538864105, -0.220790672], [0.829139199, 8.690381951], [-83.346035184, 19.072360048]], 307),
+              ([[6.087628634, 0.23662917], [24.109553882, 4.802426658], [32.018277025, 19.140523762]], 15),
+              ([[2.90988652, 0.360363327], [-1.663339295, 5.825708647], [-39.933286984, 19.290663471]], 162)]
+    q = QPRefiner(QPConfig(), T)
+    for ref, (points, n_rows) in zip(refs, golden):
+        r = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([5.0, 0.0]))
+        assert r.status == "solved" and r.passes == 2 and int(r.rows.sum()) == n_rows
+        np.testing.assert_allclose(r.positions[[9, 39, 79]], points, atol=1e-6)
 
 
 def test_the_start_filter_keeps_lines_and_the_first_point_and_averages_noise():
@@ -390,10 +355,10 @@ def test_strided_or_integer_inputs_reuse_the_compiled_passes():
     the one variant the warm-up compiled (a second one would compile inside a drive)."""
     q = QPRefiner(QPConfig(), T)
     q.refine(wiggly(seed=0, speed=10.0), np.zeros(2))  # compiled (or loaded) here, contiguous
-    before = (len(qpm._prepare.signatures), len(qpm._passes_ipm.signatures))
+    before = (len(qpm._prepare.signatures), len(qpm._passes.signatures))
     states = np.zeros((2, T, 4))
     states[..., :2] = wiggly(seed=2, speed=8.0) + np.random.default_rng(1).normal(0, 0.05, (T, 2))
     r = q.refine(states[1, :, :2], [0, 0], goal=states[1, -1, :2], velocity=[8, 0], rows_hint=np.ones(q.m, int))
     assert r.status == "solved"
     if hasattr(qpm._prepare, "signatures"):  # compiled by numba
-        assert (len(qpm._prepare.signatures), len(qpm._passes_ipm.signatures)) == before
+        assert (len(qpm._prepare.signatures), len(qpm._passes.signatures)) == before
