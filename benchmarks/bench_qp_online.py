@@ -74,11 +74,9 @@ def main() -> None:
                 for carry, online in planners.items():
                     sim = sims[carry]
                     obs = sim.world.observe(sim.t)
-                    solver = online.planner.refiner.refiner._solver  # the interior-point solver's counters
-                    before = solver.solves
                     plans[carry] = online.plan(obs, goal=sim.goal(obs), num_samples=1, seed=k)
                     if k >= args.skip:
-                        stats[carry]["solves"].append(solver.solves - before)
+                        stats[carry]["solves"].append(plans[carry].qp_solves)
                         stats[carry]["qp_ms"].append(plans[carry].timings_ms["qp"])
                     sim.advance(None)
                 diff = max(diff, float(np.abs(plans[True].ego_plan_world - plans[False].ego_plan_world).max()))

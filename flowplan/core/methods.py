@@ -61,7 +61,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "flow-adaptive-noqp)", inputs="scene"),
     Method("flow-adaptive-guarded", "flow", "cpu-small", "flow-calibrated", 0, "guarded-route",
            "flow-adaptive-route whose progress along the route is capped by an IDM safety envelope behind the "
-           "leader and red lights (needs a goal with a route and an envelope, as the closed loop gives)",
+           "leader and red lights, computed from the observed scene (needs a goal with a route, as the closed "
+           "loop gives)",
            inputs="scene"),
     Method("flow-adaptive-noqp", "flow", "cpu-small", "flow-calibrated", 0, "none",
            "variance-adaptive Euler, no QP"),

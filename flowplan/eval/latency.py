@@ -290,7 +290,7 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
             rows.append({"mode": label, "backend": be, "samples": samples,
                          **{st: _stats(v) for st, v in times[label].items() if v},
                          **{q: float(np.mean(v)) if v else float("nan") for q, v in quality[label].items()}})
-        token_caches = {label: p.token_cache for label, _, p in planners if getattr(p, "token_cache", None) is not None}
+        token_caches = {label: p.caches.map_tokens for label, _, p in planners if isinstance(p, OnlinePlanner)}
         for r in rows:
             cache = token_caches.get(r["mode"])
             if cache is not None and cache.hits + cache.misses:  # the share of map tokens reused

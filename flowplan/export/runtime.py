@@ -26,6 +26,12 @@ class OnnxBackend:
     """
 
     name = "onnx"
+    device = torch.device("cpu")  # the sampler's tensors; onnxruntime's providers place the graphs
+    caches_map_tokens = False
+    needs_warm_up = False
+
+    def precompile(self, shape: tuple[int, ...]) -> None:
+        """Nothing to compile: the sessions are built with the backend."""
 
     def __init__(self, directory: str | Path, threads: int | None = None, providers: list[str] | None = None):
         d = Path(directory)

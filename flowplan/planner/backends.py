@@ -86,6 +86,14 @@ class TorchBackend:
         return c.float()
 
     @property
+    def needs_warm_up(self) -> bool:
+        """True while a first plan would pay a one-time cost (a graph backend's traces)."""
+        return False
+
+    def precompile(self, shape: tuple[int, ...]) -> None:
+        """Compile what a plan with noise of ``shape`` runs (the torch-compile backend); else nothing."""
+
+    @property
     def caches_map_tokens(self) -> bool:
         """True when the encoder's map tokens do not depend on the ego (``map_frame="local"``): an
         online planner may then reuse a polyline's token across ticks (:meth:`map_tokens`)."""
@@ -205,6 +213,10 @@ class TorchGraphBackend(TorchBackend):
                                 "(bf16-gemm); full bf16: --backend torch --precision bf16")
         super().__init__(net, threads, precision=precision, device=device)
         self._graphs: dict[tuple, torch.jit.ScriptModule] = {}
+
+    @property
+    def needs_warm_up(self) -> bool:
+        return not self._graphs
 
     @staticmethod
     def _key(kind: str, args: tuple) -> tuple:

@@ -89,6 +89,8 @@ class DiffusionGenerator:
             raise FlowplanError(f"diffusion mode {mode!r}: ddpm | ddim")
         self.mode, self.steps = mode, steps
 
+    warm_start = False
+
     def describe(self) -> dict:
         return {"method": self.mode, "steps": self.steps}
 
@@ -108,6 +110,8 @@ class DiffusionGenerator:
 
 class ConsistencyGenerator:
     """Multistep consistency sampling at ``steps`` Karras levels (the checkpoint's schedule)."""
+
+    warm_start = False
 
     def __init__(self, steps: int, sigma_min: float, sigma_max: float, rho: float, grid: int, schedule_s: float):
         self.sigmas = sampling_sigmas(steps, sigma_min, sigma_max, rho, grid)
@@ -137,6 +141,8 @@ class ConsistencyGenerator:
 class TransformerGenerator:
     """One decoder pass; the K best-scored modes (repeated in score order when K > modes).
     It does not see the goal, and makes no function evaluations of an ODE: NFE 0."""
+
+    warm_start = False
 
     def describe(self) -> dict:
         return {"method": "transformer", "steps": 1}

@@ -19,11 +19,12 @@ import numpy as np
 from flowplan.core.constants import DT
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
-from flowplan.data.features import FeatureConfig, MapCache, Sample, rotate_to_ego, to_ego_frame
+from flowplan.data.features import FeatureConfig, Sample, rotate_to_ego, to_ego_frame
 from flowplan.data.lanes import LaneIndex, Polyline
 from flowplan.data.types import Scenario, SignalState
 from flowplan.paths.reference import constant_velocity
 from flowplan.planner.planner import Goal, Plan, assemble_plan, sample_of
+from flowplan.planner.state import PlanState
 
 
 @dataclass(frozen=True)
@@ -227,32 +228,28 @@ class IdmPlanner:
     lane graph from the ego's lane."""
 
     name = "idm"
+    expert = False
 
     def __init__(self, features: FeatureConfig, params: IdmParams = IDM_PRESETS["planner"], name: str = "idm"):
         self.features, self.params, self.name = features, params, name
-        self._index: tuple[int, LaneIndex] | None = None
-        #: the map's ego-independent features across calls (set by the online planner); None: none
-        self.map_cache: MapCache | None = None
 
     def describe(self) -> dict:
         return {"name": self.name, "method": "idm", "steps": 0, "refine": "none",
                 "idm": {k: getattr(self.params, k) for k in IdmParams.__dataclass_fields__}}
 
-    def index_of(self, scenario: Scenario) -> LaneIndex:
-        """The lane index of the scenario's map (built once per map object)."""
-        if self._index is None or self._index[0] != id(scenario.map):
-            self._index = (id(scenario.map), LaneIndex(scenario.map))
-        return self._index[1]
+    def warm_up(self, scene=None, goal: Goal | None = None, num_samples: int = 1) -> None:
+        """Nothing to pay ahead."""
 
     def plan(self, scene: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
-             seed: int | None = None) -> Plan:
+             seed: int | None = None, state: PlanState | None = None) -> Plan:
         if isinstance(scene, Sample):
             raise FlowplanError("the idm planner needs a scene (map, agents, lights), not a prepared sample")
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
+        state = PlanState() if state is None else state
         t0 = time.perf_counter()
         tr, cur, ego = scene.tracks, scene.current_time_index, scene.sdc_index
-        index = self.index_of(scene)
+        index = state.caches.lanes.get(scene)
         if goal is not None and goal.route is not None and len(goal.route) >= 2:
             route = Polyline.of(goal.route)
         else:
@@ -265,7 +262,8 @@ class IdmPlanner:
                 route = Polyline.of(tr.xyz[ego, cur, :2] + np.arange(0, 201)[:, None] * [np.cos(h), np.sin(h)])
         tf = self.features.future
         g, s_rel, speed = route_goal(route, scene, ego, index, self.params, tf)
-        sample = sample_of(scene, self.features, goal=g if goal is None else goal, map_cache=self.map_cache, future=False)
+        sample = sample_of(scene, self.features, goal=g if goal is None else goal, map_cache=state.caches.map_features,
+                           future=False)
         s_ego, _ = route.project(tr.xyz[ego, cur, :2])
         xy, h = route.at(s_ego + s_rel, extrapolate=True)
         origin = sample.origin

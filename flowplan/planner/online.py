@@ -8,9 +8,8 @@ What is kept, and why it is safe:
   map at every tick; only the ego-frame transform and the nearest-chunk choice run per tick.
   The features are bit for bit those of a cold call.
 - the network graphs of a graph backend (``torch-graph``: traced once per input shape) and the
-  QP's fixed sparsity pattern and solver set-up -- these already live in the wrapped planner for
-  its lifetime; the online planner is the object a drive keeps, so they are built once per drive.
-
+  QP's fixed sparsity pattern and solver set-up -- these live in the wrapped planner for its
+  lifetime.
 - the QP's working set (``carry_qp_rows``, on by default): each tick's first working set also
   holds the rows the last tick's plan ended with, moved on by the steps between the ticks
   (:meth:`~flowplan.refine.qp.QPRefiner.shift_rows`). The working set still ends only when no
@@ -30,13 +29,16 @@ measures what it saves and what it changes, open and closed loop.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from flowplan.core.constants import DT, FUTURE
 from flowplan.core.errors import FlowplanError
 from flowplan.data.features import MapCache
 from flowplan.data.types import Scenario
-from flowplan.planner.planner import Goal, Plan, ScenePlanner, WarmStart
+from flowplan.planner.planner import Goal, Plan, ScenePlanner
+from flowplan.planner.state import PlanCaches, PlanState
 
 #: the stages of a tick, as :attr:`Plan.timings_ms` names them
 TICK_STAGES = ("features", "encode", "sample", "qp", "total")
@@ -52,26 +54,24 @@ def check_warm_start(t0: float | None, steps: int = 1) -> None:
 
 
 class OnlinePlanner:
-    """A :class:`~flowplan.planner.planner.Planner` for a sequence of ticks. ``plan`` returns
+    """A :class:`~flowplan.planner.planner.Planner` for a sequence of ticks: the object a drive
+    keeps. Each tick it hands the wrapped planner a :class:`~flowplan.planner.state.PlanState`
+    -- the drive's caches and, when the tick continues the last one (the same scene and ego,
+    1 to Tf / 2 steps later), the last plan -- and keeps the plan it gets back. ``plan`` returns
     what the wrapped planner's ``plan`` returns for the same call (to the QP solver's tolerance
-    with ``carry_qp_rows``, bit for bit without); ``ticks`` records each call's
-    stage timings (ms) for :meth:`latency`. Planners that are not generative are wrapped too
-    and timed; every planner with a ``map_cache`` attribute gets the map cache. A generative
-    planner whose encoder sees polylines in their own frames also keeps their encoder tokens
-    across ticks (``cache_tokens``; :mod:`flowplan.planner.map_tokens`)."""
+    with ``carry_qp_rows``, bit for bit without); ``ticks`` records each call's stage timings
+    (ms) for :meth:`latency`. ``cache_tokens``: keep the map polylines' encoder tokens, where
+    the encoder allows it (:mod:`flowplan.planner.map_tokens`)."""
 
     def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int = 1,
                  cache_tokens: bool = True, carry_qp_rows: bool = True):
         check_warm_start(warm_start, warm_steps)
         self.planner = planner
-        if hasattr(planner, "map_cache"):  # every planner that builds samples from scenes declares one
-            planner.map_cache = MapCache(cache_size)
-        if cache_tokens and isinstance(planner, ScenePlanner):
-            planner.cache_map_tokens()
+        caches = planner.caches(cache_size, cache_tokens) if isinstance(planner, ScenePlanner) else \
+            PlanCaches(MapCache(cache_size))
+        self._base = PlanState(warm_start=warm_start if isinstance(planner, ScenePlanner) else None,
+                               warm_steps=warm_steps or None, carry_qp_rows=carry_qp_rows, caches=caches)
         self.ticks: list[dict[str, float]] = []
-        self.warm_start = warm_start if isinstance(planner, ScenePlanner) else None
-        self.warm_steps = warm_steps
-        self.carry_qp_rows = carry_qp_rows
         self._last: tuple[str, int, float, Plan] | None = None  # scenario id, ego track, time (s), plan
 
     @staticmethod
@@ -80,53 +80,43 @@ class OnlinePlanner:
         return planner if isinstance(planner, OnlinePlanner) else OnlinePlanner(planner)
 
     @property
-    def map_cache(self) -> MapCache | None:
-        return getattr(self.planner, "map_cache", None)
+    def name(self) -> str:
+        return self.planner.name
+
+    @property
+    def expert(self) -> bool:
+        """Whether the wrapped method is the simulator's expert (the ``log`` method)."""
+        return self.planner.expert
+
+    @property
+    def caches(self) -> PlanCaches:
+        return self._base.caches
+
+    def state_for(self, scene) -> PlanState:
+        """The :class:`~flowplan.planner.state.PlanState` a plan of ``scene`` takes now."""
+        if not isinstance(scene, Scenario) or not len(scene.timestamps) or self._last is None:
+            return self._base
+        sid, ego, then, plan = self._last
+        steps = round((float(scene.timestamps[scene.current_time_index]) - then) / DT)
+        if sid != scene.scenario_id or ego != int(scene.sdc_index) or not 1 <= steps <= FUTURE // 2:
+            return self._base
+        return replace(self._base, previous=plan, steps=steps)
 
     def plan(self, scene, goal: Goal | None = None, num_samples: int = 1, seed: int | None = None) -> Plan:
-        warm, now, steps = None, None, None
+        plan = self.planner.plan(scene, goal=goal, num_samples=num_samples, seed=seed, state=self.state_for(scene))
         if isinstance(scene, Scenario) and len(scene.timestamps):
-            now = float(scene.timestamps[scene.current_time_index])
-            steps = self._steps_since(scene, now)
-            if self.warm_start is not None and steps is not None:
-                warm = WarmStart(self._last[3], steps, self.warm_start, self.warm_steps or None)
-        carry = getattr(getattr(self.planner, "refiner", None), "carry_rows", None)
-        if carry is not None:  # the QP's working set from the last tick, moved on (module docstring)
-            carry(steps if self.carry_qp_rows else None)
-        if warm is None:
-            plan = self.planner.plan(scene, goal=goal, num_samples=num_samples, seed=seed)
-        else:
-            plan = self.planner.plan(scene, goal=goal, num_samples=num_samples, seed=seed, warm=warm)
-        if now is not None:
-            self._last = (scene.scenario_id, int(scene.sdc_index), now, plan)
+            self._last = (scene.scenario_id, int(scene.sdc_index), float(scene.timestamps[scene.current_time_index]),
+                          plan)
         self.ticks.append(dict(plan.timings_ms))
         return plan
-
-    def _steps_since(self, scene: Scenario, now: float) -> int | None:
-        """How many steps ago the last plan was made, when it was for this drive's ego 1 to
-        Tf / 2 steps ago: the warm start's previous plan and the QP's carried working set
-        (anything else -- a new scene, a jump back in time -- starts afresh: None)."""
-        if self._last is None:
-            return None
-        sid, ego, then, _ = self._last
-        steps = round((now - then) / DT)
-        if sid != scene.scenario_id or ego != int(scene.sdc_index) or not 1 <= steps <= FUTURE // 2:
-            return None
-        return steps
 
     def describe(self) -> dict:
         return self.planner.describe()
 
-    @property
-    def needs_warm_up(self) -> bool:
-        """True while a graph backend has traced nothing yet (its first plan pays ~0.2-0.5 s)."""
-        graphs = getattr(getattr(self.planner, "backend", None), "_graphs", None)
-        return graphs is not None and not graphs
-
     def warm_up(self, scene, goal: Goal | None = None, num_samples: int = 1) -> None:
-        """Plan once and forget it (not recorded in ``ticks``): a graph backend traces its graphs
-        here rather than inside the first timed tick. The plans that follow are the same either way."""
-        self.planner.plan(scene, goal=goal, num_samples=num_samples, seed=0)
+        """The wrapped planner's one-time costs before the first timed tick (nothing recorded;
+        the plans that follow are the same either way)."""
+        self.planner.warm_up(scene, goal, num_samples)
 
     def latency(self, skip: int = 0) -> dict[str, dict[str, float]]:
         """Per stage: p50 / p90 / p99 / mean / max (ms) over the recorded ticks after the first
@@ -140,11 +130,6 @@ class OnlinePlanner:
                               "p99": float(np.percentile(xs, 99)), "mean": float(xs.mean()),
                               "max": float(xs.max()), "n": int(len(xs))}
         return out
-
-    def __getattr__(self, name):  # the wrapped planner's other attributes (features, backend, ...)
-        if name == "planner":
-            raise AttributeError(name)
-        return getattr(self.planner, name)
 
 
 __all__ = ["OnlinePlanner", "TICK_STAGES", "check_warm_start"]

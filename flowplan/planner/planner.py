@@ -1,7 +1,8 @@
 """The planner interface and the generative planner behind every method: scene ->
 encoder (once) -> K samples of the joint future (ego plan + N_o agent
 predictions) -> refinement of the ego plans -> world frame (paper Fig. 2,
-DESIGN.md section 4).
+docs/design.md section 4). What a plan carries from the plan before it on the same drive comes
+in as data (:class:`~flowplan.planner.state.PlanState`); a planner keeps none of it.
 
 Shapes: K samples, N_o predicted agents, Tf future steps (dt = 0.1 s).
 """
@@ -24,7 +25,8 @@ from flowplan.data.types import Scenario
 from flowplan.model.inputs import EncoderInputs
 from flowplan.model.space import TrajectorySpace
 from flowplan.planner.map_tokens import MapTokenCache
-from flowplan.planner.refiners import NoRefinement
+from flowplan.planner.refiners import NoRefinement, RefineContext
+from flowplan.planner.state import PlanCaches, PlanState
 
 @dataclass(frozen=True)
 class Goal:
@@ -36,11 +38,8 @@ class Goal:
     heading: float | None = None
     speed: float | None = None
     #: (R, 2) world-frame centre line of the route the goal lies on (the ego's lane sequence),
-    #: for planners that follow lanes (``idm``); the learned planners see only the goal pose
+    #: for planners that follow lanes (``idm``, the route corridor); the networks see only the goal pose
     route: np.ndarray | None = field(default=None, compare=False)
-    #: (Tf,) the most distance along ``route`` the ego may cover by each future step (a safety
-    #: envelope behind the leader and red lights, :func:`flowplan.planner.idm.safety_envelope`)
-    envelope: np.ndarray | None = field(default=None, compare=False)
 
     def pose(self, ego_xy: np.ndarray, ego_speed: float) -> np.ndarray:
         """(5,) world pose x, y, heading, vx, vy, filling a missing heading / speed from the ego now."""
@@ -63,7 +62,10 @@ class Plan:
     agents_pred_world (K, N_o, Tf, 2), agents_pred_ego (K, N_o, Tf, 4);
     agents_valid (N_o,) the slot holds an agent (the 5 nearest within 10 m now);
     nfe (K,), step_times: per sample the visited flow times (nfe + 1,);
-    qp_status (K,) strings; timings_ms: features, encode, sample, qp, total.
+    qp_status (K,) strings; timings_ms: features, encode, sample, qp, total;
+    qp_rows: per sample the QP working set its refinement ended with (None: none; empty without
+    a QP), which the next tick of a drive may carry (:class:`~flowplan.planner.state.PlanState`);
+    qp_solves: the QP's interior-point solves.
     """
 
     scenario_id: str
@@ -87,6 +89,8 @@ class Plan:
     step_times: list[np.ndarray]
     qp_status: list[str]
     timings_ms: dict[str, float] = field(default_factory=dict)
+    qp_rows: tuple = field(default=(), repr=False, compare=False)
+    qp_solves: int = 0
 
     def to_json(self) -> dict:
         """A JSON-ready dict (lists of floats; world frame first)."""
@@ -136,16 +140,20 @@ class WarmStart:
 class Planner(Protocol):
     """What every method offers (after nuPlan's planner interface): one call from a scene
     (a :class:`~flowplan.data.types.Scenario`, whose SDC is planned at its current step, or a
-    prepared :class:`~flowplan.data.features.Sample`) and an optional goal to a :class:`Plan`.
-    ``name`` is the method's registry name; ``describe()`` its generator and refinement as plain
-    values. The same seed gives the same plan, bit for bit."""
+    prepared :class:`~flowplan.data.features.Sample`) and an optional goal to a :class:`Plan`;
+    ``state`` is what the drive carries from its last plan (:class:`~flowplan.planner.state.PlanState`;
+    None: nothing). ``name`` is the method's registry name; ``describe()`` its generator and
+    refinement as plain values; ``warm_up`` pays one-time costs before a drive. The same seed
+    and state give the same plan, bit for bit."""
 
     name: str
 
     def plan(self, scene: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
-             seed: int | None = None) -> Plan: ...
+             seed: int | None = None, state: PlanState | None = None) -> Plan: ...
 
     def describe(self) -> dict: ...
+
+    def warm_up(self, scene: Scenario, goal: Goal | None = None, num_samples: int = 1) -> None: ...
 
 
 class ScenePlanner:
@@ -153,6 +161,8 @@ class ScenePlanner:
     the joint future from the ``generator`` -> ``refiner`` on the ego samples -> world frame
     (paper Fig. 2). Every registered method is one of these with its own generator and
     refiner (:mod:`flowplan.planner.registry`); build one with :func:`~flowplan.planner.build_planner`."""
+
+    expert = False
 
     def __init__(self, backend, features: FeatureConfig, space: TrajectorySpace, generator, refiner=None, *,
                  future: int = FUTURE, num_agents: int = NUM_AGENTS, name: str = "custom", first_sample: str = "mode"):
@@ -167,38 +177,36 @@ class ScenePlanner:
         self.num_agents = num_agents
         self.name = name
         self.space = space.eval()
-        #: a :class:`~flowplan.data.features.MapCache` to reuse the map's ego-independent features
-        #: across calls (set by :class:`~flowplan.planner.online.OnlinePlanner`); None: none
-        self.map_cache: MapCache | None = None
-        #: a :class:`~flowplan.planner.map_tokens.MapTokenCache` of the map PointNet's tokens (set by
-        #: :meth:`cache_map_tokens` where the encoder allows it); None: every plan computes them
-        self.token_cache: MapTokenCache | None = None
 
-    def cache_map_tokens(self) -> bool:
-        """Keep the map polylines' encoder tokens across plans, if the backend's encoder computes
-        them independently of the ego (``map_frame="local"``); True if it does."""
-        if self.token_cache is None and getattr(self.backend, "caches_map_tokens", False):
-            self.token_cache = MapTokenCache(self.backend.net.encoder.cfg.d_model)
-        return self.token_cache is not None
+    def caches(self, cache_size: int = 4, map_tokens: bool = True) -> PlanCaches:
+        """New :class:`~flowplan.planner.state.PlanCaches` for a drive: the map's features for the
+        last ``cache_size`` maps and, where the backend's encoder computes polyline tokens
+        independently of the ego (``map_frame="local"``) and ``map_tokens``, their tokens."""
+        tokens = None
+        if map_tokens and self.backend.caches_map_tokens:
+            tokens = MapTokenCache(self.backend.net.encoder.cfg.d_model)
+        return PlanCaches(MapCache(cache_size), tokens)
 
-    def _map_tokens(self, scene, sample: Sample, inputs: EncoderInputs) -> torch.Tensor | None:
+    @staticmethod
+    def _map_tokens(backend, cache: MapTokenCache | None, scene, sample: Sample,
+                    inputs: EncoderInputs) -> torch.Tensor | None:
         """(1, M, d) the map tokens of ``inputs`` from the token cache (computing the new ones), or
         None where there is no cache or nothing to key it on (a prepared sample)."""
-        if self.token_cache is None or not isinstance(scene, Scenario) or sample.map_ids is None:
+        if cache is None or not isinstance(scene, Scenario) or sample.map_ids is None:
             return None
         fields = ("map_points", "map_points_valid", "map_type", "map_light", "map_valid")
 
         def compute(slots: np.ndarray) -> torch.Tensor:
             idx = torch.from_numpy(slots)
             sub = replace(inputs, **{f: getattr(inputs, f)[:, idx] for f in fields})
-            return self.backend.map_tokens(sub)[0]
+            return backend.map_tokens(sub)[0]
 
-        return self.token_cache.tokens(scene.map, sample.map_ids, sample.map_light, compute)[None]
+        return cache.tokens(scene.map, sample.map_ids, sample.map_light, compute)[None]
 
     # ------------------------------------------------------------------ inputs
     def sample_of(self, scenario: Scenario, ego: int | None = None) -> Sample:
         """The model input for ``ego`` (default: the SDC) of a scenario."""
-        return sample_of(scenario, self.features, ego, map_cache=self.map_cache)
+        return sample_of(scenario, self.features, ego)
 
     @staticmethod
     def goal_vector(sample: Sample, goal: Goal) -> np.ndarray:
@@ -216,14 +224,16 @@ class ScenePlanner:
             z[0] = 0.0
         return z
 
-    def warm_up(self, num_samples: int = 1) -> None:
-        """Pay a backend's first-call costs for plans of up to ``num_samples`` samples now, not in
-        the first tick of a drive: the torch-compile backend compiles its velocity step for every
-        batch size the sampler can meet (the adaptive one drops finished samples). Other backends
-        have nothing to do here."""
-        precompile = getattr(self.backend, "precompile", None)
-        if precompile is not None:
-            precompile(tuple(self.noise(num_samples, None).shape))
+    def warm_up(self, scene: Scenario | None = None, goal: Goal | None = None, num_samples: int = 1) -> None:
+        """Pay first-call costs for plans of up to ``num_samples`` samples now, not in the first
+        tick of a drive: the torch-compile backend compiles its velocity step for every batch size
+        the sampler can meet (the adaptive one drops finished samples), the QP's kernels load,
+        and a graph backend that has traced nothing yet plans ``scene`` once (and forgets it).
+        The plans that follow are the same either way."""
+        self.backend.precompile(tuple(self.noise(num_samples, None).shape))
+        self.refiner.warm_up()
+        if scene is not None and self.backend.needs_warm_up:
+            self.plan(scene, goal=goal, num_samples=num_samples, seed=0)
 
     def describe(self) -> dict:
         """The generator and refinement in plain values (for benchmark and evaluation records)."""
@@ -232,22 +242,25 @@ class ScenePlanner:
 
     # -------------------------------------------------------------------- plan
     def plan(self, scene: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
-             seed: int | None = None, warm: WarmStart | None = None) -> Plan:
+             seed: int | None = None, state: PlanState | None = None) -> Plan:
         """Plan for the SDC of a scenario (or a prepared sample). ``goal`` replaces the
         sample's goal (paper Fig. 3); ``seed`` fixes the sampler noise (bit-identical plans);
-        ``warm`` starts the flow from the previous plan (:class:`WarmStart`; ignored by
-        generators that cannot start part-way)."""
+        ``state`` what the drive carries from its last plan: its caches, and where it continues
+        that plan, the warm start (:class:`WarmStart`; generators that cannot start part-way
+        ignore it) and the QP working sets."""
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
+        state = PlanState() if state is None else state
+        caches = state.caches
         t_start = time.perf_counter()
         sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal,
-                                                                    map_cache=self.map_cache, future=False)
+                                                                    map_cache=caches.map_features, future=False)
         g = sample.goal if goal is None else self.goal_vector(sample, goal)
         batch = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t_feat = time.perf_counter()
         goal_t = torch.from_numpy(np.asarray(g, np.float32))[None]
         inputs = EncoderInputs.of(batch)
-        map_tokens = self._map_tokens(scene, sample, inputs)
+        map_tokens = self._map_tokens(self.backend, caches.map_tokens, scene, sample, inputs)
         if map_tokens is None:
             ctx = self.generator.context(self.backend, inputs, goal_t)
         else:
@@ -256,9 +269,10 @@ class ScenePlanner:
         t_enc = time.perf_counter()
         k = num_samples
         gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
-        device = getattr(self.backend, "device", torch.device("cpu"))
         z0 = self.noise(k, gen)
-        if warm is not None and getattr(self.generator, "warm_start", False):
+        device = self.backend.device
+        if state.continues and state.warm_start is not None and self.generator.warm_start:
+            warm = WarmStart(state.previous, state.steps, state.warm_start, state.warm_steps)
             guess = self.warm_guess(warm, sample, reference, k)
             z0 = (1.0 - warm.t0) * z0 + warm.t0 * guess
             res = self.generator.generate(self.backend, ctx, z0.to(device), gen, t0=warm.t0, warm_steps=warm.euler_steps)
@@ -270,19 +284,19 @@ class ScenePlanner:
         t_samp = time.perf_counter()
         ego = states[:, 0]
         goal_xy = np.asarray(g[:2], np.float64)
-        v_now = sample.ego_history[-1, [State.VX, State.VY]].astype(np.float64)
-        if getattr(self.refiner, "uses_route", False):
-            route = None if goal is None or goal.route is None else to_ego_frame(goal.route, sample.origin)
-            envelope = None if goal is None else goal.envelope
-            refined, status = self.refiner.refine(ego[..., :2], goal_xy, v_now, route=route, envelope=envelope)
-        else:
-            refined, status = self.refiner.refine(ego[..., :2], goal_xy, v_now)
+        route = None if goal is None or goal.route is None else np.asarray(goal.route, np.float64)
+        carried = state.previous.qp_rows if state.continues and state.carry_qp_rows else ()
+        ctx = RefineContext(goal_xy, sample.ego_history[-1, [State.VX, State.VY]].astype(np.float64),
+                            None if route is None else to_ego_frame(route, sample.origin), carried,
+                            state.steps or 0, scene if isinstance(scene, Scenario) else None, route, caches)
+        refined = self.refiner.refine(ego[..., :2], ctx)
         t_qp = time.perf_counter()
         timings = {"features": (t_feat - t_start) * 1e3, "encode": (t_enc - t_feat) * 1e3,
                    "sample": (t_samp - t_enc) * 1e3, "qp": (t_qp - t_samp) * 1e3,
                    "total": (time.perf_counter() - t_start) * 1e3}
-        return assemble_plan(sample, g, states, refined, status, res.nfe.numpy(), [t.numpy() for t in res.times],
-                             timings)
+        plan = assemble_plan(sample, g, states, refined.positions, refined.status, res.nfe.numpy(),
+                             [t.numpy() for t in res.times], timings)
+        return replace(plan, qp_rows=refined.rows, qp_solves=refined.solves)
 
     def warm_guess(self, warm: WarmStart, sample: Sample, reference: torch.Tensor | None, k: int) -> torch.Tensor:
         """(K, S, L, 4) z^ of a :class:`WarmStart` in this plan's trajectory space: the ego slot

@@ -18,10 +18,11 @@ import torch
 
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
-from flowplan.data.features import FeatureConfig, MapCache, Sample
+from flowplan.data.features import FeatureConfig, Sample
 from flowplan.data.types import Scenario
 from flowplan.paths.reference import constant_velocity, reference_futures
 from flowplan.planner.planner import Goal, Plan, assemble_plan, goal_vector, sample_of
+from flowplan.planner.state import PlanState
 
 KINDS = ("goal-spline", "constant-velocity")
 
@@ -30,23 +31,27 @@ class ReferencePlanner:
     """Plans with a closed-form reference (see the module docstring); ``features`` fixes how
     agents are chosen and framed (the 5 nearest within 10 m, as for the learned methods)."""
 
+    expert = False
+
     def __init__(self, kind: str, features: FeatureConfig, name: str | None = None):
         if kind not in KINDS:
             raise FlowplanError(f"reference planner {kind!r}: one of {', '.join(KINDS)}")
         self.kind, self.features, self.name = kind, features, name or kind
-        #: the map's ego-independent features across calls (set by the online planner); None: none
-        self.map_cache: MapCache | None = None
 
     def describe(self) -> dict:
         return {"name": self.name, "method": self.kind, "steps": 0, "refine": "none"}
 
+    def warm_up(self, scene=None, goal: Goal | None = None, num_samples: int = 1) -> None:
+        """Nothing to pay ahead."""
+
     def plan(self, scene: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
-             seed: int | None = None) -> Plan:
+             seed: int | None = None, state: PlanState | None = None) -> Plan:
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
         t0 = time.perf_counter()
+        cache = None if state is None else state.caches.map_features
         sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal,
-                                                                    map_cache=self.map_cache, future=False)
+                                                                    map_cache=cache, future=False)
         g = sample.goal if goal is None else goal_vector(sample, goal)
         b = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t1 = time.perf_counter()
@@ -79,6 +84,10 @@ class LogPlanner:
     def describe(self) -> dict:
         return {"name": self.name, "method": "log", "steps": 0, "refine": "none"}
 
-    def plan(self, scene, goal=None, num_samples: int = 1, seed: int | None = None) -> Plan:
+    def warm_up(self, scene=None, goal: Goal | None = None, num_samples: int = 1) -> None:
+        """Nothing to pay ahead."""
+
+    def plan(self, scene, goal=None, num_samples: int = 1, seed: int | None = None,
+             state: PlanState | None = None) -> Plan:
         raise FlowplanError("the log method is the simulator's expert: it drives only in the closed loop "
                             "(flowplan drive)")

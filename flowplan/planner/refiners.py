@@ -1,37 +1,76 @@
 """What a method does to its ego samples after generation: the refinement QP (the
 flow methods, paper section IV-C), capped gradient guidance (consistency-guided),
-or nothing. One call per plan on all K samples, in the ego frame (the ego sits at
-the origin facing +x)."""
+the route corridor, or nothing. One call per plan on all K samples, in the ego frame (the ego
+sits at the origin facing +x), with one signature: ``refine(ego_xy, ctx) -> Refined``."""
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from flowplan.data.lanes import Polyline
+from flowplan.data.types import Scenario
+from flowplan.planner.state import PlanCaches
 from flowplan.refine import QPConfig, QPRefiner
 from flowplan.refine.guidance import GuidanceConfig, guide
+
+
+@dataclass(frozen=True)
+class RefineContext:
+    """What a refinement reads besides the samples. Ego frame: ``goal`` (2,), ``velocity`` (2,)
+    the ego's velocity now (None: the plans' own), ``route`` (R, 2) the route's centre line
+    (None: none). ``carried``: per sample the QP working set the drive's plan of ``steps`` steps
+    ago ended with (empty: none), which the QP adds to its first one. ``scene`` (the observed scenario, None for a prepared sample), ``route_world`` (R, 2)
+    and ``caches``: for refinements that read the scene (the guarded corridor's envelope)."""
+
+    goal: np.ndarray
+    velocity: np.ndarray | None = None
+    route: np.ndarray | None = None
+    carried: tuple = ()
+    steps: int = 0
+    scene: Scenario | None = None
+    route_world: np.ndarray | None = None
+    caches: PlanCaches | None = None
+
+
+class Refined(NamedTuple):
+    """positions (K, Tf, 2) refined ego samples; status per sample; rows per sample the QP
+    working set its refinement ended with (None: none), empty without a QP -- what the next
+    tick of a drive carries (:class:`~flowplan.planner.state.PlanState`); solves: the QP's
+    interior-point solves."""
+
+    positions: np.ndarray
+    status: list[str]
+    rows: tuple = ()
+    solves: int = 0
 
 
 class NoRefinement:
     def describe(self) -> str:
         return "none"
 
-    def refine(self, ego_xy: np.ndarray, goal_xy: np.ndarray, velocity: np.ndarray | None = None):
-        """(refined (K, Tf, 2), status per sample) of ego samples (K, Tf, 2), the goal (2,) and the
-        ego's velocity now (2,), all in the ego frame."""
-        return ego_xy.copy(), ["not_refined"] * len(ego_xy)
+    def config(self) -> dict:
+        return {}
+
+    def warm_up(self) -> None:
+        """Pay first-call costs now (numba's compile or cache load), not inside a drive's first tick."""
+
+    def refine(self, ego_xy: np.ndarray, ctx: RefineContext) -> Refined:
+        return Refined(ego_xy.copy(), ["not_refined"] * len(ego_xy))
 
 
 class QPRefinement:
-    """The QP of :mod:`flowplan.refine.qp` on each sample (set up once per horizon)."""
+    """The QP of :mod:`flowplan.refine.qp` on each sample (set up once per horizon); sample i's
+    first working set also holds ``ctx.carried[i]`` (the rows the last tick's sample i ended
+    with), moved on by ``ctx.steps`` (:meth:`~flowplan.refine.qp.QPRefiner.shift_rows`), which
+    changes the solver's rounds, not the answer."""
 
     def __init__(self, cfg: QPConfig = QPConfig(), horizon: int = 80):
         self.cfg = cfg
         self.refiner = QPRefiner(cfg, horizon)
-        self._rows: list[np.ndarray | None] = []  # per sample: the working set the last call ended with
-        self._steps: int | None = None
 
     def describe(self) -> str:
         return "qp"
@@ -39,26 +78,21 @@ class QPRefinement:
     def config(self) -> dict:
         return asdict(self.cfg)
 
-    def carry_rows(self, steps: int | None) -> None:
-        """For the next call only: it continues the last one ``steps`` steps later on the same
-        drive (an online planner's tick; None: it does not), so each sample's first working set
-        also gets the rows the last call's same sample ended with, moved on by ``steps``
-        (:meth:`~flowplan.refine.qp.QPRefiner.shift_rows`). The answers do not change; the
-        working set's rounds do (docs/planner.md)."""
-        self._steps = steps
+    def warm_up(self) -> None:
+        self.refiner.warm_up()
 
-    def refine(self, ego_xy, goal_xy, velocity=None):
-        steps, self._steps = self._steps, None
-        last = self._rows if steps is not None else []
-        out, status, self._rows = ego_xy.copy(), [], []
+    def refine(self, ego_xy: np.ndarray, ctx: RefineContext) -> Refined:
+        out, status, rows, solves = ego_xy.copy(), [], [], 0
         for i in range(len(ego_xy)):
-            hint = self.refiner.shift_rows(last[i], steps) if i < len(last) and last[i] is not None else None
-            r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=goal_xy, heading=0.0, velocity=velocity,
+            last = ctx.carried[i] if i < len(ctx.carried) else None
+            hint = None if last is None else self.refiner.shift_rows(last, ctx.steps)
+            r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=ctx.goal, heading=0.0, velocity=ctx.velocity,
                                     rows_hint=hint)
-            self._rows.append(r.rows)
             out[i] = r.positions
             status.append(r.status)
-        return out, status
+            rows.append(r.rows)
+            solves += r.solves
+        return Refined(out, status, tuple(rows), solves)
 
 
 class GuidanceRefinement:
@@ -70,56 +104,69 @@ class GuidanceRefinement:
     def describe(self) -> str:
         return f"guidance ({self.cfg.optimizer}, {self.cfg.max_iters} iterations)"
 
-    def refine(self, ego_xy, goal_xy, velocity=None):
+    def config(self) -> dict:
+        return asdict(self.cfg)
+
+    def warm_up(self) -> None:
+        pass
+
+    def refine(self, ego_xy: np.ndarray, ctx: RefineContext) -> Refined:
         out, status = ego_xy.copy(), []
         for i in range(len(ego_xy)):
-            out[i], iters, _ = guide(ego_xy[i], np.zeros(2), goal_xy, self.cfg)
+            out[i], iters, _ = guide(ego_xy[i], np.zeros(2), ctx.goal, self.cfg)
             status.append(f"guided: {iters} iterations")
-        return out, status
+        return Refined(out, status)
+
+
+#: (route, scene, ego track, lane index, steps) -> (steps,) the most distance along the route by
+#: each step (:func:`flowplan.planner.idm.safety_envelope`)
+Envelope = Callable[..., np.ndarray]
 
 
 class RouteRefinement:
-    """The sample's speed profile along the route's centre line, then ``inner`` (the QP): each
-    plan point k moves to the route point as far along the route as the plan has travelled by
-    step k, plus the plan's own lateral offset from the route clipped to +-``half_width``. The
-    network keeps the longitudinal decisions (when to yield, stop, go) and the lane geometry
-    comes from the map: the closed loop's answer to goal-conditioned plans that cut corners
-    (the network never sees the route). Without a route it is ``inner`` alone."""
+    """The sample's speed profile along the route's centre line, then ``inner``: each plan point
+    k moves to the route point as far along the route as the plan has travelled by step k, plus
+    the plan's own lateral offset from the route clipped to +-``half_width``. The network keeps
+    the longitudinal decisions (when to yield, stop, go) and the lane geometry comes from the
+    map. With an ``envelope`` function (the guarded variant) the distance is also capped by a
+    safety envelope behind the route's leader and red lights, computed here from the scene.
+    Without a route it is ``inner`` alone."""
 
-    uses_route = True
-
-    def __init__(self, inner, half_width: float = 0.25, guard: bool = False):
-        self.inner, self.half_width, self.guard = inner, half_width, guard
+    def __init__(self, inner, half_width: float = 0.25, envelope: Envelope | None = None):
+        self.inner, self.half_width, self.envelope = inner, half_width, envelope
 
     def describe(self) -> str:
-        g = ", capped by the safety envelope" if self.guard else ""
+        g = ", capped by the safety envelope" if self.envelope is not None else ""
         return f"route corridor (+-{self.half_width:g} m){g}, then {self.inner.describe()}"
 
     def config(self) -> dict:
-        return {"half_width": self.half_width, "guard": self.guard,
-                **(self.inner.config() if hasattr(self.inner, "config") else {})}
+        return {"half_width": self.half_width, "guard": self.envelope is not None, **self.inner.config()}
 
-    def carry_rows(self, steps: int | None) -> None:
-        """``inner``'s :meth:`QPRefinement.carry_rows`, where it has one."""
-        if hasattr(self.inner, "carry_rows"):
-            self.inner.carry_rows(steps)
+    def warm_up(self) -> None:
+        self.inner.warm_up()
 
-    def refine(self, ego_xy, goal_xy, velocity=None, route: np.ndarray | None = None,
-               envelope: np.ndarray | None = None):
-        """``envelope`` (Tf,): with ``guard``, the most distance along the route by each step."""
+    def cap(self, ctx: RefineContext, steps: int) -> np.ndarray | None:
+        """(steps,) the envelope of the scene in ``ctx``, or None (no envelope, scene or route)."""
+        if self.envelope is None or ctx.scene is None or ctx.route_world is None or len(ctx.route_world) < 2:
+            return None
+        lanes = (ctx.caches or PlanCaches()).lanes.get(ctx.scene)
+        return self.envelope(Polyline.of(ctx.route_world), ctx.scene, ctx.scene.sdc_index, lanes, steps)
+
+    def refine(self, ego_xy: np.ndarray, ctx: RefineContext) -> Refined:
+        route = ctx.route
         if route is None or len(route) < 2:
-            return self.inner.refine(ego_xy, goal_xy, velocity)
+            return self.inner.refine(ego_xy, ctx)
         line = Polyline.of(route)
         s0, _ = line.project(np.zeros(2))
+        envelope = self.cap(ctx, ego_xy.shape[1])
         out = ego_xy.copy()
         for i in range(len(ego_xy)):
             path = np.concatenate([np.zeros((1, 2)), ego_xy[i]])
             travelled = np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))
-            if self.guard and envelope is not None and len(envelope) == len(travelled):
+            if envelope is not None and len(envelope) == len(travelled):
                 travelled = np.minimum(travelled, envelope)
             _, d = line.project(ego_xy[i])
             xy, h = line.at(s0 + travelled, extrapolate=True)
             off = np.clip(d, -self.half_width, self.half_width)
             out[i] = xy + off[:, None] * np.stack([-np.sin(h), np.cos(h)], -1)
-        g = goal_xy
-        return self.inner.refine(out, g, velocity)
+        return self.inner.refine(out, ctx)

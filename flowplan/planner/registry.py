@@ -18,7 +18,7 @@ from flowplan.planner.backends import TorchBackend, TorchCompileBackend, TorchGr
 from flowplan.planner.generators import (ConsistencyGenerator, DiffusionGenerator, FlowGenerator, SamplerConfig,
                                          TransformerGenerator)
 from flowplan.planner.planner import ScenePlanner
-from flowplan.planner.idm import IdmPlanner
+from flowplan.planner.idm import IdmPlanner, safety_envelope
 from flowplan.planner.reference import LogPlanner, ReferencePlanner
 from flowplan.planner.refiners import GuidanceRefinement, NoRefinement, QPRefinement, RouteRefinement
 from flowplan.refine import QPConfig
@@ -118,7 +118,7 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
         refiner = {"qp": lambda: QPRefinement(QPConfig(), run.model.future),
                    # the corridor without the QP after it: the QP pulled SUMO drives 1-1.5 m off the centre line
                    "route": lambda: RouteRefinement(NoRefinement()),
-                   "guarded-route": lambda: RouteRefinement(NoRefinement(), guard=True),
+                   "guarded-route": lambda: RouteRefinement(NoRefinement(), envelope=safety_envelope),
                    "guidance": GuidanceRefinement, "none": NoRefinement}[spec.refine]()
     else:
         refiner = NoRefinement() if qp is None else QPRefinement(qp, run.model.future)

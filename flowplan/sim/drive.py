@@ -97,8 +97,7 @@ class _Planners:
             spec = METHODS[name]
             backend = self.cfg.backend if spec.family == "flow" else "torch"
             planner = self._built[name] = build_planner(name, self.cfg.checkpoints.get(spec.family), backend=backend)
-            if hasattr(planner, "warm_up"):  # e.g. torch-compile's compiles, before the first tick
-                planner.warm_up(self.cfg.samples)
+            planner.warm_up(None, None, self.cfg.samples)  # e.g. torch-compile's compiles, before the first tick
         return self._built[name]
 
 

@@ -11,7 +11,6 @@ be driven raises :class:`NotDrivable` with a short reason the caller counts.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +21,7 @@ from flowplan.core.geometry import box_corners
 from flowplan.data.lanes import LaneIndex, Polyline, route_along
 from flowplan.data.types import ObjectType, Scenario
 from flowplan.eval.metrics import boxes_overlap
-from flowplan.planner.idm import IDM_PRESETS, IdmParams, idm_accel, route_goal, safety_envelope
+from flowplan.planner.idm import IDM_PRESETS, IdmParams, idm_accel, route_goal
 from flowplan.planner.planner import Goal
 from flowplan.sim.vehicle import EgoState, from_track
 from flowplan.sim.world import World
@@ -164,15 +163,10 @@ class ReplaySim:
 
     def goal(self, obs=None) -> Goal:
         """The goal the planner is given at the current step (see the class docstring), with the
-        route and the safety envelope along it (:func:`~flowplan.planner.idm.safety_envelope`).
-        ``obs``: the scene observed now, if the caller has it (default: observed here)."""
-        obs = self.world.observe(self.t) if obs is None else obs
-        return dataclasses.replace(self._goal(obs), envelope=safety_envelope(self.route, obs, self.ego, self.lanes))
-
-    def _goal(self, obs) -> Goal:
+        route. ``obs``: the scene observed now, if the caller has it (default: observed here)."""
         t, tf = self.t, FUTURE
         if self.goal_mode == "route":
-            g, _, _ = route_goal(self.route, obs, self.ego, self.lanes)
+            g, _, _ = route_goal(self.route, self.world.observe(self.t) if obs is None else obs, self.ego, self.lanes)
             return g
         tr = self.scenario.tracks
         if t + tf <= self._last_log and tr.valid[self.ego, t + tf]:

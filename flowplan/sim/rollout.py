@@ -173,7 +173,7 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
     if replan_every < 1:
         raise FlowplanError("replan_every must be >= 1")
     planner = OnlinePlanner.of(planner)  # the map's static features once per drive, not per tick
-    expert = bool(getattr(planner, "expert", False))
+    expert = planner.expert
     ticks = sim.ticks
     tf = FUTURE
     plan_xy = np.zeros((ticks, tf, 2))
@@ -186,7 +186,7 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
     accel = np.zeros(ticks + 1)
     kappa = np.zeros(ticks + 1)
     ego = sim.ego_state()
-    if not expert and planner.needs_warm_up:  # a graph backend traces before the drive, as a deployment would
+    if not expert:  # one-time costs (a graph backend's traces, the QP's kernels) before the drive
         obs = sim.world.observe(sim.t)
         planner.warm_up(obs, sim.goal(obs), num_samples)
     status, current, age = "ok", None, 0
@@ -237,7 +237,7 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
         accel[1: done + 1] = np.diff(ego_speed) / DT
     lanes = _lanes_near(sim.lanes, ego_xy)
     n = done + 1
-    info = {"scenario": sim.world.scenario_id, **sim.describe(), "method": getattr(planner, "name", "custom"),
+    info = {"scenario": sim.world.scenario_id, **sim.describe(), "method": planner.name,
             "planner": planner.describe(), "status": status, "steps": done, "replan_every": replan_every,
             "num_samples": num_samples, "seed": seed, "vehicle": asdict(model), "tracker": asdict(tracker),
             "dt": DT, **(meta or {})}

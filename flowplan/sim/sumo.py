@@ -16,7 +16,6 @@ lane-change control of the ego are switched off.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import shutil
 import tempfile
@@ -34,7 +33,7 @@ from flowplan.data.sumo.generate import default_cache
 from flowplan.data.sumo.network import NetworkSpec, SumoError, build, extract_map
 from flowplan.data.sumo.simulate import SDC_TYPES, DemandSpec, make_demand
 from flowplan.data.types import ObjectType, SignalStates
-from flowplan.planner.idm import route_goal, safety_envelope
+from flowplan.planner.idm import route_goal
 from flowplan.planner.planner import Goal
 from flowplan.sim.replay import NotDrivable
 from flowplan.sim.rollout import EgoLost
@@ -423,7 +422,7 @@ class SumoSim:
         """Where an IDM driver on the ego's SUMO route would be in 8 s (see :func:`route_goal`)."""
         obs = self.world.observe(self.t) if obs is None else obs
         g, _, _ = route_goal(self.route, obs, self.ego, self.lanes)
-        return dataclasses.replace(g, envelope=safety_envelope(self.route, obs, self.ego, self.lanes))
+        return g
 
     def advance(self, ego: EgoState | None) -> None:
         ls, name = self.ls, self.session.ego_name

@@ -83,40 +83,32 @@ def test_online_planner_plans_like_a_cold_one(tiny):
         assert np.array_equal(a.ego_plan_world, c.ego_plan_world) and np.array_equal(a.nfe, c.nfe)
         assert np.abs(a.ego_samples_world - b.ego_samples_world).max() < 1e-4 and np.array_equal(a.nfe, b.nfe)
         assert np.array_equal(a.agents_pred_world, b.agents_pred_world)
-    assert online.map_cache.hits == 3
+    assert online.caches.map_features.hits == 3
     lat = online.latency()
     assert set(lat) == {"features", "encode", "sample", "qp", "total"} and lat["total"]["n"] == 4
     assert lat["total"]["p50"] <= lat["total"]["p99"] <= lat["total"]["max"]
 
 
 def test_online_planner_carries_the_qp_working_set_within_a_drive(tiny):
-    """The refinement hears how many steps lie between two ticks of one drive (1 here), nothing
-    on the first tick, on a new scene or with carry_qp_rows=False; with it the QP's solves on
-    the later ticks fall, on the same plans to the solver's tolerance."""
+    """The state a tick gets continues the last plan (1 step later) on the same drive, nothing on
+    the first tick or a new scene; with the carried working set the QP's solves on the later
+    ticks fall (the same plans to the solver's tolerance), without it the plans are a cold
+    planner's and so are its solves."""
     sc = make_scenario(seed=2, num_agents=4)
     ticks = _ticks(sc, 4)
     goal = Goal(float(ticks[0].tracks.xyz[0, 10, 0]) + 40.0, float(ticks[0].tracks.xyz[0, 10, 1]))
     other = World.of_scenario(make_scenario(seed=5, num_agents=3)).observe(10)
-    solves, heard = {}, {}
+    solves, steps = {}, {}
     for carry in (True, False):
         online = OnlinePlanner(build_planner("flow-adaptive", tiny[0]), carry_qp_rows=carry)
-        refinement = online.planner.refiner
-        inner, told = refinement.refiner, []
-        real_carry = refinement.carry_rows
-
-        def carry_rows(steps, _real=real_carry, _told=told):
-            _told.append(steps)
-            _real(steps)
-
-        refinement.carry_rows = carry_rows
-        for k, obs in enumerate(ticks):
-            online.plan(obs, goal=goal, num_samples=1, seed=k)
-            if k == 0:
-                inner._solver.solves = 0  # the later ticks only
-        count = inner._solver.solves
-        online.plan(other, goal=goal, num_samples=1, seed=0)
-        solves[carry], heard[carry] = count, told
-    assert heard[True] == [None, 1, 1, 1, None] and heard[False] == [None] * 5
+        solves[carry], steps[carry] = 0, []
+        for k, obs in enumerate(ticks + [other]):
+            state = online.state_for(obs)
+            steps[carry].append(state.steps)
+            plan = online.plan(obs, goal=goal, num_samples=1, seed=k)
+            assert plan.qp_rows and len(plan.qp_rows) == 1
+            solves[carry] += plan.qp_solves if 0 < k < len(ticks) else 0
+    assert steps[True] == steps[False] == [None, 1, 1, 1, None]
     assert solves[True] < solves[False]
 
 
@@ -162,9 +154,10 @@ def test_warm_up_traces_before_the_first_tick_and_changes_nothing(tiny):
     goal = Goal(float(obs.tracks.xyz[0, 10, 0]) + 40.0, float(obs.tracks.xyz[0, 10, 1]))
     cold = OnlinePlanner(build_planner("flow-adaptive", tiny[0], backend="torch-graph"))
     warm = OnlinePlanner(build_planner("flow-adaptive", tiny[0], backend="torch-graph"))
-    assert warm.needs_warm_up and not OnlinePlanner(build_planner("flow-adaptive", tiny[0])).needs_warm_up
+    assert warm.planner.backend.needs_warm_up
+    assert not build_planner("flow-adaptive", tiny[0]).backend.needs_warm_up
     warm.warm_up(obs, goal, num_samples=2)
-    assert not warm.needs_warm_up and warm.ticks == []
+    assert not warm.planner.backend.needs_warm_up and warm.ticks == []
     a, b = cold.plan(obs, goal=goal, num_samples=2, seed=5), warm.plan(obs, goal=goal, num_samples=2, seed=5)
     assert np.array_equal(a.ego_plan_world, b.ego_plan_world)
 
@@ -241,7 +234,7 @@ def test_online_baselines_keep_the_map_cache_and_plan_alike(name):
         goal = Goal(float(obs.tracks.xyz[0, 10, 0]) + 40.0, float(obs.tracks.xyz[0, 10, 1]))
         a, b = cold.plan(obs, goal=goal), online.plan(obs, goal=goal)
         assert np.array_equal(a.ego_plan_world, b.ego_plan_world) and np.array_equal(a.agents_pred_world, b.agents_pred_world)
-    assert online.map_cache.hits == 3 and online.map_cache.misses == 1
+    assert online.caches.map_features.hits == 3 and online.caches.map_features.misses == 1
 
 
 @pytest.mark.parametrize("backend", ["torch", "torch-graph"])
@@ -251,7 +244,7 @@ def test_cached_map_tokens_plan_like_uncached(tiny_local, backend):
     sc = make_scenario(seed=2, num_agents=4)
     cold = OnlinePlanner(build_planner("flow-adaptive", tiny_local, backend=backend), cache_tokens=False)
     online = OnlinePlanner(build_planner("flow-adaptive", tiny_local, backend=backend))
-    assert cold.token_cache is None and online.token_cache is not None
+    assert cold.caches.map_tokens is None and online.caches.map_tokens is not None
     ticks = _ticks(sc, 5)
     for k, obs in enumerate(ticks):
         goal = Goal(float(obs.tracks.xyz[0, 10, 0]) + 40.0, float(obs.tracks.xyz[0, 10, 1]))
@@ -262,20 +255,20 @@ def test_cached_map_tokens_plan_like_uncached(tiny_local, backend):
         assert np.abs(a.agents_pred_world - b.agents_pred_world).max() < 1e-3
     from flowplan.planner.planner import sample_of
 
-    cache = online.token_cache
-    first = int(sample_of(ticks[0], online.features, goal=goal, future=False).map_valid.sum())
+    cache = online.caches.map_tokens
+    first = int(sample_of(ticks[0], online.planner.features, goal=goal, future=False).map_valid.sum())
     assert cache.misses >= first and cache.hits >= 3 * first  # ticks 2-5 reuse most polylines
     # the context vector from cached tokens equals the uncached one to float rounding
-    s = sample_of(ticks[-1], online.features, goal=goal, future=False)
+    s = sample_of(ticks[-1], online.planner.features, goal=goal, future=False)
     inputs = EncoderInputs.of(collate([{k: getattr(s, k) for k in Sample.array_fields()}]))
     g = torch.from_numpy(np.asarray(s.goal, np.float32))[None]
     tokens = cache.tokens(ticks[-1].map, s.map_ids, s.map_light, lambda slots: pytest.fail("all cached"))[None]
-    ca, cb = online.backend.encode(inputs, g), online.backend.encode(inputs, g, tokens)
+    ca, cb = online.planner.backend.encode(inputs, g), online.planner.backend.encode(inputs, g, tokens)
     assert torch.allclose(ca, cb, atol=1e-5)
 
 
 def test_ego_frame_encoders_cache_no_tokens(tiny):
-    assert OnlinePlanner(build_planner("flow-adaptive", tiny[0])).token_cache is None
+    assert OnlinePlanner(build_planner("flow-adaptive", tiny[0])).caches.map_tokens is None
 
 
 def test_map_token_cache_computes_each_polyline_once():

@@ -9,6 +9,7 @@ from flowplan.data.features import FEATURE_PRESETS
 from flowplan.data.lanes import LaneIndex, Polyline, route_along
 from flowplan.planner.idm import IDM_PRESETS, IdmParams, IdmPlanner, curve_speed_cap, idm_accel, idm_profile, route_leader
 
+from conftest import make_scenario
 from roads import road_scene, straight_road
 
 
@@ -106,12 +107,17 @@ def test_route_corridor_keeps_the_speed_profile_and_the_envelope_caps_it():
                             np.stack([np.full(60, 20.0), np.arange(0.0, 60.0)], 1)])
     t = np.arange(1, 81) * 0.1
     plan = np.stack([10 * t * np.cos(0.6), 10 * t * np.sin(0.6)], 1)[None]  # straight across the corner
-    out, _ = RouteRefinement(NoRefinement(), half_width=0.25).refine(plan, plan[0, -1], None, route=route)
+    from flowplan.planner.refiners import RefineContext
+
+    out = RouteRefinement(NoRefinement(), half_width=0.25).refine(plan, RefineContext(plan[0, -1], route=route)).positions
     line = Polyline.of(route)
     s, d = line.project(out[0])
     assert s[:60] == pytest.approx(10 * t[:60], abs=0.2)  # the distance covered by each step is the plan's (0.2: the corner)
     assert np.abs(d[:60]).max() <= 0.25 + 1e-6  # (past the route's end it goes on straight)
     cap = np.minimum(10 * t, 15.0)  # stop 15 m along the route
-    out, _ = RouteRefinement(NoRefinement(), guard=True).refine(plan, plan[0, -1], None, route=route, envelope=cap)
+    guarded = RouteRefinement(NoRefinement(), envelope=lambda *args: cap)  # the envelope function's answer
+    scene = make_scenario(seed=0)
+    ctx = RefineContext(plan[0, -1], route=route, scene=scene, route_world=route)
+    out = guarded.refine(plan, ctx).positions
     s, _ = line.project(out[0])
     assert s.max() == pytest.approx(15.0, abs=0.05) and s[10] == pytest.approx(11.0, abs=0.05)
