@@ -34,7 +34,8 @@ from flowplan.core.constants import DT, PAPER_LIMITS
 from flowplan.core.io import write_atomic
 from flowplan.data.features import GoalChannel, State
 from flowplan.eval.harness import load_scenes
-from flowplan.eval.metrics import comfort, plan_quality
+from flowplan.core.comfort import comfort
+from flowplan.eval.metrics import plan_quality
 from flowplan.planner import build_planner
 
 REPO = Path(__file__).resolve().parents[1]

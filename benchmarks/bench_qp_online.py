@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from flowplan.data.sources import read_scenarios
-from flowplan.eval.latency import untrained_checkpoint
+from flowplan.bench.latency import untrained_checkpoint
 from flowplan.planner import build_planner
 from flowplan.planner.online import OnlinePlanner
 from flowplan.sim.replay import NotDrivable, ReplaySim

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import torch
 
-from flowplan.eval.latency import bench, format_table
+from flowplan.bench.latency import bench, format_table
 
 REPO = Path(__file__).resolve().parents[1]
 TRT = ["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"]

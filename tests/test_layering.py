@@ -19,7 +19,9 @@ LAYERS = [
     ("refine",),
     ("train", "export"),
     ("planner",),
-    ("eval", "sim"),
+    ("eval",),
+    ("sim",),
+    ("bench",),
     ("viz",),
     ("demo",),
     ("cli",),
@@ -78,6 +80,62 @@ def test_imports_point_one_way():
     assert not upward, "upward imports:\n" + "\n".join(upward)
 
 
+def _graph() -> dict[str, set[str]]:
+    """flowplan module -> the flowplan modules it imports (a package's import counts as its
+    ``__init__``'s; a name imported from a package that is one of its modules counts as that module)."""
+    names = {name for name, _ in modules()}
+    edges: dict[str, set[str]] = {}
+    for name, tree in modules():
+        out = edges.setdefault(name, set())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("flowplan."):
+                for a in node.names:
+                    sub = f"{node.module}.{a.name}"
+                    out.add(sub if sub in names else node.module)
+            elif isinstance(node, ast.Import):
+                out.update(a.name for a in node.names if a.name.startswith("flowplan."))
+        out.discard(name)
+        out &= names
+    return edges
+
+
+def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm)."""
+    index, low, on, stack, out, counter = {}, {}, set(), [], [], [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(edges.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(edges):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_cycles():
+    cycles = _cycles(_graph())
+    assert not cycles, "modules importing each other:\n" + "\n".join(" <-> ".join(c) for c in cycles)
+
+
 def test_no_function_local_imports():
     hidden = []
     for name, tree in modules():
@@ -91,3 +149,6 @@ def test_the_checks_catch_what_they_should():
     tree = ast.parse("from flowplan.cli.main import main\ndef f():\n    import flowplan.planner\n")
     assert sorted(imports(tree)) == [("flowplan.cli.main", 1, False), ("flowplan.planner", 3, True)]
     assert RANK[layer_of("flowplan.cli.main")] > RANK[layer_of("flowplan.data.types")]
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
+    assert RANK["eval"] < RANK["sim"] < RANK["bench"]

@@ -14,7 +14,7 @@ from flowplan.core.io import write_atomic
 from flowplan.core.methods import BACKENDS
 from flowplan.core.progress import progress
 from flowplan.data.sources import read_scenarios
-from flowplan.eval.latency import (ONLINE_MODES, bench, bench_online, format_online, format_table, uncached_mode,
+from flowplan.bench.latency import (ONLINE_MODES, bench, bench_online, format_online, format_table, uncached_mode,
                                    untrained_checkpoint, warm_mode)
 from flowplan.export import export_onnx
 from flowplan.model.config import load_run_config

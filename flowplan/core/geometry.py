@@ -19,3 +19,16 @@ def box_corners(xy, heading, length, width) -> np.ndarray:
     dy = np.stack([-s, c], -1) * (np.asarray(width, np.float64) / 2)[..., None]
     xy = np.asarray(xy, np.float64)
     return np.stack([xy + dx + dy, xy - dx + dy, xy - dx - dy, xy + dx - dy], -2)
+
+
+def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Separating-axis test of convex quads a, b (..., 4, 2) -> (...,) bool."""
+    def axes(p):
+        e = np.roll(p, -1, axis=-2) - p
+        return np.stack([-e[..., 1], e[..., 0]], -1)  # (..., 4, 2) edge normals
+
+    ax = np.concatenate([axes(a), axes(b)], -2)  # (..., 8, 2)
+    pa = np.einsum("...kd,...pd->...kp", ax, a)
+    pb = np.einsum("...kd,...pd->...kp", ax, b)
+    separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
+    return ~separated.any(-1)

@@ -28,10 +28,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from flowplan.core.constants import DT, PAPER_LIMITS
-from flowplan.core.geometry import box_corners, wrap_angle
+from flowplan.core.comfort import path_headings
+from flowplan.core.geometry import box_corners, boxes_overlap, wrap_angle
 from flowplan.refine.kinematics import kinematics, violations
 
 
@@ -74,19 +74,6 @@ def curvature(path: np.ndarray, *, min_speed: float = PAPER_LIMITS.min_speed, dt
     return float((cross / np.linalg.norm(v, axis=1) ** 3).mean())
 
 
-def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Separating-axis test of convex quads a, b (..., 4, 2) -> (...,) bool."""
-    def axes(p):
-        e = np.roll(p, -1, axis=-2) - p
-        return np.stack([-e[..., 1], e[..., 0]], -1)  # (..., 4, 2) edge normals
-
-    ax = np.concatenate([axes(a), axes(b)], -2)  # (..., 8, 2)
-    pa = np.einsum("...kd,...pd->...kp", ax, a)
-    pb = np.einsum("...kd,...pd->...kp", ax, b)
-    separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
-    return ~separated.any(-1)
-
-
 @dataclass(frozen=True)
 class Collision:
     """centre: within ``radius`` at some step; first_step (-1: none) for the cumulative
@@ -95,19 +82,6 @@ class Collision:
     centre: bool
     first_step: int
     box: bool
-
-
-def path_headings(path: np.ndarray, heading0: float, min_speed: float = PAPER_LIMITS.min_speed, dt: float = DT) -> np.ndarray:
-    """(T,) heading at each planned point from its incoming segment; segments slower than
-    min_speed keep the previous heading (starting from ``heading0``)."""
-    seg = np.diff(np.asarray(path, np.float64), axis=0)
-    out = np.empty(len(seg))
-    h = heading0
-    for i, d in enumerate(seg):
-        if np.hypot(*d) >= min_speed * dt:
-            h = np.arctan2(d[1], d[0])
-        out[i] = h
-    return out
 
 
 def collision(plan: np.ndarray, others: np.ndarray, others_valid: np.ndarray, *, radius: float = 2.0,
@@ -161,82 +135,3 @@ def plan_quality(plan: np.ndarray, goal: np.ndarray, *, a_lim: float = PAPER_LIM
             "curvature": curvature(path, min_speed=min_speed, dt=dt),
             "goal_error": float(np.linalg.norm(path[-1] - np.asarray(goal[:2], np.float64))),
             "acc_violation": v.acc_mean, "omega_violation": v.omega_mean}
-
-
-#: nuPlan's comfort bounds (closed_loop.md): lon. accel [-4.05, 2.40] m/s^2, |lat. accel| <= 4.89
-#: m/s^2, |jerk| <= 8.37 m/s^3, |lon. jerk| <= 4.13 m/s^3, |yaw rate| <= 0.95 rad/s, |yaw accel| <=
-#: 1.93 rad/s^2
-COMFORT_BOUNDS = {"lon_accel": (-4.05, 2.40), "lat_accel": 4.89, "jerk": 8.37, "lon_jerk": 4.13, "yaw_rate": 0.95,
-                  "yaw_accel": 1.93}
-
-
-@dataclass(frozen=True)
-class Comfort:
-    """Per-plan comfort after nuPlan: the extreme value of each signal over the plan and whether
-    all six stay within :data:`COMFORT_BOUNDS`; ``median_jerk`` m/s^3 (unsmoothed third
-    differences, the number the model-quality targets use)."""
-
-    lon_accel_min: float
-    lon_accel_max: float
-    lat_accel: float
-    jerk: float
-    lon_jerk: float
-    yaw_rate: float
-    yaw_accel: float
-    median_jerk: float
-
-    @property
-    def failed(self) -> list[str]:
-        """The :data:`COMFORT_BOUNDS` names this plan exceeds (empty: comfortable)."""
-        b = COMFORT_BOUNDS
-        checks = {"lon_accel": b["lon_accel"][0] <= self.lon_accel_min and self.lon_accel_max <= b["lon_accel"][1],
-                  "lat_accel": self.lat_accel <= b["lat_accel"], "jerk": self.jerk <= b["jerk"],
-                  "lon_jerk": self.lon_jerk <= b["lon_jerk"], "yaw_rate": self.yaw_rate <= b["yaw_rate"],
-                  "yaw_accel": self.yaw_accel <= b["yaw_accel"]}
-        return [name for name, fine in checks.items() if not fine]
-
-    @property
-    def ok(self) -> bool:
-        return not self.failed
-
-
-def comfort_signals(path: np.ndarray, *, dt: float = DT, heading0: float = 0.0,
-                    min_speed: float = PAPER_LIMITS.min_speed) -> dict[str, np.ndarray]:
-    """Per-point comfort signals of a (T + 1, 2) path (the current position first), each (T + 1,):
-    speed, lon_accel, lat_accel, jerk (norm), lon_jerk, yaw_rate, yaw_accel, and ``moving``
-    (bool, speed >= ``min_speed``; the yaw signals count only there). Savitzky-Golay derivatives
-    as nuPlan smooths them (order 2; window 8 for acceleration, 15 for jerk and the yaw signals);
-    heading from the velocity direction, held while slower than ``min_speed``. Needs T + 1 >= 4."""
-    p = np.asarray(path, np.float64)
-    n = len(p)
-    if n < 4:
-        raise ValueError(f"comfort needs at least 4 points, got {n}")
-    w8, w15 = min(8, n - (1 - n % 2)), min(15, n - (1 - n % 2))
-    vel = savgol_filter(p, w15, 2, deriv=1, delta=dt, axis=0)
-    acc = savgol_filter(p, w8, 2, deriv=2, delta=dt, axis=0)
-    speed = np.linalg.norm(vel, axis=1)
-    heading = path_headings(p, heading0, min_speed, dt)
-    heading = np.unwrap(np.concatenate([[heading0], heading]))[: n]
-    u = np.stack([np.cos(heading), np.sin(heading)], 1)
-    lon = (acc * u).sum(1)
-    return {"speed": speed, "lon_accel": lon, "lat_accel": u[:, 0] * acc[:, 1] - u[:, 1] * acc[:, 0],
-            "jerk": np.linalg.norm(savgol_filter(acc, w15, 2, deriv=1, delta=dt, axis=0), axis=1),
-            "lon_jerk": savgol_filter(lon, w15, 2, deriv=1, delta=dt),
-            "yaw_rate": savgol_filter(heading, w15, 2, deriv=1, delta=dt),
-            "yaw_accel": savgol_filter(heading, w15, 2, deriv=2, delta=dt), "moving": speed >= min_speed}
-
-
-def comfort(path: np.ndarray, *, dt: float = DT, heading0: float = 0.0,
-            min_speed: float = PAPER_LIMITS.min_speed) -> Comfort:
-    """Comfort of a (T + 1, 2) path (the current position first): the extremes of
-    :func:`comfort_signals` against :data:`COMFORT_BOUNDS`; ``median_jerk`` from unsmoothed
-    third differences."""
-    p = np.asarray(path, np.float64)
-    s = comfort_signals(p, dt=dt, heading0=heading0, min_speed=min_speed)
-    moving = s["moving"]
-    yr = np.abs(s["yaw_rate"][moving]).max() if moving.any() else 0.0
-    ya = np.abs(s["yaw_accel"][moving]).max() if moving.any() else 0.0
-    raw_jerk = np.linalg.norm(np.diff(p, n=3, axis=0), axis=1) / dt**3
-    return Comfort(float(s["lon_accel"].min()), float(s["lon_accel"].max()), float(np.abs(s["lat_accel"]).max()),
-                   float(s["jerk"].max()), float(np.abs(s["lon_jerk"]).max()), float(yr), float(ya),
-                   float(np.median(raw_jerk)) if len(raw_jerk) else 0.0)

@@ -36,10 +36,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from flowplan.core.constants import DT
-from flowplan.core.geometry import box_corners, wrap_angle
+from flowplan.core.comfort import comfort
+from flowplan.core.geometry import box_corners, boxes_overlap, wrap_angle
 from flowplan.data.lanes import LANE_HALF_WIDTH, Polyline
 from flowplan.data.types import ObjectType
-from flowplan.eval.metrics import boxes_overlap, comfort
 from flowplan.sim.rollout import Rollout
 from flowplan.sim.vehicle import inverse
 

@@ -17,10 +17,9 @@ import numpy as np
 
 from flowplan.core.constants import CURRENT_INDEX, DT, FUTURE
 from flowplan.core.errors import FlowplanError
-from flowplan.core.geometry import box_corners
+from flowplan.core.geometry import box_corners, boxes_overlap
 from flowplan.data.lanes import LaneIndex, Polyline, route_along
 from flowplan.data.types import ObjectType, Scenario
-from flowplan.eval.metrics import boxes_overlap
 from flowplan.planner.idm import IDM_PRESETS, IdmParams, idm_accel, route_goal
 from flowplan.planner.planner import Goal
 from flowplan.sim.vehicle import EgoState, from_track

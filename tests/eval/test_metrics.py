@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from flowplan.core.geometry import box_corners
-from flowplan.eval.metrics import (angle_change, boxes_overlap, collision, curvature, min_ade_fde, miss, path_length,
-                                   plan_quality, speed_scale)
+from flowplan.core.geometry import box_corners, boxes_overlap
+from flowplan.eval.metrics import (angle_change, collision, curvature, min_ade_fde, miss, path_length, plan_quality,
+                                   speed_scale)
 
 T = 80
 t = np.arange(1, T + 1) * 0.1
@@ -97,7 +97,7 @@ def test_miss_rate_thresholds_scale_with_speed():
 
 
 def test_comfort_bounds_on_hand_made_paths():
-    from flowplan.eval.metrics import comfort
+    from flowplan.core.comfort import comfort
 
     t = np.arange(T + 1) * 0.1
     cruise = np.stack([10.0 * t, np.zeros_like(t)], 1)
@@ -118,7 +118,7 @@ def test_comfort_bounds_on_hand_made_paths():
 
 
 def test_comfort_names_the_bounds_it_fails():
-    from flowplan.eval.metrics import comfort
+    from flowplan.core.comfort import comfort
 
     t = np.arange(81) * 0.1
     calm = comfort(np.stack([8.0 * t, np.zeros_like(t)], 1))

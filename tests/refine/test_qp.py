@@ -217,7 +217,7 @@ def _heading_steps(path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_nonholonomic_rows_stop_reversing_sliding_and_turning_on_the_spot():
-    from flowplan.eval.metrics import comfort
+    from flowplan.core.comfort import comfort
 
     cfg = QPConfig()
     q = QPRefiner(cfg, T)
@@ -303,7 +303,7 @@ def test_a_rows_hint_changes_the_rounds_not_the_answer():
 
 
 def test_margin_keeps_the_smoothed_acceleration_inside_the_comfort_bound():
-    from flowplan.eval.metrics import COMFORT_BOUNDS, comfort
+    from flowplan.core.comfort import comfort, COMFORT_BOUNDS
 
     # speeds up from 2 to 5.5 m/s at 3.5 m/s^2, then cruises: the QP caps the speeding up below
     # nuPlan's 2.40 and reaches the same end by cruising a little faster

@@ -17,7 +17,8 @@ import pytest
 from flowplan.cli.main import main
 from flowplan.core.errors import FlowplanError
 from flowplan.data.womd import write_scenarios
-from flowplan.eval.metrics import comfort, comfort_signals, min_ade_fde
+from flowplan.core.comfort import comfort, comfort_signals
+from flowplan.eval.metrics import min_ade_fde
 from flowplan.planner.registry import build_planner
 from flowplan.sim.replay import ReplaySim
 from flowplan.sim.rollout import rollout

@@ -11,8 +11,8 @@ driveways as flat ``[x0, y0, x1, y1, ...]`` lists; stop signs as points), ``sign
 step, ``[x, y, state]`` triples), ``agents`` (per track: id, type, box size, x / y / heading
 per step), ``plan`` (when one is known: the K samples before and after the QP, the selected
 plan, the agent predictions, the goal, NFE and step sizes per sample), ``plots`` (comfort
-signals of the logged ego and of the plan, :func:`flowplan.eval.metrics.comfort_signals`, with
-:data:`~flowplan.eval.metrics.COMFORT_BOUNDS`).
+signals of the logged ego and of the plan, :func:`flowplan.core.comfort.comfort_signals`, with
+:data:`~flowplan.core.comfort.COMFORT_BOUNDS`).
 
 ``rollout`` items: the ego and the other objects per step, lane points and the route, the plan
 and predictions made at each tick, per-tick latency and NFE, the driven path's comfort
@@ -32,7 +32,8 @@ import numpy as np
 from flowplan.core.constants import DT
 from flowplan.core.errors import FlowplanError
 from flowplan.data.types import ObjectType, Scenario
-from flowplan.eval.metrics import COMFORT_BOUNDS, comfort, comfort_signals, min_ade_fde
+from flowplan.core.comfort import COMFORT_BOUNDS, comfort, comfort_signals
+from flowplan.eval.metrics import min_ade_fde
 from flowplan.sim.metrics import rollout_metrics
 from flowplan.sim.rollout import STAGES, Rollout
 

@@ -23,7 +23,7 @@ from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import CacheDataset
 from flowplan.data.features import FEATURE_PRESETS, FeatureConfig, GoalChannel, Sample, sample_spec
 from flowplan.data.normalize import Normalizer
-from flowplan.eval.metrics import comfort
+from flowplan.core.comfort import comfort
 from flowplan.model.config import MODEL_PRESETS, ModelConfig, RunConfig
 from flowplan.model.flow import FlowPlannerNet
 from flowplan.planner import DEFAULT_METHOD, SamplerConfig, build_planner

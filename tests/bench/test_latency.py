@@ -3,7 +3,7 @@
 import numpy as np
 
 from conftest import FEATURES
-from flowplan.eval.latency import bench, format_table, random_sample
+from flowplan.bench.latency import bench, format_table, random_sample
 
 
 def test_bench_table_from_a_tiny_checkpoint(tiny):
@@ -34,7 +34,7 @@ def test_random_sample_matches_the_feature_layout():
 
 
 def test_bench_runs_start_with_eager_fp32():
-    from flowplan.eval.latency import bench_runs
+    from flowplan.bench.latency import bench_runs
 
     assert bench_runs(("torch", "torch-graph", "onnx"), "bf16") == [
         ("torch", "fp32"), ("torch", "bf16"), ("torch-graph", "bf16-encoder"), ("onnx", "fp32")]
@@ -43,9 +43,9 @@ def test_bench_runs_start_with_eager_fp32():
 
 def test_online_bench_rows_and_quality(tiny):
     from conftest import make_scenario
-    from flowplan.eval.latency import ONLINE_MODES, bench_online, format_online
+    from flowplan.bench.latency import ONLINE_MODES, bench_online, format_online
 
-    from flowplan.eval.latency import warm_mode
+    from flowplan.bench.latency import warm_mode
 
     modes = (*ONLINE_MODES[:3], warm_mode(0.6, "torch", 1))
     res = bench_online([make_scenario(seed=1), make_scenario(seed=2)], checkpoint=tiny[0], ticks=6, warmup=2,
@@ -66,7 +66,7 @@ def test_online_bench_times_the_map_token_cache_against_recomputing(tiny_local):
     """A local-frame checkpoint: the online rows reuse map tokens (reported), the A/B row
     recomputes them and plans the same to float rounding."""
     from conftest import make_scenario
-    from flowplan.eval.latency import ONLINE_MODES, bench_online, format_online, uncached_mode
+    from flowplan.bench.latency import ONLINE_MODES, bench_online, format_online, uncached_mode
 
     modes = (*ONLINE_MODES[:2], uncached_mode(ONLINE_MODES[1]))
     res = bench_online([make_scenario(seed=1)], checkpoint=tiny_local, ticks=6, warmup=2, modes=modes)
