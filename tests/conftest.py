@@ -122,19 +122,6 @@ def tiny(tmp_path_factory):
     return slim, root / "cache", root / "in.tfrecord"
 
 
-@pytest.fixture(scope="session")
-def tiny_local(tiny, tmp_path_factory) -> Path:
-    """A slim checkpoint of the tiny flow model with polylines in their own frames
-    (``map_frame="local"``: cacheable map tokens), 2 training steps on ``tiny``'s cache."""
-    import dataclasses
-
-    root = tmp_path_factory.mktemp("local")
-    run = tiny_run("flow", 2)
-    run = dataclasses.replace(run, model=dataclasses.replace(
-        TINY, encoder=dataclasses.replace(TINY.encoder, map_frame="local")))
-    Trainer(run, tiny[1], root / "run", progress=False).fit()
-    return export_weights(root / "run" / "checkpoints" / "last.pt", root / "tiny-local.pt")
-
 
 @pytest.fixture(scope="session")
 def tiny_checkpoints(tiny, tmp_path_factory) -> dict[str, Path]:

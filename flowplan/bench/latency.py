@@ -201,13 +201,6 @@ def warm_mode(t0: float, backend: str = "torch-graph", steps: int = 1) -> tuple:
     return (f"online, {backend}, warm start t0 = {t0:g}, {how}", backend, True, t0, steps)
 
 
-def uncached_mode(mode: tuple) -> tuple:
-    """``mode`` with the map-token cache off (for an encoder that caches them: the A/B row)."""
-    label, be, online, *warm = mode
-    t0, steps = (warm + [None, 1])[:2]
-    return (f"{label}, map tokens recomputed", be, online, t0, steps, False)
-
-
 def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | None = None, ticks: int = 40,
                  samples: int = 1, warmup: int = 3, threads: int | None = None, modes=ONLINE_MODES,
                  device: str = "cpu", precision: str = "fp32", sampler: SamplerConfig | None = None,
@@ -221,7 +214,7 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
     the plan's quality next to it: the ego plan's ADE to the log (m), the selected sample's agent
     predictions' ADE to their logged futures (m; the same slots, selected on the full log), the
     largest distance from the first mode's plan (m), median jerk (m/s^3), mean NFE. A mode is
-    (label, backend, online[, warm-start t0 or None, Euler steps[, keep map tokens]]);
+    (label, backend, online[, warm-start t0 or None, Euler steps]);
     ``precision`` applies to the online modes (the cold eager baseline stays fp32); ``sampler``
     overrides the method's (untrained weights: Euler-5, as :func:`bench`)."""
     threads = threads or torch.get_num_threads()
@@ -239,8 +232,6 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
             on_kw = {}
             if warm and warm[0] is not None:
                 on_kw.update(warm_start=warm[0], warm_steps=warm[1] if len(warm) > 1 else 1)
-            if len(warm) > 2:
-                on_kw["cache_tokens"] = bool(warm[2])
             planners.append((label, be, OnlinePlanner(p, **on_kw) if online else p))
         labels = [m[0] for m in modes]
         times = {label: {s: [] for s in TICK_STAGES} for label in labels}
@@ -290,11 +281,6 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
             rows.append({"mode": label, "backend": be, "samples": samples,
                          **{st: _stats(v) for st, v in times[label].items() if v},
                          **{q: float(np.mean(v)) if v else float("nan") for q, v in quality[label].items()}})
-        token_caches = {label: p.caches.map_tokens for label, _, p in planners if isinstance(p, OnlinePlanner)}
-        for r in rows:
-            cache = token_caches.get(r["mode"])
-            if cache is not None and cache.hits + cache.misses:  # the share of map tokens reused
-                r["map_token_hits"] = cache.hits / (cache.hits + cache.misses)
     base = rows[0]["total"]["median"]
     for r in rows:
         r["speedup"] = base / r["total"]["median"]
@@ -320,7 +306,4 @@ def format_online(result: dict) -> str:
                      f"{med['qp']:.2f} | {med['total']:.1f} | {r['total']['p90']:.1f} | {r['total']['p99']:.1f} | "
                      f"{r['speedup']:.2f}x | {r.get('nfe', float('nan')):.2f} | {r['ade']:.3f} | "
                      f"{r.get('agents_ade', float('nan')):.3f} | {r['dev']:.2e} | {r['jerk']:.2f} |")
-    hits = [f"{r['mode']}: {100 * r['map_token_hits']:.1f} %" for r in result["rows"] if "map_token_hits" in r]
-    if hits:
-        lines += ["", "map tokens reused from earlier ticks (all ticks): " + "; ".join(hits)]
     return "\n".join(lines)

@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 
 from flowplan import __version__
-from flowplan.checkpoint.migrate import legacy_version, migrate
+from flowplan.checkpoint.migrate import legacy_version, migrate, retire_encoder_options
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import atomic_path
 from flowplan.data.features import FeatureConfig
@@ -22,7 +22,7 @@ from flowplan.model.config import RunConfig, dataclass_from_dict, run_config_fro
 from flowplan.model.flow import SceneNet
 
 FORMAT = "flowplan-checkpoint"
-VERSION = 2
+VERSION = 3
 #: kinds: a training run's (weights + optimiser and RNG state), an inference file, an ONNX export folder
 KINDS = ("training", "weights", "onnx")
 ONNX_FORMAT = "flowplan-onnx"
@@ -180,8 +180,10 @@ def _load_export(path: Path) -> Checkpoint:
     if m.get("format") != ONNX_FORMAT or "checkpoint_meta" not in m:
         raise FlowplanError(f"{meta_path}: not a flowplan export of this version (format {m.get('format')!r}); "
                             "export the checkpoint again")
-    return Checkpoint({**m["checkpoint_meta"], "kind": "onnx", "onnx": {k: v for k, v in m.items()
-                                                                        if k != "checkpoint_meta"}}, {}, None, str(path))
+    meta = m["checkpoint_meta"]
+    meta["config"] = retire_encoder_options(meta["config"], str(meta_path), "slots")  # exports of older flowplans
+    return Checkpoint({**meta, "kind": "onnx", "onnx": {k: v for k, v in m.items() if k != "checkpoint_meta"}}, {}, None,
+                      str(path))
 
 
 # ------------------------------------------------------------------------------- writing

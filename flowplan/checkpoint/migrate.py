@@ -56,8 +56,34 @@ def numpy_state_from_plain(d: dict):
     return (d["name"], d["keys"].numpy().astype(np.uint32), d["pos"], d["has_gauss"], d["cached_gaussian"])
 
 
+def retire_encoder_options(config: dict, where: str, unnamed_context: str = "pooled") -> dict:
+    """A checkpoint's plain config without the encoder options flowplan no longer has, or an
+    error naming the file where its network needs one: ``context`` (only the per-slot layout is
+    left; ``unnamed_context`` is what a config that does not name one was trained with: pooled
+    for checkpoint files, which named it from version 2 on; per-slot for ONNX exports, whose
+    configs named it until it was retired), ``map_frame`` and ``map_detail`` (only the ego frame
+    is left)."""
+    enc = config.get("model", {}).get("encoder", {})
+    if enc.get("context", unnamed_context) != "slots":
+        raise FlowplanError(f"{where}: its encoder pools the context agents (context: pooled), a layout "
+                            "flowplan no longer builds; retrain it (the presets use the per-slot one)")
+    if enc.get("map_frame", "ego") != "ego" or enc.get("map_detail", 0):
+        raise FlowplanError(f"{where}: its encoder sees the map in each polyline's own frame (map_frame: local), "
+                            "which flowplan no longer builds; retrain it")
+    for key in ("context", "map_frame", "map_detail"):
+        enc.pop(key, None)
+    return config
+
+
+def _v2_to_v3(raw: dict, where: str) -> dict:
+    """Version 2 -> 3: the retired encoder options (:func:`retire_encoder_options`)."""
+    meta = json.loads(raw["meta"]) if isinstance(raw["meta"], str) else raw["meta"]
+    meta["config"] = retire_encoder_options(meta["config"], where)
+    return {**raw, "version": 3, "meta": meta}
+
+
 #: version -> the step that lifts a raw file of that version by one
-STEPS = {1: _v1_to_v2}
+STEPS = {1: _v1_to_v2, 2: _v2_to_v3}
 
 
 def legacy_version(raw: dict) -> int | None:

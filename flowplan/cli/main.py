@@ -272,7 +272,7 @@ def _add_bench(sub) -> None:
     p.add_argument("--checkpoint", default=None, help="path or shipped name (default: untrained --preset weights)")
     p.add_argument("--config", default=None,
                    help="without --checkpoint: untrained weights of this run config's model (a YAML file as "
-                        "train takes, e.g. the paper preset with model.encoder.map_frame: local)")
+                        "train takes, e.g. the paper preset with model.encoder.attention: full)")
     p.add_argument("--method", default=None, choices=list(METHODS),
                    help="planning method (default: the checkpoint family's default)")
     p.add_argument("--data", default=None, help="plan the first sample of this cache (default: a synthetic sample)")

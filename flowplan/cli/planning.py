@@ -14,8 +14,8 @@ from flowplan.core.io import write_atomic
 from flowplan.core.methods import BACKENDS
 from flowplan.core.progress import progress
 from flowplan.data.sources import read_scenarios
-from flowplan.bench.latency import (ONLINE_MODES, bench, bench_online, format_online, format_table, uncached_mode,
-                                   untrained_checkpoint, warm_mode)
+from flowplan.bench.latency import (ONLINE_MODES, bench, bench_online, format_online, format_table,
+                                    untrained_checkpoint, warm_mode)
 from flowplan.export import export_onnx
 from flowplan.model.config import load_run_config
 from flowplan.planner import SamplerConfig, build_planner
@@ -120,9 +120,6 @@ def _run_online(args, backends, modes, scenes, ck, sampler) -> int:
     if args.precision == "bf16" and "torch-graph" in backends:
         raise FlowplanError("--online --precision bf16 runs on --backend torch; torch-graph takes fp32, "
                            "bf16-encoder or bf16-gemm")
-    cached = [m for m in modes if m[2] and m[1] != "onnx"]
-    if cached and load_checkpoint(ck).run.model.encoder.map_frame == "local":
-        modes += (uncached_mode(cached[-1]),)  # the same row with every map token computed: the cache's A/B
     bar = progress(len(scenes) * args.ticks * len(modes), "bench", "plan", leave=False)
     res = bench_online(scenes, checkpoint=ck, method=args.method, ticks=args.ticks, samples=args.samples,
                        threads=args.threads, modes=modes, device=args.device, precision=args.precision,

@@ -27,7 +27,6 @@ class OnnxBackend:
 
     name = "onnx"
     device = torch.device("cpu")  # the sampler's tensors; onnxruntime's providers place the graphs
-    caches_map_tokens = False
     needs_warm_up = False
 
     def precompile(self, shape: tuple[int, ...]) -> None:

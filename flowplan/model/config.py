@@ -29,20 +29,6 @@ class EncoderConfig:
     k_nearest: int = 16
     context_dim: int = 128  # size of the context vector c
     dropout: float = 0.0
-    #: how c sees the agents: "pooled" (the mean over all context-agent tokens: the slots'
-    #: identities are lost; files that do not name one) or "slots" (the predicted slots' own
-    #: tokens, flattened in slot order, as in the paper)
-    context: str = "pooled"
-    #: the frame the map PointNet sees its polylines in: "ego" (the ego frame, as MTR; files that
-    #: do not name one) or "local" (each polyline's own frame -- origin at its centroid, x towards its
-    #: point farthest from its first -- with where the polyline lies in the ego frame (that frame's
-    #: pose, its first and last points) embedded and fused with the token). "local" tokens do not depend on where the ego is, so an online planner computes
-    #: a polyline's token once per drive instead of every tick (docs/planner.md)
-    map_frame: str = "ego"
-    #: with map_frame "local": the width of a small ego-frame PointNet over the map points, run
-    #: every tick and fused with the cached local tokens (exact geometry at a fraction of the cost);
-    #: 0: none
-    map_detail: int = 0
 
 
 @dataclass(frozen=True)
@@ -154,23 +140,21 @@ class ModelConfig:
     transformer: TransformerConfig = field(default_factory=TransformerConfig)
 
 
-#: cpu-small: per-slot context, the residual B-spline space, a U-Net of base width 64 and sigma
-#: trained on the ego's error (docs/training.md measures it against the paper's layout). The
-#: dataclass defaults stay the older layout, so every checkpoint that does not name these keys
-#: loads as it was trained.
-CPU_SMALL = ModelConfig(encoder=EncoderConfig(context="slots"), space=SpaceConfig(kind="residual-spline"),
+#: cpu-small: the residual B-spline space, a U-Net of base width 64 and sigma trained on the ego's
+#: error (docs/training.md measures it against the paper's layout). The dataclass defaults stay
+#: the older layout, so every checkpoint that does not name these keys loads as it was trained.
+CPU_SMALL = ModelConfig(space=SpaceConfig(kind="residual-spline"),
                         unet=UNetConfig(base=64),
                         loss=LossConfig(variance_coupling="detached", variance_target="ego"))
 
 MODEL_PRESETS = {
     "cpu-small": CPU_SMALL,
-    # the paper's sizes and layout: per-step normalised states, the slots' tokens flattened into c
+    # the paper's sizes and layout: per-step normalised states
     "paper": ModelConfig(
         # MTR's local attention over the 16 nearest tokens: at the paper's 896 tokens (128 agents +
         # 768 polylines) the gathered kNN layers cost 113 ms vs 142 ms (eager) and 137 vs 650 ms
         # (onnxruntime) for full attention at batch 1 on the 2-core machine
-        encoder=EncoderConfig(d_model=256, layers=6, heads=8, context_dim=512, attention="knn", k_nearest=16,
-                              context="slots"),
+        encoder=EncoderConfig(d_model=256, layers=6, heads=8, context_dim=512, attention="knn", k_nearest=16),
         unet=UNetConfig(base=128, mults=(1, 2, 4), blocks_per_level=2, kernel=5, time_dim=128, variance_hidden=512),
     ),
 }

@@ -6,9 +6,7 @@ mix all tokens (full attention, or local attention over the k nearest tokens
 as in MTR); the goal pose is embedded separately; the ego token, pooled
 agent and map tokens and the goal embedding are projected to the context
 vector ``c``. The tokens are returned too, for the dense future head and
-the transformer baseline. With ``map_frame="local"`` the map PointNet sees each polyline in
-its own frame (:func:`map_frames`) and where it lies is fused in afterwards, so its token can
-be kept across an online planner's ticks (:mod:`flowplan.planner.map_tokens`).
+the transformer baseline.
 """
 
 from __future__ import annotations
@@ -435,79 +433,26 @@ def _masked_softmax(score: torch.Tensor, ok: torch.Tensor, dim: int) -> torch.Te
     return e / e.sum(dim, keepdim=True)
 
 
-def map_frames(points: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Each polyline's own frame: (origin (..., M, 2), the centroid of its valid points; heading
-    (..., M, 2), the unit vector from its first valid point to the valid point farthest from
-    that one -- (1, 0) for a polyline shorter than 1 mm). Both are properties of the polyline in
-    the world, so they move with it under a change of the ego frame. points (..., M, P, 2), valid
-    (..., M, P)."""
-    pv = valid[..., None].to(points.dtype)
-    origin = (points * pv).sum(-2) / pv.sum(-2).clamp_min(1)
-    first = torch.gather(points, -2, valid.to(torch.int8).argmax(-1)[..., None, None].expand(*points.shape[:-2], 1, 2))
-    d2 = ((points - first) ** 2).sum(-1) * pv[..., 0]
-    far = torch.gather(points, -2, d2.argmax(-1)[..., None, None].expand(*points.shape[:-2], 1, 2))
-    h = (far - first)[..., 0, :]
-    n = h.norm(dim=-1, keepdim=True)
-    unit = torch.cat([torch.ones_like(n), torch.zeros_like(n)], -1)
-    return origin, torch.where(n > 1e-3, h / n.clamp_min(1e-3), unit)
-
-
-def polyline_ends(points: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(first, last) valid point of each polyline, (..., M, 2) each (zeros for an empty one)."""
-    p = points.shape[-2]
-    vi = valid.to(torch.int8)
-    first = vi.argmax(-1)
-    last = p - 1 - vi.flip(-1).argmax(-1)
-    idx = torch.stack([first, last], -1)[..., None].expand(*points.shape[:-2], 2, 2)
-    ends = torch.gather(points, -2, idx) * valid.any(-1)[..., None, None].to(points.dtype)
-    return ends[..., 0, :], ends[..., 1, :]
-
-
-def to_polyline_frame(feat: torch.Tensor, origin: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
-    """:meth:`SceneBatch.map_point_features` (..., M, P, 6: x, y, direction, previous x, y) in
-    each polyline's frame of :func:`map_frames` (points relative to ``origin``, rotated by
-    -heading)."""
-    c, s = heading[..., None, 0:1], heading[..., None, 1:2]  # (..., M, 1, 1)
-    o = origin[..., None, :]
-
-    def rot(v):  # R(heading)^T v
-        return torch.cat([v[..., 0:1] * c + v[..., 1:2] * s, v[..., 1:2] * c - v[..., 0:1] * s], -1)
-
-    return torch.cat([rot(feat[..., 0:2] - o), rot(feat[..., 2:4]), rot(feat[..., 4:6] - o)], -1)
-
-
 class SceneEncoder(nn.Module):
     """SceneBatch -> (c (B, context_dim), tokens (B, C + M, d), token_valid (B, C + M)).
 
-    ``cfg.context="slots"``: c is projected from the ego token, the tokens of the N_o
-    predicted agents in slot order (zeros for an empty slot), the map max-pool and the goal,
-    so the generator knows which agent sits in which predicted slot; ``"pooled"``: from the
-    ego token, the mean of all context-agent tokens, the map max-pool and the goal."""
+    c is projected from the ego token, the tokens of the N_o predicted agents in slot order
+    (zeros for an empty slot), the map max-pool and the goal, so the generator knows which agent
+    sits in which predicted slot (the paper's layout). The map PointNet sees the polylines in the
+    ego frame, as MTR."""
 
     def __init__(self, cfg: EncoderConfig, num_agents: int = NUM_AGENTS):
         super().__init__()
-        if cfg.context not in ("pooled", "slots"):
-            raise ValueError(f"encoder context {cfg.context!r}: pooled | slots")
-        if cfg.map_frame not in ("ego", "local"):
-            raise ValueError(f"encoder map_frame {cfg.map_frame!r}: ego | local")
         self.cfg = cfg
         self.num_agents = num_agents
         d = cfg.d_model
         self.agent_net = PointNet(len(AgentChannel) + 1, NUM_OBJECT_TYPES, d, cfg.pointnet_layers)
         self.map_net = PointNet(6, len(MapType) + NUM_LIGHTS, d, cfg.pointnet_layers)
         self.pos = mlp([2, d, d])
-        if cfg.map_frame == "local":
-            # where each polyline lies in the ego frame (its frame's x, y, cos, sin and its first and
-            # last points), embedded and fused with its frame-free PointNet token
-            self.map_pose = mlp([8, d, d])
-            w = cfg.map_detail
-            self.map_detail = PointNet(6, len(MapType) + NUM_LIGHTS, w, 1) if w else None
-            self.map_fuse = mlp([2 * d + w, 2 * d, d])
         self.layers = nn.ModuleList([EncoderLayer(cfg) for _ in range(cfg.layers)])
         self.norm = nn.LayerNorm(d)
         self.goal = mlp([6, d, d])
-        parts = 4 if cfg.context == "pooled" else 3 + num_agents
-        self.project = mlp([parts * d, 2 * d, cfg.context_dim])
+        self.project = mlp([(3 + num_agents) * d, 2 * d, cfg.context_dim])
 
     @staticmethod
     def _map_poly(b: SceneBatch) -> torch.Tensor:
@@ -515,27 +460,15 @@ class SceneEncoder(nn.Module):
         light = nn.functional.one_hot(b.map_light.clamp(0, NUM_LIGHTS - 1), NUM_LIGHTS).float()
         return torch.cat([b.map_type_onehot(), light], -1)
 
-    def map_inputs(self, b: SceneBatch, frames=None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """What the map PointNet reads: (points (B, M, P, 6) in the polylines' frame of
-        ``cfg.map_frame``, valid (B, M, P), per-polyline features (B, M, G)). ``frames``:
-        :func:`map_frames` of ``b``, if already computed."""
-        feat = b.map_point_features()
-        if self.cfg.map_frame == "local":
-            origin, heading = map_frames(b.map_points, b.map_points_valid) if frames is None else frames
-            feat = to_polyline_frame(feat, origin, heading) * b.map_points_valid[..., None]
-        return feat, b.map_points_valid, self._map_poly(b)
-
-    def map_tokens(self, b: SceneBatch, frames=None) -> torch.Tensor:
-        """(B, M, d) the map PointNet's tokens, before any position is added (with ``map_frame
-        "local"`` they depend on the polyline only, not on the ego: what an online planner caches)."""
-        feat, valid, poly = self.map_inputs(b, frames)
+    def map_tokens(self, b: SceneBatch) -> torch.Tensor:
+        """(B, M, d) the map PointNet's tokens, before their positions are added."""
+        valid = b.map_points_valid
         bsz, m = valid.shape[:2]
-        return self.map_net(feat.flatten(0, 1), valid.flatten(0, 1), poly.flatten(0, 1)).view(bsz, m, -1)
+        return self.map_net(b.map_point_features().flatten(0, 1), valid.flatten(0, 1),
+                            self._map_poly(b).flatten(0, 1)).view(bsz, m, -1)
 
-    def tokens(self, b: SceneBatch, map_tokens: torch.Tensor | None = None
-               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(tokens (B, N, d), valid (B, N), positions (B, N, 2)) before the transformer.
-        ``map_tokens``: :meth:`map_tokens` of ``b``, if already known."""
+    def tokens(self, b: SceneBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(tokens (B, N, d), valid (B, N), positions (B, N, 2)) before the transformer."""
         bsz, c, th, _ = b.ctx_history.shape
         ctype = nn.functional.one_hot(b.ctx_type.clamp(0, NUM_OBJECT_TYPES - 1), NUM_OBJECT_TYPES).float()
         hv = b.ctx_history_valid
@@ -546,20 +479,7 @@ class SceneEncoder(nn.Module):
         agent_valid = b.ctx_valid & hv.any(-1)
         agent_pos = b.ctx_history[:, :, -1, :2]
         map_valid = b.map_valid & b.map_points_valid.any(-1)
-        if self.cfg.map_frame == "local":
-            frames = map_frames(b.map_points, b.map_points_valid)
-            map_tok = self.map_tokens(b, frames) if map_tokens is None else map_tokens.to(agent_tok.dtype)
-            map_pos, heading = frames
-            pose = self.map_pose(torch.cat([map_pos, heading, *polyline_ends(b.map_points, b.map_points_valid)], -1))
-            parts = [map_tok, pose]
-            if self.map_detail is not None:  # the ego-frame detail, every tick
-                m = b.map_points.shape[1]
-                parts.append(self.map_detail(b.map_point_features().flatten(0, 1), b.map_points_valid.flatten(0, 1),
-                                             self._map_poly(b).flatten(0, 1)).view(bsz, m, -1))
-            map_tok = self.map_fuse(torch.cat(parts, -1))
-            tok = torch.cat([agent_tok + self.pos(agent_pos), map_tok], 1)
-            return tok, torch.cat([agent_valid, map_valid], 1), torch.cat([agent_pos, map_pos], 1)
-        map_tok = self.map_tokens(b) if map_tokens is None else map_tokens.to(agent_tok.dtype)
+        map_tok = self.map_tokens(b)
         pv = b.map_points_valid[..., None].float()
         map_pos = (b.map_points * pv).sum(2) / pv.sum(2).clamp_min(1)
         tok = torch.cat([agent_tok, map_tok], 1)
@@ -633,9 +553,8 @@ class SceneEncoder(nn.Module):
             t = layer(t, att)
         return torch.zeros_like(tok).index_copy(1, sel, t[:, :n] if pad else t)
 
-    def forward(self, b: SceneBatch, goal: torch.Tensor | None = None, map_tokens: torch.Tensor | None = None):
-        """``map_tokens``: :meth:`map_tokens` of ``b`` if known (an online planner's cache)."""
-        tok, valid, pos = self.tokens(b, map_tokens)
+    def forward(self, b: SceneBatch, goal: torch.Tensor | None = None):
+        tok, valid, pos = self.tokens(b)
         if self._compacts(valid):
             tok = self._compact_layers(tok, valid, pos)
         else:
@@ -645,13 +564,9 @@ class SceneEncoder(nn.Module):
         tok = self.norm(tok) * valid[..., None]
         c_ctx = b.ctx_valid.shape[1]
         ego = tok[:, 0]
-        if self.cfg.context == "slots":
-            idx = b.agents_ctx_index.long()  # (B, A), -1: empty slot
-            slot = torch.gather(tok[:, :c_ctx], 1, idx.clamp_min(0)[..., None].expand(-1, -1, tok.shape[-1]))
-            agents = (slot * (idx >= 0)[..., None].to(slot.dtype)).flatten(1)
-        else:
-            av = valid[:, :c_ctx, None].float()
-            agents = (tok[:, :c_ctx] * av).sum(1) / av.sum(1).clamp_min(1)
+        idx = b.agents_ctx_index.long()  # (B, A), -1: empty slot
+        slot = torch.gather(tok[:, :c_ctx], 1, idx.clamp_min(0)[..., None].expand(-1, -1, tok.shape[-1]))
+        agents = (slot * (idx >= 0)[..., None].to(slot.dtype)).flatten(1)
         mv = valid[:, c_ctx:, None]
         map_max = torch.where(mv, tok[:, c_ctx:], torch.finfo(tok.dtype).min).amax(1)
         map_max = torch.where(mv.any(1), map_max, torch.zeros_like(map_max))

@@ -77,12 +77,10 @@ class TorchBackend:
         return fn
 
     @torch.no_grad()
-    def encode(self, inputs: EncoderInputs, goal: torch.Tensor, map_tokens: torch.Tensor | None = None) -> torch.Tensor:
-        """c (B, C): the context vector of the scene and goal. ``map_tokens`` (B, M, d): the map
-        PointNet's tokens of these inputs (:meth:`map_tokens`), if known."""
+    def encode(self, inputs: EncoderInputs, goal: torch.Tensor) -> torch.Tensor:
+        """c (B, C): the context vector of the scene and goal."""
         with self.autocast(encoder=True):
-            mt = None if map_tokens is None else map_tokens.to(self.device)
-            c, _, _ = self.encoder_net(inputs.to(self.device), goal.to(self.device), map_tokens=mt)
+            c, _, _ = self.encoder_net(inputs.to(self.device), goal.to(self.device))
         return c.float()
 
     @property
@@ -93,26 +91,11 @@ class TorchBackend:
     def precompile(self, shape: tuple[int, ...]) -> None:
         """Compile what a plan with noise of ``shape`` runs (the torch-compile backend); else nothing."""
 
-    @property
-    def caches_map_tokens(self) -> bool:
-        """True when the encoder's map tokens do not depend on the ego (``map_frame="local"``): an
-        online planner may then reuse a polyline's token across ticks (:meth:`map_tokens`)."""
-        return getattr(getattr(self.net, "encoder", None), "cfg", None) is not None and \
-            self.net.encoder.cfg.map_frame == "local"
-
     @torch.no_grad()
-    def map_tokens(self, inputs: EncoderInputs) -> torch.Tensor:
-        """(B, M, d) the map PointNet's tokens of ``inputs`` (eager, in the encoder's precision)."""
-        with self.autocast(encoder=True):
-            return self.encoder_net.map_tokens(inputs.to(self.device)).float()
-
-    @torch.no_grad()
-    def encode_tokens(self, inputs: EncoderInputs, goal: torch.Tensor,
-                      map_tokens: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def encode_tokens(self, inputs: EncoderInputs, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(tokens (B, N, d), valid (B, N)) after the encoder's transformer layers."""
         with self.autocast(encoder=True):
-            mt = None if map_tokens is None else map_tokens.to(self.device)
-            _, tokens, valid = self.encoder_net(inputs.to(self.device), goal.to(self.device), map_tokens=mt)
+            _, tokens, valid = self.encoder_net(inputs.to(self.device), goal.to(self.device))
         return tokens.float(), valid
 
     @torch.no_grad()
@@ -155,18 +138,6 @@ class _EncoderGraph(torch.nn.Module):
 
     def forward(self, goal: torch.Tensor, *tensors: torch.Tensor) -> torch.Tensor:
         c, _, _ = self.encoder(EncoderInputs(**dict(zip(ENCODER_INPUTS, tensors))), goal)
-        return c
-
-
-class _CachedEncoderGraph(torch.nn.Module):
-    """The encoder given its map tokens (an online planner's cache), flat tensor inputs."""
-
-    def __init__(self, encoder: torch.nn.Module):
-        super().__init__()
-        self.encoder = encoder
-
-    def forward(self, goal: torch.Tensor, map_tokens: torch.Tensor, *tensors: torch.Tensor) -> torch.Tensor:
-        c, _, _ = self.encoder(EncoderInputs(**dict(zip(ENCODER_INPUTS, tensors))), goal, map_tokens=map_tokens)
         return c
 
 
@@ -244,14 +215,11 @@ class TorchGraphBackend(TorchBackend):
         return g
 
     @torch.no_grad()
-    def encode(self, inputs: EncoderInputs, goal: torch.Tensor, map_tokens: torch.Tensor | None = None) -> torch.Tensor:
+    def encode(self, inputs: EncoderInputs, goal: torch.Tensor) -> torch.Tensor:
         if self.precision != "fp32":  # a trace drops autocast's bf16 kernels: eager is faster here
-            return super().encode(inputs, goal, map_tokens)
+            return super().encode(inputs, goal)
         inputs = inputs.to(self.device)
         tensors = tuple(getattr(inputs, k) for k in ENCODER_INPUTS)
-        if map_tokens is not None:
-            args = (goal.to(self.device), map_tokens.to(self.device).contiguous(), *tensors)
-            return self._graph("encoder-cached", _CachedEncoderGraph(self.net.encoder), args)(*args).float()
         args = (goal.to(self.device), *tensors)
         return self._graph("encoder", _EncoderGraph(self.net.encoder), args)(*args).float()
 

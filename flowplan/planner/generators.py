@@ -60,8 +60,8 @@ class FlowGenerator:
     def describe(self) -> dict:
         return asdict(self.sampler)
 
-    def context(self, backend, inputs: EncoderInputs, goal: torch.Tensor, map_tokens: torch.Tensor | None = None):
-        return backend.encode(inputs, goal) if map_tokens is None else backend.encode(inputs, goal, map_tokens)
+    def context(self, backend, inputs: EncoderInputs, goal: torch.Tensor):
+        return backend.encode(inputs, goal)
 
     def generate(self, backend, ctx, z0: torch.Tensor, gen, t0: float = 0.0, warm_steps: int | None = None) -> SampleResult:
         c = _per_sample(ctx, len(z0))
@@ -94,8 +94,8 @@ class DiffusionGenerator:
     def describe(self) -> dict:
         return {"method": self.mode, "steps": self.steps}
 
-    def context(self, backend, inputs, goal, map_tokens=None):
-        return backend.encode(inputs, goal) if map_tokens is None else backend.encode(inputs, goal, map_tokens)
+    def context(self, backend, inputs, goal):
+        return backend.encode(inputs, goal)
 
     def generate(self, backend, ctx, z0, gen) -> SampleResult:
         c = _per_sample(ctx, len(z0))
@@ -126,8 +126,8 @@ class ConsistencyGenerator:
     def describe(self) -> dict:
         return {"method": "consistency", "steps": len(self.sigmas), "sigmas": [float(s) for s in self.sigmas]}
 
-    def context(self, backend, inputs, goal, map_tokens=None):
-        return backend.encode(inputs, goal) if map_tokens is None else backend.encode(inputs, goal, map_tokens)
+    def context(self, backend, inputs, goal):
+        return backend.encode(inputs, goal)
 
     def generate(self, backend, ctx, z0, gen) -> SampleResult:
         c = _per_sample(ctx, len(z0))
@@ -147,9 +147,9 @@ class TransformerGenerator:
     def describe(self) -> dict:
         return {"method": "transformer", "steps": 1}
 
-    def context(self, backend, inputs, goal, map_tokens=None):
+    def context(self, backend, inputs, goal):
         # the goal only reaches c, which the decoder does not read
-        return backend.encode_tokens(inputs, goal) if map_tokens is None else backend.encode_tokens(inputs, goal, map_tokens)
+        return backend.encode_tokens(inputs, goal)
 
     def generate(self, backend, ctx, z0, gen) -> SampleResult:
         tokens, valid = ctx

@@ -60,15 +60,13 @@ class OnlinePlanner:
     1 to Tf / 2 steps later), the last plan -- and keeps the plan it gets back. ``plan`` returns
     what the wrapped planner's ``plan`` returns for the same call (to the QP solver's tolerance
     with ``carry_qp_rows``, bit for bit without); ``ticks`` records each call's stage timings
-    (ms) for :meth:`latency`. ``cache_tokens``: keep the map polylines' encoder tokens, where
-    the encoder allows it (:mod:`flowplan.planner.map_tokens`)."""
+    (ms) for :meth:`latency`."""
 
     def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int = 1,
-                 cache_tokens: bool = True, carry_qp_rows: bool = True):
+                 carry_qp_rows: bool = True):
         check_warm_start(warm_start, warm_steps)
         self.planner = planner
-        caches = planner.caches(cache_size, cache_tokens) if isinstance(planner, ScenePlanner) else \
-            PlanCaches(MapCache(cache_size))
+        caches = PlanCaches(MapCache(cache_size))
         self._base = PlanState(warm_start=warm_start if isinstance(planner, ScenePlanner) else None,
                                warm_steps=warm_steps or None, carry_qp_rows=carry_qp_rows, caches=caches)
         self.ticks: list[dict[str, float]] = []

@@ -24,9 +24,8 @@ from flowplan.data.features import (FeatureConfig, GoalChannel, MapCache, Sample
 from flowplan.data.types import Scenario
 from flowplan.model.inputs import EncoderInputs
 from flowplan.model.space import TrajectorySpace
-from flowplan.planner.map_tokens import MapTokenCache
 from flowplan.planner.refiners import NoRefinement, RefineContext
-from flowplan.planner.state import PlanCaches, PlanState
+from flowplan.planner.state import PlanState
 
 @dataclass(frozen=True)
 class Goal:
@@ -178,31 +177,6 @@ class ScenePlanner:
         self.name = name
         self.space = space.eval()
 
-    def caches(self, cache_size: int = 4, map_tokens: bool = True) -> PlanCaches:
-        """New :class:`~flowplan.planner.state.PlanCaches` for a drive: the map's features for the
-        last ``cache_size`` maps and, where the backend's encoder computes polyline tokens
-        independently of the ego (``map_frame="local"``) and ``map_tokens``, their tokens."""
-        tokens = None
-        if map_tokens and self.backend.caches_map_tokens:
-            tokens = MapTokenCache(self.backend.net.encoder.cfg.d_model)
-        return PlanCaches(MapCache(cache_size), tokens)
-
-    @staticmethod
-    def _map_tokens(backend, cache: MapTokenCache | None, scene, sample: Sample,
-                    inputs: EncoderInputs) -> torch.Tensor | None:
-        """(1, M, d) the map tokens of ``inputs`` from the token cache (computing the new ones), or
-        None where there is no cache or nothing to key it on (a prepared sample)."""
-        if cache is None or not isinstance(scene, Scenario) or sample.map_ids is None:
-            return None
-        fields = ("map_points", "map_points_valid", "map_type", "map_light", "map_valid")
-
-        def compute(slots: np.ndarray) -> torch.Tensor:
-            idx = torch.from_numpy(slots)
-            sub = replace(inputs, **{f: getattr(inputs, f)[:, idx] for f in fields})
-            return backend.map_tokens(sub)[0]
-
-        return cache.tokens(scene.map, sample.map_ids, sample.map_light, compute)[None]
-
     # ------------------------------------------------------------------ inputs
     def sample_of(self, scenario: Scenario, ego: int | None = None) -> Sample:
         """The model input for ``ego`` (default: the SDC) of a scenario."""
@@ -260,11 +234,7 @@ class ScenePlanner:
         t_feat = time.perf_counter()
         goal_t = torch.from_numpy(np.asarray(g, np.float32))[None]
         inputs = EncoderInputs.of(batch)
-        map_tokens = self._map_tokens(self.backend, caches.map_tokens, scene, sample, inputs)
-        if map_tokens is None:
-            ctx = self.generator.context(self.backend, inputs, goal_t)
-        else:
-            ctx = self.generator.context(self.backend, inputs, goal_t, map_tokens=map_tokens)
+        ctx = self.generator.context(self.backend, inputs, goal_t)
         reference = self.space.reference_of(batch, goal_t)  # (1, S, Tf, 4), or None
         t_enc = time.perf_counter()
         k = num_samples

@@ -8,8 +8,7 @@ tick's state from the last tick's plan. Two kinds of content:
 - what changes the plan: the previous plan and the steps since it (the warm start's guess) and
   the QP working sets it ended with (which change the solver's rounds, not its optimum);
 - memo caches (:class:`PlanCaches`) whose contents never change a plan: the map's
-  ego-independent features, the map PointNet's tokens (encoders of polylines in their own
-  frames), the lane index.
+  ego-independent features and the lane index.
 """
 
 from __future__ import annotations
@@ -19,7 +18,6 @@ from dataclasses import dataclass, field
 from flowplan.data.features import MapCache
 from flowplan.data.lanes import LaneIndex
 from flowplan.data.types import Scenario
-from flowplan.planner.map_tokens import MapTokenCache
 
 
 class LaneIndexCache:
@@ -38,12 +36,10 @@ class LaneIndexCache:
 @dataclass(frozen=True)
 class PlanCaches:
     """The memo caches of one drive (their contents never change a plan): ``map_features`` the
-    map's ego-independent features per map object; ``map_tokens`` the encoder's per-polyline
-    tokens (None: the encoder sees the map in the ego frame, or caching is off); ``lanes`` the
-    lane index (the guarded corridor's safety envelope, the IDM planner)."""
+    map's ego-independent features per map object; ``lanes`` the lane index (the guarded
+    corridor's safety envelope, the IDM planner)."""
 
     map_features: MapCache = field(default_factory=MapCache)
-    map_tokens: MapTokenCache | None = None
     lanes: LaneIndexCache = field(default_factory=LaneIndexCache)
 
 

@@ -62,36 +62,21 @@ def test_online_bench_rows_and_quality(tiny):
     assert "| online, torch-graph |" in format_online(res)
 
 
-def test_online_bench_times_the_map_token_cache_against_recomputing(tiny_local):
-    """A local-frame checkpoint: the online rows reuse map tokens (reported), the A/B row
-    recomputes them and plans the same to float rounding."""
-    from conftest import make_scenario
-    from flowplan.bench.latency import ONLINE_MODES, bench_online, format_online, uncached_mode
-
-    modes = (*ONLINE_MODES[:2], uncached_mode(ONLINE_MODES[1]))
-    res = bench_online([make_scenario(seed=1)], checkpoint=tiny_local, ticks=6, warmup=2, modes=modes)
-    cold, online, recomputed = res["rows"]
-    assert recomputed["mode"] == "online, eager torch, map tokens recomputed"
-    assert online["map_token_hits"] > 0.5 and "map_token_hits" not in recomputed and "map_token_hits" not in cold
-    assert online["dev"] < 1e-3 and recomputed["dev"] < 1e-5  # the QP's carried working set: its tolerance
-    assert "map tokens reused from earlier ticks" in format_online(res)
-
-
 def test_bench_cli_times_untrained_weights_of_a_run_config(tmp_path, capsys):
-    """`flowplan bench --config FILE`: the config's model (here cpu-small with local map frames,
-    its online form on a synthetic scene, whose A/B row recomputes the map tokens)."""
+    """`flowplan bench --config FILE`: the config's model (here cpu-small with kNN attention),
+    its online form on a synthetic scene, untrained."""
     from conftest import make_scenario
     from flowplan.cli.main import main
     from flowplan.data.womd import write_scenarios
 
-    cfg = tmp_path / "local.yaml"
-    cfg.write_text("preset: cpu-small\nmodel:\n  encoder: {map_frame: local}\n")
+    cfg = tmp_path / "knn.yaml"
+    cfg.write_text("preset: cpu-small\nmodel:\n  encoder: {attention: knn}\n")
     write_scenarios(tmp_path / "s.tfrecord", [make_scenario(seed=1)])
     assert main(["bench", "--config", str(cfg), "--online", str(tmp_path / "s.tfrecord"), "--ticks", "5",
                  "--samples", "1", "--backend", "torch", "--json", str(tmp_path / "b.json")]) == 0
     out = capsys.readouterr().out
-    assert "seeded untrained weights, euler-5" in out and "map tokens recomputed" in out
+    assert "seeded untrained weights, euler-5" in out
     import json
 
     rows = json.loads((tmp_path / "b.json").read_text())["rows"]
-    assert rows[-1]["mode"].endswith("map tokens recomputed") and rows[1]["map_token_hits"] > 0.5
+    assert [r["mode"] for r in rows][:2] == ["cold, eager torch", "online, eager torch"]

@@ -91,6 +91,7 @@ def _v1_weights(net, **extra):
 
     cfg = asdict(TINY)
     cfg.pop("transformer")
+    cfg["encoder"]["context"] = "slots"  # the dataclass default of version 1 was "pooled"
     return {"format": "flowplan-weights/1", "model": net.state_dict(),
             "normalizer": {"mode": "step", "count": [1, 1], "mean": np.zeros((2, 80, 4)).tolist(),
                            "std": np.ones((2, 80, 4)).tolist()},
@@ -113,6 +114,22 @@ def test_version_1_files_are_migrated(tmp_path):
     assert torch.load(up, weights_only=True)["version"] == VERSION
 
 
+def test_retired_encoder_layouts_are_refused_with_the_file_named(tmp_path):
+    """A version-1 file that names no context was trained with the pooled one, and one with local
+    map frames: flowplan builds neither any more, and says so naming the file."""
+    torch.manual_seed(0)
+    raw = _v1_weights(FlowPlannerNet(TINY))
+    del raw["config"]["model"]["encoder"]["context"]
+    torch.save(raw, tmp_path / "pooled.pt")
+    with pytest.raises(FlowplanError, match="pooled.pt: its encoder pools the context agents"):
+        load_checkpoint(tmp_path / "pooled.pt")
+    raw = _v1_weights(FlowPlannerNet(TINY))
+    raw["config"]["model"]["encoder"]["map_frame"] = "local"
+    torch.save(raw, tmp_path / "local.pt")
+    with pytest.raises(FlowplanError, match="local.pt: .*map_frame: local"):
+        load_checkpoint(tmp_path / "local.pt")
+
+
 def test_version_1_training_checkpoints_need_trust_to_upgrade(train_cache, tmp_path):
     tr = Trainer(tiny_run("flow", 2), train_cache, tmp_path / "run", progress=False)
     tr.fit()
@@ -122,6 +139,7 @@ def test_version_1_training_checkpoints_need_trust_to_upgrade(train_cache, tmp_p
            "scaler": st.training["scaler"], "step": 2, "epoch": 0, "pos": 8, "best_val": 1.0,
            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
            "normalizer": st.meta["normalizer"], "config": st.meta["config"], "features": st.meta["features"]}
+    old["config"]["model"]["encoder"]["context"] = "slots"  # version 1 named the per-slot layout
     torch.save(old, tmp_path / "old.pt")
     with pytest.raises(FlowplanError, match="refused"):
         load_checkpoint(tmp_path / "old.pt")  # the numpy RNG state needs the full pickle loader

@@ -37,8 +37,7 @@ def test_slot_context_and_residual_space_export_and_agree(train_cache, tmp_path)
     from flowplan.model.config import SpaceConfig
     from flowplan.train.trainer import Trainer, export_weights
 
-    model = dataclasses.replace(TINY, space=SpaceConfig(kind="residual-spline", basis=16),
-                                encoder=dataclasses.replace(TINY.encoder, context="slots"))
+    model = dataclasses.replace(TINY, space=SpaceConfig(kind="residual-spline", basis=16))
     Trainer(dataclasses.replace(tiny_run("flow", 2), model=model), train_cache, tmp_path / "run", progress=False).fit()
     ck = export_weights(tmp_path / "run" / "checkpoints" / "last.pt", tmp_path / "v2.pt")
     out = export_onnx(ck, tmp_path / "onnx")
@@ -50,15 +49,3 @@ def test_slot_context_and_residual_space_export_and_agree(train_cache, tmp_path)
     po = build_planner("flow-adaptive", out, sampler=euler4, qp=None).plan(sc, num_samples=2, seed=3)
     assert np.abs(pt.ego_samples_unrefined_world - po.ego_samples_unrefined_world).max() < 1e-3
     assert np.abs(pt.agents_pred_world - po.agents_pred_world).max() < 1e-3
-
-
-def test_local_map_frame_exports_and_agrees(tiny_local, tmp_path):
-    """The polyline frames (argmax, gathers) export; onnxruntime plans as eager PyTorch."""
-    out = export_onnx(tiny_local, tmp_path / "onnx")
-    par = json.loads((out / "meta.json").read_text())["parity"]
-    assert par["c"] <= 1e-4 * max(1.0, par["c_scale"])
-    sc = make_scenario(seed=5)
-    euler4 = SamplerConfig(method="euler", steps=4)
-    pt = build_planner("flow-adaptive", tiny_local, sampler=euler4, qp=None).plan(sc, num_samples=2, seed=3)
-    po = build_planner("flow-adaptive", out, sampler=euler4, qp=None).plan(sc, num_samples=2, seed=3)
-    assert np.abs(pt.ego_samples_unrefined_world - po.ego_samples_unrefined_world).max() < 1e-3

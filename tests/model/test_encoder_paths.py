@@ -231,8 +231,8 @@ def test_traced_compacted_encoder_follows_the_valid_count():
     torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("attention,frame", [("full", "ego"), ("knn", "ego"), ("full", "local")])
-def test_bf16_linear_weights_compute_what_autocast_computes(attention, frame, monkeypatch):
+@pytest.mark.parametrize("attention", ["full", "knn"])
+def test_bf16_linear_weights_compute_what_autocast_computes(attention, monkeypatch):
     """The encoder with its linear weights cast to bf16 once computes, under bf16 autocast, the
     context of the fp32 encoder under autocast (which casts them every call): bit for bit where
     its GEMMs are plain ones, to bf16 rounding on weights reordered for oneDNN with ReLU / GELU
@@ -242,8 +242,7 @@ def test_bf16_linear_weights_compute_what_autocast_computes(attention, frame, mo
     from flowplan.model.encoder import PointNet, bf16_linear_weights
 
     torch.manual_seed(7)
-    enc = SceneEncoder(EncoderConfig(d_model=32, heads=4, layers=2, attention=attention, k_nearest=8,
-                                     map_frame=frame)).eval()
+    enc = SceneEncoder(EncoderConfig(d_model=32, heads=4, layers=2, attention=attention, k_nearest=8)).eval()
     low = bf16_linear_weights(enc)
     b = _scene_batch()
     with torch.no_grad():

@@ -71,8 +71,7 @@ def test_residual_model_trains_and_plans(train_cache, tmp_path):
     from flowplan.planner import build_planner
     from flowplan.train.trainer import Trainer, export_weights
 
-    model = dataclasses.replace(TINY, space=SpaceConfig(kind="residual-spline", basis=16),
-                                encoder=dataclasses.replace(TINY.encoder, context="slots"))
+    model = dataclasses.replace(TINY, space=SpaceConfig(kind="residual-spline", basis=16))
     run = dataclasses.replace(tiny_run("flow", 3), model=model)
     tr = Trainer(run, train_cache, tmp_path / "run", progress=False)
     assert not torch.allclose(tr.model.space.coef_scale, torch.ones_like(tr.model.space.coef_scale))
@@ -83,4 +82,4 @@ def test_residual_model_trains_and_plans(train_cache, tmp_path):
     assert plan.ego_plan_world.shape == (80, 2) and torch.isfinite(torch.tensor(plan.agents_pred_world)).all()
     # the transformer has its own spline head: it trains on the states layout whatever the preset says
     tf = Trainer(dataclasses.replace(run, method="transformer"), train_cache, tmp_path / "t", progress=False)
-    assert tf.cfg.model.space.kind == "states" and tf.cfg.model.encoder.context == "slots"
+    assert tf.cfg.model.space.kind == "states"
