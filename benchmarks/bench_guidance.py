@@ -46,15 +46,14 @@ def main() -> None:
     qp = QPRefiner(QPConfig())
     methods = {"none": lambda p, g: p.copy(),
                "QP (the flow planner's)": lambda p, g: qp.refine(p, np.zeros(2), goal=g, heading=0.0).positions}
-    # (optimizer, iterations, weights): the first weights were the old defaults
+    # (iterations, weights): the first weights were the old defaults. (Adam and L-BFGS steps were
+    # measured here too, and dropped: docs/baselines.md)
     old = dict(w_goal=1.0, w_omega=10.0, w_track=0.0)
-    grid = [("adam", 6, old), ("adam", 20, old), ("lbfgs", 6, old), ("covariant", 6, dict(old, w_track=1.0))]
-    grid += [(opt, it, {}) for opt in ("adam", "lbfgs") for it in (6,)]
-    grid += [("covariant", it, {}) for it in (1, 2, 3, 4, 6, 12)]
-    grid += [("covariant", 6, dict(w_track=10.0, w_goal=10.0)), ("covariant", 6, dict(w_omega=10.0))]
-    for opt, iters, kw in grid:
-        cfg = GuidanceConfig(max_iters=iters, optimizer=opt, **kw)
-        name = f"guidance {opt}, {iters} it" + ("".join(f", {k} {v:g}" for k, v in kw.items()) or ", defaults")
+    grid = [(6, dict(old, w_track=1.0))] + [(it, {}) for it in (1, 2, 3, 4, 6, 12)]
+    grid += [(6, dict(w_track=10.0, w_goal=10.0)), (6, dict(w_omega=10.0))]
+    for iters, kw in grid:
+        cfg = GuidanceConfig(max_iters=iters, **kw)
+        name = f"guidance covariant, {iters} it" + ("".join(f", {k} {v:g}" for k, v in kw.items()) or ", defaults")
         methods[name] = lambda p, g, cfg=cfg: guide(p, np.zeros(2), g, cfg)[0]
     rows = []
     for name, fn in methods.items():

@@ -211,8 +211,6 @@ def _add_plan(sub) -> None:
     p.add_argument("--out", required=True, help="plan.json")
     p.add_argument("--png", default=None, help="also draw the plan (one PNG per scenario)")
     p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
-    p.add_argument("--variant", default=None, choices=("ddpm-10", "ddpm-20", "ddim"),
-                   help="the older spelling of --method for a diffusion checkpoint")
     _add_planner_options(p)
     p.set_defaults(func=_cmd_plan)
 
@@ -286,8 +284,6 @@ def _add_bench(sub) -> None:
     p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder", "bf16-gemm"),
                    help="of the torch backends (bf16-gemm: bf16-encoder and the U-Net's convolutions as bf16 GEMMs)")
     p.add_argument("--device", default="cpu", help="of the torch backend (cuda: GPU latency)")
-    p.add_argument("--variant", default=None, choices=("ddpm-10", "ddpm-20", "ddim"),
-                   help="the older spelling of --method for a diffusion checkpoint")
     p.add_argument("--online", nargs="+", default=None, metavar="SCENES",
                    help="time online ticks on these scenes (WOMD / ScenarioNet / SUMO files) instead")
     p.add_argument("--ticks", type=int, default=40, help="--online: ticks per scene (default 40)")
@@ -453,7 +449,7 @@ def _add_view(sub) -> None:
     p.add_argument("--log-requests", action="store_true", help="print every HTTP request")
     _add_window(p)
     _add_planner_options(p)
-    p.set_defaults(func=_cmd_view, variant=None)
+    p.set_defaults(func=_cmd_view)
 
 
 def _cmd_view(args) -> int:

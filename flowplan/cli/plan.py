@@ -49,9 +49,9 @@ def qp_from_args(args):
 
 
 def method_from_args(args) -> tuple[str, object]:
-    """(method name, loaded checkpoint or None): --method, else --variant (older spelling), else
-    the default method of the --checkpoint's family, else flow-adaptive on the shipped model."""
-    name = args.method or args.variant
+    """(method name, loaded checkpoint or None): --method, else the default method of the
+    --checkpoint's family, else flow-adaptive on the shipped model."""
+    name = args.method
     ck = load_checkpoint(args.checkpoint) if args.checkpoint else None
     if name is None:
         name = DEFAULT_METHOD[ck.method] if ck is not None else "flow-adaptive"

@@ -102,7 +102,7 @@ class GuidanceRefinement:
         self.cfg = cfg
 
     def describe(self) -> str:
-        return f"guidance ({self.cfg.optimizer}, {self.cfg.max_iters} iterations)"
+        return f"guidance (covariant, {self.cfg.max_iters} iterations)"
 
     def config(self) -> dict:
         return asdict(self.cfg)

@@ -2,8 +2,8 @@
 al.): a few gradient steps on the ego plan that lower the goal error and the
 acceleration / yaw-rate excess while staying near the sampled plan. The steps are
 covariant (preconditioned by the cost's quadratic part, as CHOMP does), so a goal
-pull reshapes the whole plan. The iteration count is capped (and optionally a
-time budget), as the paper caps it to match the flow planner's runtime."""
+pull reshapes the whole plan. The iteration count is capped, as the paper caps it to match the
+flow planner's runtime."""
 
 from __future__ import annotations
 
@@ -28,19 +28,10 @@ class GuidanceConfig:
     #: mean squared distance to the sampled plan (as the QP's tracking term): keeps the guided plan
     #: the model's; without it the covariant steps slid whole plans along the velocity direction
     w_track: float = 100.0
-    lr: float = 0.05  # Adam's step, metres per plan point
-    #: "covariant": gradient steps in the metric of the cost's quadratic part (goal + tracking +
-    #: squared acceleration), d = -A^-1 grad with backtracking (CHOMP's covariant gradient, Ratliff et
-    #: al. 2009): a goal pull bends the whole plan smoothly instead of moving its last point;
-    #: "adam" (fixed step ``lr``) and "lbfgs" (strong-Wolfe line search) for comparison -- on 60
-    #: validation plans 6 Adam / L-BFGS steps moved the goal error 10.9 -> 10.6 / 9.9 m, 6 covariant
-    #: steps -> 0.3 m (benchmarks/bench_guidance.py)
-    optimizer: str = "covariant"
     #: 3 covariant iterations (~1 ms each here) cost what the flow planner's QP costs per
     #: trajectory (3.2 vs 2.7 ms in bench_guidance, ~3.1 vs 3.5 ms inside plan()), so both methods
     #: spend the same time after sampling (the paper's time-matching)
     max_iters: int = 3
-    time_budget_ms: float | None = None  # stop early when spent
     min_speed: float = PAPER_LIMITS.min_speed
 
 
@@ -83,35 +74,17 @@ def covariant_metric(t: int, cfg: GuidanceConfig) -> torch.Tensor:
 
 def guide(plan: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
           cfg: GuidanceConfig = GuidanceConfig()) -> tuple[np.ndarray, int, float]:
-    """(refined (T, 2), iterations run, ms) for a (T, 2) plan after ``current``."""
+    """(refined (T, 2), iterations run, ms) for a (T, 2) plan after ``current``: covariant
+    gradient steps in the metric of the cost's quadratic part (goal + tracking + squared
+    acceleration), d = -A^-1 grad with backtracking (CHOMP's covariant gradient, Ratliff et al.
+    2009): a goal pull bends the whole plan smoothly instead of moving its last point. (On 60
+    validation plans 6 Adam / L-BFGS steps moved the goal error 10.9 -> 10.6 / 9.9 m, 6 covariant
+    steps -> 0.3 m; benchmarks/bench_guidance.py measured them before they were dropped.)"""
     t0 = time.perf_counter()
     cur = torch.as_tensor(np.asarray(current, np.float64)).reshape(1, 2)
     base = torch.as_tensor(np.asarray(plan, np.float64))
     g = None if goal is None else torch.as_tensor(np.asarray(goal, np.float64)[:2])
-    if cfg.optimizer == "covariant":
-        return _covariant(cur, base, g, cfg, t0)
-    var = base.clone().requires_grad_(True)
-    if cfg.optimizer == "lbfgs":
-        opt = torch.optim.LBFGS([var], lr=1.0, max_iter=1, history_size=10, line_search_fn="strong_wolfe")
-    elif cfg.optimizer == "adam":
-        opt = torch.optim.Adam([var], lr=cfg.lr)
-    else:
-        raise ValueError(f"guidance optimizer {cfg.optimizer!r}: covariant | adam | lbfgs")
-
-    def closure():
-        opt.zero_grad()
-        cost = constraint_cost(torch.cat([cur, var]), g, cfg, base)
-        cost.backward()
-        return cost
-
-    it = 0
-    for it in range(1, cfg.max_iters + 1):
-        opt.step(closure)
-        if cfg.time_budget_ms is not None and (time.perf_counter() - t0) * 1e3 >= cfg.time_budget_ms:
-            break
-    with torch.no_grad():
-        out = var.numpy().copy()
-    return out, it, (time.perf_counter() - t0) * 1e3
+    return _covariant(cur, base, g, cfg, t0)
 
 
 @lru_cache(maxsize=8)
@@ -151,6 +124,4 @@ def _covariant(cur: torch.Tensor, base: torch.Tensor, g: torch.Tensor | None, cf
             break
         x, it = y, it + 1
         cost, grad = cost_grad(x)
-        if cfg.time_budget_ms is not None and (time.perf_counter() - t0) * 1e3 >= cfg.time_budget_ms:
-            break
     return x.numpy().copy(), it, (time.perf_counter() - t0) * 1e3

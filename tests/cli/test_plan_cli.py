@@ -30,7 +30,7 @@ def test_plan_cli_writes_json_list_and_png(tiny, tmp_path, capsys):
 def test_plan_cli_methods_and_variants(tiny, tiny_checkpoints, tmp_path, capsys):
     out = tmp_path / "p.json"
     assert main(["plan", str(tiny[2]), "--checkpoint", str(tiny_checkpoints["diffusion"]), "--index", "0",
-                 "--variant", "ddim", "--out", str(out)]) == 0
+                 "--method", "ddim", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["nfe"] == [4]
     assert main(["plan", str(tiny[2]), "--checkpoint", str(tiny[0]), "--index", "0", "--method", "flow-euler-5",
                  "--out", str(out)]) == 0

@@ -19,8 +19,6 @@ def test_guidance_reduces_the_constraint_violation():
     assert iters == 40
     assert after.acc_mean < 0.5 * before.acc_mean and after.omega_mean < before.omega_mean
     assert np.linalg.norm(out[-1] - goal) <= np.linalg.norm(plan[-1] - goal) + 1e-9
-    _, iters, _ = guide(plan, np.zeros(2), goal, GuidanceConfig(max_iters=1000, time_budget_ms=1.0))
-    assert iters < 1000  # the time budget caps it
 
 
 def test_covariant_guidance_is_newton_on_a_quadratic_cost():
@@ -40,12 +38,26 @@ def test_covariant_guidance_is_newton_on_a_quadratic_cost():
 
 
 def test_covariant_guidance_beats_fixed_steps_at_equal_iterations():
+    """Six covariant steps against six Adam steps (lr 0.05 m) on the same cost: the covariant
+    ones bring the goal error and the acceleration excess down far more."""
+    import torch
+
+    from flowplan.refine.guidance import constraint_cost
+
     rng = np.random.default_rng(0)
     t = np.arange(1, 81) * 0.1
     plan = np.stack([10 * t, np.zeros(80)], 1) + rng.normal(0, 0.2, (80, 2))
     goal = np.array([86.0, 4.0])
-    res = {opt: guide(plan, np.zeros(2), goal, GuidanceConfig(optimizer=opt, max_iters=6))[0]
-           for opt in ("covariant", "adam")}
+    cfg = GuidanceConfig(max_iters=6)
+    base = torch.as_tensor(plan)
+    var = base.clone().requires_grad_(True)
+    opt = torch.optim.Adam([var], lr=0.05)
+    for _ in range(6):
+        opt.zero_grad()
+        constraint_cost(torch.cat([torch.zeros(1, 2, dtype=base.dtype), var]), torch.as_tensor(goal), cfg,
+                        base).backward()
+        opt.step()
+    res = {"covariant": guide(plan, np.zeros(2), goal, cfg)[0], "adam": var.detach().numpy()}
     err = {k: np.linalg.norm(v[-1] - goal) for k, v in res.items()}
     acc = {k: violations(np.vstack([np.zeros(2), v]), 0.1, 6.0, 0.3).acc_mean for k, v in res.items()}
     assert err["covariant"] < 0.2 * err["adam"] and acc["covariant"] < acc["adam"]
