@@ -18,6 +18,7 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+from flowplan.core.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -57,7 +58,7 @@ def main() -> None:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     meta = {"python": platform.python_version(), "cpus": os.cpu_count(), "workers": args.workers,
             "seed": args.seed}
-    args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    args.json.write_text(json.dumps({"machine": cpu_info(), "meta": meta, "rows": rows}, indent=1))
     print(f"wrote {args.json}")
 
 

@@ -23,6 +23,7 @@ from flowplan.data.dataset import CacheDataset
 from flowplan.planner import build_planner
 from flowplan.refine import QPConfig, QPRefiner, violations
 from flowplan.refine.guidance import GuidanceConfig, guide
+from flowplan.core.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -79,7 +80,7 @@ def main() -> None:
         print(f"| {r['method']} | {r['ade']:.2f} | {r['fde']:.2f} | {r['goal_error']:.2f} | {r['acc_viol']:.2f} | "
               f"{r['omega_viol']:.3f} | {r['median_ms']:.2f} |")
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"checkpoint": str(args.checkpoint), "rows": rows}, indent=1))
+    args.json.write_text(json.dumps({"machine": cpu_info(), "checkpoint": str(args.checkpoint), "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

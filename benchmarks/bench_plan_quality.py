@@ -21,6 +21,7 @@ from flowplan.data.dataset import CacheDataset
 from flowplan.core.constants import DT, PAPER_LIMITS
 from flowplan.planner import SamplerConfig, build_planner
 from flowplan.refine import QPConfig, violations
+from flowplan.core.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -62,7 +63,7 @@ def main() -> None:
         print(f"| {r['method']} | {r['ade']:.2f} | {r['fde']:.2f} | {r['nfe']:.2f} | {r['acc_viol']:.3f} | "
               f"{r['omega_viol']:.3f} | {r['median_ms']:.1f} |")
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(rows, indent=1))
+    args.json.write_text(json.dumps({"machine": cpu_info(), "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from flowplan.refine import QPConfig, QPRefiner  # noqa: E402
+from flowplan.core.machine import cpu_info  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 T, DT = 80, 0.1
@@ -138,7 +139,7 @@ def main() -> None:
               f"{r['median_ms']:.2f} | {r['p90_ms']:.2f} | {r['p99_ms']:.2f} | {r['acc_viol_mean']:.4f} | "
               f"{r['omega_viol_mean']:.4f} |")
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"before": {"acc_viol_mean": float(np.mean([v.acc_mean for v in b])),
+    args.json.write_text(json.dumps({"machine": cpu_info(), "before": {"acc_viol_mean": float(np.mean([v.acc_mean for v in b])),
                                                 "omega_viol_mean": float(np.mean([v.omega_mean for v in b]))},
                                      "rows": rows}, indent=2))
 

@@ -27,6 +27,7 @@ from flowplan.bench.latency import untrained_checkpoint
 from flowplan.planner import build_planner
 from flowplan.planner.online import OnlinePlanner
 from flowplan.sim.replay import NotDrivable, ReplaySim
+from flowplan.core.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = [REPO.parent / "shared" / "data" / "womd" / "womd_scenario_input.tfrecord",
@@ -95,7 +96,7 @@ def main() -> None:
               f"{row['qp_p90_ms']:.2f} | {row['qp_mean_ms']:.2f} |")
     print(f"largest ego plan difference, carried against afresh: {diff:.2g} m")
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"checkpoint": str(args.checkpoint or args.preset), "scenes": used,
+    args.json.write_text(json.dumps({"machine": cpu_info(), "checkpoint": str(args.checkpoint or args.preset), "scenes": used,
                                      "ticks": args.ticks, "skip": args.skip, "warm_start": args.warm_start,
                                      "max_plan_difference_m": diff, "rows": rows}, indent=1))
     print(f"wrote {args.json}")

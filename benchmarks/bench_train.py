@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from flowplan.core.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -73,7 +74,7 @@ def main() -> None:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     meta = {"python": platform.python_version(), "torch": torch.__version__, "cpus": os.cpu_count(),
             "threads": torch.get_num_threads()}
-    args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    args.json.write_text(json.dumps({"machine": cpu_info(), "meta": meta, "rows": rows}, indent=1))
     print(f"wrote {args.json}")
 
 

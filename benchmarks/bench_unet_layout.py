@@ -17,6 +17,7 @@ import torch
 
 from flowplan.model.config import MODEL_PRESETS
 from flowplan.model.unet import VelocityUNet
+from flowplan.core.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -47,7 +48,7 @@ def main() -> None:
     for r in rows:
         print(f"{r['preset']:<11}{r['batch']:>6}  {r['layout']:<12}{r['ms']:>8.1f}")
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"rows": rows}, indent=1))
+    args.json.write_text(json.dumps({"machine": cpu_info(), "rows": rows}, indent=1))
     print(f"wrote {args.json}")
 
 

@@ -21,6 +21,7 @@ import torch
 from flowplan.model.config import MODEL_PRESETS
 from flowplan.model.unet import VelocityUNet
 from flowplan.model.unet_bf16 import Bf16UNet
+from flowplan.core.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
 SLOTS, STATE, LENGTH = 6, 4, 80
@@ -67,7 +68,7 @@ def main() -> None:
             print(f"| {preset} | {k} | {med['fp32']:.2f} | {med['bf16-gemm']:.2f} | "
                   f"{med['fp32'] / med['bf16-gemm']:.2f}x | {err:.1e} |")
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"rows": rows}, indent=1))
+    args.json.write_text(json.dumps({"machine": cpu_info(), "rows": rows}, indent=1))
     print(f"wrote {args.json}")
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import shutil
 import subprocess
 import sys
@@ -24,6 +23,7 @@ import time
 from pathlib import Path
 
 from playwright.sync_api import sync_playwright
+from flowplan.core.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "data" / "womd"
@@ -94,7 +94,7 @@ def main() -> int:
               f"{r['ready_ms']:8.0f} {r['step_ms_median']:11.2f} {r['step_ms_max']:6.1f}"
               + (f"  errors: {r['errors']}" if r["errors"] else ""))
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "browser": exe,
+    args.json.write_text(json.dumps({"machine": cpu_info(), "browser": exe,
                                      "samples": args.samples, "rows": rows}, indent=1))
     print(f"wrote {args.json}")
     return 0

@@ -22,6 +22,7 @@ import os
 import platform
 import time
 from pathlib import Path
+from flowplan.core.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT = [REPO.parent / "shared" / "data" / "womd" / n
@@ -74,7 +75,7 @@ def main() -> None:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     meta = {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count(),
             "repeat": args.repeat, "protobuf_backend": _backend()}
-    args.json.write_text(json.dumps({"meta": meta, "rows": rows, "scenarionet": sn_rows}, indent=1))
+    args.json.write_text(json.dumps({"machine": cpu_info(), "meta": meta, "rows": rows, "scenarionet": sn_rows}, indent=1))
     print(f"wrote {args.json}")
 
 

@@ -26,6 +26,8 @@ from flowplan.data.normalize import Normalizer
 from flowplan.core.comfort import comfort
 from flowplan.model.config import MODEL_PRESETS, ModelConfig, RunConfig
 from flowplan.model.flow import FlowPlannerNet
+from flowplan.core.machine import auto_precision, cpu_info
+from flowplan.core.methods import method as method_spec
 from flowplan.planner import DEFAULT_METHOD, SamplerConfig, build_planner
 from flowplan.planner.online import TICK_STAGES, OnlinePlanner
 from flowplan.planner.planner import sample_of
@@ -118,6 +120,8 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
             trained = True
         ck = load_checkpoint(checkpoint)
         preset = ck.preset
+        if precision == "auto":
+            precision = auto_precision(ck.run.model.encoder.d_model, device)
         name = variant or DEFAULT_METHOD[ck.method]
         if ck.method == "flow" and sampler is None and not (trained and ck.sampler):
             sampler = SamplerConfig(method="euler", steps=5)
@@ -156,8 +160,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
     return {"preset": preset, "trained": trained, "sampler": described, "threads": threads,
             "precision": precision, "device": device, "input": str(data) if data else "synthetic",
             "onnx_providers": onnx_providers or ["CPUExecutionProvider"],
-            "method": name,
-            "repeats": repeats, "rows": rows, "torch": torch.__version__}
+            "method": name, "repeats": repeats, "rows": rows, "machine": cpu_info()}
 
 
 def format_table(result: dict) -> str:
@@ -220,12 +223,14 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
     threads = threads or torch.get_num_threads()
     ck = load_checkpoint(checkpoint) if checkpoint is not None else None
     name = method or (DEFAULT_METHOD[ck.method] if ck is not None else "flow-adaptive")
+    if precision == "auto":
+        width = (ck or load_checkpoint(method_spec(name).checkpoint)).run.model.encoder.d_model
+        precision = auto_precision(width, device)
     with tempfile.TemporaryDirectory(prefix="flowplan-bench-") as tmp:
         planners = []
         for label, be, online, *warm in modes:
             kw = {"onnx_dir": Path(tmp) / "onnx"} if be == "onnx" else {"device": device}
-            if online and be != "onnx" and precision != "fp32":
-                kw["precision"] = precision
+            kw["precision"] = precision if online and be != "onnx" else "fp32"
             if sampler is not None:
                 kw["sampler"] = sampler
             p = build_planner(name, ck, backend=be, threads=threads, **kw)
@@ -286,7 +291,7 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
         r["speedup"] = base / r["total"]["median"]
     return {"method": name, "checkpoint": str(ck.source) if ck is not None else "shipped", "scenes": used,
             "ticks": ticks, "warmup": warmup, "samples": samples, "threads": threads, "device": device,
-            "precision": precision, "rows": rows, "torch": torch.__version__}
+            "precision": precision, "rows": rows, "machine": cpu_info()}
 
 
 def format_online(result: dict) -> str:

@@ -180,10 +180,11 @@ def _add_planner_options(p) -> None:
     p.add_argument("--no-qp", action="store_true", help="no refinement at all (QP or guidance)")
     p.add_argument("--threads", type=int, default=None,
                    help="inference threads (torch default: all cores; onnx default: 1)")
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder", "bf16-gemm"),
-                   help="torch backends: bf16 autocast of both networks or of the encoder only (fast on "
-                        "AVX512-BF16/AMX CPUs and GPUs); bf16-gemm: bf16-encoder, and the flow U-Net's convolutions "
-                        "as bf16 GEMMs on weights cast once (~1 %% relative error in v)")
+    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16", "bf16-encoder", "bf16-gemm"),
+                   help="torch backends: auto (default: bf16-gemm for paper-size networks on CPUs with AMX / "
+                        "AVX512-BF16, else fp32); bf16 autocast of both networks or of the encoder only; bf16-gemm: "
+                        "bf16-encoder, and the flow U-Net's convolutions as bf16 GEMMs on weights cast once (~1 %% "
+                        "relative error in v). bf16 on a CPU without native bf16 is hundreds of times slower")
     p.add_argument("--device", default="cpu", help="torch backend: cpu, cuda, cuda:1")
     p.add_argument("--first-sample", default="mode", choices=("mode", "random"),
                    help="the first of the K samples starts at zero noise, the planner's best guess (default), "
@@ -281,8 +282,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--eta", type=float, default=None)
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "bf16-encoder", "bf16-gemm"),
-                   help="of the torch backends (bf16-gemm: bf16-encoder and the U-Net's convolutions as bf16 GEMMs)")
+    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16", "bf16-encoder", "bf16-gemm"),
+                   help="of the torch backends (auto: bf16-gemm for paper-size networks on CPUs with native bf16, "
+                        "else fp32; bf16-gemm: bf16-encoder and the U-Net's convolutions as bf16 GEMMs)")
     p.add_argument("--device", default="cpu", help="of the torch backend (cuda: GPU latency)")
     p.add_argument("--online", nargs="+", default=None, metavar="SCENES",
                    help="time online ticks on these scenes (WOMD / ScenarioNet / SUMO files) instead")

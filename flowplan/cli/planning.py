@@ -12,6 +12,7 @@ from flowplan.cli.plan import sampler_from_args
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
 from flowplan.core.methods import BACKENDS
+from flowplan.core.machine import cpu_info, native_bf16
 from flowplan.core.progress import progress
 from flowplan.data.sources import read_scenarios
 from flowplan.bench.latency import (ONLINE_MODES, bench, bench_online, format_online, format_table,
@@ -54,6 +55,12 @@ def run_bench(args) -> int:
     bad = set(backends) - set(BACKENDS)
     if bad:
         raise FlowplanError(f"--backend: unknown {', '.join(sorted(bad))} ({', '.join(BACKENDS)})")
+    if "torch-compile" in backends and args.precision == "auto":
+        if not native_bf16():
+            raise FlowplanError(f"--backend torch-compile compiles the bf16 U-Net, and this CPU ({cpu_info()['model']}) "
+                                "has no native bf16 (AMX or AVX512-BF16): leave torch-compile out, or force it with "
+                                "--precision bf16-gemm")
+        args.precision = "bf16-gemm"
     if "torch-compile" in backends and args.precision != "bf16-gemm":
         raise FlowplanError("--backend torch-compile compiles the bf16 U-Net: add --precision bf16-gemm")
     if "torch" not in backends:
@@ -67,7 +74,7 @@ def run_bench(args) -> int:
     model, args.preset = _untrained_model(args)
     res = bench(args.preset, checkpoint=args.checkpoint, backends=backends, samples=args.samples,
                 repeats=args.repeats, sampler=sampler_from_args(args), threads=args.threads,
-                precision=args.precision, device=args.device, data=args.data, variant=args.method or args.variant,
+                precision=args.precision, device=args.device, data=args.data, variant=args.method,
                 model=model, progress=lambda: bar.update(1))
     bar.close()
     return _report(format_table(res), res, args.json)

@@ -18,6 +18,7 @@ import warnings
 import torch
 
 from flowplan.core.errors import FlowplanError
+from flowplan.core.machine import cpu_info, native_bf16
 from flowplan.model.flow import SceneNet
 from flowplan.model.encoder import SceneEncoder, bf16_linear_weights
 from flowplan.model.encoder import warm_up as warm_up_encoder
@@ -48,6 +49,10 @@ class TorchBackend:
         if threads:
             torch.set_num_threads(threads)
         self.device = torch.device(device)
+        if precision != "fp32" and self.device.type == "cpu" and not native_bf16():
+            warnings.warn(f"precision {precision}: this CPU ({cpu_info()['model']}) has no native bf16 (AMX or "
+                          "AVX512-BF16), where bf16 matmuls run hundreds of times slower than fp32; "
+                          "--precision auto picks fp32 here", RuntimeWarning, stacklevel=2)
         self.net = net.to(self.device).eval()
         self.family = net.method
         self.precision = precision

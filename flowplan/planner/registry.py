@@ -10,6 +10,7 @@ import torch
 from flowplan.checkpoint import Checkpoint, build_net, load_checkpoint, shipped
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import cache_dir, content_digest
+from flowplan.core.machine import auto_precision
 from flowplan.core.methods import BACKENDS, DEFAULT_METHOD, METHODS, REFERENCE, Method, method
 from flowplan.data.features import FEATURE_PRESETS
 from flowplan.export import OnnxBackend, export_onnx
@@ -65,7 +66,7 @@ def _onnx_dir(ck: Checkpoint) -> Path:
 
 def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, *, backend: str = "torch",
                   sampler: SamplerConfig | None = None, qp: QPConfig | None | str = METHOD_QP,
-                  threads: int | None = None, precision: str = "fp32", device: str = "cpu",
+                  threads: int | None = None, precision: str = "auto", device: str = "cpu",
                   onnx_dir: str | Path | None = None, first_sample: str = "mode",
                   onnx_providers: list[str] | None = None) -> ScenePlanner | ReferencePlanner:
     """The planner of method ``name`` on ``checkpoint`` (a path, an export folder, a shipped
@@ -78,7 +79,9 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     (flow methods) runs onnxruntime on the graphs of ``onnx_dir``, exported there first if
     missing (default: the user cache), on
     ``onnx_providers`` (default the CPU; CUDA / TensorRT with onnxruntime-gpu).
-    ``first_sample``: "mode" (the first sample starts at zero noise) or "random"."""
+    ``first_sample``: "mode" (the first sample starts at zero noise) or "random". ``precision``
+    "auto" (the default): what :func:`~flowplan.core.machine.auto_precision` picks for this
+    network on this CPU -- bf16-gemm for paper-size networks on CPUs with native bf16, else fp32."""
     spec = method(name)
     if spec.family == REFERENCE:  # no network: a checkpoint, if given, only fixes the sample layout
         ck = checkpoint if isinstance(checkpoint, Checkpoint) or checkpoint is None else load_checkpoint(checkpoint)
@@ -93,6 +96,8 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
         raise FlowplanError(f"{ck.source}: a {ck.method} checkpoint; method {name} needs a {spec.family} one")
     if backend not in BACKENDS:
         raise FlowplanError(f"backend {backend!r}: one of {', '.join(BACKENDS)}")
+    if precision == "auto":
+        precision = auto_precision(ck.run.model.encoder.d_model, device)
     if ck.kind == "onnx" or backend == "onnx":
         if spec.family != "flow":
             raise FlowplanError(f"{ck.source}: method {name} runs on the torch backend only")

@@ -68,7 +68,7 @@ import scipy.sparse as sp
 from flowplan.core.constants import DT, PAPER_LIMITS, VEHICLE_LIMITS
 from flowplan.core.jit import njit
 from flowplan.refine import ipm
-from flowplan.refine.ipm import SOLVED as ipm_SOLVED, Band, solve_two_sided
+from flowplan.refine.ipm import SOLVED as ipm_SOLVED, solve_two_sided
 from flowplan.refine.kinematics import Violations, _car_directions, _fill_directions, violations
 
 #: how far (in each row's units) a warm start of the interior-point solver moves the last answer's
