@@ -112,7 +112,7 @@ def _cmd_generate(args) -> int:
 
 def _add_preprocess(sub) -> None:
     p = sub.add_parser("preprocess", help="scenarios -> sharded, memory-mapped sample cache (resumable)",
-                       description="Ego-frame samples as DESIGN.md section 2 defines them, written as cache "
+                       description="Ego-frame samples as docs/design.md section 2 defines them, written as cache "
                                    "shards atomically; a rerun skips finished shards. Fits normalisation "
                                    "statistics (stats.json) over the cache.")
     p.add_argument("--in", dest="inputs", nargs="+", required=True, help="WOMD TFRecords or ScenarioNet pickles / dataset folders: files, globs or directories (format found by content)")
@@ -308,7 +308,7 @@ def _cmd_bench(args) -> int:
 def _add_evaluate(sub) -> None:
     p = sub.add_parser("evaluate", help="the paper's metrics and Tables I-V for a set of methods",
                        description="Plans every scene with every method (K samples, seeded), computes the "
-                                   "metrics of DESIGN.md section 5 per scene and writes DIR/metrics.json, "
+                                   "metrics of docs/design.md section 5 per scene and writes DIR/metrics.json, "
                                    "metrics.csv and tables.md (interactive / non-interactive splits). Each method "
                                    "is saved when it finishes (DIR/methods/); a rerun resumes. Methods without a "
                                    "checkpoint are reported as missing.")

@@ -1,4 +1,4 @@
-"""Named constants of the problem (DESIGN.md section 2) and the vehicle limits
+"""Named constants of the problem (docs/design.md section 2) and the vehicle limits
 of the paper (section V-A). One home, so a literal 0.1 or 6.0 never drifts."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """PyTorch access to a preprocessed cache: a memory-mapped Dataset and a
 collate that builds a typed, masked :class:`SceneBatch`.
 
-Splits follow DESIGN.md section 5: ``interactive`` = samples whose ego is in
+Splits follow docs/design.md section 5: ``interactive`` = samples whose ego is in
 the scenario's objects_of_interest, ``non_interactive`` = the rest.
 """
 

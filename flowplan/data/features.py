@@ -1,4 +1,4 @@
-"""Scenario -> Sample: the model's inputs and targets (DESIGN.md section 2).
+"""Scenario -> Sample: the model's inputs and targets (docs/design.md section 2).
 
 Everything is in the **ego frame** at the current step: origin at the ego's
 box centre, x along its heading, SI units. Coordinates are transformed in
@@ -574,7 +574,7 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     goal = np.array([g_xy[0], g_xy[1], np.cos(g_h), np.sin(g_h), g_v[0], g_v[1]], np.float32)
 
     ooi = set(scenario.objects_of_interest.tolist())
-    interactive = int(tr.id[ego]) in ooi  # DESIGN.md section 5: objects_of_interest involving the ego
+    interactive = int(tr.id[ego]) in ooi  # docs/design.md section 5: objects_of_interest involving the ego
     return Sample(
         scenario_id=scenario.scenario_id, ego_track=int(ego), interactive=interactive,
         ego_history=ego_h[0], ego_history_valid=ego_hv[0], ego_future=ego_f[0], ego_future_valid=ego_fv[0],

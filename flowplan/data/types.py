@@ -1,7 +1,7 @@
 """Typed scenario model in the world frame (numpy, frozen dataclasses).
 
 A :class:`Scenario` is what one WOMD record holds, decoded into arrays with
-fixed dtypes. Shape letters (DESIGN.md section 6): A agents (tracks), T time
+fixed dtypes. Shape letters (docs/design.md section 6): A agents (tracks), T time
 steps of the whole scenario, N features of one kind, P points (all polylines
 of one kind concatenated), R records. Ragged data (polylines, lane lists) use
 CSR offsets: item ``i`` is ``values[offsets[i]:offsets[i + 1]]``.

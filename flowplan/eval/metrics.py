@@ -1,4 +1,4 @@
-"""Metrics of the paper's Tables I-V, as DESIGN.md section 5 fixes them.
+"""Metrics of the paper's Tables I-V, as docs/design.md section 5 fixes them.
 
 All on the ego, in the ego frame of the sample (metres, seconds, radians),
 dt = 0.1 s, plans of T = 80 points after the current position p_0.
@@ -40,7 +40,7 @@ MISS_THRESHOLDS = {3: (1.0, 2.0), 5: (1.8, 3.6), 8: (3.0, 6.0)}  # seconds -> (l
 
 def min_ade_fde(plans: np.ndarray, truth: np.ndarray, valid: np.ndarray | None = None) -> tuple[float, float]:
     """plans (K, T, 2), truth (T, 2), valid (T,) -> (minADE, minFDE) over K; FDE at the last
-    valid step of the truth (DESIGN: the last valid ground-truth point)."""
+    valid step of the truth (docs/design.md section 5: the last valid ground-truth point)."""
     plans = np.asarray(plans, np.float64)
     valid = np.ones(len(truth), bool) if valid is None else np.asarray(valid, bool)
     if not valid.any():

@@ -1,4 +1,4 @@
-"""ONNX export of the flow planner's two networks (DESIGN.md section 4).
+"""ONNX export of the flow planner's two networks (docs/design.md section 4).
 
 ``encoder.onnx``: the scene encoder, inputs :data:`ENCODER_INPUTS` (batch B
 dynamic), output ``c`` (B, C). ``velocity.onnx``: one velocity + variance

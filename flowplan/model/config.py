@@ -1,4 +1,4 @@
-"""Model and run configuration: frozen dataclasses with named presets (DESIGN.md section 3).
+"""Model and run configuration: frozen dataclasses with named presets (docs/design.md section 3).
 
 A :class:`RunConfig` (model + training settings + preset + method) is what a
 YAML file configures, what a run saves, and what a checkpoint records, so the

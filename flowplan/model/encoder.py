@@ -1,4 +1,4 @@
-"""MTR-style scene encoder (paper section IV-A, DESIGN.md section 3).
+"""MTR-style scene encoder (paper section IV-A, docs/design.md section 3).
 
 PointNet-style polyline encoders embed each context agent (its history
 steps) and each map polyline (its points) into one token; transformer layers

@@ -1,6 +1,6 @@
 """The flow planner network: scene encoder + U-Net velocity field + variance
 head + MTR-style dense future head, and the training losses (paper eq. 1,
-eq. total_loss; DESIGN.md section 3).
+eq. total_loss; docs/design.md section 3).
 
 Flow time convention: t = 0 is noise, t = 1 is data; z_t = (1 - t) z_0 + t z_1;
 target velocity z_1 - z_0; t has shape (B,).

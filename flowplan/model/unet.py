@@ -1,7 +1,7 @@
 """Velocity field v_theta(z_t, t | c) and variance head sigma_phi (paper section IV-A).
 
 A 1-D temporal U-Net over the joint trajectory: the 1 + N_o agents x 4 state
-channels are the input channels, the Tf = 80 future steps the length (DESIGN.md
+channels are the input channels, the Tf = 80 future steps the length (docs/design.md
 section 9 measured agents-as-channels 3-4x faster than agents-as-batch). Each
 residual block is FiLM-conditioned on [sinusoidal time embedding, c]. The
 variance head is an MLP on the time-pooled bottleneck and returns log sigma,

@@ -1,5 +1,5 @@
 """Samplers for the flow ODE dz/dt = v(z, t); they take a velocity callable and
-know nothing of the model (DESIGN.md section 4)."""
+know nothing of the model (docs/design.md section 4)."""
 
 from flowplan.sampling.flow import SampleResult, adaptive_euler, euler, heun
 
