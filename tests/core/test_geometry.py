@@ -1,9 +1,9 @@
-"""Angle wrapping and box corners, by hand."""
+"""Angle wrapping, box corners and box overlap, by hand."""
 
 import numpy as np
 import pytest
 
-from flowplan.core.geometry import box_corners, wrap_angle
+from flowplan.core.geometry import box_corners, boxes_overlap, wrap_angle
 
 
 def test_wrap_angle():
@@ -17,3 +17,10 @@ def test_box_corners_counter_clockwise_from_the_front_left():
     assert np.allclose(c, [[9.0, 7.0], [9.0, 3.0], [11.0, 3.0], [11.0, 7.0]])
     many = box_corners(np.zeros((3, 7, 2)), np.zeros((3, 7)), np.full((3, 7), 4.0), np.full((3, 7), 2.0))
     assert many.shape == (3, 7, 4, 2)
+
+
+def test_box_overlap_rotated():
+    a = box_corners(np.zeros(2), 0.0, 4.0, 2.0)
+    b = box_corners(np.array([3.3, 0.0]), np.pi / 4, 2.0, 2.0)  # corner reaches x = 3.3 - 1.414 = 1.89 < 2
+    c = box_corners(np.array([3.5, 0.0]), np.pi / 4, 2.0, 2.0)  # reaches 2.09 > 2: apart
+    assert boxes_overlap(a, b) and not boxes_overlap(a, c)

@@ -7,7 +7,8 @@ from conftest import make_scenario, shared_file
 from flowplan.data.types import Scenario
 from flowplan.data.womd import ReadSummary, encode_scenario, read_scenarios, write_scenarios
 from flowplan.data.womd import schema
-from flowplan.data.womd.decode import decode_scenario, decode_scenario_reference
+from flowplan.data.womd.decode import decode_scenario
+from womd_reference import decode_scenario_reference
 from flowplan.data.womd.reader import expand_paths
 from flowplan.data.womd.tfrecord import TFRecordWriter, frame, iter_records
 from flowplan.data.womd.writer import _field
@@ -233,7 +234,7 @@ def test_bulk_paths_and_their_fallbacks_equal_the_reference(scenario):
     v = schema.ScenarioBulk.FromString(regular)
     assert D._bulk_tracks(list(v.tracks), scenario.num_steps) is not None
     assert D._bulk_map(v) is not None and D._bulk_signals(v) is not None
-    _same(D.decode_scenario(regular)[0], D.decode_scenario_reference(regular))
+    _same(D.decode_scenario(regular)[0], decode_scenario_reference(regular))
 
     msg = schema.Scenario.FromString(regular)
     msg.tracks[1].states[3].ClearField("center_z")          # a state of another layout
@@ -244,13 +245,13 @@ def test_bulk_paths_and_their_fallbacks_equal_the_reference(scenario):
     v = schema.ScenarioBulk.FromString(odd)
     assert D._bulk_tracks(list(v.tracks), scenario.num_steps) is None
     assert D._bulk_map(v) is None and D._bulk_signals(v) is None
-    _same(D.decode_scenario(odd)[0], D.decode_scenario_reference(odd))
+    _same(D.decode_scenario(odd)[0], decode_scenario_reference(odd))
 
     msg = schema.Scenario.FromString(regular)
     msg.dynamic_map_states[6].lane_states[0].ClearField("state")  # caught by the merged totals only
     odd = msg.SerializeToString()
     assert D._bulk_signals(schema.ScenarioBulk.FromString(odd)) is None
-    _same(D.decode_scenario(odd)[0], D.decode_scenario_reference(odd))
+    _same(D.decode_scenario(odd)[0], decode_scenario_reference(odd))
 
     msg = schema.Scenario.FromString(regular)
     msg.tracks[0].id = -7                                   # a 10-byte varint id

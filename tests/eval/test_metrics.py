@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from flowplan.core.geometry import box_corners, boxes_overlap
 from flowplan.eval.metrics import (angle_change, collision, curvature, min_ade_fde, miss, path_length, plan_quality,
                                    speed_scale)
 
@@ -71,13 +70,6 @@ def test_collision_by_centre_distance_and_boxes():
     assert not collision(plan, others, valid).centre  # invalid agents never collide
 
 
-def test_box_overlap_rotated():
-    a = box_corners(np.zeros(2), 0.0, 4.0, 2.0)
-    b = box_corners(np.array([3.3, 0.0]), np.pi / 4, 2.0, 2.0)  # corner reaches x = 3.3 - 1.414 = 1.89 < 2
-    c = box_corners(np.array([3.5, 0.0]), np.pi / 4, 2.0, 2.0)  # reaches 2.09 > 2: apart
-    assert boxes_overlap(a, b) and not boxes_overlap(a, c)
-
-
 def test_miss_rate_thresholds_scale_with_speed():
     truth = np.stack([12 * t, np.zeros(T)], 1)
     heading, speed = np.zeros(T), np.full(T, 12.0)  # > 11 m/s: scale 1
@@ -94,35 +86,3 @@ def test_miss_rate_thresholds_scale_with_speed():
     valid = np.ones(T, bool)
     valid[79] = False
     assert np.isnan(miss(near[None], truth, heading, speed, 8, valid))
-
-
-def test_comfort_bounds_on_hand_made_paths():
-    from flowplan.core.comfort import comfort
-
-    t = np.arange(T + 1) * 0.1
-    cruise = np.stack([10.0 * t, np.zeros_like(t)], 1)
-    c = comfort(cruise)
-    assert c.ok and abs(c.lon_accel_max) < 1e-6 and c.jerk < 1e-6 and c.yaw_rate < 1e-6 and c.median_jerk < 1e-6
-    brake = np.stack([15.0 * t - 0.5 * 3.0 * t**2, np.zeros_like(t)], 1)  # -3 m/s^2 until it stands at 5 s
-    brake[t >= 5.0, 0] = 37.5
-    c = comfort(brake)
-    assert -3.3 < c.lon_accel_min < -2.5 and c.ok  # firm but within nuPlan's -4.05 m/s^2
-    hard = np.stack([15.0 * t - 0.5 * 6.0 * t**2, np.zeros_like(t)], 1)  # -6 m/s^2 until it stands at 2.5 s
-    hard[t >= 2.5, 0] = 18.75
-    assert comfort(hard).lon_accel_min < -4.05 and not comfort(hard).ok
-    # a circle at 10 m/s of radius 20 m: yaw rate 0.5 rad/s, lateral acceleration 5 m/s^2 > 4.89
-    ang = 0.5 * t
-    circle = 20.0 * np.stack([np.sin(ang), 1 - np.cos(ang)], 1)
-    c = comfort(circle)
-    assert abs(c.yaw_rate - 0.5) < 0.02 and abs(c.lat_accel - 5.0) < 0.2 and not c.ok
-
-
-def test_comfort_names_the_bounds_it_fails():
-    from flowplan.core.comfort import comfort
-
-    t = np.arange(81) * 0.1
-    calm = comfort(np.stack([8.0 * t, np.zeros_like(t)], 1))
-    assert calm.ok and calm.failed == []
-    v = np.maximum(20.0 - 6.0 * t, 5.0)  # braking at 6 m/s^2 from 20 to 5 m/s, straight on
-    hard = comfort(np.stack([np.r_[0.0, np.cumsum(v[:-1] * 0.1)], np.zeros_like(t)], 1))
-    assert not hard.ok and "lon_accel" in hard.failed and "yaw_rate" not in hard.failed

@@ -127,12 +127,15 @@ def _check_page(page, problems, n_entries, shot):
     page.keyboard.press("End")
     assert page.evaluate("window.flowplanViewer.step") == 80 and page.evaluate(DIGEST, "#map")[1] != ha
     assert "score" in page.locator("#info-body").inner_text()
-    # play runs at real time: about 10 steps per second
+    # play runs at real time (10 steps per second at dt = 0.1 s), measured on the page's own clock
+    # so a busy machine cannot fail it: it moves, and never ahead of the time that has passed
     page.keyboard.press("Home")
-    page.locator("#play").click()
-    page.wait_for_timeout(1000)
-    page.locator("#play").click()
-    assert 4 <= page.evaluate("window.flowplanViewer.step") <= 16
+    page.evaluate("window.__t0 = performance.now(); document.getElementById('play').click()")
+    page.wait_for_function("window.flowplanViewer.step >= 3", timeout=20000)
+    step, elapsed_ms = page.evaluate("document.getElementById('play').click(); "
+                                     "[window.flowplanViewer.step, performance.now() - window.__t0]")
+    assert 3 <= step <= int(elapsed_ms / 100) + 1
+    assert page.evaluate("window.flowplanViewer.playing") is False
     assert problems == []
 
 

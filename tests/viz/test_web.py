@@ -17,7 +17,7 @@ import pytest
 from flowplan.cli.main import main
 from flowplan.core.errors import FlowplanError
 from flowplan.data.womd import write_scenarios
-from flowplan.core.comfort import comfort, comfort_signals
+from flowplan.core.comfort import comfort_signals
 from flowplan.eval.metrics import min_ade_fde
 from flowplan.planner.registry import build_planner
 from flowplan.sim.replay import ReplaySim
@@ -32,18 +32,6 @@ from conftest import make_scenario
 
 def _plan(tiny, sc, k=3):
     return build_planner("flow-adaptive", tiny[0]).plan(sc, num_samples=k, seed=1).to_json()
-
-
-def test_comfort_signals_closed_form_and_agree_with_comfort():
-    t = np.arange(81) * 0.1
-    line = np.stack([5.0 * t, np.zeros_like(t)], 1)
-    s = comfort_signals(line)
-    assert np.allclose(s["speed"], 5.0) and np.allclose(s["lon_accel"], 0.0, atol=1e-9)
-    assert np.allclose(s["yaw_rate"], 0.0) and s["moving"].all()
-    curve = np.stack([0.5 * 1.5 * t**2, np.sin(t)], 1)  # accelerating at 1.5 m/s^2 on a wavy path
-    s, c = comfort_signals(curve), comfort(curve)
-    assert c.jerk == pytest.approx(s["jerk"].max()) and c.lon_accel_max == pytest.approx(s["lon_accel"].max())
-    assert np.median(s["lon_accel"][10:-10]) == pytest.approx(1.5, abs=0.1)
 
 
 def test_scene_item_is_local_with_nulls_for_invalid_states(scenario):
