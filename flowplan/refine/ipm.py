@@ -174,59 +174,92 @@ def _step_to_boundary(v, dv, alpha):
     return alpha
 
 
+class Rows(NamedTuple):
+    """The one-sided rows a'x - s <= b of :func:`solve_banded_qp` (m of them): ``cols`` (m, K)
+    their variables' indices, ascending within a row and within the band of each other (a row
+    with fewer than K variables repeats one with a zero coefficient), ``vals`` (m, K) their
+    coefficients, ``b`` (m,) bounds, ``w`` (m,) slack penalties (> 0 on soft rows), ``soft``
+    (m,) bool."""
+
+    cols: np.ndarray
+    vals: np.ndarray
+    b: np.ndarray
+    w: np.ndarray
+    soft: np.ndarray
+
+
+class _Packed(NamedTuple):
+    """:class:`Rows` with each row's nonzero coefficients first (their order kept) and their
+    count ``nk`` (m,): the loops skip the zeros a row was padded with (~30 % of the entries)."""
+
+    cols: np.ndarray
+    vals: np.ndarray
+    nk: np.ndarray
+    b: np.ndarray
+    w: np.ndarray
+    soft: np.ndarray
+
+
+class _Point(NamedTuple):
+    """The iterate (x (n,), and per row z, s, lam, mu (m,)), or a direction of it."""
+
+    x: np.ndarray
+    z: np.ndarray
+    s: np.ndarray
+    lam: np.ndarray
+    mu: np.ndarray
+
+
+class _Work(NamedTuple):
+    """Per-iteration arrays: residuals rd (n,), rp, rs (m,), H x (n,); the Newton system's
+    per-row reciprocals, its band M and factor L, the right-hand sides."""
+
+    rd: np.ndarray
+    hx: np.ndarray
+    rp: np.ndarray
+    rs: np.ndarray
+    inv_theta: np.ndarray
+    inv_lam: np.ndarray
+    inv_mu: np.ndarray
+    rho: np.ndarray
+    rc1: np.ndarray
+    rc2: np.ndarray
+    M: np.ndarray
+    L: np.ndarray
+    inv_diag: np.ndarray
+    rhs: np.ndarray
+
+
 @njit(cache=True)
-def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter, x0, lam0, delta):
-    """Solve the QP of the module docstring.
-
-    Hb (n, p + 1) lower band of H (Hb[i, k] = H(i, i - k)); q (n,); the m rows: cols (m, K) their
-    variables' indices, ascending within a row and within p of each other (a row with fewer
-    than K variables repeats one with a zero coefficient), vals (m, K) their coefficients,
-    b (m,) bounds, soft (m,) bool, w (m,) slack penalties (> 0 on soft rows). Converged: the
-    mean complementarity below ``tol`` x max(1, w), the primal and slack residuals below 1e-9
-    of their scales, and either the dual residual below 1e-9 of |Hx| + |q| or, once the last
-    step moved x by less than 1e3 ``tol``, below 1e-6 of it. (The second because the dual
-    residual stops falling -- and then grows -- in float64 once the barrier terms span ~30
-    orders of magnitude: the multipliers of the active rows carry the rounding, not x. On
-    degenerate problems x still converges linearly there, the error about a tenth of the last
-    step.)
-
-    Start: x = 0 with every row's z and lam positive (``delta`` <= 0), or -- 0 < ``delta`` < 0.5,
-    a warm start -- x = ``x0`` (n,), each row's multiplier ``lam0`` (m,) (0 for a row the guess
-    has none for) and z, s the row's values at x0, every one moved at least ``delta`` into the
-    interior (a soft row's lam into [delta w, (1 - delta) w]). From the answer of a similar
-    problem (the refinement's second pass, linearised at the first's answer) that takes ~30 %
-    fewer iterations than the cold start; the answer is the same to the tolerance.
-    Returns (x (n,), s (m,) slacks, status, iterations, lam (m,) the rows' multipliers)."""
-    n, w1 = Hb.shape
-    p = w1 - 1
-    m, K = cols.shape
-    # each row's nonzero coefficients first (their order kept): the loops below skip the zeros
-    # a row with fewer variables than K was padded with (~30 % of the entries here)
+def _pack(rows):
+    m, K = rows.cols.shape
     nk = np.empty(m, np.int64)
-    cols_c = np.empty_like(cols)
-    vals_c = np.empty_like(vals)
+    cols_c = np.empty_like(rows.cols)
+    vals_c = np.empty_like(rows.vals)
     for i in range(m):
         c = 0
         for k in range(K):
-            if vals[i, k] != 0.0:
-                cols_c[i, c] = cols[i, k]
-                vals_c[i, c] = vals[i, k]
+            if rows.vals[i, k] != 0.0:
+                cols_c[i, c] = rows.cols[i, k]
+                vals_c[i, c] = rows.vals[i, k]
                 c += 1
         nk[i] = c
-    cols = cols_c
-    vals = vals_c
-    x = np.zeros(n)
-    z = np.empty(m)
-    s = np.zeros(m)
-    lam = np.empty(m)
-    mu = np.zeros(m)
-    # start: x = 0; every complementary pair positive and the dual residual of the slacks zero
+    return _Packed(cols_c, vals_c, nk, rows.b, rows.w, rows.soft)
+
+
+@njit(cache=True)
+def _start(v, r, x0, lam0, delta):
+    """Fill the start point ``v``: x = 0 with every complementary pair positive and the slacks'
+    dual residual zero (``delta`` <= 0), or the warm start of :func:`solve_banded_qp`. Returns
+    the number of complementary pairs."""
+    x, z, s, lam, mu = v
+    cols, vals, nk, b, w, soft = r
     n_pairs = 0
     warm = delta > 0.0
     if warm:
-        for j in range(n):
+        for j in range(x.shape[0]):
             x[j] = x0[j]
-    for i in range(m):
+    for i in range(b.shape[0]):
         if warm:  # the guess, each pair at least delta inside (a'x - s + z = b where it can)
             t = 0.0
             for k in range(nk[i]):
@@ -252,168 +285,229 @@ def solve_banded_qp(Hb, q, cols, vals, b, w, soft, tol, max_iter, x0, lam0, delt
             z[i] = max(b[i], 1.0)
             lam[i] = 1.0
             n_pairs += 1
+    return n_pairs
+
+
+@njit(cache=True)
+def _theta_min(Hb, r):
+    """(m,) the smallest Theta_i let into the Newton matrix: Theta_i^-1 |a_i|^2 <= 1e13 max
+    diag(H), so the rounding of the factorisation stays far below the step (a row that binds is
+    held to ~1e-13 of H's scale; below that the multipliers' update only amplifies rounding)."""
+    h_max = 0.0
+    for j in range(Hb.shape[0]):
+        h_max = max(h_max, Hb[j, 0])
+    out = np.empty(r.b.shape[0])
+    for i in range(r.b.shape[0]):
+        a2 = 0.0
+        for k in range(r.nk[i]):
+            a2 += r.vals[i, k] * r.vals[i, k]
+        out[i] = a2 / (1e13 * h_max)
+    return out
+
+
+@njit(cache=True)
+def _residuals(Hb, q, v, r, wk, n_pairs, scale_q):
+    """The KKT residuals of ``v`` into ``wk`` (rd, rp, rs); returns (gap (mean
+    complementarity), largest primal, slack and dual residual, the dual residual's scale, |x|'s
+    largest entry)."""
+    x, z, s, lam, mu = v
+    cols, vals, nk, b, w, soft = r
+    rd, hx, rp, rs = wk.rd, wk.hx, wk.rp, wk.rs
+    n = x.shape[0]
+    _band_matvec(Hb, x, hx)
+    scale_d = scale_q
+    for j in range(n):
+        rd[j] = hx[j] + q[j]
+        scale_d = max(scale_d, abs(hx[j]))
+    err_p = 0.0
+    err_s = 0.0
+    gap = 0.0
+    for i in range(b.shape[0]):
+        t = 0.0
+        li = lam[i]
+        for k in range(nk[i]):
+            c = cols[i, k]
+            t += vals[i, k] * x[c]
+            rd[c] += vals[i, k] * li
+        rp[i] = t - s[i] + z[i] - b[i]
+        rs[i] = w[i] - li - mu[i] if soft[i] else 0.0
+        err_p = max(err_p, abs(rp[i]))
+        err_s = max(err_s, abs(rs[i]))
+        gap += li * z[i] + mu[i] * s[i]
+    gap /= n_pairs
+    err_d = 0.0
+    for j in range(n):
+        err_d = max(err_d, abs(rd[j]))
+    x_max = 0.0
+    for j in range(n):
+        x_max = max(x_max, abs(x[j]))
+    return gap, err_p, err_s, err_d, scale_d, x_max
+
+
+@njit(cache=True)
+def _newton(Hb, v, r, theta_min, wk):
+    """Factor the reduced Newton matrix H + A' Theta^-1 A of ``v`` into ``wk`` (L, inv_diag, and
+    the per-row reciprocals); False when it is not positive definite even after a relative
+    diagonal shift (near the optimum Theta spans ~30 orders of magnitude and rounding can cost
+    the factorisation its last pivots)."""
+    _, z, s, lam, mu = v
+    cols, vals, nk, _, _, soft = r
+    M, inv_lam, inv_mu, inv_theta = wk.M, wk.inv_lam, wk.inv_mu, wk.inv_theta
+    n, w1 = Hb.shape
+    for j in range(n):
+        for k in range(w1):
+            M[j, k] = Hb[j, k]
+    for i in range(z.shape[0]):  # (reciprocals once: the divisions were most of an iteration's time)
+        il = 1.0 / lam[i]
+        inv_lam[i] = il
+        th = z[i] * il
+        if soft[i]:
+            im = 1.0 / mu[i]
+            inv_mu[i] = im
+            th += s[i] * im
+        d = 1.0 / max(th, theta_min[i])
+        inv_theta[i] = d
+        for k1 in range(nk[i]):
+            c1 = cols[i, k1]
+            v1 = vals[i, k1] * d
+            for k2 in range(k1 + 1):
+                M[c1, c1 - cols[i, k2]] += v1 * vals[i, k2]
+    if _factor(M, wk.L, wk.inv_diag):
+        return True
+    for j in range(n):
+        M[j, 0] *= 1.0 + 1e-10
+    return _factor(M, wk.L, wk.inv_diag)
+
+
+@njit(cache=True)
+def _direction(v, r, wk, d, aff, centre, corrector):
+    """The Newton direction of ``v`` into ``d``: the predictor (affine), or -- ``corrector`` --
+    Mehrotra's corrector from the predictor ``aff`` with the centring term ``centre`` (sigma x
+    gap). Returns the largest step <= 1 that keeps every pair nonnegative."""
+    _, z, s, lam, mu = v
+    cols, vals, nk, _, _, soft = r
+    rd, rp, rs, rho, rc1, rc2, rhs = wk.rd, wk.rp, wk.rs, wk.rho, wk.rc1, wk.rc2, wk.rhs
+    inv_lam, inv_mu, inv_theta = wk.inv_lam, wk.inv_mu, wk.inv_theta
+    dx, dz, ds, dlam, dmu = d
+    m = z.shape[0]
+    for i in range(m):
+        if not corrector:
+            rc1[i] = lam[i] * z[i]
+            rc2[i] = mu[i] * s[i]
+        else:
+            rc1[i] = lam[i] * z[i] + aff.lam[i] * aff.z[i] - centre
+            rc2[i] = mu[i] * s[i] + aff.mu[i] * aff.s[i] - centre
+        t = rp[i] - rc1[i] * inv_lam[i]
+        if soft[i]:
+            t += (rc2[i] + s[i] * rs[i]) * inv_mu[i]
+        rho[i] = t
+    for j in range(rhs.shape[0]):
+        rhs[j] = -rd[j]
+    for i in range(m):
+        f = rho[i] * inv_theta[i]
+        for k in range(nk[i]):
+            rhs[cols[i, k]] -= vals[i, k] * f
+    _solve_factored(wk.L, wk.inv_diag, rhs, dx)
+    for i in range(m):
+        t = 0.0
+        for k in range(nk[i]):
+            t += vals[i, k] * dx[cols[i, k]]
+        dl = (t + rho[i]) * inv_theta[i]
+        dlam[i] = dl
+        dz[i] = (-rc1[i] - z[i] * dl) * inv_lam[i]
+        if soft[i]:
+            dm = rs[i] - dl
+            dmu[i] = dm
+            ds[i] = (-rc2[i] - s[i] * dm) * inv_mu[i]
+    alpha = _step_to_boundary(z, dz, 1.0)
+    alpha = _step_to_boundary(lam, dlam, alpha)
+    alpha = _step_to_boundary(s, ds, alpha)
+    return _step_to_boundary(mu, dmu, alpha)
+
+
+@njit(cache=True)
+def _centring(v, d, alpha, n_pairs, gap, aff):
+    """Mehrotra's sigma from the predictor ``d`` and its step ``alpha`` (the complementarity it
+    would reach against ``gap``); ``d`` is kept in ``aff`` for the corrector."""
+    _, z, s, lam, mu = v
+    g_aff = 0.0
+    for i in range(z.shape[0]):
+        g_aff += (lam[i] + alpha * d.lam[i]) * (z[i] + alpha * d.z[i]) + (mu[i] + alpha * d.mu[i]) * (s[i] + alpha * d.s[i])
+        aff.lam[i] = d.lam[i]
+        aff.z[i] = d.z[i]
+        aff.mu[i] = d.mu[i]
+        aff.s[i] = d.s[i]
+    g_aff /= n_pairs
+    return (g_aff / gap) ** 3 if gap > 0.0 else 0.0
+
+
+@njit(cache=True)
+def _move(v, d, alpha, soft):
+    """v += alpha d (the slack pairs of soft rows only); returns the largest change of x."""
+    step = 0.0
+    for j in range(v.x.shape[0]):
+        v.x[j] += alpha * d.x[j]
+        step = max(step, abs(alpha * d.x[j]))
+    for i in range(v.z.shape[0]):
+        v.z[i] += alpha * d.z[i]
+        v.lam[i] += alpha * d.lam[i]
+        if soft[i]:
+            v.s[i] += alpha * d.s[i]
+            v.mu[i] += alpha * d.mu[i]
+    return step
+
+
+@njit(cache=True)
+def solve_banded_qp(Hb, q, rows, tol, max_iter, x0, lam0, delta):
+    """Solve the QP of the module docstring.
+
+    Hb (n, p + 1) lower band of H (Hb[i, k] = H(i, i - k)); q (n,); ``rows`` the m one-sided rows
+    (:class:`Rows`). Converged: the mean complementarity below ``tol`` x max(1, w), the primal
+    and slack residuals below 1e-9 of their scales, and either the dual residual below 1e-9 of
+    |Hx| + |q| or a last step that moved x by less than 1e-9 (1 + |x|). (The second because the
+    dual residual stops falling -- and then grows -- in float64 once the barrier terms span ~30
+    orders of magnitude: the multipliers of the active rows carry the rounding, not x.)
+
+    Start: x = 0 with every row's z and lam positive (``delta`` <= 0), or -- 0 < ``delta`` < 0.5,
+    a warm start -- x = ``x0`` (n,), each row's multiplier ``lam0`` (m,) (0 for a row the guess
+    has none for) and z, s the row's values at x0, every one moved at least ``delta`` into the
+    interior (a soft row's lam into [delta w, (1 - delta) w]). From the answer of a similar
+    problem (the refinement's second pass, linearised at the first's answer) that takes ~30 %
+    fewer iterations than the cold start; the answer is the same to the tolerance.
+    Returns (x (n,), s (m,) slacks, status, iterations, lam (m,) the rows' multipliers)."""
+    n = Hb.shape[0]
+    r = _pack(rows)
+    m = r.b.shape[0]
+    v = _Point(np.zeros(n), np.empty(m), np.zeros(m), np.empty(m), np.zeros(m))
+    d = _Point(np.empty(n), np.empty(m), np.zeros(m), np.empty(m), np.zeros(m))
+    aff = _Point(np.empty(0), np.empty(m), np.zeros(m), np.empty(m), np.zeros(m))
+    wk = _Work(np.empty(n), np.empty(n), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.zeros(m),
+               np.empty(m), np.empty(m), np.empty(m), np.empty_like(Hb), np.empty_like(Hb), np.empty(n), np.empty(n))
+    n_pairs = _start(v, r, x0, lam0, delta)
     scale_q = 1.0
     for j in range(n):
         scale_q = max(scale_q, abs(q[j]))
     scale_b = 1.0
     scale_w = 1.0
     for i in range(m):
-        scale_b = max(scale_b, abs(b[i]))
-        scale_w = max(scale_w, w[i])
-    rd = np.empty(n)
-    hx = np.empty(n)
-    rp = np.empty(m)
-    rs = np.empty(m)
-    inv_theta = np.empty(m)
-    inv_lam = np.empty(m)
-    inv_mu = np.zeros(m)
-    rho = np.empty(m)
-    rc1 = np.empty(m)
-    rc2 = np.empty(m)
-    M = np.empty_like(Hb)
-    L = np.empty_like(Hb)
-    inv_diag = np.empty(n)
-    rhs = np.empty(n)
-    dx = np.empty(n)
-    dlam = np.empty(m)
-    dz = np.empty(m)
-    dmu = np.zeros(m)
-    ds = np.zeros(m)
-    dlam_a = np.empty(m)
-    dz_a = np.empty(m)
-    dmu_a = np.zeros(m)
-    ds_a = np.zeros(m)
-    # the smallest Theta_i let into the Newton matrix: Theta_i^-1 |a_i|^2 <= 1e13 max diag(H), so
-    # the rounding of the factorisation stays far below the step (a row that binds is held to
-    # ~1e-13 of H's scale; below that the multipliers' update only amplifies rounding)
-    h_max = 0.0
-    for j in range(n):
-        h_max = max(h_max, Hb[j, 0])
-    theta_min = np.empty(m)
-    for i in range(m):
-        a2 = 0.0
-        for k in range(nk[i]):
-            a2 += vals[i, k] * vals[i, k]
-        theta_min[i] = a2 / (1e13 * h_max)
+        scale_b = max(scale_b, abs(r.b[i]))
+        scale_w = max(scale_w, r.w[i])
+    theta_min = _theta_min(Hb, r)
     sigma = 0.0
     step = np.inf  # the last iteration's largest change of x
     for it in range(max_iter):
-        # residuals
-        _band_matvec(Hb, x, hx)
-        scale_d = scale_q
-        for j in range(n):
-            rd[j] = hx[j] + q[j]
-            scale_d = max(scale_d, abs(hx[j]))
-        err_p = 0.0
-        err_s = 0.0
-        gap = 0.0
-        for i in range(m):
-            t = 0.0
-            li = lam[i]
-            for k in range(nk[i]):
-                c = cols[i, k]
-                t += vals[i, k] * x[c]
-                rd[c] += vals[i, k] * li
-            rp[i] = t - s[i] + z[i] - b[i]
-            rs[i] = w[i] - li - mu[i] if soft[i] else 0.0
-            err_p = max(err_p, abs(rp[i]))
-            err_s = max(err_s, abs(rs[i]))
-            gap += li * z[i] + mu[i] * s[i]
-        gap /= n_pairs
-        err_d = 0.0
-        for j in range(n):
-            err_d = max(err_d, abs(rd[j]))
-        x_max = 0.0
-        for j in range(n):
-            x_max = max(x_max, abs(x[j]))
+        gap, err_p, err_s, err_d, scale_d, x_max = _residuals(Hb, q, v, r, wk, n_pairs, scale_q)
         if gap <= tol * scale_w and err_p <= 1e-9 * scale_b and err_s <= 1e-9 * scale_w \
                 and (err_d <= 1e-9 * scale_d or step <= 1e-9 * (1.0 + x_max)):
-            return x, s, SOLVED, it, lam
-        # the reduced Newton matrix H + A' Theta^-1 A
-        for j in range(n):
-            for k in range(p + 1):
-                M[j, k] = Hb[j, k]
-        for i in range(m):  # (reciprocals once: the divisions were most of an iteration's time)
-            il = 1.0 / lam[i]
-            inv_lam[i] = il
-            th = z[i] * il
-            if soft[i]:
-                im = 1.0 / mu[i]
-                inv_mu[i] = im
-                th += s[i] * im
-            d = 1.0 / max(th, theta_min[i])
-            inv_theta[i] = d
-            for k1 in range(nk[i]):
-                c1 = cols[i, k1]
-                v1 = vals[i, k1] * d
-                for k2 in range(k1 + 1):
-                    M[c1, c1 - cols[i, k2]] += v1 * vals[i, k2]
-        if not _factor(M, L, inv_diag):
-            # near the optimum Theta spans ~30 orders of magnitude and rounding can cost the
-            # factorisation its last pivots: retry once with a relative diagonal shift
-            for j in range(n):
-                M[j, 0] *= 1.0 + 1e-10
-            if not _factor(M, L, inv_diag):
-                return x, s, NOT_PD, it, lam
+            return v.x, v.s, SOLVED, it, v.lam
+        if not _newton(Hb, v, r, theta_min, wk):
+            return v.x, v.s, NOT_PD, it, v.lam
         # predictor (affine) and corrector directions share the factorisation
-        for phase in range(2):
-            for i in range(m):
-                if phase == 0:
-                    rc1[i] = lam[i] * z[i]
-                    rc2[i] = mu[i] * s[i]
-                else:
-                    rc1[i] = lam[i] * z[i] + dlam_a[i] * dz_a[i] - sigma * gap
-                    rc2[i] = mu[i] * s[i] + dmu_a[i] * ds_a[i] - sigma * gap
-                r = rp[i] - rc1[i] * inv_lam[i]
-                if soft[i]:
-                    r += (rc2[i] + s[i] * rs[i]) * inv_mu[i]
-                rho[i] = r
-            for j in range(n):
-                rhs[j] = -rd[j]
-            for i in range(m):
-                f = rho[i] * inv_theta[i]
-                for k in range(nk[i]):
-                    rhs[cols[i, k]] -= vals[i, k] * f
-            _solve_factored(L, inv_diag, rhs, dx)
-            for i in range(m):
-                t = 0.0
-                for k in range(nk[i]):
-                    t += vals[i, k] * dx[cols[i, k]]
-                dl = (t + rho[i]) * inv_theta[i]
-                dlam[i] = dl
-                dz[i] = (-rc1[i] - z[i] * dl) * inv_lam[i]
-                if soft[i]:
-                    dm = rs[i] - dl
-                    dmu[i] = dm
-                    ds[i] = (-rc2[i] - s[i] * dm) * inv_mu[i]
-            alpha = _step_to_boundary(z, dz, 1.0)
-            alpha = _step_to_boundary(lam, dlam, alpha)
-            alpha = _step_to_boundary(s, ds, alpha)
-            alpha = _step_to_boundary(mu, dmu, alpha)
-            if phase == 0:
-                g_aff = 0.0
-                for i in range(m):
-                    g_aff += (lam[i] + alpha * dlam[i]) * (z[i] + alpha * dz[i]) \
-                        + (mu[i] + alpha * dmu[i]) * (s[i] + alpha * ds[i])
-                g_aff /= n_pairs
-                sigma = (g_aff / gap) ** 3 if gap > 0.0 else 0.0
-                for i in range(m):
-                    dlam_a[i] = dlam[i]
-                    dz_a[i] = dz[i]
-                    dmu_a[i] = dmu[i]
-                    ds_a[i] = ds[i]
-        alpha = min(1.0, 0.99 * alpha)
-        step = 0.0
-        for j in range(n):
-            x[j] += alpha * dx[j]
-            step = max(step, abs(alpha * dx[j]))
-        for i in range(m):
-            z[i] += alpha * dz[i]
-            lam[i] += alpha * dlam[i]
-            if soft[i]:
-                s[i] += alpha * ds[i]
-                mu[i] += alpha * dmu[i]
-    return x, s, MAX_ITER, max_iter, lam
+        alpha = _direction(v, r, wk, d, aff, 0.0, False)
+        sigma = _centring(v, d, alpha, n_pairs, gap, aff)
+        alpha = _direction(v, r, wk, d, aff, sigma * gap, True)
+        step = _move(v, d, min(1.0, 0.99 * alpha), r.soft)
+    return v.x, v.s, MAX_ITER, max_iter, v.lam
 
 
 @njit(cache=True)
@@ -475,8 +569,8 @@ def solve_two_sided(band, c, data, h_l, h_u, keep, x_warm, lam_warm, delta):
         q[j] = c[orig[j]]
         if delta > 0.0:
             x0[j] = x_warm[orig[j]]
-    x_int, s, status, iters, lam = solve_banded_qp(band.Hb, q, cols, vals, b, w, soft, band.tol, band.max_iter, x0,
-                                                   lam0, delta)
+    x_int, s, status, iters, lam = solve_banded_qp(band.Hb, q, Rows(cols, vals, b, w, soft), band.tol, band.max_iter,
+                                                   x0, lam0, delta)
     x = np.zeros(band.n_all)
     for j in range(n):
         x[orig[j]] = x_int[j]

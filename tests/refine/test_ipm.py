@@ -52,7 +52,7 @@ def _solve(H, q, rows, b, w=None, soft=None, x0=None, lam0=None, delta=0.0, lam=
     w = np.zeros(m) if w is None else np.asarray(w, float)
     x0 = np.zeros(n) if x0 is None else np.asarray(x0, float)
     lam0 = np.zeros(m) if lam0 is None else np.asarray(lam0, float)
-    out = ipm.solve_banded_qp(_band(H, n - 1), np.asarray(q, float), cols, rows, np.asarray(b, float), w, soft,
+    out = ipm.solve_banded_qp(_band(H, n - 1), np.asarray(q, float), ipm.Rows(cols, rows, np.asarray(b, float), w, soft),
                               1e-12, 100, x0, lam0, delta)
     return out if lam else out[:4]
 
