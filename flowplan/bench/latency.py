@@ -23,6 +23,7 @@ from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import CacheDataset
 from flowplan.data.features import FEATURE_PRESETS, FeatureConfig, GoalChannel, Sample, sample_spec
 from flowplan.data.normalize import Normalizer
+from flowplan.export import OnnxOptions
 from flowplan.core.comfort import comfort
 from flowplan.model.config import MODEL_PRESETS, ModelConfig, RunConfig
 from flowplan.model.flow import FlowPlannerNet
@@ -137,7 +138,7 @@ def bench(preset: str = "cpu-small", *, checkpoint: str | Path | None = None, ba
         for be, prec in bench_runs(backends, precision):
             if ck.method != "flow" and be != "torch":
                 continue  # the baselines run on the torch backend only
-            kw = {"onnx_dir": tmp / "onnx", "onnx_providers": onnx_providers} if be == "onnx" else \
+            kw = {"onnx": OnnxOptions(tmp / "onnx", onnx_providers and tuple(onnx_providers))} if be == "onnx" else \
                 {"precision": prec, "device": device}
             planner = build_planner(name, ck, backend=be, sampler=sampler if ck.method == "flow" else None,
                                     threads=threads, **kw)
@@ -229,7 +230,7 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
     with tempfile.TemporaryDirectory(prefix="flowplan-bench-") as tmp:
         planners = []
         for label, be, online, *warm in modes:
-            kw = {"onnx_dir": Path(tmp) / "onnx"} if be == "onnx" else {"device": device}
+            kw = {"onnx": OnnxOptions(Path(tmp) / "onnx")} if be == "onnx" else {"device": device}
             kw["precision"] = precision if online and be != "onnx" else "fp32"
             if sampler is not None:
                 kw["sampler"] = sampler

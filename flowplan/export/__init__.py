@@ -2,6 +2,6 @@
 onnxruntime backend that runs them."""
 
 from flowplan.export.onnx import export_onnx
-from flowplan.export.runtime import OnnxBackend
+from flowplan.export.runtime import OnnxBackend, OnnxOptions
 
-__all__ = ["OnnxBackend", "export_onnx"]
+__all__ = ["OnnxBackend", "OnnxOptions", "export_onnx"]

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import onnxruntime as ort
@@ -11,6 +12,16 @@ import torch
 
 from flowplan.core.errors import FlowplanError
 from flowplan.model.inputs import EncoderInputs
+
+
+@dataclass(frozen=True)
+class OnnxOptions:
+    """How the onnx backend runs: ``directory`` the export folder (None: the user cache, keyed
+    by the checkpoint's content, exported there first if missing), ``providers`` onnxruntime's
+    execution providers (None: the CPU; CUDA / TensorRT with onnxruntime-gpu)."""
+
+    directory: str | Path | None = None
+    providers: tuple[str, ...] | None = None
 
 
 class OnnxBackend:

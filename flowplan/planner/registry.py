@@ -13,7 +13,7 @@ from flowplan.core.io import cache_dir, content_digest
 from flowplan.core.machine import auto_precision
 from flowplan.core.methods import BACKENDS, DEFAULT_METHOD, METHODS, REFERENCE, Method, method
 from flowplan.data.features import FEATURE_PRESETS
-from flowplan.export import OnnxBackend, export_onnx
+from flowplan.export import OnnxBackend, OnnxOptions, export_onnx
 from flowplan.model.space import TrajectorySpace
 from flowplan.planner.backends import TorchBackend, TorchCompileBackend, TorchGraphBackend
 from flowplan.planner.generators import (ConsistencyGenerator, DiffusionGenerator, FlowGenerator, SamplerConfig,
@@ -67,21 +67,15 @@ def _onnx_dir(ck: Checkpoint) -> Path:
 def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, *, backend: str = "torch",
                   sampler: SamplerConfig | None = None, qp: QPConfig | None | str = METHOD_QP,
                   threads: int | None = None, precision: str = "auto", device: str = "cpu",
-                  onnx_dir: str | Path | None = None, first_sample: str = "mode",
-                  onnx_providers: list[str] | None = None) -> ScenePlanner | ReferencePlanner:
+                  onnx: OnnxOptions = OnnxOptions(), first_sample: str = "mode") -> ScenePlanner | ReferencePlanner:
     """The planner of method ``name`` on ``checkpoint`` (a path, an export folder, a shipped
     model's name, a loaded :class:`Checkpoint`; default: the method's shipped model).
     ``sampler`` overrides a flow method's sampler; ``qp`` a QPConfig, None (no refinement) or
-    "method" (the method's own). ``backend="torch-graph"`` (flow methods) runs the encoder and
-    the velocity step as frozen TorchScript graphs; ``"torch-compile"`` (flow methods) the bf16
-    U-Net's velocity step compiled by torch.compile (precision "bf16-gemm", also for the default
-    "fp32"; another one is an error). ``backend="onnx"``
-    (flow methods) runs onnxruntime on the graphs of ``onnx_dir``, exported there first if
-    missing (default: the user cache), on
-    ``onnx_providers`` (default the CPU; CUDA / TensorRT with onnxruntime-gpu).
-    ``first_sample``: "mode" (the first sample starts at zero noise) or "random". ``precision``
-    "auto" (the default): what :func:`~flowplan.core.machine.auto_precision` picks for this
-    network on this CPU -- bf16-gemm for paper-size networks on CPUs with native bf16, else fp32."""
+    "method" (the method's own). ``backend`` (:func:`make_backend`): "torch", or for the flow
+    methods "torch-graph", "torch-compile", "onnx" (run as ``onnx`` says). ``precision`` "auto"
+    (the default): what :func:`~flowplan.core.machine.auto_precision` picks for this network on
+    this CPU -- bf16-gemm for paper-size networks on CPUs with native bf16, else fp32.
+    ``first_sample``: "mode" (the first sample starts at zero noise) or "random"."""
     spec = method(name)
     if spec.family == REFERENCE:  # no network: a checkpoint, if given, only fixes the sample layout
         ck = checkpoint if isinstance(checkpoint, Checkpoint) or checkpoint is None else load_checkpoint(checkpoint)
@@ -94,30 +88,7 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     ck = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint or spec.checkpoint)
     if ck.method != spec.family:
         raise FlowplanError(f"{ck.source}: a {ck.method} checkpoint; method {name} needs a {spec.family} one")
-    if backend not in BACKENDS:
-        raise FlowplanError(f"backend {backend!r}: one of {', '.join(BACKENDS)}")
-    if precision == "auto":
-        precision = auto_precision(ck.run.model.encoder.d_model, device)
-    if ck.kind == "onnx" or backend == "onnx":
-        if spec.family != "flow":
-            raise FlowplanError(f"{ck.source}: method {name} runs on the torch backend only")
-        if ck.kind == "onnx":
-            out = Path(ck.source)
-        else:
-            out = Path(onnx_dir) if onnx_dir else _onnx_dir(ck)
-            if not (out / "meta.json").exists():
-                export_onnx(ck.source, out)
-        be = OnnxBackend(out, threads, onnx_providers)
-    elif backend in ("torch-graph", "torch-compile"):
-        if spec.family != "flow":
-            raise FlowplanError(f"method {name}: the {backend} backend runs the flow methods (torch for the others)")
-        if backend == "torch-graph":
-            be = TorchGraphBackend(build_net(ck), threads, precision=precision, device=device)
-        else:  # its one precision, also where the caller left the default
-            be = TorchCompileBackend(build_net(ck), threads, precision="bf16-gemm" if precision == "fp32" else precision,
-                                     device=device)
-    else:
-        be = TorchBackend(build_net(ck), threads, precision=precision, device=device)
+    be = make_backend(name, ck, backend, threads, precision, device, onnx)
     run = ck.run
     if qp == METHOD_QP:
         refiner = {"qp": lambda: QPRefinement(QPConfig(), run.model.future),
@@ -130,6 +101,34 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     generator = make_generator(spec, ck, sampler)
     return ScenePlanner(be, ck.features, space_of(ck), generator, refiner, future=run.model.future,
                         num_agents=run.model.num_agents, name=name, first_sample=first_sample)
+
+
+def make_backend(name: str, ck: Checkpoint, backend: str, threads: int | None, precision: str, device: str,
+                 onnx: OnnxOptions):
+    """The backend that runs method ``name``'s networks of ``ck``, with every rule of which
+    backend runs what in one place: "torch" (eager; every family), "torch-graph" (the flow
+    methods: the encoder and the velocity step as frozen TorchScript graphs), "torch-compile"
+    (the flow methods: the bf16 U-Net's velocity step compiled by torch.compile, precision
+    bf16-gemm, also where the caller asked for fp32), "onnx" (the flow methods; an export folder
+    as ``ck`` always runs on it)."""
+    family = method(name).family
+    if backend not in BACKENDS:
+        raise FlowplanError(f"backend {backend!r}: one of {', '.join(BACKENDS)}")
+    if family != "flow" and (backend != "torch" or ck.kind == "onnx"):
+        raise FlowplanError(f"method {name}: the {backend} backend runs the flow methods (torch for the others)")
+    if precision == "auto":
+        precision = auto_precision(ck.run.model.encoder.d_model, device)
+    if ck.kind == "onnx" or backend == "onnx":
+        out = Path(ck.source) if ck.kind == "onnx" else Path(onnx.directory or _onnx_dir(ck))
+        if not (out / "meta.json").exists():
+            export_onnx(ck.source, out)
+        return OnnxBackend(out, threads, None if onnx.providers is None else list(onnx.providers))
+    if backend == "torch-graph":
+        return TorchGraphBackend(build_net(ck), threads, precision=precision, device=device)
+    if backend == "torch-compile":  # its one precision, also where the caller left fp32
+        return TorchCompileBackend(build_net(ck), threads, precision="bf16-gemm" if precision == "fp32" else precision,
+                                   device=device)
+    return TorchBackend(build_net(ck), threads, precision=precision, device=device)
 
 
 def load_planner(checkpoint: str | Path, method_name: str | None = None, **kw) -> ScenePlanner:

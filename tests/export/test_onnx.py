@@ -7,7 +7,7 @@ import pytest
 
 from conftest import make_scenario
 from flowplan.core.errors import FlowplanError
-from flowplan.export import export_onnx
+from flowplan.export import OnnxOptions, export_onnx
 from flowplan.planner import SamplerConfig, build_planner
 
 
@@ -21,7 +21,7 @@ def test_onnx_export_parity_and_backend(tiny, tmp_path, tiny_checkpoints):
     euler4 = SamplerConfig(method="euler", steps=4)
     t = build_planner("flow-adaptive", tiny[0], sampler=euler4)
     o = build_planner("flow-adaptive", out, sampler=euler4)  # an export folder runs on onnxruntime
-    o2 = build_planner("flow-adaptive", tiny[0], backend="onnx", onnx_dir=tmp_path / "o2", sampler=euler4)
+    o2 = build_planner("flow-adaptive", tiny[0], backend="onnx", onnx=OnnxOptions(tmp_path / "o2"), sampler=euler4)
     pt, po, po2 = (p.plan(sc, num_samples=2, seed=3) for p in (t, o, o2))
     assert np.abs(pt.ego_samples_unrefined_world - po.ego_samples_unrefined_world).max() < 1e-3
     assert np.abs(pt.agents_pred_world - po.agents_pred_world).max() < 1e-3

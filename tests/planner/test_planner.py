@@ -66,7 +66,7 @@ def test_unplannable_ego_and_bad_names_are_clear_errors(tiny, tiny_checkpoints):
         build_planner("flow-magic", tiny[0])
     with pytest.raises(FlowplanError, match="a diffusion checkpoint; method flow-adaptive needs a flow one"):
         build_planner("flow-adaptive", tiny_checkpoints["diffusion"])
-    with pytest.raises(FlowplanError, match="torch backend only"):
+    with pytest.raises(FlowplanError, match="onnx backend runs the flow methods"):
         build_planner("ddim", tiny_checkpoints["diffusion"], backend="onnx")
     with pytest.raises(FlowplanError, match="torch-compile backend runs the flow methods"):
         build_planner("ddim", tiny_checkpoints["diffusion"], backend="torch-compile", precision="bf16-gemm")
