@@ -75,7 +75,9 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     methods "torch-graph", "torch-compile", "onnx" (run as ``onnx`` says). ``precision`` "auto"
     (the default): what :func:`~flowplan.core.machine.auto_precision` picks for this network on
     this CPU -- bf16-gemm for paper-size networks on CPUs with native bf16, else fp32.
-    ``first_sample``: "mode" (the first sample starts at zero noise) or "random"."""
+    ``first_sample``: "mode" (the first sample starts at zero noise) or "random". The planner
+    comes ready: its refinement's compiled kernels loaded (:meth:`ScenePlanner.warm_up` pays the
+    rest of the one-time costs: compiles, traces)."""
     spec = method(name)
     if spec.family == REFERENCE:  # no network: a checkpoint, if given, only fixes the sample layout
         ck = checkpoint if isinstance(checkpoint, Checkpoint) or checkpoint is None else load_checkpoint(checkpoint)
@@ -99,6 +101,9 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     else:
         refiner = NoRefinement() if qp is None else QPRefinement(qp, run.model.future)
     generator = make_generator(spec, ck, sampler)
+    # the QP's compiled kernels load (or compile, after a fresh install) here, not inside the first
+    # timed plan; after the first planner of a process this is one ~1 ms refinement
+    refiner.warm_up()
     return ScenePlanner(be, ck.features, space_of(ck), generator, refiner, future=run.model.future,
                         num_agents=run.model.num_agents, name=name, first_sample=first_sample)
 
