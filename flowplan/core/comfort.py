@@ -14,15 +14,13 @@ from flowplan.core.constants import DT, PAPER_LIMITS, VEHICLE_LIMITS
 
 def path_headings(path: np.ndarray, heading0: float, min_speed: float = PAPER_LIMITS.min_speed, dt: float = DT) -> np.ndarray:
     """(T,) heading at each planned point from its incoming segment; segments slower than
-    min_speed keep the previous heading (starting from ``heading0``)."""
+    min_speed keep the previous heading (starting from ``heading0``). The one definition of a
+    path's headings that the metrics read (the angle change, the comfort signals, collisions)."""
     seg = np.diff(np.asarray(path, np.float64), axis=0)
-    out = np.empty(len(seg))
-    h = heading0
-    for i, d in enumerate(seg):
-        if np.hypot(*d) >= min_speed * dt:
-            h = np.arctan2(d[1], d[0])
-        out[i] = h
-    return out
+    moving = np.hypot(seg[:, 0], seg[:, 1]) >= min_speed * dt
+    h = np.where(moving, np.arctan2(seg[:, 1], seg[:, 0]), heading0)
+    last = np.maximum.accumulate(np.where(moving, np.arange(len(seg)), -1))  # the last moving segment so far
+    return np.where(last >= 0, h[np.maximum(last, 0)], heading0)
 
 
 _NUPLAN = VEHICLE_LIMITS["default"]

@@ -51,12 +51,13 @@ def min_ade_fde(plans: np.ndarray, truth: np.ndarray, valid: np.ndarray | None =
 
 
 def angle_change(path: np.ndarray, *, min_speed: float = PAPER_LIMITS.min_speed, dt: float = DT) -> float:
-    """Mean |wrap(delta heading)| between consecutive moving segments of a (T + 1, 2) path."""
+    """Mean |wrap(delta heading)| between consecutive moving segments of a (T + 1, 2) path
+    (headings: :func:`~flowplan.core.comfort.path_headings`, at its moving segments)."""
     seg = np.diff(np.asarray(path, np.float64), axis=0)
-    ok = np.linalg.norm(seg, axis=1) >= min_speed * dt
+    ok = np.hypot(seg[:, 0], seg[:, 1]) >= min_speed * dt
     if ok.sum() < 2:
         return 0.0
-    h = np.arctan2(seg[ok, 1], seg[ok, 0])
+    h = path_headings(path, 0.0, min_speed, dt)[ok]
     return float(np.abs(wrap_angle(np.diff(h))).mean())
 
 

@@ -54,3 +54,24 @@ def test_comfort_signals_closed_form_and_agree_with_comfort():
     s, c = comfort_signals(curve), comfort(curve)
     assert c.jerk == pytest.approx(s["jerk"].max()) and c.lon_accel_max == pytest.approx(s["lon_accel"].max())
     assert np.median(s["lon_accel"][10:-10]) == pytest.approx(1.5, abs=0.1)
+
+
+def test_path_headings_equal_the_segment_by_segment_definition():
+    """Vectorised, path_headings is the loop it replaced: each segment's direction where it moves
+    at >= min_speed, else the last moving one's (``heading0`` before any)."""
+    from flowplan.core.comfort import path_headings
+
+    def by_segment(path, heading0, min_speed=0.5, dt=0.1):
+        out, h = [], heading0
+        for d in np.diff(path, axis=0):
+            if np.hypot(*d) >= min_speed * dt:
+                h = np.arctan2(d[1], d[0])
+            out.append(h)
+        return np.array(out)
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        path = np.cumsum(rng.normal(0, rng.uniform(0.01, 1), (81, 2)) * (rng.random((81, 1)) < 0.7), 0)
+        h0 = rng.uniform(-3, 3)
+        np.testing.assert_array_equal(path_headings(path, h0), by_segment(path, h0))
+    assert np.array_equal(path_headings(np.zeros((5, 2)), 0.7), np.full(4, 0.7))  # standing: the heading now
