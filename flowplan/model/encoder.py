@@ -12,6 +12,7 @@ the transformer baseline.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -142,6 +143,35 @@ class PointNet(nn.Module):
         return out * m.amax(1)
 
 
+class FullAttention(NamedTuple):
+    """Every query attends every key of ``keys`` (B, 1, 1, N) bool (None: every token); ``bias``
+    the same mask as (B, 1, 1, N) additive, for the export's explicit path (None elsewhere)."""
+
+    keys: torch.Tensor | None
+    bias: torch.Tensor | None = None
+
+
+class KnnAttention(NamedTuple):
+    """Each query attends its k nearest valid tokens: ``idx`` (B, N, k), ``ok`` (B, N, k) which of
+    them count; ``mask`` (B, 1, N, N) additive: the same neighbours for SDPA in inference (None:
+    gathered, O(N k), in training and the export)."""
+
+    idx: torch.Tensor
+    ok: torch.Tensor
+    mask: torch.Tensor | None = None
+
+
+class BlockAttention(NamedTuple):
+    """One sample's local attention in spatial blocks (:func:`knn_blocks`): ``order`` (n,) the
+    queries in block order, ``queries`` (nb, block), ``keys`` (nb, kmax), ``bias`` (nb, 1, block,
+    kmax) additive."""
+
+    order: torch.Tensor
+    queries: torch.Tensor
+    keys: torch.Tensor
+    bias: torch.Tensor
+
+
 class EncoderLayer(nn.Module):
     """Pre-norm transformer layer. Attention is either full (every valid token; an
     (B, N, N) mask) or local over each token's k nearest tokens, computed on the
@@ -226,17 +256,17 @@ class EncoderLayer(nn.Module):
         out = o.new_empty(n, d) if m == n else o.new_zeros(n, d)
         return self.attn.out_proj(out.index_copy_(0, order, o)[None])
 
-    def forward(self, x: torch.Tensor, attention) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, attention: FullAttention | KnnAttention | BlockAttention) -> torch.Tensor:
         """``attention``: from :meth:`SceneEncoder.attention` (or :meth:`SceneEncoder._compact_layers`)."""
         h = self.norm1(x)
-        if attention[0] == "blocks":
-            a = self._blocked(h, *attention[1:])
-        elif attention[0] == "knn":
-            a = self._local(h, attention[1], attention[2]) if len(attention) == 3 else self._full(h, attention[3])
+        if isinstance(attention, BlockAttention):
+            a = self._blocked(h, *attention)
+        elif isinstance(attention, KnnAttention):
+            a = self._local(h, attention.idx, attention.ok) if attention.mask is None else self._full(h, attention.mask)
         elif self.explicit:
-            a = self._full_explicit(h, attention[2])
+            a = self._full_explicit(h, attention.bias)
         else:
-            a = self._full(h, attention[1])
+            a = self._full(h, attention.keys)
         x = x + a
         return x + self.ffn(self.norm2(x))
 
@@ -486,12 +516,11 @@ class SceneEncoder(nn.Module):
         pos = torch.cat([agent_pos, map_pos], 1)
         return tok + self.pos(pos), torch.cat([agent_valid, map_valid], 1), pos
 
-    def attention(self, valid: torch.Tensor, pos: torch.Tensor):
-        """What the layers attend over. full: ("full", keys (B, 1, 1, N) bool, additive mask
-        (B, 1, 1, N) for the explicit path or None); knn: ("knn", idx (B, N, k), ok (B, N, k)) the
-        k nearest valid tokens (a query with no valid key attends to itself), in inference (not
-        training, not the export's explicit path) with the same neighbours as a fourth item, an
-        additive (B, 1, N, N) mask."""
+    def attention(self, valid: torch.Tensor, pos: torch.Tensor) -> FullAttention | KnnAttention:
+        """What the layers attend over: :class:`FullAttention` over the valid tokens, or
+        :class:`KnnAttention` over the k nearest valid ones (a query with no valid key attends to
+        itself), with its additive mask in inference (not training, not the export's explicit
+        path)."""
         bsz, n = valid.shape
         if self.cfg.attention == "knn":
             d = torch.cdist(pos, pos)
@@ -505,21 +534,21 @@ class SceneEncoder(nn.Module):
             idx = torch.where(none & first, ar, idx)
             ok = ok | (none & first)
             if self.training or (self.layers and self.layers[0].explicit):
-                return ("knn", idx, ok)
+                return KnnAttention(idx, ok)
             # inference: the same neighbours as one (B, 1, N, N) additive mask for SDPA, built once
             # for every layer -- faster than the gather at batch 1 (docs/planner.md) but O(N^2)
             # memory per sample, so training keeps the gather
             # a sum, not a plain scatter: a query's self-fallback index may repeat among its not-ok ones
             allowed = torch.zeros(bsz, n, n, dtype=pos.dtype, device=valid.device).scatter_add(2, idx, ok.to(pos.dtype)) > 0
             bias = torch.zeros(allowed.shape, dtype=pos.dtype, device=valid.device).masked_fill(~allowed, float("-inf"))
-            return ("knn", idx, ok, bias[:, None])
+            return KnnAttention(idx, ok, bias[:, None])
         # every query attends every valid token (key padding); a sample without any valid token
         # lets its first token be a key, so no softmax row is empty (its outputs are zeroed later)
         first = torch.arange(n, device=valid.device) == 0
         keys = (valid | (first & ~valid.any(-1, keepdim=True)))[:, None, None, :]  # (B, 1, 1, N)
         if self.layers and self.layers[0].explicit:
-            return ("full", keys, (keys.to(pos.dtype) - 1.0) * 1e30)
-        return ("full", keys, None)
+            return FullAttention(keys, (keys.to(pos.dtype) - 1.0) * 1e30)
+        return FullAttention(keys)
 
     #: queries per block of the compacted local attention (:func:`knn_blocks`)
     knn_block: int = 64
@@ -545,10 +574,10 @@ class SceneEncoder(nn.Module):
         if pad:
             t = torch.cat([t, t.new_zeros(1, pad, t.shape[2])], 1)
         if self.cfg.attention == "knn":
-            att = ("blocks", *knn_blocks(torch.index_select(pos[0], 0, sel), self.cfg.k_nearest, self.knn_block))
+            att = BlockAttention(*knn_blocks(torch.index_select(pos[0], 0, sel), self.cfg.k_nearest, self.knn_block))
         else:
             keys = (torch.arange(n + pad, device=tok.device) < n).view(1, 1, 1, -1) if pad else None
-            att = ("full", keys, None)
+            att = FullAttention(keys)
         for layer in self.layers:
             t = layer(t, att)
         return torch.zeros_like(tok).index_copy(1, sel, t[:, :n] if pad else t)

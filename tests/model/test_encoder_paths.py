@@ -11,7 +11,7 @@ import torch
 
 from flowplan.model.config import EncoderConfig
 from flowplan.data.dataset import SceneBatch
-from flowplan.model.encoder import EncoderLayer, PointNet, SceneEncoder, knn_blocks
+from flowplan.model.encoder import EncoderLayer, KnnAttention, PointNet, SceneEncoder, knn_blocks
 
 
 def test_pointnet_dense_equals_packed():
@@ -36,15 +36,15 @@ def test_inference_knn_mask_equals_the_gathered_attention():
     valid, pos = _inputs(b=3)
     valid[2] = False  # no valid token: every query falls back to itself
     att = enc.attention(valid, pos)
-    assert len(att) == 4 and att[3].shape == (3, 1, 40, 40)
+    assert att.mask is not None and att.mask.shape == (3, 1, 40, 40)
     h = torch.randn(3, 40, 32)
     with torch.no_grad():
         masked = [layer(h, att) for layer in enc.layers]
-        gathered = [layer(h, att[:3]) for layer in enc.layers]
+        gathered = [layer(h, att._replace(mask=None)) for layer in enc.layers]
     for a, b in zip(masked, gathered):
         assert torch.isfinite(a).all() and torch.allclose(a, b, atol=1e-5)
     enc.train()
-    assert len(enc.attention(valid, pos)) == 3
+    assert enc.attention(valid, pos).mask is None
 
 
 def _inputs(n=40, b=2, seed=0):
@@ -71,7 +71,7 @@ def test_key_padding_attention_equals_multihead_attention_with_a_full_mask():
     allowed[2, :, 0] = True
     mask = torch.zeros(3, 40, 40).masked_fill(~allowed, float("-inf")).repeat_interleave(4, dim=0)
     with torch.no_grad():
-        ours = layer._full(layer.norm1(h), enc.attention(valid, pos)[1])
+        ours = layer._full(layer.norm1(h), enc.attention(valid, pos).keys)
         ref, _ = layer.attn(layer.norm1(h), layer.norm1(h), layer.norm1(h), attn_mask=mask, need_weights=False)
     assert torch.isfinite(ours).all()
     assert torch.allclose(ours, ref, atol=1e-5)
@@ -97,8 +97,9 @@ def test_local_attention_equals_full_attention_on_the_same_neighbours():
     enc = SceneEncoder(cfg).eval()
     layer: EncoderLayer = enc.layers[0]
     valid, pos = _inputs()
-    kind, idx, ok = enc.attention(valid, pos)[:3]
-    assert kind == "knn" and idx.shape == (2, 40, 8)
+    att = enc.attention(valid, pos)
+    idx, ok = att.idx, att.ok
+    assert isinstance(att, KnnAttention) and idx.shape == (2, 40, 8)
     # every query keeps at least one neighbour; row 1 has only 3 valid tokens to choose from
     assert ok.any(-1).all() and ok[1].sum(-1).max() == 3
     allowed = torch.zeros(2, 40, 40, dtype=torch.bool).scatter(2, idx, ok)
