@@ -87,7 +87,6 @@ class ReplaySim:
         self.ego_size = tr.size[ego, start].astype(np.float64).copy()
         self._last_log = int(steps[-1])
         self._reactive: list[_Reactive] = self._reactive_agents() if agents == "idm" else []
-        self._reactive_rows = {r.row for r in self._reactive}
         # the ego's logged future is the expert's, not the world's: the sim writes the ego from now on
         self.world.valid[ego, start + 1:] = False
 

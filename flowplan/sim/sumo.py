@@ -378,7 +378,6 @@ class SumoSim:
             self.expert_xy, self.expert_valid = np.zeros((steps, 2)), np.zeros(steps, bool)
         else:
             self.expert_xy, self.expert_valid = session.expert_xy, session.expert_valid
-        self.expert_mode = expert
         if not expert:
             self.ls.vehicle.setSpeedMode(session.ego_name, 0)
             self.ls.vehicle.setLaneChangeMode(session.ego_name, 0)
