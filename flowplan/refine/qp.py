@@ -46,8 +46,9 @@ direction u and across it: |a . u| <= a_lim and |a . n| <= w_lim * min_speed.
 
 Solving: each pass by constraint generation with our banded interior-point method
 (:mod:`flowplan.refine.ipm`): the rows near their bound first, then every row the answer
-violates, until none is -- the same optimum as with all 557 rows, at ~100. The passes, the line
-search and the working set are one compiled call (:func:`_passes`); everything it reads is
+violates, until none is -- the same optimum as with all 557 rows, at ~100. The preparation, the
+short cut, the passes, the line search and the working set are one compiled call
+(:func:`_refine`); everything it reads is
 fixed per horizon (:class:`_Pattern`, :class:`~flowplan.refine.ipm.Band`) or passed in, so
 :meth:`QPRefiner.refine` is a pure function of its arguments. A failed or infeasible solve, or
 a non-finite input, returns the unrefined plan with a status; it never raises for numerical
@@ -81,8 +82,8 @@ WARM_DELTA = 0.03
 #: only approximately, and a small excess is a linearisation's, not a reversal)
 NONHOLONOMIC_FIRST = 1.0
 _WIDE = 1e3  # m/s: the bound of a row that does not apply at a point
-# outcomes of _passes
-_SOLVED, _NO_PASS, _FIRST_PASS = 0, 1, 2
+# outcomes of _passes and _refine
+_SOLVED, _NO_PASS, _FIRST_PASS, _INVALID = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -319,25 +320,20 @@ class QPRefiner:
         hint = self._no_rows if rows_hint is None else np.ascontiguousarray(rows_hint, bool)
         limits = (cfg.dt, cfg.a_lim, cfg.w_lim, cfg.min_speed, heading)
         t0 = time.perf_counter()
-        valid, st = _prepare(ref, current, goal_in, goal is not None, vel_in, float(heading), self._prm, self._pat)
-        if not valid:
-            return RefineResult(ref.copy(), "invalid_input", 0, 0.0)
-        if st.free_ok:
-            ms = (time.perf_counter() - t0) * 1e3
-            return RefineResult(st.free[1:] + current, "solved", 0, ms, _paths=(st.full_rel, st.free, *limits))
         try:
-            outcome, ipm_status, passes, best, rows, solves, iters = _passes(st, self._prm, self._pat, self._band,
-                                                                             hint)
+            outcome, ipm_status, passes, full_rel, best, rows, solves, iters = _refine(
+                ref, current, goal_in, goal is not None, vel_in, float(heading), self._prm, self._pat, self._band, hint)
         except Exception as e:  # a solver error must not stop the planning loop
-            return RefineResult(ref.copy(), f"failed: {type(e).__name__}: {e}", 0, (time.perf_counter() - t0) * 1e3,
-                                _paths=(st.full_rel, st.full_rel, *limits))
+            return RefineResult(ref.copy(), f"failed: {type(e).__name__}: {e}", 0, (time.perf_counter() - t0) * 1e3)
         ms = (time.perf_counter() - t0) * 1e3
+        if outcome == _INVALID:
+            return RefineResult(ref.copy(), "invalid_input", 0, 0.0)
         rows = rows if rows.shape[0] else None
         if outcome == _NO_PASS:
             status = "solved" if ipm_status == ipm_SOLVED else f"failed: ipm {ipm.STATUS_NAMES[ipm_status]}"
-            return RefineResult(ref.copy(), status, 0, ms, rows, solves, iters, (st.full_rel, st.full_rel, *limits))
+            return RefineResult(ref.copy(), status, 0, ms, rows, solves, iters, (full_rel, full_rel, *limits))
         status = "solved" if outcome == _SOLVED else "solved_first_pass"
-        return RefineResult(best[1:] + current, status, passes, ms, rows, solves, iters, (st.full_rel, best, *limits))
+        return RefineResult(best[1:] + current, status, passes, ms, rows, solves, iters, (full_rel, best, *limits))
 
     def shift_rows(self, rows: np.ndarray, steps: int) -> np.ndarray:
         """The rows (m,) of a plan made ``steps`` steps earlier, moved to the same moments of
@@ -708,6 +704,23 @@ def _passes(st, prm, pat, band, hint):
         if lam_s == 1.0 and va == 0.0 and vw == 0.0 and vg == 0.0:
             break  # the full step meets every true limit: a re-linearisation would barely move it
     return _SOLVED, status, done, best, rows, solves, iters
+
+
+@njit(cache=True)
+def _refine(ref, current, goal, has_goal, velocity, heading, prm, pat, band, hint):
+    """A whole refinement in one compiled call (:func:`_prepare`, then the short cut or
+    :func:`_passes`): nothing crosses into Python between them. Returns (outcome: _SOLVED (also
+    for the short cut, 0 passes), _NO_PASS, _FIRST_PASS or _INVALID (a point or the goal is not
+    finite), the solver's last status, passes, full_rel (T + 1, 2), the best path, the last
+    working set (empty: none), solves, iterations)."""
+    valid, st = _prepare(ref, current, goal, has_goal, velocity, heading, prm, pat)
+    none = np.zeros(0, np.bool_)
+    if not valid:
+        return _INVALID, ipm_SOLVED, 0, st.full_rel, st.full_rel, none, 0, 0
+    if st.free_ok:
+        return _SOLVED, ipm_SOLVED, 0, st.full_rel, st.free, none, 0, 0
+    outcome, status, passes, best, rows, solves, iters = _passes(st, prm, pat, band, hint)
+    return outcome, status, passes, st.full_rel, best, rows, solves, iters
 
 
 @njit(cache=True)

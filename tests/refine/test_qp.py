@@ -355,10 +355,10 @@ def test_strided_or_integer_inputs_reuse_the_compiled_passes():
     the one variant the warm-up compiled (a second one would compile inside a drive)."""
     q = QPRefiner(QPConfig(), T)
     q.refine(wiggly(seed=0, speed=10.0), np.zeros(2))  # compiled (or loaded) here, contiguous
-    before = (len(qpm._prepare.signatures), len(qpm._passes.signatures))
+    before = (len(qpm._prepare.signatures), len(qpm._passes.signatures), len(qpm._refine.signatures))
     states = np.zeros((2, T, 4))
     states[..., :2] = wiggly(seed=2, speed=8.0) + np.random.default_rng(1).normal(0, 0.05, (T, 2))
     r = q.refine(states[1, :, :2], [0, 0], goal=states[1, -1, :2], velocity=[8, 0], rows_hint=np.ones(q.m, int))
     assert r.status == "solved"
     if hasattr(qpm._prepare, "signatures"):  # compiled by numba
-        assert (len(qpm._prepare.signatures), len(qpm._passes.signatures)) == before
+        assert (len(qpm._prepare.signatures), len(qpm._passes.signatures), len(qpm._refine.signatures)) == before
