@@ -32,3 +32,63 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     pb = np.einsum("...kd,...pd->...kp", ax, b)
     separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
     return ~separated.any(-1)
+
+
+def signed_distance_to_boundary(points: np.ndarray, xy: np.ndarray, polyline: np.ndarray,
+                                chunk: int = 2_000_000) -> np.ndarray:
+    """Signed distance (N,) from points (N, 2) to the nearest segment of boundary polylines:
+    negative on a segment's left (port) side -- inside -- positive on its right.
+
+    ``xy`` (E, 2) are the polylines' points concatenated and ``polyline`` (E,) the polyline
+    of each point: consecutive points of one polyline form its segments, and one of three or
+    more segments whose ends lie within 1 m of each other is closed. Where the nearest point of the nearest segment is
+    one of its ends, the side is decided by that vertex's two segments: outside either where
+    the boundary turns left there (locally convex), outside both where it turns right (the
+    sign rule of Waymax's and WOSAC's offroad distance). Beyond the free end of an open
+    polyline nothing is bounded (a gap in the boundary, a junction's mouth): inside there.
+    +inf without a segment.
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 2)
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    polyline = np.asarray(polyline)
+    start = np.nonzero((polyline[:-1] == polyline[1:]) & (np.linalg.norm(np.diff(xy, axis=0), axis=1) > 1e-9))[0]
+    if not len(start) or not len(p):
+        return np.full(len(p), np.inf)
+    a, ab = xy[start], xy[start + 1] - xy[start]
+    s = len(start)
+    prev, nxt = np.arange(s) - 1, np.arange(s) + 1
+    prev[0], nxt[-1] = -1, -1
+    prev[1:][start[1:] != start[:-1] + 1] = -1  # a segment whose start is not the last one's end
+    nxt[:-1][start[1:] != start[:-1] + 1] = -1
+    first = np.nonzero(prev < 0)[0]
+    last = np.r_[first[1:] - 1, s - 1]
+    closed = (np.linalg.norm(a[first] - (a[last] + ab[last]), axis=1) < 1.0) & (last - first >= 2)
+    prev[first[closed]], nxt[last[closed]] = last[closed], first[closed]
+    l2 = (ab ** 2).sum(1)
+    best = np.empty(len(p), np.int64)
+    dist = np.empty(len(p))
+    rows = max(1, chunk // s)
+    for i in range(0, len(p), rows):
+        ap = p[i:i + rows, None] - a[None]
+        t = np.clip((ap * ab).sum(-1) / l2, 0.0, 1.0)
+        d2 = ((ap - t[..., None] * ab) ** 2).sum(-1)
+        best[i:i + rows] = np.argmin(d2, axis=1)
+        dist[i:i + rows] = np.sqrt(d2[np.arange(len(ap)), best[i:i + rows]])
+
+    def side(seg, q):  # +1 where points q lie right of segments seg, -1 left, 0 on the line
+        d = q - a[seg]
+        return np.sign(ab[seg, 1] * d[:, 0] - ab[seg, 0] * d[:, 1])
+
+    n = side(best, p)
+    t = ((p - a[best]) * ab[best]).sum(-1) / l2[best]
+    for before, other in ((True, prev[best]), (False, nxt[best])):
+        beyond = (t < 0.0) if before else (t > 1.0)
+        n[beyond & (other < 0)] = -1.0
+        m = beyond & (other >= 0)
+        if m.any():
+            o, b = other[m], best[m]
+            u, v = (o, b) if before else (b, o)  # the vertex's incoming and outgoing segments
+            convex = (ab[u, 0] * ab[v, 1] - ab[u, 1] * ab[v, 0]) > 0.0
+            no = side(o, p[m])
+            n[m] = np.where(convex, np.maximum(n[m], no), np.minimum(n[m], no))
+    return n * dist

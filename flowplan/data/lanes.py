@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from flowplan.core.geometry import wrap_angle
+from flowplan.core.geometry import signed_distance_to_boundary, wrap_angle
 from flowplan.data.types import MapFeatures
 
 MPH = 0.44704  # m/s per mph
@@ -125,6 +125,23 @@ class LaneIndex:
     def empty(self) -> bool:
         return self.tree is None
 
+    def map_end(self) -> np.ndarray:
+        """(P,) int8 where the map ends at a lane point (a cropped map; beyond it nothing can be
+        judged): +1 at the last point of a lane none of whose exit lanes is in the map (the map
+        ends ahead along the lane), -1 at the first point of a lane none of whose entry lanes is
+        (it ends behind), 0 elsewhere."""
+        lanes, end = self.lanes, np.zeros(len(self.points), np.int8)
+
+        def inside(ragged, i):
+            return len(ragged) and any(int(e) in self.row_of_id for e in ragged[i])
+
+        for i in range(len(lanes)):
+            a, b = int(lanes.offsets[i]), int(lanes.offsets[i + 1])
+            if b - a >= 2:
+                end[b - 1] = 0 if inside(lanes.exit_lanes, i) else 1
+                end[a] = 0 if inside(lanes.entry_lanes, i) else -1
+        return end
+
     def nearest(self, xy: np.ndarray, heading: float | None = None, *, max_dist: float = 5.0,
                 max_heading: float = np.pi / 3, k: int = 16) -> int:
         """Index of the nearest lane point within ``max_dist`` (and, with ``heading``, whose
@@ -222,4 +239,205 @@ def route_along(index: LaneIndex, path_xy: np.ndarray, path_heading: np.ndarray,
     return Polyline.of(np.concatenate(route))
 
 
-__all__ = ["LANE_HALF_WIDTH", "LaneIndex", "MPH", "Polyline", "route_along"]
+@dataclass(frozen=True)
+class RoadEdges:
+    """A map's road edges as boundaries of the drivable area, each oriented with the road on
+    its left (WOMD's documented winding, which Waymax's and WOSAC's offroad distance reads).
+
+    xy (E, 2) world points of all edges concatenated, repeated points dropped; polyline (E,)
+    int64 the edge of each point (consecutive points of one edge form its segments).
+    """
+
+    xy: np.ndarray
+    polyline: np.ndarray
+
+    @staticmethod
+    def of(map_features: MapFeatures, lanes: LaneIndex, reach: float = 10.0, join: float = 0.5,
+           beside: float = 4.0, min_piece: float = 2.0) -> "RoadEdges":
+        """The map's road edges, oriented by the lanes beside them rather than trusted.
+
+        - Winding: an edge whose segments' nearest lane points (within ``reach`` m of their
+          middles, weighted by length) lie mostly on its right is reversed -- converted sets
+          do not all keep WOMD's; an edge with no lane near keeps its winding. A closed edge
+          winds counter-clockwise around road (most lane points within ``reach`` m of it lie
+          inside) and clockwise around an island.
+        - Chaining: an edge that ends within ``join`` m of where another starts is chained to
+          it (maps store a kerb's corner and its straight runs apart; the vertex between them
+          decides which side of the corner is off the road), short switchbacks where pieces
+          overlap removed.
+        - Two-sided lines: a segment with lane points within ``beside`` m on both sides, or a
+          lane point within 1 m, bounds nothing (a line drawn between two carriageways, a barrier between lanes) and is left
+          out of an open edge, the edge split there; open pieces shorter than ``min_piece`` m
+          go too (their side would reach across the road). Closed edges (islands) stay whole.
+        """
+        edges = map_features.road_edges
+        parts = []
+        for i in range(len(edges)):
+            p = edges.polyline(i)[:, :2].astype(np.float64)
+            if len(p) > 1:
+                p = p[np.r_[True, np.linalg.norm(np.diff(p, axis=0), axis=1) > 1e-6]]
+            if len(p) < 2:
+                continue
+            if np.linalg.norm(p[0] - p[-1]) < 1.0 and len(p) >= 4:
+                parts.append(_wound(p, lanes, reach))
+                continue
+            left = _share_left(p, ~_two_sided(p, lanes, beside), lanes, reach)
+            parts.append(p[::-1] if left is not None and left < 0.5 else p)
+        parts = [_untangled(q) for q in _chain(parts, join)]
+        if not parts:
+            return RoadEdges(np.zeros((0, 2)), np.zeros(0, np.int64))
+        pieces = []
+        for q in parts:
+            if len(q) >= 4 and np.linalg.norm(q[0] - q[-1]) < 1.0:
+                pieces.append(q)
+                continue
+            cut = _two_sided(q, lanes, beside)
+            for run in np.split(np.arange(len(q)), np.nonzero(cut)[0] + 1):
+                if len(run) >= 2 and _length(q[run]) >= min_piece:
+                    pieces.append(q[run])
+        if not pieces:
+            return RoadEdges(np.zeros((0, 2)), np.zeros(0, np.int64))
+        return RoadEdges(np.concatenate(pieces), np.repeat(np.arange(len(pieces)), [len(q) for q in pieces]))
+
+    @property
+    def empty(self) -> bool:
+        return len(self.xy) == 0
+
+    def near(self, path: np.ndarray, radius: float = 60.0) -> "RoadEdges":
+        """The edges with a point within ``radius`` m of a path (N, 2), whole."""
+        if self.empty:
+            return self
+        sub = np.asarray(path, np.float64)[:: max(1, len(path) // 30)]
+        d = cKDTree(sub).query(self.xy)[0]
+        keep = np.isin(self.polyline, np.unique(self.polyline[d < radius]))
+        return RoadEdges(self.xy[keep], self.polyline[keep])
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """(...,) metres from points (..., 2) to the nearest edge: negative on the road side,
+        positive beyond it; +inf without edges (:func:`~flowplan.core.geometry.signed_distance_to_boundary`)."""
+        p = np.asarray(points, np.float64)
+        return signed_distance_to_boundary(p.reshape(-1, 2), self.xy, self.polyline).reshape(p.shape[:-1])
+
+
+def _chain(parts: list[np.ndarray], join: float) -> list[np.ndarray]:
+    """Oriented polylines chained end to start where they meet within ``join`` m (greedy, in
+    order; closed polylines stay alone)."""
+    if len(parts) < 2:
+        return parts
+    starts = cKDTree(np.stack([p[0] for p in parts]))
+    closed = [np.linalg.norm(p[0] - p[-1]) < 1.0 for p in parts]
+    nxt, has_prev = {}, set()
+    for i, p in enumerate(parts):
+        if closed[i]:
+            continue
+        for j in starts.query_ball_point(p[-1], join):
+            if j != i and not closed[j] and j not in has_prev:
+                nxt[i] = j
+                has_prev.add(j)
+                break
+    out, used = [], set()
+    for i in list(range(len(parts))):
+        if i in used or i in has_prev:
+            continue
+        chain, k = [parts[i]], i
+        used.add(i)
+        while k in nxt and nxt[k] not in used:
+            k = nxt[k]
+            used.add(k)
+            chain.append(parts[k])
+        out.append(_joined(chain))
+    for i in range(len(parts)):  # rings of open parts (every one has a predecessor)
+        if i not in used:
+            chain, k = [parts[i]], i
+            used.add(i)
+            while k in nxt and nxt[k] not in used:
+                k = nxt[k]
+                used.add(k)
+                chain.append(parts[k])
+            out.append(_joined(chain + [chain[0][:1]]))
+    return out
+
+
+def _joined(chain: list[np.ndarray]) -> np.ndarray:
+    """Consecutive polylines as one, without the short backward step where one starts a little
+    before the last one ends (the join's points dropped from the end of the earlier one)."""
+    out = [chain[0]]
+    for p in chain[1:]:
+        last = out[-1]
+        while len(last) >= 2 and float((p[0] - last[-1]) @ (last[-1] - last[-2])) < 0.0:
+            last = last[:-1]
+        out[-1] = last
+        out.append(p[1:] if np.linalg.norm(p[0] - last[-1]) < 1e-6 else p)
+    return np.concatenate(out)
+
+
+def _wound(ring: np.ndarray, lanes: LaneIndex, reach: float) -> np.ndarray:
+    """A closed polyline wound counter-clockwise if most lane points near it lie inside, else
+    clockwise (as given with no lane point near)."""
+    if lanes.empty:
+        return ring
+    near = np.unique(np.concatenate([np.asarray(n, np.int64) for n in lanes.tree.query_ball_point(ring, reach)]))
+    if not len(near):
+        return ring
+    q = lanes.points[near]
+    x0, y0, x1, y1 = ring[:-1, 0], ring[:-1, 1], ring[1:, 0], ring[1:, 1]
+    crosses = ((y0[None] > q[:, 1:2]) != (y1[None] > q[:, 1:2])) & (
+        q[:, :1] < x0[None] + (q[:, 1:2] - y0[None]) * (x1 - x0)[None] / np.where(y1 == y0, 1e-12, y1 - y0)[None])
+    inside = crosses.sum(1) % 2 == 1
+    area = 0.5 * float((x0 * y1 - x1 * y0).sum())
+    ccw = inside.mean() > 0.5
+    return ring if (area > 0) == ccw else ring[::-1]
+
+
+def _untangled(p: np.ndarray, short: float = 1.0) -> np.ndarray:
+    """The polyline without its short switchbacks: a point where the line turns back by more
+    than 120 degrees next to a segment shorter than ``short`` m goes (joins of overlapping
+    pieces; a reversed sliver would flip the side of the road)."""
+    while len(p) >= 3:
+        d = np.diff(p, axis=0)
+        n = np.linalg.norm(d, axis=1)
+        cos = (d[:-1] * d[1:]).sum(1) / np.maximum(n[:-1] * n[1:], 1e-12)
+        bad = np.nonzero((cos < -0.5) & (np.minimum(n[:-1], n[1:]) < short))[0]
+        if not len(bad):
+            break
+        p = np.delete(p, bad[0] + 1, axis=0)
+    return p
+
+
+def _length(p: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+def _two_sided(p: np.ndarray, lanes: LaneIndex, beside: float) -> np.ndarray:
+    """(S,) the polyline's segments with lane points within ``beside`` m of their middles on
+    both sides, or a lane point within 1 m (a lane runs along the line)."""
+    out = np.zeros(len(p) - 1, bool)
+    if lanes.empty:
+        return out
+    mid, seg = 0.5 * (p[1:] + p[:-1]), np.diff(p, axis=0)
+    for j, near in enumerate(lanes.tree.query_ball_point(mid, beside)):
+        if near:
+            rel = lanes.points[near] - mid[j]
+            cross = seg[j, 0] * rel[:, 1] - seg[j, 1] * rel[:, 0]
+            on_line = bool((np.hypot(rel[:, 0], rel[:, 1]) < 1.0).any())
+            out[j] = on_line or bool((cross > 0).any() and (cross < 0).any())
+    return out
+
+
+def _share_left(p: np.ndarray, use: np.ndarray, lanes: LaneIndex, reach: float) -> float | None:
+    """The length-weighted share of the polyline's segments ``use`` (S,) whose nearest lane
+    point lies on their left (None: no such segment has a lane point within ``reach`` m)."""
+    if lanes.empty or not use.any():
+        return None
+    mid, seg = 0.5 * (p[1:] + p[:-1])[use], np.diff(p, axis=0)[use]
+    d, i = lanes.tree.query(mid, distance_upper_bound=reach)
+    found = np.isfinite(d)
+    if not found.any():
+        return None
+    rel = lanes.points[i[found]] - mid[found]
+    left = seg[found, 0] * rel[:, 1] - seg[found, 1] * rel[:, 0] > 0
+    w = np.linalg.norm(seg[found], axis=1)
+    return float((w * left).sum() / max(w.sum(), 1e-9))
+
+
+__all__ = ["LANE_HALF_WIDTH", "LaneIndex", "MPH", "Polyline", "RoadEdges", "route_along"]

@@ -135,7 +135,7 @@ def _replay(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, e
             continue
         for m in cfg.methods:
             path = folder / f"{m}.npz"
-            if not path.exists():
+            if not Rollout.is_current(path):
                 sim = ReplaySim(sc, agents=cfg.agents, goal=cfg.goal, ticks=cfg.ticks)
                 _drive_one(sim, planners[m], cfg, path, errors)
             bar.update(1)
@@ -149,7 +149,7 @@ def _sumo_scene(scene, cfg: DriveConfig, planners: _Planners, root: Path) -> dic
     errors: Counter = Counter()
     if skip_file.exists():
         return {"skip": json.loads(skip_file.read_text())["reason"], "errors": {}}
-    if all((folder / f"{m}.npz").exists() for m in cfg.methods):
+    if all(Rollout.is_current(folder / f"{m}.npz") for m in cfg.methods):
         return {"skip": None, "errors": {}}
     try:
         session = SumoSession(scene, ticks=cfg.ticks)
@@ -158,14 +158,14 @@ def _sumo_scene(scene, cfg: DriveConfig, planners: _Planners, root: Path) -> dic
         write_atomic(skip_file, json.dumps({"reason": reason, "detail": str(e)}))
         return {"skip": reason, "errors": {}}
     with session:
-        if expert_path.exists():
+        if Rollout.is_current(expert_path):
             expert = Rollout.load(expert_path)
         else:  # the expert first: every method's progress is measured against it
             expert = rollout(session.sim(expert=True), planners["log"], seed=cfg.seed)
             expert.save(expert_path)
         session.set_expert(expert.ego_xy)
         for m in cfg.methods:
-            if m != "log" and not (folder / f"{m}.npz").exists():
+            if m != "log" and not Rollout.is_current(folder / f"{m}.npz"):
                 try:
                     sim = session.sim()
                 except SumoError as e:

@@ -13,10 +13,14 @@ holds less than nuPlan's maps, we say how each part is measured:
   ego straddles lanes (centre more than 0.6 m off the nearest lane centre line) or is off the
   drivable area are at fault. Per class max(0, 1 - n / (threshold + 1)): threshold 0 for
   vehicles, cyclists and pedestrians, 1 for other objects; the classes multiply.
-- drivable area: WOMD lanes carry no width, so a point is drivable within
-  ``LANE_HALF_WIDTH`` (1.8 m) across the direction of its nearest lane centre-line point; a
-  corner more than 0.3 m beyond that at any step scores 0. Where no lane point lies within
-  30 m (outside a cropped map) the check is not made.
+- drivable area: a corner more than 0.3 m beyond the drivable area at any step scores 0.
+  The drivable area is bounded by the map's road edges (Waymax's offroad: the signed
+  distance to the nearest edge, the edges oriented by the lanes beside them,
+  :class:`~flowplan.data.lanes.RoadEdges`); a corner farther than ``EDGE_REACH`` (10 m) from
+  every edge, or in a scene without edges, is drivable within ``LANE_HALF_WIDTH`` (1.8 m)
+  across the direction of a nearby lane centre-line point (WOMD lanes carry no width).
+  Where no lane point lies within 30 m of the ego (outside a cropped map) the check is not
+  made.
 - driving direction: the ego's displacement along the nearest lane's direction summed over
   every 1 s window; the worst backward sum < 2 m -> 1, < 6 m -> 0.5, else 0.
 - progress: arc length along the expert's lane route, ego vs expert;
@@ -48,6 +52,9 @@ TTC_BOUND = 0.95  # s
 TTC_HORIZON = 3.0  # s
 WEIGHTS = {"progress": 5.0, "ttc": 5.0, "speed_limit": 4.0, "comfort": 2.0}
 MULTIPLIERS = ("no_at_fault_collisions", "drivable_area", "driving_direction", "making_progress")
+#: a corner farther than this from every road edge is judged by the lanes (a map cropped
+#: short of its edges, the middle of a wide road)
+EDGE_REACH = 10.0  # m
 #: Waymax-style thresholds
 WRONG_WAY_M = 3.5
 MAX_ACCEL = 10.4
@@ -59,6 +66,7 @@ class _Lanes:
 
     def __init__(self, r: Rollout):
         self.xy, self.tangent, self.limit = r.lane_xy, r.lane_tangent, r.lane_speed_limit
+        self.end = r.lane_end if r.lane_end is not None else np.zeros(len(self.xy), np.int8)
         self.tree = cKDTree(self.xy) if len(self.xy) else None
 
     def query(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -95,27 +103,38 @@ def overlaps(r: Rollout) -> np.ndarray:
 
 
 def offroad_steps(r: Rollout, margin: float, lanes: _Lanes | None = None) -> np.ndarray:
-    """(T,) some ego corner lies more than ``margin`` beyond the drivable area (not checked
-    where no lane point lies within 30 m)."""
+    """(T,) some ego corner lies more than ``margin`` beyond the drivable area: beyond a road
+    edge where one lies within ``EDGE_REACH`` of the corner, else beyond a lane's width (not
+    checked where no lane point lies within 30 m of the ego)."""
     lanes = lanes or _Lanes(r)
     if lanes.tree is None:
         return np.zeros(r.num_steps, bool)
     corners = _ego_boxes(r)  # (T, 4, 2)
+    off = ~_on_lanes(corners, lanes, LANE_HALF_WIDTH + margin)
+    edges = r.edges
+    if not edges.empty:
+        sd = edges.signed_distance(corners)
+        near = np.abs(sd) <= EDGE_REACH
+        off = np.where(near, sd > margin, off)
+    dc, _ = lanes.query(r.ego_xy)
+    return (dc < 30.0) & off.any(axis=1)
+
+
+def _on_lanes(corners: np.ndarray, lanes: _Lanes, limit: float) -> np.ndarray:
+    """(T, 4) corners within ``limit`` across the direction of a nearby lane point (where lanes
+    fork or cross, any of them); with no lane point within 4 m, across the nearest one's: past
+    the last point of a lane a corner is still on that lane; past the point where the map ends
+    (a cropped map) nothing is judged."""
     k = min(8, len(lanes.xy))
     d, i = lanes.tree.query(corners, k=k)
     d, i = d.reshape(corners.shape[:2] + (k,)), i.reshape(corners.shape[:2] + (k,))
     rel = corners[..., None, :] - lanes.xy[i]
     tan = lanes.tangent[i]
-    # the distance across each nearby lane point's direction (where lanes fork or cross, any of
-    # them); with no lane point within 4 m, across the nearest one's: past the last point of a lane
-    # (where a cropped map ends) a corner is still on that lane
     lateral = np.abs(tan[..., 0] * rel[..., 1] - tan[..., 1] * rel[..., 0])
-    limit = LANE_HALF_WIDTH + margin
     on_near = ((lateral <= limit) & (d <= 4.0)).any(-1)
     on_far = (d[..., 0] > 4.0) & (lateral[..., 0] <= limit)
-    dc, _ = lanes.query(r.ego_xy)
-    mapped = dc < 30.0
-    return mapped & ~(on_near | on_far).all(axis=1)
+    beyond_map = lanes.end[i[..., 0]] * (tan[..., 0, :] * rel[..., 0, :]).sum(-1) > 0.5
+    return on_near | on_far | beyond_map
 
 
 def straddling(r: Rollout, lanes: _Lanes | None = None) -> np.ndarray:

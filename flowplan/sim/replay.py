@@ -18,7 +18,7 @@ import numpy as np
 from flowplan.core.constants import CURRENT_INDEX, DT, FUTURE
 from flowplan.core.errors import FlowplanError
 from flowplan.core.geometry import box_corners, boxes_overlap
-from flowplan.data.lanes import LaneIndex, Polyline, route_along
+from flowplan.data.lanes import LaneIndex, Polyline, RoadEdges, route_along
 from flowplan.data.types import ObjectType, Scenario
 from flowplan.planner.idm import IDM_PRESETS, IdmParams, idm_accel, route_goal
 from flowplan.planner.planner import Goal
@@ -76,6 +76,7 @@ class ReplaySim:
         self.lanes = LaneIndex(scenario.map)
         if self.lanes.empty:
             raise NotDrivable("no_lanes", "the map has no lanes")
+        self.edges = RoadEdges.of(scenario.map, self.lanes)
         ok = tr.valid[ego, start:]
         steps = start + np.nonzero(ok)[0]
         self.expert_xy = tr.xyz[ego, :, :2].copy()

@@ -19,7 +19,7 @@ import numpy as np
 from flowplan.core.constants import DT, FUTURE, NUM_AGENTS
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import atomic_path
-from flowplan.data.lanes import LaneIndex, Polyline
+from flowplan.data.lanes import LaneIndex, Polyline, RoadEdges
 from flowplan.planner.online import OnlinePlanner
 from flowplan.planner.planner import Goal
 from flowplan.sim.vehicle import EgoState, Tracker, VehicleModel, step
@@ -28,7 +28,7 @@ from flowplan.sim.world import World
 FORMAT = "flowplan-rollout"
 #: the planner's stages timed per tick (``Plan.timings_ms``)
 STAGES = ("features", "encode", "sample", "qp")
-VERSION = 1
+VERSION = 2  # 2: road edges
 
 
 class Simulator(Protocol):
@@ -44,6 +44,7 @@ class Simulator(Protocol):
     ego_size: np.ndarray
     route: Polyline
     lanes: LaneIndex
+    edges: RoadEdges
     expert_xy: np.ndarray  # (T_world, 2)
     expert_valid: np.ndarray  # (T_world,)
 
@@ -72,7 +73,10 @@ class Rollout:
     agent_valid (A, T). expert_xy (T, 2), expert_valid (T,): the expert's positions at the
     same steps (the log; SUMO's own driver). route_xy (R, 2) the expert's lane route.
     lane_xy (P, 2), lane_tangent (P, 2), lane_speed_limit (P,) m/s (0: unknown): the lane
-    points near the drive. Per tick: plan_xy (T - 1, Tf, 2) the tracked plan, plan_valid
+    points near the drive. edge_xy (E, 2), edge_polyline (E,): the road edges near the drive,
+    oriented with the road on their left (:class:`~flowplan.data.lanes.RoadEdges`; None in
+    rollouts written before version 2, whose drivable area reads lanes only); lane_end (P,) int8
+    where the map ends at a lane point (:meth:`~flowplan.data.lanes.LaneIndex.map_end`). Per tick: plan_xy (T - 1, Tf, 2) the tracked plan, plan_valid
     (T - 1,) (False where the tick reused an older plan or the expert drove), pred_xy
     (T - 1, N_o, Tf, 2), pred_valid (T - 1, N_o), nfe (T - 1,), latency_ms (T - 1,) the
     planner's wall time, stage_ms (T - 1, 4) its features / encode / sample / qp parts. meta: scenario, simulator, method, status ("ok", "ego_lost",
@@ -106,6 +110,9 @@ class Rollout:
     latency_ms: np.ndarray
     meta: dict = field(default_factory=dict)
     stage_ms: np.ndarray | None = None  # (T - 1, 4) features, encode, sample, qp (NaN: not reported)
+    edge_xy: np.ndarray | None = None
+    edge_polyline: np.ndarray | None = None
+    lane_end: np.ndarray | None = None
 
     @property
     def num_steps(self) -> int:
@@ -118,6 +125,21 @@ class Rollout:
         with atomic_path(Path(path)) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez_compressed(fh, meta=np.array(meta), **arrays)
+
+    @property
+    def edges(self) -> RoadEdges:
+        if self.edge_xy is None:
+            return RoadEdges(np.zeros((0, 2)), np.zeros(0, np.int64))
+        return RoadEdges(self.edge_xy, self.edge_polyline)
+
+    @staticmethod
+    def is_current(path: Path) -> bool:
+        """A rollout file of this version exists at ``path`` (an older one is driven again)."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return json.loads(str(z["meta"])).get("version") == VERSION
+        except Exception:
+            return False
 
     @staticmethod
     def load(path: Path) -> "Rollout":
@@ -155,12 +177,12 @@ def _record(sim: Simulator, t_end: int, radius: float = 80.0):
 
 def _lanes_near(index: LaneIndex, path: np.ndarray, radius: float = 60.0):
     if index.empty:
-        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, np.float32)
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, np.float32), np.zeros(0, np.int8)
     sub = path[:: max(1, len(path) // 30)]
     dist = np.min(np.linalg.norm(index.points[:, None] - sub[None], axis=-1), axis=1)
     keep = dist < radius
     limit = index.speed_limit(np.nonzero(keep)[0]).astype(np.float32)
-    return index.points[keep], index.tangent[keep], limit
+    return index.points[keep], index.tangent[keep], limit, index.map_end()[keep]
 
 
 def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int = 1, seed: int = 0,
@@ -236,6 +258,7 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
     if expert:  # the expert's actions, from its states (the bicycle inverse)
         accel[1: done + 1] = np.diff(ego_speed) / DT
     lanes = _lanes_near(sim.lanes, ego_xy)
+    edges = sim.edges.near(ego_xy)
     n = done + 1
     info = {"scenario": sim.world.scenario_id, **sim.describe(), "method": planner.name,
             "planner": planner.describe(), "status": status, "steps": done, "replan_every": replan_every,
@@ -247,7 +270,8 @@ def rollout(sim: Simulator, planner, *, replan_every: int = 1, num_samples: int 
                    route_xy=sim.route.xy.copy(), lane_xy=lanes[0], lane_tangent=lanes[1], lane_speed_limit=lanes[2],
                    plan_xy=plan_xy[:done], plan_valid=plan_valid[:done], pred_xy=pred_xy[:done],
                    pred_valid=pred_valid[:done], nfe=nfe[:done], latency_ms=latency[:done], meta=info,
-                   stage_ms=stages[:done])
+                   stage_ms=stages[:done], edge_xy=edges.xy, edge_polyline=edges.polyline,
+                   lane_end=lanes[3])
 
 
 __all__ = ["EgoLost", "Rollout", "Simulator", "rollout"]

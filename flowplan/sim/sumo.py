@@ -27,7 +27,7 @@ import numpy as np
 
 from flowplan.core.constants import DT, FUTURE, HISTORY
 from flowplan.core.errors import FlowplanError
-from flowplan.data.lanes import LaneIndex, Polyline
+from flowplan.data.lanes import LaneIndex, Polyline, RoadEdges
 from flowplan.data.sumo.convert import SIGNAL_TABLE, front_to_centre, sumo_angle_to_heading
 from flowplan.data.sumo.generate import default_cache
 from flowplan.data.sumo.network import NetworkSpec, SumoError, build, extract_map
@@ -276,6 +276,7 @@ class SumoSession:
         x, y, *_ = history[-1].actors[ego]
         self.map = self.netmap.crop(np.array([x, y]), MAP_RADIUS, np.zeros(3))
         self.lanes = LaneIndex(self.map)
+        self.edges = RoadEdges.of(self.map, self.lanes)
         #: traffic-light links that control a lane of the map (the map is fixed for the session)
         self.signal_links = np.nonzero(np.isin(self.netmap.link_feature, self.map.lanes.feature_id))[0]
 
@@ -366,7 +367,7 @@ class SumoSim:
         self.t0 = self.t = HISTORY
         steps = HISTORY + 1 + self.ticks
         self.world = World(session.scene.name, steps, session.map)
-        self.lanes = session.lanes
+        self.lanes, self.edges = session.lanes, session.edges
         self.route = session.route
         self._ids: dict[str, int] = {}
         for k, snap in enumerate(session.history):

@@ -24,3 +24,30 @@ def test_box_overlap_rotated():
     b = box_corners(np.array([3.3, 0.0]), np.pi / 4, 2.0, 2.0)  # corner reaches x = 3.3 - 1.414 = 1.89 < 2
     c = box_corners(np.array([3.5, 0.0]), np.pi / 4, 2.0, 2.0)  # reaches 2.09 > 2: apart
     assert boxes_overlap(a, b) and not boxes_overlap(a, c)
+
+
+def _sd(points, *polylines):
+    from flowplan.core.geometry import signed_distance_to_boundary
+    xy = np.concatenate([np.asarray(p, float) for p in polylines])
+    ids = np.repeat(np.arange(len(polylines)), [len(p) for p in polylines])
+    return signed_distance_to_boundary(np.asarray(points, float), xy, ids)
+
+
+def test_signed_distance_inside_and_outside_a_counter_clockwise_square():
+    square = [[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]]  # closed, the inside on the left
+    d = _sd([[5, 5], [15, 5], [5, -1], [12, 12], [9, 9.5]], square)
+    assert np.allclose(d, [-5.0, 5.0, 1.0, np.sqrt(8.0), -0.5])
+    d_cw = _sd([[5, 5], [12, 12]], square[::-1])  # wound the other way: an island, outside is road
+    assert np.allclose(d_cw, [5.0, -np.sqrt(8.0)])
+
+
+def test_signed_distance_at_a_concave_vertex_and_beyond_a_free_end():
+    # along +x, then down -y at x = 10: the road is y > 0 or x > 10 (a right turn: concave)
+    corner = [[-10, 0], [0, 0], [10, 0], [10, -10]]
+    d = _sd([[8, -1], [12, -2], [11, -0.5], [9, 3], [12, 3], [-12, -1]], corner)
+    # (12, 3) lies nearest the vertex, inside; (-12, -1) lies beyond the free start
+    assert np.allclose(d, [1.0, -2.0, -1.0, -3.0, -np.hypot(2, 3), -np.hypot(2, 1)])
+
+
+def test_signed_distance_without_segments_is_infinite():
+    assert np.isinf(_sd([[0, 0]], [[1, 1]])).all()

@@ -27,3 +27,42 @@ def test_route_follows_exit_lanes():
     assert route is not None and route.xy[-1, 0] == pytest.approx(399.0)  # through lane 1 into lane 2
     assert np.abs(route.xy[:, 1]).max() == 0.0
     assert route_along(index, path + [0.0, 20.0], np.zeros(10)) is None  # no lane within 4 m
+
+
+def _edges(map_features):
+    from flowplan.data.lanes import RoadEdges
+    return RoadEdges.of(map_features, LaneIndex(map_features))
+
+
+def test_road_edges_are_wound_with_the_road_on_their_left():
+    # straight_road's two edges both run along +x: the one at y = +3.5 has the road on its right
+    e = _edges(straight_road())
+    d = e.signed_distance(np.array([[0.0, 0.0], [0.0, 4.0], [0.0, -4.0], [100.0, 3.0]]))
+    assert np.allclose(d, [-3.5, 0.5, 0.5, -0.5])
+
+
+def test_a_line_along_a_lane_or_between_lanes_bounds_nothing():
+    import dataclasses
+    from flowplan.data.types import Polylines
+    m = straight_road()
+    xs = np.arange(0.0, 50.0, 1.0)
+    on_lane = np.stack([xs, np.full_like(xs, 0.5), np.zeros_like(xs)], 1)
+    edges = Polylines(np.array([20], np.int64), np.ones(1, np.int16), on_lane, np.array([0, len(xs)], np.int64))
+    e = _edges(dataclasses.replace(m, road_edges=edges))
+    assert e.empty
+
+
+def test_a_closed_edge_around_an_island_winds_clockwise():
+    import dataclasses
+    from flowplan.data.types import Polylines
+    m = straight_road()
+    # a 2 x 2 m island 2 m beside the lane, given counter-clockwise
+    ring = np.array([[10, 2, 0], [12, 2, 0], [12, 4, 0], [10, 4, 0], [10, 2, 0]], float)
+    edges = Polylines(np.array([20], np.int64), np.ones(1, np.int16), ring, np.array([0, 5], np.int64))
+    e = _edges(dataclasses.replace(m, road_edges=edges))
+    assert np.allclose(e.signed_distance(np.array([[11.0, 1.0], [11.0, 3.0]])), [-1.0, 1.0])
+
+
+def test_map_end_marks_where_lanes_leave_the_map():
+    end = LaneIndex(straight_road()).map_end()
+    assert end[0] == -1 and end[-1] == 1 and (end[1:-1] == 0).all()  # lanes 1 -> 2: one start, one end

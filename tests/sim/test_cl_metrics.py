@@ -93,6 +93,32 @@ def test_drivable_area_margin():
     assert near["drivable_area"] == 1.0 and near["offroad"] == 1.0  # Waymax-style offroad has no 0.3 m margin
 
 
+def test_drivable_area_reads_road_edges_where_the_map_has_them():
+    import dataclasses
+    # an edge along +x at y = -2.5 (the road on its left): corners at y - 0.95
+    xs = np.arange(-100.0, 600.0, 1.0)
+    edge = dict(edge_xy=np.stack([xs, np.full_like(xs, -2.5)], 1), edge_polyline=np.zeros(len(xs), np.int64))
+    inside = dataclasses.replace(make_rollout(10.0 * T, -1.8), **edge)  # 0.25 m beyond the edge
+    beyond = dataclasses.replace(make_rollout(10.0 * T, -2.0), **edge)  # 0.45 m beyond
+    assert rollout_metrics(inside)["drivable_area"] == 1.0 and rollout_metrics(inside)["offroad"] == 1.0
+    assert rollout_metrics(beyond)["drivable_area"] == 0.0
+    # on the road's left, 2.45 m beyond the lane's width but within the edges: the edges decide
+    assert rollout_metrics(dataclasses.replace(make_rollout(10.0 * T, 1.5), **edge))["drivable_area"] == 1.0
+
+
+def test_nothing_is_judged_beyond_the_end_of_the_map():
+    import dataclasses
+    r = make_rollout(10.0 * T, 1.5)  # 2.45 m beyond the lane's width: off the road
+    end = np.zeros(len(r.lane_xy), np.int8)
+    assert rollout_metrics(dataclasses.replace(r, lane_end=end))["drivable_area"] == 0.0
+    keep = r.lane_xy[:, 0] < -5.0  # the map ends at x = -6: the drive lies beyond it
+    end = np.zeros(int(keep.sum()), np.int8)
+    end[-1] = 1
+    cropped = dataclasses.replace(r, lane_xy=r.lane_xy[keep], lane_tangent=r.lane_tangent[keep],
+                                  lane_speed_limit=r.lane_speed_limit[keep], lane_end=end)
+    assert rollout_metrics(dataclasses.replace(cropped, ego_xy=r.ego_xy * [0.1, 1.0]))["drivable_area"] == 1.0
+
+
 def test_kinematic_infeasibility_and_wrong_way():
     speed = np.full(81, 10.0)
     speed[40:] = 12.0  # 2 m/s in 0.1 s: 20 m/s^2 > 10.4

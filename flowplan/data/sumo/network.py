@@ -354,9 +354,13 @@ class NetworkMap:
         )
 
 
+#: the conversion's version, in the cache's name (2: left road edges wound with the road on their left)
+MAP_VERSION = 2
+
+
 def extract_map(net_path: Path, spacing: float = 1.0) -> NetworkMap:
     """Convert a SUMO network into WOMD map kinds (cached next to the net file)."""
-    cache = Path(net_path).with_name(f"map-{spacing:g}.npz")
+    cache = Path(net_path).with_name(f"map-v{MAP_VERSION}-{spacing:g}.npz")
     if cache.exists():
         return NetworkMap.load(cache)
     m = _extract(Path(net_path), spacing)
@@ -435,8 +439,8 @@ def _extract(net_path: Path, spacing: float) -> NetworkMap:
             if e.getID() < opposite[0].getID():  # one centre line per road
                 add(MapKind.ROAD_LINE, offset_polyline(np.array(left.getShape()), left.getWidth() / 2),
                     int(RoadLineType.SOLID_DOUBLE_YELLOW))
-        else:
-            add(MapKind.ROAD_EDGE, offset_polyline(np.array(left.getShape()), left.getWidth() / 2),
+        else:  # reversed: WOMD winds road edges with the road on their left
+            add(MapKind.ROAD_EDGE, offset_polyline(np.array(left.getShape()), left.getWidth() / 2)[::-1],
                 int(RoadEdgeType.BOUNDARY))
     # kerb corners: right boundary of outermost right-turn paths through junctions
     for via in sorted(set(right_turn_vias)):
