@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 def wrap_angle(a):
@@ -32,6 +33,37 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     pb = np.einsum("...kd,...pd->...kp", ax, b)
     separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
     return ~separated.any(-1)
+
+
+def _segment_d2(p: np.ndarray, a: np.ndarray, ab: np.ndarray, l2: np.ndarray) -> np.ndarray:
+    """(..., S) squared distances from points p (..., 1, 2) to segments a + [0, 1] ab (..., S, 2)."""
+    ap = p - a
+    t = np.clip((ap * ab).sum(-1) / l2, 0.0, 1.0)
+    return ((ap - t[..., None] * ab) ** 2).sum(-1)
+
+
+def _nearest_segments(p: np.ndarray, a: np.ndarray, ab: np.ndarray, l2: np.ndarray, chunk: int,
+                      k: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) index of each point's nearest segment and the distance to it. Candidates are the k
+    segments with the nearest middles; a point whose answer they cannot prove (a segment outside
+    them could still be nearer: its middle lies no nearer than the k-th one's, its nearest point
+    at most half the longest segment closer) is searched over every segment."""
+    s = len(a)
+    best, dist = np.empty(len(p), np.int64), np.empty(len(p))
+    todo = np.arange(len(p))
+    if s > 2 * k:
+        r_k, cand = cKDTree(a + 0.5 * ab).query(p, k=k)
+        d2 = _segment_d2(p[:, None], a[cand], ab[cand], l2[cand])
+        j = np.argmin(d2, axis=1)
+        best, dist = cand[np.arange(len(p)), j], np.sqrt(d2[np.arange(len(p)), j])
+        todo = np.nonzero(dist > r_k[:, -1] - 0.5 * np.sqrt(l2.max()))[0]
+    rows = max(1, chunk // s)
+    for i in range(0, len(todo), rows):
+        q = todo[i:i + rows]
+        d2 = _segment_d2(p[q, None], a[None], ab[None], l2[None])
+        best[q] = np.argmin(d2, axis=1)
+        dist[q] = np.sqrt(d2[np.arange(len(q)), best[q]])
+    return best, dist
 
 
 def signed_distance_to_boundary(points: np.ndarray, xy: np.ndarray, polyline: np.ndarray,
@@ -65,15 +97,7 @@ def signed_distance_to_boundary(points: np.ndarray, xy: np.ndarray, polyline: np
     closed = (np.linalg.norm(a[first] - (a[last] + ab[last]), axis=1) < 1.0) & (last - first >= 2)
     prev[first[closed]], nxt[last[closed]] = last[closed], first[closed]
     l2 = (ab ** 2).sum(1)
-    best = np.empty(len(p), np.int64)
-    dist = np.empty(len(p))
-    rows = max(1, chunk // s)
-    for i in range(0, len(p), rows):
-        ap = p[i:i + rows, None] - a[None]
-        t = np.clip((ap * ab).sum(-1) / l2, 0.0, 1.0)
-        d2 = ((ap - t[..., None] * ab) ** 2).sum(-1)
-        best[i:i + rows] = np.argmin(d2, axis=1)
-        dist[i:i + rows] = np.sqrt(d2[np.arange(len(ap)), best[i:i + rows]])
+    best, dist = _nearest_segments(p, a, ab, l2, chunk)
 
     def side(seg, q):  # +1 where points q lie right of segments seg, -1 left, 0 on the line
         d = q - a[seg]

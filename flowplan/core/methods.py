@@ -29,6 +29,9 @@ GENERATORS = ("flow-calibrated", "euler", "ddpm", "ddim", "consistency", "transf
 INPUTS = ("sample", "scene", "simulator")
 #: refinements: the QP, capped gradient guidance, nothing
 REFINEMENTS = ("qp", "guidance", "none", "route", "guarded-route")
+#: which of K samples drives: the one whose end is nearest the goal, or the best by the
+#: selector's score of the sample's own joint prediction (:mod:`flowplan.planner.select`)
+SELECTIONS = ("goal", "cost")
 
 
 @dataclass(frozen=True)
@@ -43,10 +46,11 @@ class Method:
     refine: str
     summary: str
     inputs: str = "sample"
+    select: str = "goal"  # which sample drives: the one nearest the goal, or the best scored ("cost")
 
     def __post_init__(self):
         if self.family not in FAMILIES + (REFERENCE,) or self.generator not in GENERATORS \
-                or self.refine not in REFINEMENTS or self.inputs not in INPUTS:
+                or self.refine not in REFINEMENTS or self.inputs not in INPUTS or self.select not in SELECTIONS:
             raise ValueError(f"method {self.name}: bad family, generator or refinement")
 
 
@@ -64,6 +68,11 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "leader and red lights, computed from the observed scene (needs a goal with a route, as the closed "
            "loop gives)",
            inputs="scene"),
+    Method("flow-adaptive-select", "flow", "cpu-small", "flow-calibrated", 0, "qp",
+           "variance-adaptive Euler and the QP on K = 8 samples (or more if asked); the one driven is the best "
+           "by a score of its own joint prediction: collision with and time to the predicted agents, road edges, "
+           "the route, progress and comfort (needs a scene with its map; a route if the goal has one)",
+           inputs="scene", select="cost"),
     Method("flow-adaptive-noqp", "flow", "cpu-small", "flow-calibrated", 0, "none",
            "variance-adaptive Euler, no QP"),
     Method("transformer", "transformer", "transformer-cpu-small", "transformer", 0, "none",

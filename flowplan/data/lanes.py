@@ -312,6 +312,19 @@ class RoadEdges:
         keep = np.isin(self.polyline, np.unique(self.polyline[d < radius]))
         return RoadEdges(self.xy[keep], self.polyline[keep])
 
+    def within(self, centre: np.ndarray, radius: float) -> "RoadEdges":
+        """The edges' points within ``radius`` m of ``centre`` (2,), each run of consecutive kept
+        points its own polyline: the same signed distance for every point nearer to ``centre``
+        than ``radius`` minus its distance to the road's edge."""
+        if self.empty:
+            return self
+        keep = np.linalg.norm(self.xy - np.asarray(centre, np.float64)[:2], axis=1) <= radius
+        idx = np.nonzero(keep)[0]
+        if not len(idx):
+            return RoadEdges(np.zeros((0, 2)), np.zeros(0, np.int64))
+        new = np.r_[True, (np.diff(idx) != 1) | (np.diff(self.polyline[idx]) != 0)]
+        return RoadEdges(self.xy[idx], np.cumsum(new) - 1)
+
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """(...,) metres from points (..., 2) to the nearest edge: negative on the road side,
         positive beyond it; +inf without edges (:func:`~flowplan.core.geometry.signed_distance_to_boundary`)."""

@@ -25,6 +25,7 @@ from flowplan.data.types import Scenario
 from flowplan.model.inputs import EncoderInputs
 from flowplan.model.space import TrajectorySpace
 from flowplan.planner.refiners import NoRefinement, RefineContext
+from flowplan.planner.select import SampleSelector
 from flowplan.planner.state import PlanState
 
 @dataclass(frozen=True)
@@ -164,7 +165,8 @@ class ScenePlanner:
     expert = False
 
     def __init__(self, backend, features: FeatureConfig, space: TrajectorySpace, generator, refiner=None, *,
-                 future: int = FUTURE, num_agents: int = NUM_AGENTS, name: str = "custom", first_sample: str = "mode"):
+                 future: int = FUTURE, num_agents: int = NUM_AGENTS, name: str = "custom", first_sample: str = "mode",
+                 selector: SampleSelector | None = None):
         if first_sample not in FIRST_SAMPLE:
             raise FlowplanError(f"first_sample {first_sample!r}: one of {', '.join(FIRST_SAMPLE)}")
         self.first_sample = first_sample
@@ -176,6 +178,9 @@ class ScenePlanner:
         self.num_agents = num_agents
         self.name = name
         self.space = space.eval()
+        #: picks the driven sample by the scored prediction (None: the one nearest the goal), and
+        #: plans with at least its K samples
+        self.selector = selector
 
     # ------------------------------------------------------------------ inputs
     def sample_of(self, scenario: Scenario, ego: int | None = None) -> Sample:
@@ -212,7 +217,7 @@ class ScenePlanner:
     def describe(self) -> dict:
         """The generator and refinement in plain values (for benchmark and evaluation records)."""
         return {"name": self.name, **self.generator.describe(), "refine": self.refiner.describe(),
-                "first_sample": self.first_sample}
+                "first_sample": self.first_sample, **(self.selector.describe() if self.selector else {})}
 
     # -------------------------------------------------------------------- plan
     def plan(self, scene: Scenario | Sample, goal: Goal | None = None, num_samples: int = 1,
@@ -237,7 +242,7 @@ class ScenePlanner:
         ctx = self.generator.context(self.backend, inputs, goal_t)
         reference = self.space.reference_of(batch, goal_t)  # (1, S, Tf, 4), or None
         t_enc = time.perf_counter()
-        k = num_samples
+        k = max(num_samples, self.selector.samples) if self.selector is not None else num_samples
         gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
         z0 = self.noise(k, gen)
         device = self.backend.device
@@ -260,12 +265,16 @@ class ScenePlanner:
                             None if route is None else to_ego_frame(route, sample.origin), carried,
                             state.steps or 0, scene if isinstance(scene, Scenario) else None, route, caches)
         refined = self.refiner.refine(ego[..., :2], ctx)
+        selected = None
+        if self.selector is not None:
+            edges = caches.lanes.edges(scene) if isinstance(scene, Scenario) else None
+            selected = self.selector.select(refined.positions, states[:, 1:], sample, goal_xy, edges, ctx.route).selected
         t_qp = time.perf_counter()
         timings = {"features": (t_feat - t_start) * 1e3, "encode": (t_enc - t_feat) * 1e3,
                    "sample": (t_samp - t_enc) * 1e3, "qp": (t_qp - t_samp) * 1e3,
                    "total": (time.perf_counter() - t_start) * 1e3}
         plan = assemble_plan(sample, g, states, refined.positions, refined.status, res.nfe.numpy(),
-                             [t.numpy() for t in res.times], timings)
+                             [t.numpy() for t in res.times], timings, selected)
         return replace(plan, qp_rows=refined.rows, qp_solves=refined.solves)
 
     def warm_guess(self, warm: WarmStart, sample: Sample, reference: torch.Tensor | None, k: int) -> torch.Tensor:
@@ -329,13 +338,13 @@ def goal_vector(sample: Sample, goal: Goal) -> np.ndarray:
 
 
 def assemble_plan(sample: Sample, g: np.ndarray, states: np.ndarray, refined: np.ndarray, status: list[str],
-                  nfe: np.ndarray, times: list[np.ndarray], timings: dict[str, float]) -> Plan:
+                  nfe: np.ndarray, times: list[np.ndarray], timings: dict[str, float], selected: int | None = None) -> Plan:
     """The :class:`Plan` of K samples: states (K, 1 + N_o, Tf, 4) as generated (ego frame),
-    refined (K, Tf, 2) ego positions, the goal vector ``g`` used; the selected sample is the one
-    whose refined end is nearest the goal."""
+    refined (K, Tf, 2) ego positions, the goal vector ``g`` used; the selected sample is
+    ``selected``, or (None) the one whose refined end is nearest the goal."""
     ego = states[:, 0]
     goal_xy = np.asarray(g[:2], np.float64)
-    sel = int(np.argmin(np.linalg.norm(refined[:, -1] - goal_xy, axis=1)))
+    sel = int(np.argmin(np.linalg.norm(refined[:, -1] - goal_xy, axis=1))) if selected is None else int(selected)
     origin = sample.origin
     agents = states[:, 1:]
     goal_world = np.array([*from_ego_frame(goal_xy, origin),

@@ -22,6 +22,7 @@ from flowplan.planner.planner import ScenePlanner
 from flowplan.planner.idm import IdmPlanner, safety_envelope
 from flowplan.planner.reference import LogPlanner, ReferencePlanner
 from flowplan.planner.refiners import GuidanceRefinement, NoRefinement, QPRefinement, RouteRefinement
+from flowplan.planner.select import SampleSelector
 from flowplan.refine import QPConfig
 
 #: the value of ``qp`` that keeps the method's own refinement
@@ -105,7 +106,8 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     # timed plan; after the first planner of a process this is one ~1 ms refinement
     refiner.warm_up()
     return ScenePlanner(be, ck.features, space_of(ck), generator, refiner, future=run.model.future,
-                        num_agents=run.model.num_agents, name=name, first_sample=first_sample)
+                        num_agents=run.model.num_agents, name=name, first_sample=first_sample,
+                        selector=SampleSelector() if spec.select == "cost" else None)
 
 
 def make_backend(name: str, ck: Checkpoint, backend: str, threads: int | None, precision: str, device: str,

@@ -16,21 +16,29 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from flowplan.data.features import MapCache
-from flowplan.data.lanes import LaneIndex
+from flowplan.data.lanes import LaneIndex, RoadEdges
 from flowplan.data.types import Scenario
 
 
 class LaneIndexCache:
-    """The :class:`~flowplan.data.lanes.LaneIndex` of the last map seen (a drive sees one)."""
+    """The :class:`~flowplan.data.lanes.LaneIndex` and :class:`~flowplan.data.lanes.RoadEdges`
+    of the last map seen (a drive sees one)."""
 
     def __init__(self):
         self._map: object | None = None
         self._index: LaneIndex | None = None
+        self._edges: RoadEdges | None = None
 
     def get(self, scenario: Scenario) -> LaneIndex:
         if self._index is None or self._map is not scenario.map:
-            self._map, self._index = scenario.map, LaneIndex(scenario.map)
+            self._map, self._index, self._edges = scenario.map, LaneIndex(scenario.map), None
         return self._index
+
+    def edges(self, scenario: Scenario) -> RoadEdges:
+        index = self.get(scenario)
+        if self._edges is None:
+            self._edges = RoadEdges.of(scenario.map, index)
+        return self._edges
 
 
 @dataclass(frozen=True)

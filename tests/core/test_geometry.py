@@ -51,3 +51,18 @@ def test_signed_distance_at_a_concave_vertex_and_beyond_a_free_end():
 
 def test_signed_distance_without_segments_is_infinite():
     assert np.isinf(_sd([[0, 0]], [[1, 1]])).all()
+
+
+def test_signed_distance_candidate_search_matches_the_full_search():
+    from flowplan.core.geometry import signed_distance_to_boundary
+    rng = np.random.default_rng(0)
+    # a wiggly open boundary of 400 segments (some long) and points all around it
+    x = np.cumsum(rng.uniform(0.2, 3.0, 401))
+    xy = np.stack([x, 3 * np.sin(x / 7)], 1)
+    pts = np.stack([rng.uniform(-10, x[-1] + 10, 500), rng.uniform(-15, 15, 500)], 1)
+    ids = np.zeros(len(xy), np.int64)
+    fast = signed_distance_to_boundary(pts, xy, ids)
+    a, ab = xy[:-1], np.diff(xy, axis=0)
+    t = np.clip(((pts[:, None] - a) * ab).sum(-1) / (ab ** 2).sum(-1), 0, 1)
+    brute = np.linalg.norm(pts[:, None] - a - t[..., None] * ab, axis=-1).min(1)
+    assert np.allclose(np.abs(fast), brute)

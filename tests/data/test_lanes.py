@@ -66,3 +66,10 @@ def test_a_closed_edge_around_an_island_winds_clockwise():
 def test_map_end_marks_where_lanes_leave_the_map():
     end = LaneIndex(straight_road()).map_end()
     assert end[0] == -1 and end[-1] == 1 and (end[1:-1] == 0).all()  # lanes 1 -> 2: one start, one end
+
+
+def test_road_edges_within_a_radius_keep_the_signed_distance():
+    e = _edges(straight_road())
+    near = e.within(np.array([100.0, 0.0]), 30.0)
+    q = np.array([[100.0, 0.0], [110.0, 4.0], [95.0, -3.0]])
+    assert len(near.xy) < len(e.xy) and np.allclose(near.signed_distance(q), e.signed_distance(q))

@@ -68,14 +68,16 @@ def test_method_conforms(name, planners):
     assert isinstance(planner, Planner) and planner.name == name
     assert planner.describe()["name"] == name
     want = expected_nfe(name, ck)
+    selector = getattr(planner, "selector", None)
+    k = max(K, selector.samples) if selector is not None else K  # a selecting method plans its own K at least
     for label, build in SCENES.items():
         sc = build()
         a = planner.plan(sc, num_samples=K, seed=5)
         b = planner.plan(sc, num_samples=K, seed=5)
         assert a.ego_plan_world.shape == (80, 2), label
-        assert a.ego_samples_world.shape == a.ego_samples_unrefined_world.shape == (K, 80, 2), label
-        assert a.agents_pred_world.shape == (K, 5, 80, 2) and a.agents_pred_ego.shape == (K, 5, 80, 4), label
-        assert a.agents_valid.shape == (5,) and len(a.qp_status) == K and len(a.step_times) == K, label
+        assert a.ego_samples_world.shape == a.ego_samples_unrefined_world.shape == (k, 80, 2), label
+        assert a.agents_pred_world.shape == (k, 5, 80, 2) and a.agents_pred_ego.shape == (k, 5, 80, 4), label
+        assert a.agents_valid.shape == (5,) and len(a.qp_status) == k and len(a.step_times) == k, label
         for f in ("ego_plan_world", "ego_samples_world", "agents_pred_world"):
             assert np.isfinite(getattr(a, f)).all(), (label, f)
             assert np.array_equal(getattr(a, f), getattr(b, f)), (label, f)

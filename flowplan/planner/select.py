@@ -1,0 +1,173 @@
+"""Choosing one of K samples by what the planner itself predicts (``flow-adaptive-select``).
+
+Each sample of a joint model is an ego plan *and* the futures of the predicted agents that go
+with it. The selector scores every sample as the closed-loop metrics score a drive
+(``docs/closed_loop.md``, PDM-Closed's use of the nuPlan score), with the sample's own predicted
+agents standing in for the world:
+
+    score = no_collision x drivable x on_route x (w_p progress + w_t ttc + w_c comfort) / sum(w)
+
+- no_collision: 0 if the ego's box overlaps another object's within ``horizon_s`` while the
+  ego moves and the object is not behind it (a hit from behind is not the ego's fault). The
+  objects: the sample's predicted agents (the model predicts the nearest few, within 10 m now)
+  and every other object the model sees, at constant velocity from its state now;
+- drivable: 0 if a corner of the ego's box lies more than ``margin_m`` beyond the road edges
+  (:class:`~flowplan.data.lanes.RoadEdges`, the metrics' ruler; 1 without a map);
+- on_route: 1 while the plan stays within ``route_m`` of the route's centre line, 0.5 within
+  twice that, else 0 (1 without a route);
+- progress: the plan's distance along the route (its path length without one), over the best
+  sample's;
+- ttc: 0 if the ego's box, stretched ahead by its speed times ``ttc_s``, overlaps one of those
+  objects within ``horizon_s`` (the ego would close on it within ``ttc_s``);
+- comfort: the plan passes nuPlan's comfort bounds (:func:`~flowplan.core.comfort.comfortable`).
+
+Ties (within 1e-6) go to the sample whose end is nearest the goal, the planner's choice without
+a selector. Shapes: K samples, N predicted agents, T future steps; ego frame unless noted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flowplan.core.comfort import comfortable, path_headings
+from flowplan.core.constants import DT
+from flowplan.core.geometry import box_corners, boxes_overlap
+from flowplan.data.features import AgentChannel, State, from_ego_frame
+from flowplan.data.lanes import Polyline, RoadEdges
+
+
+@dataclass(frozen=True)
+class SelectConfig:
+    """What the selector weighs (module docstring)."""
+
+    samples: int = 8  # K the method plans with when the caller asks for fewer
+    horizon_s: float = 4.0
+    ttc_s: float = 1.0
+    margin_m: float = 0.3
+    route_m: float = 1.5
+    w_progress: float = 5.0
+    w_ttc: float = 5.0
+    w_comfort: float = 2.0
+
+
+@dataclass(frozen=True)
+class Scored:
+    """Per-sample terms (K,) and the chosen sample."""
+
+    score: np.ndarray
+    no_collision: np.ndarray
+    drivable: np.ndarray
+    on_route: np.ndarray
+    progress: np.ndarray
+    ttc: np.ndarray
+    comfort: np.ndarray
+    selected: int
+
+
+class SampleSelector:
+    """Scores the K refined samples of one plan (:func:`score_samples`) and picks the best."""
+
+    def __init__(self, cfg: SelectConfig = SelectConfig()):
+        self.cfg = cfg
+
+    @property
+    def samples(self) -> int:
+        return self.cfg.samples
+
+    def describe(self) -> dict:
+        return {"select": "cost", **{k: getattr(self.cfg, k) for k in SelectConfig.__dataclass_fields__}}
+
+    def select(self, ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarray,
+               edges: RoadEdges | None, route: np.ndarray | None) -> Scored:
+        """``ego`` (K, T, 2) refined plans, ``agents`` (K, N, T, 4) the predicted agents of each
+        sample; ``sample`` the plan's :class:`~flowplan.data.features.Sample` (origin, sizes,
+        which slots are filled); ``edges`` world frame; ``route`` (R, 2) ego frame or None."""
+        return score_samples(ego, agents, sample, goal_xy, edges, route, self.cfg)
+
+
+def _others(agents: np.ndarray, sample, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The objects the ego must not hit over ``steps`` steps: the predicted agents of each
+    sample, and every other context object at constant velocity from its state now (the
+    model predicts only the nearest few, within the paper's R_o). Returns (boxes (K, M, S, 4, 2),
+    centres (K, M, S, 2), filled (M,))."""
+    k, n = agents.shape[:2]
+    ctx = sample.ctx_history[:, -1].astype(np.float64)  # (C, 8) every object now; row 0 the ego
+    size = ctx[:, [AgentChannel.LENGTH, AgentChannel.WIDTH]]
+    h_now = np.arctan2(ctx[:, AgentChannel.SIN_H], ctx[:, AgentChannel.COS_H])
+    rows = np.asarray(sample.agents_ctx_index, np.int64)[:n]
+    predicted = np.asarray(sample.agents_valid, bool)[:n] & (rows >= 0)
+    rest = np.asarray(sample.ctx_valid, bool) & sample.ctx_history_valid[:, -1] & (size > 0).all(-1)
+    rest[0] = False
+    rest[rows[predicted]] = False
+    t = np.arange(1, steps + 1) * DT
+    cv = ctx[rest, None, :2] + ctx[rest, None, 2:4] * t[:, None]  # (M', S, 2)
+    xy = np.concatenate([agents[:, predicted, :steps, :2], np.broadcast_to(cv, (k,) + cv.shape)], 1)
+    v = np.concatenate([agents[:, predicted, :steps, 2:4],
+                        np.broadcast_to(ctx[rest, None, 2:4], (k, int(rest.sum()), steps, 2))], 1)
+    rows_all = np.concatenate([rows[predicted], np.nonzero(rest)[0]])
+    h = np.where(np.hypot(v[..., 0], v[..., 1]) > 0.5, np.arctan2(v[..., 1], v[..., 0]), h_now[rows_all][None, :, None])
+    length = np.broadcast_to(size[rows_all, None, 0], h.shape)
+    width = np.broadcast_to(size[rows_all, None, 1], h.shape)
+    filled = (size[rows_all] > 0).all(-1)
+    return box_corners(xy, h, length, width), xy, filled
+
+
+def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarray, edges: RoadEdges | None,
+                  route: np.ndarray | None, cfg: SelectConfig = SelectConfig()) -> Scored:
+    """The selector's terms and choice (module docstring)."""
+    k, t = ego.shape[:2]
+    steps = min(t, max(1, int(round(cfg.horizon_s / DT))))
+    ego_len = float(sample.ctx_history[0, -1, AgentChannel.LENGTH]) or 4.6
+    ego_wid = float(sample.ctx_history[0, -1, AgentChannel.WIDTH]) or 1.9
+    paths = np.concatenate([np.zeros((k, 1, 2)), ego], 1)  # the ego now is the frame's origin
+    heading0 = 0.0  # the ego frame's x axis is the ego's heading
+    heads = path_headings(paths, heading0)  # (K, T)
+    speed = np.linalg.norm(np.diff(paths, axis=1), axis=-1) / DT  # (K, T)
+    boxes = box_corners(ego, heads, np.full((k, t), ego_len), np.full((k, t), ego_wid))  # (K, T, 4, 2)
+
+    no_col, ttc = np.ones(k), np.ones(k)
+    ab, centres, filled = _others(agents, sample, steps)
+    if filled.any():
+        ab, centres = ab[:, filled], centres[:, filled]  # (K, M, S, 4, 2), (K, M, S, 2)
+        over = boxes_overlap(np.broadcast_to(boxes[:, None, :steps], ab.shape), ab)  # (K, M, S)
+        # a hit from behind, or while the ego stands, is not the ego's doing
+        u = np.stack([np.cos(heads[:, :steps]), np.sin(heads[:, :steps])], -1)
+        behind = ((centres - ego[:, None, :steps]) * u[:, None]).sum(-1) < -0.5 * ego_len
+        moving = speed[:, None, :steps] > 0.5
+        no_col = 1.0 - (over & moving & ~behind).any((1, 2))
+        reach = speed[:, :steps] * cfg.ttc_s  # (K, S)
+        stretched = box_corners(ego[:, :steps] + 0.5 * reach[..., None] * u, heads[:, :steps], ego_len + reach,
+                                np.full_like(reach, ego_wid))
+        close = boxes_overlap(np.broadcast_to(stretched[:, None], ab.shape), ab)
+        ttc = 1.0 - (close & moving & ~behind).any((1, 2))
+
+    drivable = np.ones(k)
+    if edges is not None and not edges.empty:
+        corners = from_ego_frame(boxes.reshape(-1, 2), sample.origin).reshape(boxes.shape)
+        reach = float(np.linalg.norm(boxes, axis=-1).max()) + 20.0  # every edge within 10 m of a corner
+        sd = edges.within(sample.origin[:2], reach).signed_distance(corners)
+        drivable = 1.0 - ((np.abs(sd) <= 10.0) & (sd > cfg.margin_m)).any((1, 2))
+
+    on_route, along = np.ones(k), np.linalg.norm(np.diff(paths, axis=1), axis=-1).sum(1)
+    if route is not None and len(route) >= 2:
+        line = Polyline.of(route)
+        s, d = line.project(ego)  # (K, T)
+        s0, _ = line.project(np.zeros(2))
+        worst = np.abs(d).max(1)
+        on_route = np.where(worst <= cfg.route_m, 1.0, np.where(worst <= 2 * cfg.route_m, 0.5, 0.0))
+        along = np.clip(s[:, -1] - float(s0), 0.0, None)
+    best = along.max()
+    progress = along / best if best > 1.0 else np.ones(k)
+    comfy = comfortable(paths, heading0=heading0).astype(np.float64)
+
+    w = cfg.w_progress + cfg.w_ttc + cfg.w_comfort
+    score = no_col * drivable * on_route * (cfg.w_progress * progress + cfg.w_ttc * ttc + cfg.w_comfort * comfy) / w
+    to_goal = np.linalg.norm(ego[:, -1] - np.asarray(goal_xy, np.float64)[None], axis=1)
+    top = np.nonzero(score >= score.max() - 1e-6)[0]
+    sel = int(top[np.argmin(to_goal[top])])
+    return Scored(score, no_col, drivable, on_route, progress, ttc, comfy, sel)
+
+
+__all__ = ["SampleSelector", "Scored", "SelectConfig", "score_samples"]

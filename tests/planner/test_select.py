@@ -1,0 +1,64 @@
+"""The sample selector (flowplan.planner.select): each term on hand-made plans."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flowplan.data.features import FEATURE_PRESETS
+from flowplan.data.lanes import LaneIndex, RoadEdges
+from flowplan.planner.planner import sample_of
+from flowplan.planner.select import score_samples
+
+from roads import road_scene
+
+T = np.arange(1, 81) * 0.1
+
+
+def _scene(x=8.0, v=8.0):
+    sc = road_scene(agents=[(x, 0.0, v, 1)])  # a car ahead in the ego's lane
+    return sc, sample_of(sc, FEATURE_PRESETS["cpu-small"]), RoadEdges.of(sc.map, LaneIndex(sc.map))
+
+
+def _agent(x):
+    a = np.zeros((1, 80, 4))
+    a[0, :, 0] = x
+    a[0, :, 2] = np.gradient(x, 0.1)
+    return a
+
+
+def _ego(y):
+    return np.stack([8.0 * T, np.broadcast_to(y, T.shape)], -1)
+
+
+def test_a_sample_whose_own_agent_it_runs_into_loses():
+    sc, sample, edges = _scene()
+    slots = sample.agents_valid.shape[0]
+    ego = np.stack([_ego(0.0), _ego(0.0)])
+    agents = np.zeros((2, slots, 80, 4))
+    agents[0, :1] = _agent(8.0 + 8.0 * T)  # sample 0: the leader (predicted: within 10 m) drives on
+    agents[1, :1] = _agent(np.full(80, 8.0))  # sample 1: it stands, and the ego drives into it
+    s = score_samples(ego, agents, sample, np.array([64.0, 0.0]), edges, None)
+    assert s.no_collision.tolist() == [1.0, 0.0] and s.ttc[1] == 0.0 and s.selected == 0
+
+
+def test_objects_the_model_does_not_predict_move_at_constant_velocity():
+    sc, sample, edges = _scene(x=20.0, v=2.0)  # 20 m ahead (beyond the predicted 10 m) at 2 m/s
+    assert not sample.agents_valid.any()
+    ego = np.stack([_ego(0.0), 0.25 * _ego(0.0)])  # 8 m/s catches it within 4 s; 2 m/s does not
+    s = score_samples(ego, np.zeros((2, sample.agents_valid.shape[0], 80, 4)), sample, np.array([64.0, 0.0]), edges,
+                      None)
+    assert s.no_collision.tolist() == [0.0, 1.0] and s.selected == 1
+
+
+def test_leaving_the_road_or_the_route_loses_and_progress_decides_the_rest():
+    sc, sample, edges = _scene(x=8.0, v=8.0)
+    slots = sample.agents_valid.shape[0]
+    drift = np.clip(T - 2.0, 0.0, None) * 2.0  # from 2 s on, 2 m/s across: 12 m off at 8 s
+    ego = np.stack([_ego(0.0), _ego(drift), 0.5 * _ego(0.0)])
+    agents = np.zeros((3, slots, 80, 4))
+    agents[:, :1] = _agent(8.0 + 8.0 * T)
+    route = np.stack([np.arange(-10.0, 200.0), np.zeros(210)], -1)
+    s = score_samples(ego, agents, sample, np.array([64.0, 0.0]), edges, route)
+    assert s.drivable.tolist() == [1.0, 0.0, 1.0] and s.on_route.tolist() == [1.0, 0.0, 1.0]
+    assert np.allclose(s.progress[[0, 2]], [1.0, 0.5], atol=0.02)
+    assert s.selected == 0 and s.score[0] > s.score[2] > s.score[1] == 0.0
