@@ -1,10 +1,12 @@
 """Lane-graph queries on a scenario's map: the nearest lane to a pose, routes along lane
-centre lines, and arc-length geometry of a route (world frame, float64).
+centre lines, arc-length geometry of a route, and the road edges as boundaries of the
+drivable area (world frame, float64).
 
 Used by the closed loop (the goal along the route, the IDM planner's centre line, the
-driving-direction and drivable-area metrics); the learned planners never see a route.
+driving-direction and drivable-area metrics) and by the sample selector
+(``flowplan.planner.select``); the networks never see a route.
 
-Shapes: P lane points of all lanes concatenated, R route points.
+Shapes: P lane points of all lanes concatenated, R route points, E road-edge points.
 """
 
 from __future__ import annotations
@@ -266,9 +268,10 @@ class RoadEdges:
           decides which side of the corner is off the road), short switchbacks where pieces
           overlap removed.
         - Two-sided lines: a segment with lane points within ``beside`` m on both sides, or a
-          lane point within 1 m, bounds nothing (a line drawn between two carriageways, a barrier between lanes) and is left
-          out of an open edge, the edge split there; open pieces shorter than ``min_piece`` m
-          go too (their side would reach across the road). Closed edges (islands) stay whole.
+          lane point within 1 m, bounds nothing (a line drawn between two carriageways, a
+          barrier between lanes) and is left out of an open edge, the edge split there; open
+          pieces shorter than ``min_piece`` m go too (their side would reach across the road).
+          Closed edges (islands) stay whole.
         """
         edges = map_features.road_edges
         parts = []
@@ -348,26 +351,22 @@ def _chain(parts: list[np.ndarray], join: float) -> list[np.ndarray]:
                 nxt[i] = j
                 has_prev.add(j)
                 break
-    out, used = [], set()
-    for i in list(range(len(parts))):
-        if i in used or i in has_prev:
-            continue
+    used: set[int] = set()
+
+    def follow(i: int) -> list[np.ndarray]:
         chain, k = [parts[i]], i
         used.add(i)
         while k in nxt and nxt[k] not in used:
             k = nxt[k]
             used.add(k)
             chain.append(parts[k])
-        out.append(_joined(chain))
+        return chain
+
+    out = [_joined(follow(i)) for i in range(len(parts)) if i not in has_prev]
     for i in range(len(parts)):  # rings of open parts (every one has a predecessor)
         if i not in used:
-            chain, k = [parts[i]], i
-            used.add(i)
-            while k in nxt and nxt[k] not in used:
-                k = nxt[k]
-                used.add(k)
-                chain.append(parts[k])
-            out.append(_joined(chain + [chain[0][:1]]))
+            ring = follow(i)
+            out.append(_joined(ring + [ring[0][:1]]))
     return out
 
 
