@@ -25,7 +25,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from flowplan.core.machine import cpu_info
 
 REPO = Path(__file__).resolve().parents[1]
 REAL = REPO.parent / "shared" / "data" / "womd"
@@ -130,6 +129,8 @@ def main() -> None:
     for r in formats:
         print(f"{r['format']:<34}{r['ms_per_sample']:>10.3f}{r['bytes'] / 1e6:>10.2f}")
     args.json.parent.mkdir(parents=True, exist_ok=True)
+    from flowplan.core.machine import cpu_info  # here: the spawned workers re-import this script, and it imports torch
+
     args.json.write_text(json.dumps({"machine": cpu_info(), "meta": {"python": platform.python_version(), "cpus": os.cpu_count(),
                                               "workers": args.workers},
                                      "preprocess": rows, "loader": loader, "formats": formats}, indent=1))

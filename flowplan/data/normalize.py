@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
+
 from flowplan.core.io import write_atomic
 
 MIN_STD = 0.05  # m or m/s: keeps the first future steps from blowing up
@@ -41,9 +41,9 @@ class Normalizer:
         mean, std = self.mean[groups], self.std[groups]
         if slots is None:
             mean, std = mean[0], std[0]
-        if isinstance(like, torch.Tensor):
-            return (torch.as_tensor(mean, dtype=like.dtype, device=like.device),
-                    torch.as_tensor(std, dtype=like.dtype, device=like.device))
+        if hasattr(like, "new_tensor"):  # a torch tensor (this module does not import torch: the
+            # preprocessing workers would pay a second's import for it)
+            return like.new_tensor(mean), like.new_tensor(std)
         dtype = np.asarray(like).dtype
         return mean.astype(dtype, copy=False), std.astype(dtype, copy=False)
 
