@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -143,6 +145,14 @@ def test_rollout_file_round_trip(tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a rollout")
     with pytest.raises(FlowplanError, match="bad.npz"):
         Rollout.load(tmp_path / "bad.npz")
+    # a rollout of another version (before road edges) is driven again; a missing or broken one too
+    assert Rollout.is_current(tmp_path / "r.npz")
+    assert not Rollout.is_current(tmp_path / "bad.npz") and not Rollout.is_current(tmp_path / "none.npz")
+    with np.load(tmp_path / "r.npz", allow_pickle=False) as z:
+        arrays = dict(z)
+    meta = json.loads(str(arrays.pop("meta")))
+    np.savez(tmp_path / "v1.npz", meta=np.array(json.dumps({**meta, "version": 1})), **arrays)
+    assert not Rollout.is_current(tmp_path / "v1.npz") and Rollout.load(tmp_path / "v1.npz").edge_xy is None
 
 
 def test_an_object_appearing_on_the_ego_is_not_its_fault():
