@@ -389,27 +389,19 @@ class RoadEdges:
     def empty(self) -> bool:
         return len(self.xy) == 0
 
-    def near(self, path: np.ndarray, radius: float = 60.0) -> "RoadEdges":
-        """The edges with a point within ``radius`` m of a path (N, 2), whole."""
+    def near(self, points: np.ndarray, radius: float = 60.0) -> "RoadEdges":
+        """The edges that come within ``radius`` m of any of ``points`` (N, 2) (a path, or one
+        position), each whole: a point's signed distance stays the same wherever its nearest
+        edge lies within ``radius`` of some given point."""
         if self.empty:
             return self
-        sub = np.asarray(path, np.float64)[:: max(1, len(path) // 30)]
-        d = cKDTree(sub).query(self.xy)[0]
-        keep = np.isin(self.polyline, np.unique(self.polyline[d < radius]))
+        p = np.asarray(points, np.float64).reshape(-1, 2)
+        d = cKDTree(p[:: max(1, len(p) // 30)]).query(self.xy)[0]
+        # a vertex stands for its segments: half the longer of its two segments is added
+        seg = np.linalg.norm(np.diff(self.xy, axis=0), axis=1) * (np.diff(self.polyline) == 0)
+        half = 0.5 * np.maximum(np.r_[0.0, seg], np.r_[seg, 0.0])
+        keep = np.isin(self.polyline, np.unique(self.polyline[d < radius + half]))
         return RoadEdges(self.xy[keep], self.polyline[keep])
-
-    def within(self, centre: np.ndarray, radius: float) -> "RoadEdges":
-        """The edges' points within ``radius`` m of ``centre`` (2,), each run of consecutive kept
-        points its own polyline: the same signed distance for every point nearer to ``centre``
-        than ``radius`` minus its distance to the road's edge."""
-        if self.empty:
-            return self
-        keep = np.linalg.norm(self.xy - np.asarray(centre, np.float64)[:2], axis=1) <= radius
-        idx = np.nonzero(keep)[0]
-        if not len(idx):
-            return RoadEdges(np.zeros((0, 2)), np.zeros(0, np.int64))
-        new = np.r_[True, (np.diff(idx) != 1) | (np.diff(self.polyline[idx]) != 0)]
-        return RoadEdges(self.xy[idx], np.cumsum(new) - 1)
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """(...,) metres from points (..., 2) to the nearest edge: negative on the road side,

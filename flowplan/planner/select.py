@@ -147,7 +147,7 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
     if edges is not None and not edges.empty:
         corners = from_ego_frame(boxes.reshape(-1, 2), sample.origin).reshape(boxes.shape)
         reach = float(np.linalg.norm(boxes, axis=-1).max()) + 20.0  # every edge within 10 m of a corner
-        sd = edges.within(sample.origin[:2], reach).signed_distance(corners)
+        sd = edges.near(sample.origin[None, :2], reach).signed_distance(corners)
         drivable = 1.0 - ((np.abs(sd) <= 10.0) & (sd > cfg.margin_m)).any((1, 2))
 
     on_route, along = np.ones(k), np.linalg.norm(np.diff(paths, axis=1), axis=-1).sum(1)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from functools import cached_property
+
 import numpy as np
 
 from flowplan.core.constants import CURRENT_INDEX, DT, FUTURE
@@ -76,7 +78,6 @@ class ReplaySim:
         self.lanes = LaneIndex(scenario.map)
         if self.lanes.empty:
             raise NotDrivable("no_lanes", "the map has no lanes")
-        self.edges = RoadEdges.of(scenario.map, self.lanes)
         ok = tr.valid[ego, start:]
         steps = start + np.nonzero(ok)[0]
         self.expert_xy = tr.xyz[ego, :, :2].copy()
@@ -90,6 +91,12 @@ class ReplaySim:
         self._reactive: list[_Reactive] = self._reactive_agents() if agents == "idm" else []
         # the ego's logged future is the expert's, not the world's: the sim writes the ego from now on
         self.world.valid[ego, start + 1:] = False
+
+    @cached_property
+    def edges(self) -> RoadEdges:
+        """The map's road edges (the metrics' ruler), built when the rollout asks: a scene probed
+        for drivability only never pays for them."""
+        return RoadEdges.of(self.world.map, self.lanes)
 
     def describe(self) -> dict:
         return {"sim": self.kind, "agents": self.agents_mode, "goal": self.goal_mode, "ticks": self.ticks,

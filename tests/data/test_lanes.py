@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flowplan.data.lanes import LaneIndex, Polyline, route_along, signed_distance_to_boundary
+from flowplan.data.lanes import LaneIndex, Polyline, RoadEdges, route_along, signed_distance_to_boundary
 from roads import straight_road
 
 
@@ -68,11 +68,20 @@ def test_map_end_marks_where_lanes_leave_the_map():
     assert end[0] == -1 and end[-1] == 1 and (end[1:-1] == 0).all()  # lanes 1 -> 2: one start, one end
 
 
-def test_road_edges_within_a_radius_keep_the_signed_distance():
-    e = _edges(straight_road())
-    near = e.within(np.array([100.0, 0.0]), 30.0)
-    q = np.array([[100.0, 0.0], [110.0, 4.0], [95.0, -3.0]])
-    assert len(near.xy) < len(e.xy) and np.allclose(near.signed_distance(q), e.signed_distance(q))
+def test_road_edges_near_points_keep_the_signed_distance():
+    import dataclasses
+    from flowplan.data.types import Polylines
+    m = straight_road()
+    # beside the road's two edges, a far one and one of a single 200 m segment whose ends are far
+    far = np.array([[0.0, 90.0, 0.0], [50.0, 90.0, 0.0], [-100.0, -6.0, 0.0], [100.0, -6.0, 0.0]])
+    extra = Polylines(np.array([30, 31], np.int64), np.ones(2, np.int16), far, np.array([0, 2, 4], np.int64))
+    both = Polylines(np.r_[m.road_edges.feature_id, extra.feature_id], np.r_[m.road_edges.type, extra.type],
+                     np.concatenate([m.road_edges.points, far]), np.r_[m.road_edges.offsets, m.road_edges.offsets[-1] + [2, 4]])
+    e = RoadEdges.of(dataclasses.replace(m, road_edges=both), LaneIndex(m))
+    near = e.near(np.array([[0.0, 0.0]]), 30.0)
+    q = np.array([[0.0, 0.0], [10.0, 4.0], [-5.0, -3.0], [0.0, -5.0]])
+    assert len(np.unique(near.polyline)) == len(np.unique(e.polyline)) - 1  # only the far edge goes
+    assert np.allclose(near.signed_distance(q), e.signed_distance(q))
 
 
 def _sd(points, *polylines):
