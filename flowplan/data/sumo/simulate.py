@@ -47,7 +47,7 @@ def _vtypes_xml() -> str:
         rows.append(
             f'    <vType id="{tid}" vClass="{vclass}" probability="{prob}" carFollowModel="{cf}" '
             f'length="{length}" width="{width}" height="{height}" speedFactor="normc(1,0.1,0.6,1.4)" '
-            f'lcMaxSpeedLatStanding="0.4" lcStrategic="1" lcCooperative="1" {extra}/>'
+            f'lcMaxSpeedLatStanding="0" lcStrategic="1" lcCooperative="1" {extra}/>'
         )
     return '<additional>\n  <vTypeDistribution id="mix">\n' + "\n".join(rows) + "\n  </vTypeDistribution>\n" \
         '  <vType id="ped" vClass="pedestrian" length="0.5" width="0.6" height="1.75"/>\n</additional>\n'
