@@ -2,9 +2,9 @@
 centre lines, arc-length geometry of a route, and the road edges as boundaries of the
 drivable area (world frame, float64).
 
-Used by the closed loop (the goal along the route, the IDM planner's centre line, the
-driving-direction and drivable-area metrics) and by the sample selector
-(``flowplan.planner.select``); the networks never see a route.
+Used by the features (the route a network sees: :func:`route_along` on the logged future in
+training), the closed loop (the goal along the route, the IDM planner's centre line, the
+driving-direction and drivable-area metrics) and the sample selector (``flowplan.planner.select``).
 
 Shapes: P lane points of all lanes concatenated, R route points, E road-edge points.
 """
@@ -22,6 +22,8 @@ from flowplan.data.types import MapFeatures
 MPH = 0.44704  # m/s per mph
 #: half the width of a lane where the map does not say (WOMD lanes have no width; US lanes are ~3.6 m)
 LANE_HALF_WIDTH = 1.8
+#: metres between a lane's end and its exit lane's start beyond which the two do not connect
+MAX_LANE_GAP = 5.0
 
 
 def _segment_d2(p: np.ndarray, a: np.ndarray, ab: np.ndarray, l2: np.ndarray) -> np.ndarray:
@@ -196,12 +198,16 @@ class LaneIndex:
         self.row_of_id = {int(f): i for i, f in enumerate(lanes.feature_id)}
         pts = lanes.points[:, :2].astype(np.float64)
         lane_of_point = np.repeat(np.arange(len(lanes)), lanes.lengths())
-        tan = np.zeros_like(pts)
-        for i in range(len(lanes)):
-            a, b = lanes.offsets[i], lanes.offsets[i + 1]
-            if b - a >= 2:
-                d = np.gradient(pts[a:b], axis=0)
-                tan[a:b] = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+        # np.gradient within each lane, all lanes at once: central differences inside a lane,
+        # one-sided at its ends, zero for a lane of one point
+        same_prev = np.r_[False, lane_of_point[1:] == lane_of_point[:-1]]
+        same_next = np.r_[lane_of_point[:-1] == lane_of_point[1:], False]
+        nxt = np.concatenate([pts[1:], pts[-1:]]) if len(pts) else pts
+        prv = np.concatenate([pts[:1], pts[:-1]]) if len(pts) else pts
+        both = (same_prev & same_next)[:, None]
+        d = np.where(both, (nxt - prv) / 2, np.where(same_next[:, None], nxt - pts,
+                                                      np.where(same_prev[:, None], pts - prv, 0.0)))
+        tan = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         self.points, self.tangent, self.lane_of_point = pts, tan, lane_of_point
         self.heading = np.arctan2(tan[:, 1], tan[:, 0])
         self.tree = cKDTree(pts) if len(pts) else None
@@ -231,17 +237,25 @@ class LaneIndex:
                 max_heading: float = np.pi / 3, k: int = 16) -> int:
         """Index of the nearest lane point within ``max_dist`` (and, with ``heading``, whose
         direction is within ``max_heading``), or -1."""
-        if self.tree is None:
-            return -1
-        dist, idx = self.tree.query(np.asarray(xy, np.float64), k=min(k, len(self.points)),
-                                    distance_upper_bound=max_dist)
-        dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
-        for d, i in zip(dist, idx):
-            if not np.isfinite(d):
-                break
-            if heading is None or abs(wrap_angle(self.heading[i] - heading)) <= max_heading:
-                return int(i)
-        return -1
+        return int(self.nearest_many(np.asarray(xy, np.float64)[None], None if heading is None else np.array([heading]),
+                                     max_dist=max_dist, max_heading=max_heading, k=k)[0])
+
+    def nearest_many(self, xy: np.ndarray, heading: np.ndarray | None = None, *, max_dist: float = 5.0,
+                     max_heading: float = np.pi / 3, k: int = 16) -> np.ndarray:
+        """:meth:`nearest` of each of N points (N, 2) (headings (N,) or None) in one tree query: (N,) int."""
+        xy = np.asarray(xy, np.float64).reshape(-1, 2)
+        if self.tree is None or len(xy) == 0:
+            return np.full(len(xy), -1, np.int64)
+        kk = min(k, len(self.points))
+        dist, idx = self.tree.query(xy, k=kk, distance_upper_bound=max_dist)
+        dist, idx = dist.reshape(len(xy), kk), idx.reshape(len(xy), kk)
+        ok = np.isfinite(dist)  # sorted by distance; misses (inf) come last
+        if heading is not None:
+            h = self.heading[np.where(ok, idx, 0)]
+            ok &= np.abs(wrap_angle(h - np.asarray(heading, np.float64)[:, None])) <= max_heading
+        first = ok.argmax(1)
+        rows = np.arange(len(xy))
+        return np.where(ok[rows, first], idx[rows, first], -1).astype(np.int64)
 
     def distance(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance (...,) from points (..., 2) to the nearest lane point, and that point's index
@@ -266,7 +280,8 @@ class LaneIndex:
 
     def extend(self, point: int, length: float, toward: np.ndarray | None = None) -> np.ndarray:
         """(R, 2) centre line from lane point ``point`` forward along exit lanes for ``length``
-        metres; at a fork the exit whose end is nearest ``toward`` (or the straightest)."""
+        metres; at a fork the exit whose end is nearest ``toward`` (or the straightest). Exits that
+        start more than :data:`MAX_LANE_GAP` from the lane's end are not followed."""
         row = int(self.lane_of_point[point])
         start = point - int(self.lanes.offsets[row])
         out = [self.lane_points(row)[start:]]
@@ -275,10 +290,12 @@ class LaneIndex:
         while total < length:
             exits = [self.row_of_id[int(e)] for e in self.lanes.exit_lanes[row] if int(e) in self.row_of_id] \
                 if len(self.lanes.exit_lanes) else []
-            exits = [e for e in exits if e not in seen and len(self.lane_points(e)) >= 2]
+            last = out[-1][-1]
+            # an exit lane that starts away from this lane's end is a map error, not a continuation
+            exits = [e for e in exits if e not in seen and len(self.lane_points(e)) >= 2
+                     and float(np.linalg.norm(self.lane_points(e)[0] - last)) <= MAX_LANE_GAP]
             if not exits:
                 break
-            last = out[-1][-1]
             h_last = np.arctan2(*(out[-1][-1] - out[-1][-2])[::-1]) if len(out[-1]) >= 2 else 0.0
 
             def cost(e):
@@ -302,15 +319,10 @@ def route_along(index: LaneIndex, path_xy: np.ndarray, path_heading: np.ndarray,
     path point snapped to its nearest heading-aligned lane, then extended ``extend_m`` metres
     along exit lanes from where the path ends. None when the path's start has no lane within
     ``max_dist`` (the scene cannot be driven on its map)."""
-    snapped = []
-    for p, h in zip(path_xy, path_heading):
-        i = index.nearest(p, float(h), max_dist=max_dist)
-        if i >= 0:
-            snapped.append(i)
-        elif not snapped:
-            return None
-    if not snapped:
+    near = index.nearest_many(path_xy, np.asarray(path_heading, np.float64), max_dist=max_dist)
+    if len(near) == 0 or near[0] < 0:
         return None
+    snapped = near[near >= 0].tolist()
     pts = index.points[np.array(snapped)]
     # snapping can step back along a lane (points 1 m apart, a slow car); keep forward progress only
     keep = [0]
