@@ -207,6 +207,10 @@ def _add_plan(sub) -> None:
                         "consistency-guided, transformer)")
     p.add_argument("--index", type=int, default=None, help="0-based scenario index across the inputs")
     p.add_argument("--goal", default=None, help="x,y[,heading] in the world frame: replaces the recorded goal")
+    p.add_argument("--route", default=None,
+                   help="the route to follow: lanes:ID,ID,... (lane ids in driving order) or x,y;x,y;... (world "
+                        "polyline; --route=-5,0;... when it starts negative); default: the lanes the log drives "
+                        "(no --goal) or the lanes towards --goal")
     p.add_argument("--samples", type=int, default=1, help="K samples (default 1)")
     p.add_argument("--seed", type=int, default=0, help="sampler noise seed (same seed: identical plan)")
     p.add_argument("--out", required=True, help="plan.json")

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from flowplan.checkpoint import load_checkpoint
+from flowplan.core.constants import FUTURE
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
 from flowplan.data.sources import iter_scenario_records
@@ -26,6 +30,55 @@ def parse_goal(text: str | None):
     if len(vals) not in (2, 3):
         raise FlowplanError(f"--goal {text!r}: expected x,y or x,y,heading (world frame, m and rad)")
     return Goal(vals[0], vals[1], vals[2] if len(vals) == 3 else None)
+
+
+def parse_route(text: str | None):
+    """``lanes:ID,ID,...`` (lane feature ids, in driving order) or ``x,y;x,y;...`` (a world-frame
+    polyline, at least two points) -> ("lanes", ids) / ("points", (R, 2) array), or None."""
+    if text is None:
+        return None
+    try:
+        if text.startswith("lanes:"):
+            ids = [int(v) for v in text[len("lanes:"):].split(",") if v.strip()]
+            if ids:
+                return "lanes", ids
+        else:
+            pts = np.array([[float(v) for v in p.split(",")] for p in text.split(";") if p.strip()], np.float64)
+            if pts.ndim == 2 and pts.shape[1] == 2 and len(pts) >= 2:
+                return "points", pts
+    except ValueError:
+        pass
+    raise FlowplanError(f"--route {text!r}: expected lanes:ID,ID,... or x,y;x,y;... (world frame, >= 2 points)")
+
+
+def route_of(scenario, route) -> np.ndarray:
+    """(R, 2) world-frame centre line of a parsed ``--route`` in ``scenario`` (lane ids joined in order)."""
+    kind, value = route
+    if kind == "points":
+        return value
+    lanes = scenario.map.lanes
+    rows = {int(f): i for i, f in enumerate(lanes.feature_id)}
+    missing = [i for i in value if i not in rows]
+    if missing:
+        raise FlowplanError(f"--route: lane id(s) {', '.join(map(str, missing))} not in the map")
+    return np.concatenate([lanes.polyline(rows[i])[:, :2] for i in value]).astype(np.float64)
+
+
+def goal_with_route(scenario, goal: Goal | None, route) -> Goal | None:
+    """``goal`` with the ``--route`` of this scenario; without --goal the recorded goal (the
+    SDC's logged pose 8 s ahead), which the scene must then record."""
+    if route is None:
+        return goal
+    xy = route_of(scenario, route)
+    if goal is None:
+        tr, last = scenario.tracks, scenario.current_time_index + FUTURE
+        sdc = scenario.sdc_index
+        if last >= scenario.num_steps or not tr.valid[sdc, last]:
+            raise FlowplanError("--route without --goal needs the SDC's recorded pose 8 s ahead; give --goal x,y")
+        v = tr.velocity[sdc, last].astype(np.float64)
+        goal = Goal(float(tr.xyz[sdc, last, 0]), float(tr.xyz[sdc, last, 1]), float(tr.heading[sdc, last]),
+                    float(np.hypot(*v)))
+    return replace(goal, route=xy)
 
 
 def sampler_from_args(args):
@@ -74,6 +127,7 @@ def run_plan(args) -> int:
         raise FlowplanError("--samples must be >= 1")
     planner = planner_from_args(args)
     goal = parse_goal(args.goal)
+    route = parse_route(args.route)
     records = list(iter_scenario_records([args.path], skip_bad=args.skip_bad))
     if args.index is not None:
         if not 0 <= args.index < len(records):
@@ -82,7 +136,8 @@ def run_plan(args) -> int:
     plans, pngs = [], []
     for n, rec in enumerate(records):
         try:
-            plan = planner.plan(rec.scenario, goal=goal, num_samples=args.samples, seed=args.seed)
+            plan = planner.plan(rec.scenario, goal=goal_with_route(rec.scenario, goal, route),
+                                num_samples=args.samples, seed=args.seed)
         except FlowplanError as e:
             raise FlowplanError(f"{rec.path} record {rec.index}: {e}") from None
         plans.append(plan)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from flowplan.data.features import MapType, sample_spec
+from flowplan.data.features import CACHE_FORMAT, MapType, sample_spec
 from flowplan.core.errors import FlowplanError
 from flowplan.data.features import FeatureConfig
 from flowplan.data.features import Sample
@@ -34,6 +34,9 @@ class CacheDataset(torch.utils.data.Dataset):
         if not meta_path.exists():
             raise FlowplanError(f"{self.root}: not a flowplan cache (no meta.json); run flowplan preprocess")
         self.meta = json.loads(meta_path.read_text())
+        if self.meta.get("format") != CACHE_FORMAT:
+            raise FlowplanError(f"{meta_path}: cache format {self.meta.get('format')!r}, this flowplan reads "
+                                f"{CACHE_FORMAT!r} (samples gained the route); rebuild it with flowplan preprocess")
 
         self.features = FeatureConfig(**self.meta["features"])
         self.fields = list(sample_spec(self.features))
@@ -83,6 +86,21 @@ class CacheDataset(torch.utils.data.Dataset):
                       **{k: item[k] for k in Sample.array_fields()})
 
 
+def polyline_point_features(p: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """(..., P, 6) of polyline points p (..., P, 2) valid where v (..., P): x, y, unit direction
+    to the next point (last point: from the previous), previous point x, y (first point:
+    itself); zeros where invalid."""
+    nxt = torch.cat([p[..., 1:, :], p[..., -1:, :]], dim=-2)
+    nxt_valid = torch.cat([v[..., 1:], torch.zeros_like(v[..., :1])], dim=-1)
+    prev = torch.cat([p[..., :1, :], p[..., :-1, :]], dim=-2)
+    prev_valid = torch.cat([torch.zeros_like(v[..., :1]), v[..., :-1]], dim=-1)
+    prev = torch.where(prev_valid[..., None], prev, p)
+    d = torch.where(nxt_valid[..., None], nxt - p, p - prev)
+    d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+    out = torch.cat([p, d, prev], dim=-1)
+    return out * v[..., None]
+
+
 @dataclass(frozen=True)
 class SceneBatch:
     """A batch of B samples as torch tensors (shapes as in :class:`~flowplan.data.features.Sample`
@@ -116,6 +134,8 @@ class SceneBatch:
     map_light: torch.Tensor
     map_valid: torch.Tensor
     goal: torch.Tensor
+    route: torch.Tensor
+    route_valid: torch.Tensor
     origin: torch.Tensor
 
     @property
@@ -134,19 +154,8 @@ class SceneBatch:
         return torch.cat([self.ego_future_valid[:, None], agents], dim=1)
 
     def map_point_features(self) -> torch.Tensor:
-        """(B, M, P, 6): x, y, unit direction to the next point (last point: from
-        the previous), previous point x, y (first point: itself); zeros where invalid."""
-        p = self.map_points
-        v = self.map_points_valid
-        nxt = torch.cat([p[:, :, 1:], p[:, :, -1:]], dim=2)
-        nxt_valid = torch.cat([v[:, :, 1:], torch.zeros_like(v[:, :, :1])], dim=2)
-        prev = torch.cat([p[:, :, :1], p[:, :, :-1]], dim=2)
-        prev_valid = torch.cat([torch.zeros_like(v[:, :, :1]), v[:, :, :-1]], dim=2)
-        prev = torch.where(prev_valid[..., None], prev, p)
-        d = torch.where(nxt_valid[..., None], nxt - p, p - prev)
-        d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-6)
-        out = torch.cat([p, d, prev], dim=-1)
-        return out * v[..., None]
+        """(B, M, P, 6): :func:`polyline_point_features` of the map polylines."""
+        return polyline_point_features(self.map_points, self.map_points_valid)
 
     def map_type_onehot(self) -> torch.Tensor:
         """(B, M, len(MapType)) float one-hot of :attr:`map_type` (zeros where invalid)."""

@@ -22,6 +22,7 @@ import numpy as np
 
 from flowplan.core.constants import AGENT_RADIUS, FUTURE, HISTORY, NUM_AGENTS
 from flowplan.core.geometry import wrap_angle
+from flowplan.data.lanes import LaneIndex, Polyline, route_along
 from flowplan.data.types import ObjectType, Scenario, SignalState
 
 
@@ -99,6 +100,9 @@ for _s, _l in {SignalState.ARROW_STOP: LightState.STOP, SignalState.STOP: LightS
     _LIGHT_OF_SIGNAL[_s] = _l
 
 
+#: the layout of a cache's samples (its ``meta.json`` "format"); /2: samples hold the route
+CACHE_FORMAT = "flowplan-cache/2"
+
 #: metres (ego frame) or m/s: a larger value in a sample is a data error, and the sample is skipped
 MAX_ABS_STATE = 5000.0
 
@@ -115,6 +119,8 @@ class FeatureConfig:
     num_polylines: int = 256  # N_m
     points_per_polyline: int = 20  # L
     split_gap: float = 1.0  # split polylines where points are further apart than this
+    route_points: int = 64  # R points of the route ahead of the ego ...
+    route_spacing: float = 2.5  # ... this many metres apart (64 x 2.5 m: 8 s at 20 m/s)
 
 
 FEATURE_PRESETS = {
@@ -142,6 +148,11 @@ class Sample:
     (M,) int8 :class:`MapType`; map_light (M,) int8 :class:`LightState`;
     map_valid (M,).
     goal (6,) float32 :class:`GoalChannel`: the ego's state at the last future step.
+    route (R, 2) float32 x, y: the route's centre line ahead of the ego, from the ego's projection
+    onto it, ``route_spacing`` metres apart; route_valid (R,) a prefix (the route can end; all
+    False where a scene has no route: no lane near the ego). In training the route is the lane
+    sequence the logged future drives along (:func:`~flowplan.data.lanes.route_along`); online the
+    simulator's or the user's.
     origin (3,) float64 world x, y, heading of the ego frame.
     map_ids (M,) int64, not stored: each map slot's chunk of the map's :class:`StaticMap`
     (-1: empty slot), what an online planner keys its per-polyline cache on; None for samples
@@ -174,6 +185,8 @@ class Sample:
     map_light: np.ndarray
     map_valid: np.ndarray
     goal: np.ndarray
+    route: np.ndarray
+    route_valid: np.ndarray
     origin: np.ndarray
     map_ids: np.ndarray | None = None
 
@@ -199,7 +212,8 @@ def sample_spec(cfg: FeatureConfig) -> dict[str, tuple[tuple[int, ...], np.dtype
         "ctx_type": ((c,), i8), "ctx_valid": ((c,), b),
         "map_points": ((m, p, 2), f32), "map_points_valid": ((m, p), b),
         "map_type": ((m,), i8), "map_light": ((m,), i8), "map_valid": ((m,), b),
-        "goal": ((len(GoalChannel),), f32), "origin": ((3,), np.dtype(np.float64)),
+        "goal": ((len(GoalChannel),), f32), "route": ((cfg.route_points, 2), f32),
+        "route_valid": ((cfg.route_points,), b), "origin": ((3,), np.dtype(np.float64)),
     }
 
 
@@ -460,6 +474,50 @@ def map_polylines(scenario: Scenario, origin: np.ndarray, cfg: FeatureConfig, st
     return (pts, pvalid, mtype, light, mvalid) + ((ids_out,) if with_ids else ())
 
 
+# ------------------------------------------------------------------- route
+
+
+#: metres a route is continued straight back before its first point (:func:`route_ahead`)
+ROUTE_BACK = 10.0
+
+
+def route_ahead(route: np.ndarray | Polyline | None, origin: np.ndarray, cfg: FeatureConfig):
+    """((R, 2) float32 ego-frame points, (R,) valid) of a world-frame route centre line (a
+    :class:`~flowplan.data.lanes.Polyline` or (N, 2) points): from the ego's projection onto it
+    forward, ``cfg.route_spacing`` metres apart, valid up to the route's end. All invalid for no
+    route (or a route of fewer than two points)."""
+    r = cfg.route_points
+    pts, valid = np.zeros((r, 2), np.float32), np.zeros(r, bool)
+    if route is None:
+        return pts, valid
+    line = route if isinstance(route, Polyline) else Polyline.of(route)
+    if len(line.xy) < 2:
+        return pts, valid
+    # a route found from the ego's nearest lane point can start a little ahead of the ego: continue
+    # it straight back, so the ego projects onto it rather than onto its first point
+    back = line.xy[0] - (line.xy[1] - line.xy[0]) / max(float(np.linalg.norm(line.xy[1] - line.xy[0])), 1e-9) * ROUTE_BACK
+    line = Polyline(np.concatenate([back[None], line.xy]), np.r_[0.0, line.s + ROUTE_BACK])
+    s0, _ = line.project(origin[None, :2])
+    s = float(s0[0]) + np.arange(r) * cfg.route_spacing
+    valid[:] = s <= line.length + 1e-6
+    xy, _ = line.at(s)
+    pts[valid] = to_ego_frame(xy[valid], origin)
+    return pts, valid
+
+
+def logged_route(scenario: Scenario, ego: int, cfg: FeatureConfig, lanes: LaneIndex | None = None) -> Polyline | None:
+    """The training route: the lanes the ego's logged path from now to the end of its future
+    drives along (:func:`~flowplan.data.lanes.route_along`, the route finder the simulators use),
+    or None where the scene has no lane near the ego."""
+    tr, cur = scenario.tracks, scenario.current_time_index
+    steps = np.arange(cur, min(cur + cfg.future + 1, scenario.num_steps))
+    steps = steps[tr.valid[ego, steps]]
+    lanes = lanes if lanes is not None else LaneIndex(scenario.map)
+    if lanes.empty or len(steps) == 0:
+        return None
+    return route_along(lanes, tr.xyz[ego, steps, :2], tr.heading[ego, steps])
+
+
 # ----------------------------------------------------------------- samples
 
 
@@ -476,7 +534,8 @@ def ego_candidates(scenario: Scenario, mode: str) -> list[int]:
 
 def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCounter | None = None, *,
                 goal: np.ndarray | None = None, map_cache: MapCache | None = None,
-                future: bool = True) -> Sample | None:
+                future: bool = True, route: np.ndarray | Polyline | None = None,
+                lanes: LaneIndex | None = None) -> Sample | None:
     """The sample for ``ego`` (a track index) at the scenario's current step, or None (reason
     counted in ``skips``). The one feature function of training, evaluation and driving.
 
@@ -486,7 +545,10 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     and the future arrays hold whatever the scenario records (their masks say what).
     ``map_cache``: reuse the map's ego-independent part across calls (same result).
     ``future=False`` (with a ``goal``): leave the future arrays empty (all invalid) -- a planner
-    reads none of them, and the futures of the 64 context agents were a third of a tick's features."""
+    reads none of them, and the futures of the 64 context agents were a third of a tick's features.
+    ``route``: the world-frame route centre line (online: the simulator's or the user's); None
+    with ``goal`` None: the logged route (:func:`logged_route`, on ``lanes`` if given); None with
+    a goal: no route (the sample's route is all invalid)."""
     if not future and goal is None:
         raise ValueError("make_sample(future=False) needs a goal: without one the goal is read from the future")
     tr = scenario.tracks
@@ -562,6 +624,7 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     static = map_cache.get(scenario, cfg) if map_cache is not None else None
     mp, mpv, mt, ml, mv, mids = map_polylines(scenario, origin, cfg, static, with_ids=True)
 
+    goal_given = goal is not None
     if goal is None:
         last = fut[-1]
         g_pos, g_vel, g_head = tr.xyz[ego, last, :2], tr.velocity[ego, last], float(tr.heading[ego, last])
@@ -573,6 +636,10 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     g_h = float(wrap_angle(g_head - origin[2]))
     goal = np.array([g_xy[0], g_xy[1], np.cos(g_h), np.sin(g_h), g_v[0], g_v[1]], np.float32)
 
+    if route is None and goal_given is False:
+        route = logged_route(scenario, ego, cfg, lanes)
+    route_xy, route_valid = route_ahead(route, origin, cfg)
+
     ooi = set(scenario.objects_of_interest.tolist())
     interactive = int(tr.id[ego]) in ooi  # docs/design.md section 5: objects_of_interest involving the ego
     return Sample(
@@ -583,15 +650,16 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
         ctx_history=ctx_h, ctx_history_valid=ctx_hv, ctx_future=ctx_f, ctx_future_valid=ctx_fv,
         ctx_type=ctx_type, ctx_valid=ctx_valid,
         map_points=mp, map_points_valid=mpv, map_type=mt, map_light=ml, map_valid=mv,
-        goal=goal, origin=origin, map_ids=mids,
+        goal=goal, route=route_xy, route_valid=route_valid, origin=origin, map_ids=mids,
     )
 
 
 def make_samples(scenario: Scenario, cfg: FeatureConfig, ego_mode: str = "sdc",
                  skips: SkipCounter | None = None) -> list[Sample]:
     out = []
+    lanes = LaneIndex(scenario.map)  # one lane index for every ego's route
     for ego in ego_candidates(scenario, ego_mode):
-        s = make_sample(scenario, ego, cfg, skips)
+        s = make_sample(scenario, ego, cfg, skips, lanes=lanes)
         if s is not None:
             out.append(s)
     return out

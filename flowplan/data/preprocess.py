@@ -37,13 +37,13 @@ import numpy as np
 
 from flowplan.core.io import write_atomic
 from flowplan.core.progress import progress as progress_bar
-from flowplan.data.features import FeatureConfig, Sample, SkipCounter, make_samples, sample_spec
+from flowplan.data.features import CACHE_FORMAT, FeatureConfig, Sample, SkipCounter, make_samples, sample_spec
 from flowplan.data.scenarionet.decode import WindowConfig
 from flowplan.data.sources import ReadSummary, Source, expand_sources, iter_source
 from flowplan.core.errors import FlowplanError, RecordError
 from flowplan.data.normalize import fit_normalizer
 
-FORMAT = "flowplan-cache/1"
+FORMAT = CACHE_FORMAT
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
 from flowplan.data.features import (FeatureConfig, GoalChannel, MapCache, Sample, SkipCounter, State,
                                     from_ego_frame, make_sample, to_ego_frame)
+from flowplan.data.lanes import LaneIndex
 from flowplan.data.types import Scenario
 from flowplan.model.inputs import EncoderInputs
 from flowplan.model.space import TrajectorySpace
@@ -38,7 +39,8 @@ class Goal:
     heading: float | None = None
     speed: float | None = None
     #: (R, 2) world-frame centre line of the route the goal lies on (the ego's lane sequence),
-    #: for planners that follow lanes (``idm``, the route corridor); the networks see only the goal pose
+    #: what the networks see as their route and what planners that follow lanes follow (``idm``, the
+    #: route corridor); None: the lanes from the ego's towards the goal (:func:`route_towards`)
     route: np.ndarray | None = field(default=None, compare=False)
 
     def pose(self, ego_xy: np.ndarray, ego_speed: float) -> np.ndarray:
@@ -166,7 +168,7 @@ class ScenePlanner:
 
     def __init__(self, backend, features: FeatureConfig, space: TrajectorySpace, generator, refiner=None, *,
                  future: int = FUTURE, num_agents: int = NUM_AGENTS, name: str = "custom", first_sample: str = "mode",
-                 selector: SampleSelector | None = None):
+                 selector: SampleSelector | None = None, conditioning: str = "goal"):
         if first_sample not in FIRST_SAMPLE:
             raise FlowplanError(f"first_sample {first_sample!r}: one of {', '.join(FIRST_SAMPLE)}")
         self.first_sample = first_sample
@@ -181,6 +183,8 @@ class ScenePlanner:
         #: picks the driven sample by the scored prediction (None: the one nearest the goal), and
         #: plans with at least its K samples
         self.selector = selector
+        #: "goal": the network sees the goal pose; "route": the route alone (an all-zero goal vector)
+        self.conditioning = conditioning
 
     # ------------------------------------------------------------------ inputs
     def sample_of(self, scenario: Scenario, ego: int | None = None) -> Sample:
@@ -232,12 +236,15 @@ class ScenePlanner:
         state = PlanState() if state is None else state
         caches = state.caches
         t_start = time.perf_counter()
-        sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal,
-                                                                    map_cache=caches.map_features, future=False)
+        sample = scene if isinstance(scene, Sample) else sample_of(
+            scene, self.features, goal=goal, map_cache=caches.map_features, future=False,
+            lanes=caches.lanes.get(scene) if goal is not None and goal.route is None else None)
         g = sample.goal if goal is None else self.goal_vector(sample, goal)
         batch = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t_feat = time.perf_counter()
         goal_t = torch.from_numpy(np.asarray(g, np.float32))[None]
+        if self.conditioning == "route":
+            goal_t = torch.zeros_like(goal_t)  # no goal: the network plans from its route
         inputs = EncoderInputs.of(batch)
         ctx = self.generator.context(self.backend, inputs, goal_t)
         reference = self.space.reference_of(batch, goal_t)  # (1, S, Tf, 4), or None
@@ -248,14 +255,14 @@ class ScenePlanner:
         device = self.backend.device
         if state.continues and state.warm_start is not None and self.generator.warm_start:
             warm = WarmStart(state.previous, state.steps, state.warm_start, state.warm_steps)
-            guess = self.warm_guess(warm, sample, reference, k)
+            guess = self.warm_guess(warm, sample, reference, k, goal_t)
             z0 = (1.0 - warm.t0) * z0 + warm.t0 * guess
             res = self.generator.generate(self.backend, ctx, z0.to(device), gen, t0=warm.t0, warm_steps=warm.euler_steps)
         else:
             res = self.generator.generate(self.backend, ctx, z0.to(device), gen)
         ref = None if reference is None else reference.expand(k, -1, -1, -1)
         with torch.no_grad():
-            states = self.space.decode(res.z.cpu(), ref).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
+            states = self.space.decode(res.z.cpu(), ref, goal_t).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
         t_samp = time.perf_counter()
         ego = states[:, 0]
         goal_xy = np.asarray(g[:2], np.float64)
@@ -277,7 +284,8 @@ class ScenePlanner:
                              [t.numpy() for t in res.times], timings, selected)
         return replace(plan, qp_rows=refined.rows, qp_solves=refined.solves)
 
-    def warm_guess(self, warm: WarmStart, sample: Sample, reference: torch.Tensor | None, k: int) -> torch.Tensor:
+    def warm_guess(self, warm: WarmStart, sample: Sample, reference: torch.Tensor | None, k: int,
+                   goal: torch.Tensor | None = None) -> torch.Tensor:
         """(K, S, L, 4) z^ of a :class:`WarmStart` in this plan's trajectory space: the ego slot
         of sample k continues sample k mod K' of the previous plan (K' its samples); the agent
         slots are zero (their references)."""
@@ -299,28 +307,46 @@ class ScenePlanner:
         slots = torch.zeros(kp, self.space.slots, dtype=torch.bool)
         slots[:, 0] = True
         with torch.no_grad():
-            z = self.space.encode_slots(torch.from_numpy(x).float(), slots, ref)
+            z = self.space.encode_slots(torch.from_numpy(x).float(), slots, ref, goal)
         return z[torch.arange(k) % kp]
 
 
 def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = None, goal: Goal | None = None,
-              map_cache: MapCache | None = None, future: bool = True) -> Sample:
+              map_cache: MapCache | None = None, future: bool = True, lanes: LaneIndex | None = None) -> Sample:
     """The model input for track ``ego`` (default: the SDC) of a scenario at its current step, or
     a one-line error saying why not. With a ``goal`` the scene needs no recorded future (online
     planning: the closed loop plans from history, map and signals only); ``future=False`` (with a
-    goal) does not read the recorded future at all (a plan needs none)."""
+    goal) does not read the recorded future at all (a plan needs none). The route the network
+    sees: without a goal the logged one (as in training); with one, ``goal.route``, or where the
+    goal has none the lanes from the ego's towards the goal (:func:`route_towards`)."""
     ego = scenario.sdc_index if ego is None else ego
     skips = SkipCounter()
-    pose = None
+    pose, route = None, None
     if goal is not None:
         cur = scenario.current_time_index
         pose = goal.pose(scenario.tracks.xyz[ego, cur, :2],
                          float(np.hypot(*scenario.tracks.velocity[ego, cur].astype(np.float64))))
-    s = make_sample(scenario, ego, features, skips, goal=pose, map_cache=map_cache, future=future or goal is None)
+        route = goal.route if goal.route is not None else route_towards(scenario, ego, pose[:2], lanes)
+    s = make_sample(scenario, ego, features, skips, goal=pose, map_cache=map_cache, future=future or goal is None,
+                    route=route, lanes=lanes)
     if s is None:
         reason = ", ".join(skips.counts) or "unknown"
         raise FlowplanError(f"scenario {scenario.scenario_id}: cannot plan for track {ego} ({reason})")
     return s
+
+
+#: metres of lanes ahead in a route found towards a goal (the training routes extend 150 m past their end)
+ROUTE_AHEAD = 200.0
+
+
+def route_towards(scenario: Scenario, ego: int, goal_xy: np.ndarray, lanes: LaneIndex | None = None) -> np.ndarray | None:
+    """(R, 2) world-frame lane centre line from the ego's lane forward, at each fork the exit
+    nearest the goal (:meth:`~flowplan.data.lanes.LaneIndex.extend`); None where no lane is near
+    the ego heading its way (then the network plans without a route)."""
+    lanes = lanes if lanes is not None else LaneIndex(scenario.map)
+    cur = scenario.current_time_index
+    i = lanes.nearest(scenario.tracks.xyz[ego, cur, :2], float(scenario.tracks.heading[ego, cur]))
+    return None if i < 0 else lanes.extend(i, ROUTE_AHEAD, toward=np.asarray(goal_xy, np.float64))
 
 
 def goal_vector(sample: Sample, goal: Goal) -> np.ndarray:

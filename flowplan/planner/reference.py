@@ -4,6 +4,9 @@ interface. A learned method that loses to one of these is a defect, not a result
 - ``goal-spline``: the ego follows the cubic Hermite curve from its current state to the goal
   state (position and velocity at the last step, the paper's protocol); agents keep their
   velocity.
+- ``route-spline``: the ego along its route's centre line, its arc length on the 1-D Hermite
+  to the goal's projection (:func:`~flowplan.paths.reference.route_following`: the reference of
+  the route-following trajectory space); agents keep their velocity.
 - ``constant-velocity``: the ego and every agent keep their current velocity (the goal is unused).
 
 Both are deterministic: all K samples are the same curve; NFE 0.
@@ -24,7 +27,7 @@ from flowplan.paths.reference import constant_velocity, reference_futures
 from flowplan.planner.planner import Goal, Plan, assemble_plan, goal_vector, sample_of
 from flowplan.planner.state import PlanState
 
-KINDS = ("goal-spline", "constant-velocity")
+KINDS = ("goal-spline", "route-spline", "constant-velocity")
 
 
 class ReferencePlanner:
@@ -50,8 +53,9 @@ class ReferencePlanner:
             raise FlowplanError("num_samples must be >= 1")
         t0 = time.perf_counter()
         cache = None if state is None else state.caches.map_features
+        lanes = None if state is None or goal is None or goal.route is not None else state.caches.lanes.get(scene)
         sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal,
-                                                                    map_cache=cache, future=False)
+                                                                    map_cache=cache, future=False, lanes=lanes)
         g = sample.goal if goal is None else goal_vector(sample, goal)
         b = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
         t1 = time.perf_counter()
@@ -60,6 +64,8 @@ class ReferencePlanner:
         goal_t = torch.from_numpy(np.asarray(g, np.float64))[None]
         if self.kind == "goal-spline":
             fut = reference_futures(ego_now, goal_t, agents_now, tf)
+        elif self.kind == "route-spline":
+            fut = reference_futures(ego_now, goal_t, agents_now, tf, route=(b.route.double(), b.route_valid))
         else:
             fut = torch.cat([constant_velocity(ego_now[:, None, :2], ego_now[:, None, 2:4], tf),
                              constant_velocity(agents_now[..., :2], agents_now[..., 2:4], tf)], 1)

@@ -48,3 +48,21 @@ def test_shipped_model_by_name_plans_a_real_womd_scenario(tmp_path):
     body = json.loads(out.read_text())
     assert np.asarray(body["ego_plan_world"]).shape == (80, 2)
     assert png.stat().st_size > 10_000
+
+
+def test_plan_cli_route_from_points_or_lane_ids(tiny, tmp_path, capsys):
+    """``--route``: a user's polyline or lane ids; route-spline follows it (on it after 3 s)."""
+    out = tmp_path / "p.json"
+    assert main(["plan", str(tiny[2]), "--method", "route-spline", "--index", "0", "--goal", "60,3",
+                 "--route=-20,3;120,3", "--out", str(out)]) == 0
+    ego = np.array(json.loads(out.read_text())["ego_plan_world"])
+    np.testing.assert_allclose(ego[30:, 1], 3.0, atol=1e-6)
+    assert main(["plan", str(tiny[2]), "--method", "route-spline", "--index", "0", "--goal", "60,-1.75",
+                 "--route", "lanes:1", "--out", str(out)]) == 0
+    ego = np.array(json.loads(out.read_text())["ego_plan_world"])
+    np.testing.assert_allclose(ego[30:, 1], -1.75, atol=1e-5)
+    assert main(["plan", str(tiny[2]), "--method", "route-spline", "--index", "0", "--route", "lanes:77",
+                 "--out", str(out)]) == 2
+    assert "77" in capsys.readouterr().err
+    assert main(["plan", str(tiny[2]), "--method", "route-spline", "--route", "1,2", "--out", str(out)]) == 2
+    assert "--route" in capsys.readouterr().err

@@ -1,6 +1,7 @@
 import hashlib
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -138,3 +139,14 @@ def test_kill_9_then_resume_gives_identical_cache(tmp_path):
     assert _run(inputs, out).wait(timeout=300) == 0
     assert tree_digest(out) == tree_digest(ref)
     assert json.loads((out / "summary.json").read_text())["samples"] == 120
+
+
+def test_a_cache_of_another_format_is_refused_with_the_fix(train_cache, tmp_path):
+    old = tmp_path / "old"
+    shutil.copytree(train_cache, old)
+    meta = json.loads((old / "meta.json").read_text())
+    meta["format"] = "flowplan-cache/1"  # before samples held the route
+    (old / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(FlowplanError, match="rebuild it with flowplan preprocess"):
+        CacheDataset(old)
+    assert len(CacheDataset(train_cache)) > 0
