@@ -3,6 +3,7 @@ every family, and the shared real files."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 from flowplan.data.features import FeatureConfig
 from flowplan.data.preprocess import preprocess
 from flowplan.data.womd import write_scenarios
-from flowplan.model.config import EncoderConfig, ModelConfig, RunConfig, TrainConfig, UNetConfig
+from flowplan.model.config import AugmentConfig, EncoderConfig, ModelConfig, RunConfig, TrainConfig, UNetConfig
 from flowplan.train.trainer import Trainer, export_weights
 from flowplan.data.types import (
     Lanes,
@@ -30,6 +31,10 @@ SHARED_WOMD = REPO.parent / "shared" / "data" / "womd"
 #: a model small enough to train in a second on the CPU
 TINY = ModelConfig(encoder=EncoderConfig(d_model=32, layers=1, heads=2, context_dim=32),
                    unet=UNetConfig(base=16, mults=(1, 2), time_dim=16, variance_hidden=32, groups=4))
+#: TINY seeing its route, without ego history, the route reference with a no-goal scale group
+TINY_ROUTE = dataclasses.replace(
+    TINY, encoder=dataclasses.replace(TINY.encoder, route=True, ego_history="current"),
+    space=dataclasses.replace(TINY.space, kind="residual-spline", reference="route", free_goal=True))
 #: the sample layout of the tiny caches
 FEATURES = FeatureConfig(num_context=8, num_polylines=16)
 
@@ -131,4 +136,16 @@ def tiny_checkpoints(tiny, tmp_path_factory) -> dict[str, Path]:
     for family in ("diffusion", "consistency", "transformer"):
         Trainer(tiny_run(family, 2), tiny[1], root / family, progress=False).fit()
         out[family] = export_weights(root / family / "checkpoints" / "last.pt", root / f"{family}.pt")
+    route = dataclasses.replace(tiny_run("flow", 2), model=TINY_ROUTE)
+    route = dataclasses.replace(route, train=dataclasses.replace(
+        route.train, augment=AugmentConfig(perturb=0.5, goal_dropout=0.5)))
+    Trainer(route, tiny[1], root / "flow-route", progress=False).fit()
+    out["flow-route"] = export_weights(root / "flow-route" / "checkpoints" / "last.pt", root / "flow-route.pt")
     return out
+
+
+def checkpoint_key(spec) -> str:
+    """The ``tiny_checkpoints`` key of a method's checkpoint (reference planners: the flow one)."""
+    if spec.family == "reference":
+        return "flow"
+    return "flow-route" if spec.conditioning == "route" else spec.family

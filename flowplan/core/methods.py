@@ -22,7 +22,7 @@ BACKENDS = ("torch", "torch-graph", "torch-compile", "onnx")
 REFERENCE = "reference"
 #: generators: "flow-calibrated" (variance-adaptive Euler at the checkpoint's eta), "euler" /
 #: "ddpm" / "ddim" with ``steps``, "consistency" (the checkpoint's Karras levels), "transformer"
-GENERATORS = ("flow-calibrated", "euler", "ddpm", "ddim", "consistency", "transformer", "goal-spline",
+GENERATORS = ("flow-calibrated", "euler", "ddpm", "ddim", "consistency", "transformer", "goal-spline", "route-spline",
               "constant-velocity", "idm", "log")
 #: what a method plans from: a prepared sample (every learned method, the closed-form references),
 #: a scene with its map (``idm`` follows lane centre lines), or a simulator (``log``: the expert drives)
@@ -32,6 +32,9 @@ REFINEMENTS = ("qp", "guidance", "none", "route", "guarded-route")
 #: which of K samples drives: the one whose end is nearest the goal, or the best by the
 #: selector's score of the sample's own joint prediction (:mod:`flowplan.planner.select`)
 SELECTIONS = ("goal", "cost")
+#: what the network is conditioned on: the goal pose 8 s ahead (the paper's; with the route where
+#: the checkpoint sees one), or the route alone (the goal vector zeroed: what a driving stack has)
+CONDITIONINGS = ("goal", "route")
 
 
 @dataclass(frozen=True)
@@ -47,10 +50,12 @@ class Method:
     summary: str
     inputs: str = "sample"
     select: str = "goal"  # which sample drives: the one nearest the goal, or the best scored ("cost")
+    conditioning: str = "goal"  # :data:`CONDITIONINGS`
 
     def __post_init__(self):
         if self.family not in FAMILIES + (REFERENCE,) or self.generator not in GENERATORS \
-                or self.refine not in REFINEMENTS or self.inputs not in INPUTS or self.select not in SELECTIONS:
+                or self.refine not in REFINEMENTS or self.inputs not in INPUTS or self.select not in SELECTIONS \
+                or self.conditioning not in CONDITIONINGS:
             raise ValueError(f"method {self.name}: bad family, generator or refinement")
 
 
@@ -73,6 +78,9 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "by a score of its own joint prediction: collision with and time to the predicted agents, road edges, "
            "the route, progress and comfort (needs a scene with its map; a route if the goal has one)",
            inputs="scene", select="cost"),
+    Method("flow-adaptive-route-only", "flow", "cpu-small", "flow-calibrated", 0, "qp",
+           "flow-adaptive conditioned on the route alone, no goal pose (needs a checkpoint that sees the route "
+           "and was trained with goal dropout)", conditioning="route"),
     Method("flow-adaptive-noqp", "flow", "cpu-small", "flow-calibrated", 0, "none",
            "variance-adaptive Euler, no QP"),
     Method("transformer", "transformer", "transformer-cpu-small", "transformer", 0, "none",
@@ -84,6 +92,9 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "4-step consistency sampling, then capped gradient guidance"),
     Method("goal-spline", REFERENCE, "", "goal-spline", 0, "none",
            "reference: the ego's cubic Hermite curve to the goal state, agents at constant velocity"),
+    Method("route-spline", REFERENCE, "", "route-spline", 0, "none",
+           "reference: the ego along its route's centre line at the goal's arc length and speed (the route "
+           "model's reference), agents at constant velocity"),
     Method("constant-velocity", REFERENCE, "", "constant-velocity", 0, "none",
            "reference: the ego and every agent keep their current velocity"),
     Method("idm", REFERENCE, "", "idm", 0, "none",

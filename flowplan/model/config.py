@@ -29,6 +29,13 @@ class EncoderConfig:
     k_nearest: int = 16
     context_dim: int = 128  # size of the context vector c
     dropout: float = 0.0
+    #: route tokens: the sample's route in chunks of ``route_chunk`` points, through their own
+    #: PointNet, attended as map tokens and max-pooled into c (False: the network sees no route)
+    route: bool = False
+    route_chunk: int = 16
+    #: the ego's own past the encoder reads: "full" (Th steps) or "current" (its state now only:
+    #: no history to extrapolate, PlanTF's finding)
+    ego_history: str = "full"
 
 
 @dataclass(frozen=True)
@@ -65,6 +72,13 @@ class SpaceConfig:
     ``residual-spline`` (B-spline coefficients of the residual from the reference futures)."""
 
     kind: str = "states"
+    #: the ego's reference (residual-spline): "hermite" (the cubic to the goal pose) or "route"
+    #: (along the route's centre line, :func:`~flowplan.paths.reference.route_following`)
+    reference: str = "hermite"
+    #: the ego of a sample without a goal (route-only conditioning: an all-zero goal vector, trained
+    #: with ``train.augment.goal_dropout``) gets its own coefficient scales: its residual from the
+    #: route at the current speed is several times the goal-conditioned one
+    free_goal: bool = False
     basis: int = 16  # control points per slot and channel (residual-spline)
     ridge: float = 1e-3  # of the coefficient fit
     min_scale: float = 1e-3  # floor of a coefficient's std (metres or m/s)
@@ -162,6 +176,19 @@ MODEL_PRESETS = {
 
 # ------------------------------------------------------------------------------ runs
 @dataclass(frozen=True)
+class AugmentConfig:
+    """Training augmentation (:mod:`flowplan.train.augment`); all off by default."""
+
+    perturb: float = 0.0  # fraction of samples whose current ego state is perturbed
+    along: float = 1.0  # metres, uniform +-
+    across: float = 0.75  # metres, uniform +-
+    heading: float = 0.25  # rad, uniform +-
+    recover_s: float = 3.0  # the target's correction back to the log decays over this long
+    #: fraction of samples trained without a goal (route-only conditioning; needs ``model.space.free_goal``)
+    goal_dropout: float = 0.0
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     batch_size: int = 32
     lr: float = 1e-3
@@ -176,6 +203,7 @@ class TrainConfig:
     checkpoint_every: int = 200
     seed: int = 0
     amp: str = "auto"  # "auto": bf16/fp16 autocast on CUDA, off on CPU; "off"
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
 
 
 @dataclass(frozen=True)

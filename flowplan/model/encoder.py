@@ -21,7 +21,7 @@ from torch import nn
 
 from flowplan.core.constants import NUM_AGENTS
 from flowplan.core.jit import COMPILED, njit
-from flowplan.data.dataset import SceneBatch
+from flowplan.data.dataset import SceneBatch, polyline_point_features
 from flowplan.data.features import AgentChannel, MapType
 from flowplan.data.types import ObjectType
 from flowplan.model.config import EncoderConfig
@@ -463,6 +463,10 @@ def _masked_softmax(score: torch.Tensor, ok: torch.Tensor, dim: int) -> torch.Te
     return e / e.sum(dim, keepdim=True)
 
 
+#: what :attr:`EncoderConfig.ego_history` can be
+EGO_HISTORY = ("full", "current")
+
+
 class SceneEncoder(nn.Module):
     """SceneBatch -> (c (B, context_dim), tokens (B, C + M, d), token_valid (B, C + M)).
 
@@ -482,7 +486,11 @@ class SceneEncoder(nn.Module):
         self.layers = nn.ModuleList([EncoderLayer(cfg) for _ in range(cfg.layers)])
         self.norm = nn.LayerNorm(d)
         self.goal = mlp([6, d, d])
-        self.project = mlp([(3 + num_agents) * d, 2 * d, cfg.context_dim])
+        if cfg.ego_history not in EGO_HISTORY:
+            raise ValueError(f"encoder ego_history {cfg.ego_history!r}: one of {', '.join(EGO_HISTORY)}")
+        if cfg.route:
+            self.route_net = PointNet(6, 1, d, cfg.pointnet_layers)
+        self.project = mlp([(3 + num_agents + int(cfg.route)) * d, 2 * d, cfg.context_dim])
 
     @staticmethod
     def _map_poly(b: SceneBatch) -> torch.Tensor:
@@ -497,11 +505,28 @@ class SceneEncoder(nn.Module):
         return self.map_net(b.map_point_features().flatten(0, 1), valid.flatten(0, 1),
                             self._map_poly(b).flatten(0, 1)).view(bsz, m, -1)
 
+    def route_tokens(self, b: SceneBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(tokens (B, Q, d), valid (B, Q), positions (B, Q, 2)) of the route in chunks of
+        ``route_chunk`` points (Q = R / route_chunk, rounded up), before their positions are added."""
+        bsz, r = b.route_valid.shape
+        q = -(-r // self.cfg.route_chunk)
+        pad = q * self.cfg.route_chunk - r
+        pts = nn.functional.pad(b.route, (0, 0, 0, pad)).view(bsz, q, self.cfg.route_chunk, 2)
+        pv = nn.functional.pad(b.route_valid, (0, pad)).view(bsz, q, self.cfg.route_chunk)
+        feats = polyline_point_features(pts, pv)
+        tok = self.route_net(feats.flatten(0, 1), pv.flatten(0, 1), pts.new_ones(bsz * q, 1)).view(bsz, q, -1)
+        w = pv[..., None].to(pts.dtype)
+        return tok, pv.any(-1), (pts * w).sum(2) / w.sum(2).clamp_min(1)
+
     def tokens(self, b: SceneBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(tokens (B, N, d), valid (B, N), positions (B, N, 2)) before the transformer."""
+        """(tokens (B, N, d), valid (B, N), positions (B, N, 2)) before the transformer: the C
+        context agents, the M map polylines, then (with ``route``) the route's chunks."""
         bsz, c, th, _ = b.ctx_history.shape
         ctype = nn.functional.one_hot(b.ctx_type.clamp(0, NUM_OBJECT_TYPES - 1), NUM_OBJECT_TYPES).float()
         hv = b.ctx_history_valid
+        if self.cfg.ego_history == "current":  # the ego's row keeps its current step only
+            now = torch.arange(th, device=hv.device) == th - 1
+            hv = torch.cat([hv[:, :1] & now, hv[:, 1:]], 1)
         # per step: the state channels and the step's age (so the pooled token knows which step is "now")
         age = torch.linspace(-1.0, 0.0, th, device=hv.device).expand(bsz, c, th)
         agent_x = torch.cat([b.ctx_history, age[..., None]], -1)
@@ -512,9 +537,12 @@ class SceneEncoder(nn.Module):
         map_tok = self.map_tokens(b)
         pv = b.map_points_valid[..., None].float()
         map_pos = (b.map_points * pv).sum(2) / pv.sum(2).clamp_min(1)
-        tok = torch.cat([agent_tok, map_tok], 1)
-        pos = torch.cat([agent_pos, map_pos], 1)
-        return tok + self.pos(pos), torch.cat([agent_valid, map_valid], 1), pos
+        toks, valids, poss = [agent_tok, map_tok], [agent_valid, map_valid], [agent_pos, map_pos]
+        if self.cfg.route:
+            for acc, x in zip((toks, valids, poss), self.route_tokens(b)):
+                acc.append(x)
+        pos = torch.cat(poss, 1)
+        return torch.cat(toks, 1) + self.pos(pos), torch.cat(valids, 1), pos
 
     def attention(self, valid: torch.Tensor, pos: torch.Tensor) -> FullAttention | KnnAttention:
         """What the layers attend over: :class:`FullAttention` over the valid tokens, or
@@ -596,12 +624,19 @@ class SceneEncoder(nn.Module):
         idx = b.agents_ctx_index.long()  # (B, A), -1: empty slot
         slot = torch.gather(tok[:, :c_ctx], 1, idx.clamp_min(0)[..., None].expand(-1, -1, tok.shape[-1]))
         agents = (slot * (idx >= 0)[..., None].to(slot.dtype)).flatten(1)
-        mv = valid[:, c_ctx:, None]
-        map_max = torch.where(mv, tok[:, c_ctx:], torch.finfo(tok.dtype).min).amax(1)
-        map_max = torch.where(mv.any(1), map_max, torch.zeros_like(map_max))
+        m = b.map_valid.shape[1]
+        pooled = [self._max(tok[:, c_ctx:c_ctx + m], valid[:, c_ctx:c_ctx + m, None])]
+        if self.cfg.route:
+            pooled.append(self._max(tok[:, c_ctx + m:], valid[:, c_ctx + m:, None]))
         g = self.goal(b.goal if goal is None else goal)
-        c = self.project(torch.cat([ego, agents, map_max, g], -1))
+        c = self.project(torch.cat([ego, agents, pooled[0], g] + pooled[1:], -1))
         return c, tok, valid
+
+    @staticmethod
+    def _max(tok: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """(B, d) max over the valid tokens (B, N, d) (valid (B, N, 1)); zeros where none is."""
+        out = torch.where(valid, tok, torch.finfo(tok.dtype).min).amax(1)
+        return torch.where(valid.any(1), out, torch.zeros_like(out))
 
 
 def bf16_linear_weights(encoder: SceneEncoder) -> SceneEncoder:

@@ -90,7 +90,7 @@ class SceneNet(nn.Module):
     def normalized_target(self, batch: SceneBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """(x1 (B, 1 + N_o, L, 4) the joint future in the trajectory space, zero where invalid;
         valid (B, 1 + N_o, L)); L = Tf in the paper's ``states`` layout."""
-        return self.space.encode(batch.target, batch.target_valid, self.space.reference_of(batch))
+        return self.space.encode(batch.target, batch.target_valid, self.space.reference_of(batch), batch.goal)
 
     def dense_future(self, tokens: torch.Tensor, num_ctx: int) -> torch.Tensor:
         """(B, C, Tf, 5): dx, dy (from the current position), log std, vx, vy."""

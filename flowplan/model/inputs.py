@@ -25,6 +25,8 @@ class EncoderInputs:
     map_valid: torch.Tensor
     agents_ctx_index: torch.Tensor
     goal: torch.Tensor
+    route: torch.Tensor
+    route_valid: torch.Tensor
 
     map_point_features = SceneBatch.map_point_features
     map_type_onehot = SceneBatch.map_type_onehot

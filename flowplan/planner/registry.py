@@ -24,6 +24,7 @@ from flowplan.planner.reference import LogPlanner, ReferencePlanner
 from flowplan.planner.refiners import GuidanceRefinement, NoRefinement, QPRefinement, RouteRefinement
 from flowplan.planner.select import SampleSelector
 from flowplan.refine import QPConfig
+from flowplan.refine.qp import ROUTE_TRACK_WEIGHT
 
 #: the value of ``qp`` that keeps the method's own refinement
 METHOD_QP = "method"
@@ -94,20 +95,26 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     be = make_backend(name, ck, backend, threads, precision, device, onnx)
     run = ck.run
     if qp == METHOD_QP:
-        refiner = {"qp": lambda: QPRefinement(QPConfig(), run.model.future),
+        track = ROUTE_TRACK_WEIGHT if run.model.space.reference == "route" else QPConfig.w_track
+        refiner = {"qp": lambda: QPRefinement(QPConfig(w_track=track), run.model.future),
                    # the corridor without the QP after it: the QP pulled SUMO drives 1-1.5 m off the centre line
                    "route": lambda: RouteRefinement(NoRefinement()),
                    "guarded-route": lambda: RouteRefinement(NoRefinement(), envelope=safety_envelope),
                    "guidance": GuidanceRefinement, "none": NoRefinement}[spec.refine]()
     else:
         refiner = NoRefinement() if qp is None else QPRefinement(qp, run.model.future)
+    if spec.conditioning == "route" and not (run.model.encoder.route and run.train.augment.goal_dropout > 0):
+        raise FlowplanError(f"{ck.source}: method {name} plans from the route alone, and this checkpoint "
+                            + ("was not trained without goals (train.augment.goal_dropout)" if run.model.encoder.route
+                               else "does not see the route"))
     generator = make_generator(spec, ck, sampler)
     # the QP's compiled kernels load (or compile, after a fresh install) here, not inside the first
     # timed plan; after the first planner of a process this is one ~1 ms refinement
     refiner.warm_up()
     return ScenePlanner(be, ck.features, space_of(ck), generator, refiner, future=run.model.future,
                         num_agents=run.model.num_agents, name=name, first_sample=first_sample,
-                        selector=SampleSelector() if spec.select == "cost" else None)
+                        selector=SampleSelector() if spec.select == "cost" else None,
+                        conditioning=spec.conditioning)
 
 
 def make_backend(name: str, ck: Checkpoint, backend: str, threads: int | None, precision: str, device: str,

@@ -128,6 +128,13 @@ class QPConfig:
     max_iter: int = 200
 
 
+#: ``w_track`` of the methods' QP for a model whose plans follow the route (``space.reference: route``):
+#: at the default 1 the smoothing (10) and jerk terms pulled such a plan up to 1.5 m off its lane
+#: in tight curves -- SUMO catalogue, route model: score 74.0 at 1, drivable 84.7 %, against
+#: 93.0 at 10 on the first 27 scenes (docs/closed_loop.md). The default stays 1 for the goal-spline
+#: models until the QP's behaviour on reversing references is re-tested at 10.
+ROUTE_TRACK_WEIGHT = 10.0
+
 QP_PRESETS = {
     "default": QPConfig(),
     "fast": QPConfig(passes=1),  # one pass around the filtered plan: ~half the time, a little less exact

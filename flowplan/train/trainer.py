@@ -37,6 +37,7 @@ from flowplan.data.dataset import CacheDataset, collate
 from flowplan.data.normalize import Normalizer
 from flowplan.model.baselines import build_net
 from flowplan.model.config import RunConfig, for_method, run_config_to_dict
+from flowplan.train.augment import augment
 
 
 def lr_factor(step: int, warmup: int, total: int, floor: float = 0.1) -> float:
@@ -140,7 +141,7 @@ class Trainer:
     # ------------------------------------------------------------------ step
     def train_step(self) -> dict:
         self.model.train()
-        batch = self.next_batch()
+        batch = augment(self.next_batch(), self.cfg.train.augment, self._noise(self.step + 7_777_777))
         with torch.autocast(self.device.type, dtype=self.amp_dtype, enabled=self.amp_dtype is not None):
             terms = self.net(batch, self._noise(self.step), self.step)
         self.opt.zero_grad(set_to_none=True)

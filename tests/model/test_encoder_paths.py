@@ -124,9 +124,10 @@ def _scene_batch(num_context=8, num_polylines=64, seed=0, empty=False):
     return b
 
 
-@pytest.mark.parametrize("attention,k", [("full", 8), ("knn", 8), ("knn", 200)])
+@pytest.mark.parametrize("attention,k,route", [("full", 8, False), ("knn", 8, False), ("knn", 200, False),
+                                               ("full", 8, True), ("knn", 200, True)])
 @pytest.mark.parametrize("empty", [False, True])
-def test_compacted_layers_equal_the_padded_ones(attention, k, empty, monkeypatch):
+def test_compacted_layers_equal_the_padded_ones(attention, k, route, empty, monkeypatch):
     """At batch 1 in inference the layers run on the key tokens alone (local attention in blocks,
     k = 200 more than there are tokens); the context and every token equal the padded layers'.
     (Both find neighbours the same way here: the k-d tree of the blocks, exact in float64, and
@@ -137,7 +138,7 @@ def test_compacted_layers_equal_the_padded_ones(attention, k, empty, monkeypatch
     monkeypatch.setattr(encoder_module, "nearest",
                         lambda pos, k: torch.cdist(pos[None], pos[None])[0].topk(k, dim=-1, largest=False).indices)
     torch.manual_seed(5)
-    cfg = EncoderConfig(d_model=32, heads=4, layers=2, attention=attention, k_nearest=k)
+    cfg = EncoderConfig(d_model=32, heads=4, layers=2, attention=attention, k_nearest=k, route=route)
     enc = SceneEncoder(cfg).eval()
     enc.knn_block = 8  # several blocks even on this small scene
     b = _scene_batch(empty=empty)

@@ -83,3 +83,26 @@ def test_residual_model_trains_and_plans(train_cache, tmp_path):
     # the transformer has its own spline head: it trains on the states layout whatever the preset says
     tf = Trainer(dataclasses.replace(run, method="transformer"), train_cache, tmp_path / "t", progress=False)
     assert tf.cfg.model.space.kind == "states"
+
+
+def test_route_reference_with_a_no_goal_scale_group():
+    """``free_goal``: samples without a goal (an all-zero goal vector) use the third group's scales
+    in every map; fitted from the same batches with their goals removed."""
+    sp = TrajectorySpace(SpaceConfig(kind="residual-spline", reference="route", free_goal=True), 5, 80)
+    b = batch()
+    sp.fit_scale([b])
+    assert sp.coef_scale.shape == (3, 16, 4)
+    assert not torch.allclose(sp.coef_scale[0], sp.coef_scale[2])
+    free = dataclasses.replace(b, goal=torch.zeros_like(b.goal))
+    for bb in (b, free):
+        ref = sp.reference_of(bb)
+        z, zvalid = sp.encode(bb.target, bb.target_valid, ref, bb.goal)
+        back = sp.decode(z, ref, bb.goal)
+        valid = bb.target_valid & zvalid[..., :1]
+        assert (back - bb.target)[valid].abs().max() < 0.05
+    # the ego slot of a goal-less sample is scaled by group 2, the agents by group 1 either way
+    ref = sp.reference_of(free)
+    z, _ = sp.encode(free.target, free.target_valid, ref, free.goal)
+    z_as_goal, _ = sp.encode(free.target, free.target_valid, ref, None)
+    torch.testing.assert_close(z[:, 0] * sp.coef_scale[2], z_as_goal[:, 0] * sp.coef_scale[0])
+    torch.testing.assert_close(z[:, 1:], z_as_goal[:, 1:])

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from conftest import make_scenario
+from conftest import checkpoint_key, make_scenario
 from flowplan.checkpoint import load_checkpoint
 from flowplan.planner import METHODS, Planner, build_planner
 
@@ -57,7 +57,7 @@ def expected_nfe(name: str, ck) -> int | None:
 def planners(tiny_checkpoints):
     out = {}
     for name, spec in PLANNING.items():
-        ck = load_checkpoint(tiny_checkpoints["flow" if spec.family == "reference" else spec.family])
+        ck = load_checkpoint(tiny_checkpoints[checkpoint_key(spec)])
         out[name] = (build_planner(name, ck), ck)
     return out
 

@@ -14,7 +14,7 @@ from flowplan.sim.metrics import rollout_metrics
 from flowplan.sim.replay import NotDrivable, ReplaySim
 from flowplan.sim.rollout import rollout
 
-from conftest import shared_file
+from conftest import checkpoint_key, shared_file
 from roads import road_scene, straight_road
 
 
@@ -89,7 +89,7 @@ def test_every_method_can_drive(tiny_checkpoints):
 
     sc = road_scene(agents=[(20.0, 0.0, 6.0, 1), (-15.0, 0.0, 9.0, 1)])
     for name, spec in METHODS.items():
-        ck = None if spec.family == "reference" else load_checkpoint(tiny_checkpoints[spec.family])
+        ck = None if spec.family == "reference" else load_checkpoint(tiny_checkpoints[checkpoint_key(spec)])
         planner = build_planner(name, ck)
         r = rollout(ReplaySim(sc, agents="idm", ticks=3), planner)
         assert r.meta["status"] == "ok" and r.num_steps == 4 and np.isfinite(r.ego_xy).all(), name
