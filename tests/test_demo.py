@@ -2,6 +2,7 @@
 and a rerun keeps every finished stage's files as they were."""
 
 from flowplan.cli.main import main
+from flowplan.core.methods import SAMPLE_METHODS
 
 
 def _stamps(out):
@@ -36,4 +37,4 @@ def test_demo_end_to_end_small_and_resumes(tmp_path, capsys):
     assert main(args) == 0
     assert _stamps(out) == before
     said = capsys.readouterr().out
-    assert "already generated" in said and said.count("already evaluated (resumed)") == 11
+    assert "already generated" in said and said.count("already evaluated (resumed)") == len(SAMPLE_METHODS)

@@ -105,8 +105,9 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "closed loop only", inputs="simulator"),
 )}
 
-#: the methods that plan from a prepared sample (open-loop evaluation, the demo's tables)
-SAMPLE_METHODS = tuple(m.name for m in METHODS.values() if m.inputs == "sample")
+#: the methods that plan from a prepared sample towards its goal (open-loop evaluation, the demo's
+#: tables: the paper's goal-conditioned protocol; a route-only method needs its own checkpoint)
+SAMPLE_METHODS = tuple(m.name for m in METHODS.values() if m.inputs == "sample" and m.conditioning == "goal")
 
 #: the method a checkpoint of each family plans with when none is named
 DEFAULT_METHOD = {"flow": "flow-adaptive", "diffusion": "ddpm-10", "consistency": "consistency-guided",
