@@ -96,7 +96,10 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     run = ck.run
     if qp == METHOD_QP:
         track = ROUTE_TRACK_WEIGHT if run.model.space.reference == "route" else QPConfig.w_track
-        refiner = {"qp": lambda: QPRefinement(QPConfig(w_track=track), run.model.future),
+        # a plan from the route alone has no goal to be pulled to (with the goal box: SUMO 49.8 ->
+        # 66.9 without, first 19 catalogue scenes, docs/closed_loop.md)
+        nogoal = dict(w_terminal=0.0, w_goal=0.0) if spec.conditioning == "route" else {}
+        refiner = {"qp": lambda: QPRefinement(QPConfig(w_track=track, **nogoal), run.model.future),
                    # the corridor without the QP after it: the QP pulled SUMO drives 1-1.5 m off the centre line
                    "route": lambda: RouteRefinement(NoRefinement()),
                    "guarded-route": lambda: RouteRefinement(NoRefinement(), envelope=safety_envelope),
