@@ -37,6 +37,7 @@ def main() -> None:
     ap.add_argument("--backend", default="torch", choices=("torch", "torch-graph", "onnx"), help="of the flow methods")
     ap.add_argument("--warm-start", type=float, default=None, metavar="T0",
                     help="the flow methods start each tick at flow time T0 on the previous plan (one Euler step)")
+    ap.add_argument("--checkpoint", default=None, help="the flow methods' checkpoint (default: the shipped model)")
     ap.add_argument("--json", default=str(REPO / "benchmarks" / "results" / "drive_latency.json"))
     args = ap.parse_args()
     os.environ["OMP_NUM_THREADS"] = str(args.threads)  # the scene worker is a spawned child: it reads this
@@ -44,7 +45,8 @@ def main() -> None:
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     with tempfile.TemporaryDirectory() as tmp:
         cfg = DriveConfig(sim="sumo", methods=("log",) + tuple(m for m in methods if m != "log"), out=Path(tmp),
-                          scenes=args.scenes, seed=args.seed, backend=args.backend, warm_start=args.warm_start)
+                          scenes=args.scenes, seed=args.seed, backend=args.backend, warm_start=args.warm_start,
+                          checkpoints={"flow": args.checkpoint} if args.checkpoint else {})
         drive(cfg, progress=False)
         rows = {}
         for m in methods:
@@ -62,6 +64,7 @@ def main() -> None:
     out = {"machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                        "threads": args.threads, "torch": torch.__version__},
            "scenes": args.scenes, "seed": args.seed, "backend": args.backend, "warm_start": args.warm_start,
+           "checkpoint": args.checkpoint,
            "methods": rows}
     write_atomic(Path(args.json), json.dumps(out, indent=1))
     print(f"wrote {args.json}")
