@@ -636,7 +636,7 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     g_h = float(wrap_angle(g_head - origin[2]))
     goal = np.array([g_xy[0], g_xy[1], np.cos(g_h), np.sin(g_h), g_v[0], g_v[1]], np.float32)
 
-    if route is None and goal_given is False:
+    if route is None and not goal_given:
         route = logged_route(scenario, ego, cfg, lanes)
     route_xy, route_valid = route_ahead(route, origin, cfg)
 
