@@ -25,7 +25,7 @@ from torch import nn
 
 from flowplan.data.normalize import Normalizer
 from flowplan.model.config import SpaceConfig
-from flowplan.paths.reference import reference_futures
+from flowplan.paths.reference import has_goal, reference_futures
 from flowplan.paths.spline import bspline_basis
 
 KINDS = ("states", "residual-spline")
@@ -83,7 +83,7 @@ class TrajectorySpace(nn.Module):
         scale = self.coef_scale[self.group].to(like)
         if not self.cfg.free_goal or goal is None:
             return scale
-        free = (goal[:, 2] ** 2 + goal[:, 3] ** 2) < 0.5
+        free = ~has_goal(goal)
         ego = torch.where(free[:, None, None], self.coef_scale[2].to(like), self.coef_scale[0].to(like))
         return torch.cat([ego[:, None], scale[1:].expand(len(goal), -1, -1, -1)], 1)
 

@@ -63,6 +63,12 @@ def reference_futures(ego_now: torch.Tensor, goal: torch.Tensor, agents_now: tor
     return torch.cat([ego[:, None], agents], 1)
 
 
+def has_goal(goal: torch.Tensor) -> torch.Tensor:
+    """(B,) bool: which goal vectors (B, 6) hold a goal -- a real goal's cos, sin have unit norm;
+    the all-zero vector is "no goal" (route-only conditioning)."""
+    return (goal[:, 2] ** 2 + goal[:, 3] ** 2) > 0.5
+
+
 def _smoothstep(u: torch.Tensor) -> torch.Tensor:
     u = u.clamp(0.0, 1.0)
     return u * u * (3.0 - 2.0 * u)
@@ -121,7 +127,7 @@ def route_following(ego_now: torch.Tensor, goal: torch.Tensor, route: torch.Tens
     _, t_ego = tangent_at(s_ego[:, None])
     _, t_goal = tangent_at(s_goal[:, None])
     v_along = (ego_now[:, 2:4] * t_ego[:, 0]).sum(-1)
-    has_goal = (goal[:, 2] ** 2 + goal[:, 3] ** 2) > 0.5
+    goal_on = has_goal(goal)
     vg_along = (goal[:, 4:6] * t_goal[:, 0]).sum(-1)
     t = _times(tf, dt, ego_now)  # (Tf,)
     big_t = tf * dt
@@ -129,8 +135,8 @@ def route_following(ego_now: torch.Tensor, goal: torch.Tensor, route: torch.Tens
     h10, h01, h11 = (u**3 - 2 * u**2 + u) * big_t, -2 * u**3 + 3 * u**2, (u**3 - u**2) * big_t  # Hermite basis, s(0) = 0
     ds_goal = h10 * v_along[:, None] + h01 * (s_goal - s_ego)[:, None] + h11 * vg_along[:, None]
     ds_free = v_along.clamp_min(0.0)[:, None] * t
-    ds = torch.where(has_goal[:, None], ds_goal, ds_free).clamp_min(0.0).cummax(-1).values
-    d = d_ego[:, None] * (1.0 - _smoothstep(t / settle)) + torch.where(has_goal, d_goal, 0.0)[:, None] * _smoothstep(u)
+    ds = torch.where(goal_on[:, None], ds_goal, ds_free).clamp_min(0.0).cummax(-1).values
+    d = d_ego[:, None] * (1.0 - _smoothstep(t / settle)) + torch.where(goal_on, d_goal, 0.0)[:, None] * _smoothstep(u)
     s = s_ego[:, None] + ds  # (B, Tf)
     k, tan = tangent_at(s)
     base = a.gather(1, k[..., None].expand(-1, -1, 2)) + (s - s_start.gather(1, k))[..., None] * tan
@@ -139,5 +145,7 @@ def route_following(ego_now: torch.Tensor, goal: torch.Tensor, route: torch.Tens
     nxt = torch.cat([pos[:, 1:], 2 * pos[:, -1:] - pos[:, -2:-1]], 1)
     vel = (nxt - prev) / (2 * dt)
     out = torch.cat([pos, vel], -1)
+    if bool(ok.all()):
+        return out
     fallback = hermite(ego_now[:, :2], ego_now[:, 2:4], goal[:, 0:2], goal[:, 4:6], tf, dt)
     return torch.where(ok[:, None, None], out, fallback)

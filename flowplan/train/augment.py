@@ -66,14 +66,12 @@ def perturb(batch: SceneBatch, cfg: AugmentConfig, gen: torch.Generator) -> Scen
 
     ego_h = states(moved_past(batch.ego_history), batch.ego_history_valid)
     ego_f = states(batch.ego_future + corr, batch.ego_future_valid)
-    ctx_h = batch.ctx_history.clone()
-    ego_row = moved_past(ctx_h[:, 0])
-    heading = ego_row[..., AgentChannel.COS_H:AgentChannel.SIN_H + 1]
-    ego_row = torch.cat([ego_row[..., :AgentChannel.COS_H], _rot(heading, ch, sh), ego_row[..., AgentChannel.SIN_H + 1:]], -1)
-    ctx_h = torch.cat([ego_row[:, None], ctx_h[:, 1:]], 1)
-    heading = _rot(ctx_h[..., AgentChannel.COS_H:AgentChannel.SIN_H + 1], ch, -sh)
-    ctx_h = torch.cat([ctx_h[..., :AgentChannel.COS_H], heading, ctx_h[..., AgentChannel.SIN_H + 1:]], -1)
-    ctx_h = states(ctx_h, batch.ctx_history_valid)
+    # the context agents turn with the frame; the ego (row 0) turned with it by dh, so its
+    # headings relative to its own frame stay as logged
+    heads = slice(AgentChannel.COS_H, AgentChannel.SIN_H + 1)
+    others = batch.ctx_history[:, 1:]
+    others = torch.cat([others[..., :heads.start], _rot(others[..., heads], ch, -sh), others[..., heads.stop:]], -1)
+    ctx_h = states(torch.cat([moved_past(batch.ctx_history[:, 0])[:, None], others], 1), batch.ctx_history_valid)
     ctx_f = torch.cat([(batch.ctx_future[:, :1] + corr[:, None]), batch.ctx_future[:, 1:]], 1)
     ctx_f = states(ctx_f, batch.ctx_future_valid)
 
