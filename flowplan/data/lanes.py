@@ -11,7 +11,9 @@ Shapes: P lane points of all lanes concatenated, R route points, E road-edge poi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -197,20 +199,33 @@ class LaneIndex:
         self.lanes = lanes
         self.row_of_id = {int(f): i for i, f in enumerate(lanes.feature_id)}
         pts = lanes.points[:, :2].astype(np.float64)
-        lane_of_point = np.repeat(np.arange(len(lanes)), lanes.lengths())
-        # np.gradient within each lane, all lanes at once: central differences inside a lane,
-        # one-sided at its ends, zero for a lane of one point
-        same_prev = np.r_[False, lane_of_point[1:] == lane_of_point[:-1]]
-        same_next = np.r_[lane_of_point[:-1] == lane_of_point[1:], False]
-        nxt = np.concatenate([pts[1:], pts[-1:]]) if len(pts) else pts
-        prv = np.concatenate([pts[:1], pts[:-1]]) if len(pts) else pts
-        both = (same_prev & same_next)[:, None]
-        d = np.where(both, (nxt - prv) / 2, np.where(same_next[:, None], nxt - pts,
-                                                      np.where(same_prev[:, None], pts - prv, 0.0)))
-        tan = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
-        self.points, self.tangent, self.lane_of_point = pts, tan, lane_of_point
-        self.heading = np.arctan2(tan[:, 1], tan[:, 0])
+        self.points, self.lane_of_point = pts, np.repeat(np.arange(len(lanes)), lanes.lengths())
         self.tree = cKDTree(pts) if len(pts) else None
+
+    def tangent_at(self, i: np.ndarray) -> np.ndarray:
+        """(..., 2) unit direction of the lane at point indices ``i``: np.gradient within the
+        point's lane (central differences inside it, one-sided at its ends, zero for a lane of one
+        point)."""
+        i = np.asarray(i, np.int64)
+        pts, lane, last = self.points, self.lane_of_point, len(self.points) - 1
+        prv, nxt = np.maximum(i - 1, 0), np.minimum(i + 1, last)
+        has_prev = (i > 0) & (lane[prv] == lane[i])
+        has_next = (i < last) & (lane[nxt] == lane[i])
+        a = np.where(has_prev, prv, i)
+        b = np.where(has_next, nxt, i)
+        d = pts[b] - pts[a]
+        d = np.where((has_prev & has_next)[..., None], d / 2, d)
+        return d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
+
+    @cached_property
+    def tangent(self) -> np.ndarray:
+        """(P, 2) :meth:`tangent_at` of every lane point."""
+        return self.tangent_at(np.arange(len(self.points)))
+
+    @cached_property
+    def heading(self) -> np.ndarray:
+        """(P,) direction of the lane at every point (rad)."""
+        return np.arctan2(self.tangent[:, 1], self.tangent[:, 0])
 
     @property
     def empty(self) -> bool:
@@ -251,7 +266,8 @@ class LaneIndex:
         dist, idx = dist.reshape(len(xy), kk), idx.reshape(len(xy), kk)
         ok = np.isfinite(dist)  # sorted by distance; misses (inf) come last
         if heading is not None:
-            h = self.heading[np.where(ok, idx, 0)]
+            tan = self.tangent_at(np.where(ok, idx, 0))
+            h = np.arctan2(tan[..., 1], tan[..., 0])
             ok &= np.abs(wrap_angle(h - np.asarray(heading, np.float64)[:, None])) <= max_heading
         first = ok.argmax(1)
         rows = np.arange(len(xy))
@@ -325,10 +341,12 @@ def route_along(index: LaneIndex, path_xy: np.ndarray, path_heading: np.ndarray,
     snapped = near[near >= 0].tolist()
     pts = index.points[np.array(snapped)]
     # snapping can step back along a lane (points 1 m apart, a slow car); keep forward progress only
+    xy, tan = pts.tolist(), index.tangent_at(np.array(snapped)).tolist()
     keep = [0]
     for j in range(1, len(pts)):
-        d = pts[j] - pts[keep[-1]]
-        if float(d @ index.tangent[snapped[keep[-1]]]) > 0.5 or np.linalg.norm(d) > 2.5:
+        (x0, y0), (tx, ty) = xy[keep[-1]], tan[keep[-1]]
+        dx, dy = xy[j][0] - x0, xy[j][1] - y0
+        if dx * tx + dy * ty > 0.5 or math.hypot(dx, dy) > 2.5:
             keep.append(j)
     route = [pts[keep]]
     tail = index.extend(snapped[keep[-1]], extend_m)
