@@ -30,9 +30,10 @@ RANK = {name: i for i, names in enumerate(LAYERS) for name in names}
 
 #: function-local imports that are allowed: the CLI loads a command's handler when it runs
 #: (``flowplan --help`` stays fast), and SUMO's modules load only where a simulation runs
-#: (libsumo and traci are alternatives chosen at run time)
+#: (libsumo and traci are alternatives chosen at run time), and Ray only where ``--ray`` asks for
+#: it (an optional extra)
 LOCAL_OK_MODULES = {"flowplan.cli.main"}
-LOCAL_OK_EXTERNAL = {"sumo", "sumolib", "libsumo", "traci"}
+LOCAL_OK_EXTERNAL = {"sumo", "sumolib", "libsumo", "traci", "ray"}
 
 
 def modules():

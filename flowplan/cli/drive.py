@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from flowplan.cli.evaluate import parse_checkpoints
+from flowplan.cli.preprocess import ray_config
 from flowplan.core.errors import FlowplanError
 from flowplan.core.progress import progress as progress_bar
 from flowplan.sim.drive import DriveConfig, drive
@@ -20,7 +21,8 @@ def run_drive(args) -> int:
                       replan_every=args.replan_every, samples=args.samples,
                       checkpoints=parse_checkpoints(args.checkpoints), kinds=kinds, skip_bad=args.skip_bad,
                       workers=args.workers, stride=args.stride, backend=args.backend,
-                      warm_start=args.warm_start, warm_steps=1 if args.warm_steps is None else args.warm_steps)
+                      warm_start=args.warm_start, warm_steps=1 if args.warm_steps is None else args.warm_steps,
+                      ray=ray_config(args))
     if args.warm_steps is not None and args.warm_start is None:
         raise FlowplanError("--warm-steps needs --warm-start")
     if cfg.sim == "sumo" and cfg.scenes is None:

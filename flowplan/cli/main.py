@@ -29,6 +29,14 @@ def _window(args):
     return WindowConfig(stride=args.window_stride)
 
 
+def _add_ray(p) -> None:
+    p.add_argument("--ray", metavar="ADDRESS", default=None,
+                   help="run the units of work as tasks on a Ray cluster: 'auto' or the head's host:port "
+                        "(pip install 'flowplan[ray]'; the inputs at the same paths on every node); "
+                        "outputs are written here, as a local run writes them")
+    p.add_argument("--ray-memory-mb", type=int, default=2048, help="with --ray: memory reserved per task")
+
+
 def _add_inspect(sub) -> None:
     p = sub.add_parser("inspect", help="summarise scene files, WOMD or ScenarioNet (ids, tracks, map, signals)",
                        description="Per scenario: id, duration, tracks by type, map features by kind, SDC "
@@ -101,6 +109,7 @@ def _add_generate(sub) -> None:
                    help="processes (default: all cores, at most 8)")
     p.add_argument("--cache", default=None, help="network cache (default ~/.cache/flowplan/sumo-networks)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_ray(p)
     p.set_defaults(func=_cmd_generate)
 
 
@@ -126,6 +135,7 @@ def _add_preprocess(sub) -> None:
     p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
     p.add_argument("--records-per-unit", type=int, default=64, help="records per cache shard (default 64)")
     p.add_argument("--quiet", action="store_true")
+    _add_ray(p)
     p.set_defaults(func=_cmd_preprocess)
 
 
@@ -331,6 +341,7 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--force", action="store_true", help="recompute methods already done")
     p.add_argument("--skip-bad", action="store_true")
     p.add_argument("--quiet", action="store_true")
+    _add_ray(p)
     p.set_defaults(func=_cmd_evaluate)
 
 
@@ -403,6 +414,7 @@ def _add_drive(sub) -> None:
     p.add_argument("--video", action="store_true", help="also write a GIF per rollout (DIR/videos/)")
     p.add_argument("--skip-bad", action="store_true")
     p.add_argument("--quiet", action="store_true")
+    _add_ray(p)
     p.set_defaults(func=_cmd_drive)
 
 

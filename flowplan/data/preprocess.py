@@ -30,11 +30,12 @@ import shutil
 import socket
 import sys
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from flowplan.core.cluster import RayConfig, run_units
 from flowplan.core.io import write_atomic
 from flowplan.core.progress import progress as progress_bar
 from flowplan.data.features import CACHE_FORMAT, FeatureConfig, Sample, SkipCounter, make_samples, sample_spec
@@ -66,6 +67,10 @@ class Unit:
         return f"{Path(self.path).name}-{digest}-{self.start:06d}"
 
 
+def _absolute(u: Unit) -> Unit:
+    return replace(u, path=str(Path(u.path).absolute()), files=tuple(str(Path(f).absolute()) for f in u.files))
+
+
 def plan_units(paths, records_per_unit: int = 64, shard: tuple[int, int] = (0, 1)) -> list[Unit]:
     """Deterministic units of the inputs; ``shard=(i, n)`` keeps every n-th from i."""
     i, n = shard
@@ -80,45 +85,59 @@ def plan_units(paths, records_per_unit: int = 64, shard: tuple[int, int] = (0, 1
     return units[i::n]
 
 
-def _write_unit(unit: Unit, out: Path, cfg: FeatureConfig, ego_mode: str, skip_bad: bool,
-                window: WindowConfig = WindowConfig()) -> dict:
+def _compute_unit(unit: Unit, cfg: FeatureConfig, ego_mode: str, skip_bad: bool,
+                  window: WindowConfig = WindowConfig()) -> dict:
+    """One unit's shard as data: ``{"arrays": {file stem: array}, "index": index.json's dict}``,
+    or ``{"fatal": message}`` for a bad record without ``skip_bad``."""
     skips = SkipCounter()
     samples: list[Sample] = []
     read = ReadSummary()
-    for rec in iter_source(unit.source(), unit.start, unit.stop, skip_bad=skip_bad, summary=read, window=window):
-        samples += make_samples(rec.scenario, cfg, ego_mode, skips)
-    bad, errors = read.skipped, read.errors
-    tmp = out.parent / f".{out.name}.tmp-{socket.gethostname()}-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+    try:
+        for rec in iter_source(unit.source(), unit.start, unit.stop, skip_bad=skip_bad, summary=read, window=window):
+            samples += make_samples(rec.scenario, cfg, ego_mode, skips)
+    except RecordError as e:
+        return {"fatal": str(e)}
+    arrays = {}
     for name, (shape, dtype) in sample_spec(cfg).items():
         arr = np.stack([getattr(s, name) for s in samples]) if samples else np.zeros((0, *shape), dtype)
         assert arr.shape[1:] == shape and arr.dtype == dtype, (name, arr.shape, arr.dtype)
-        np.save(tmp / f"{name}.npy", arr)
-    np.save(tmp / "interactive.npy", np.array([s.interactive for s in samples], bool))
-    np.save(tmp / "ego_track.npy", np.array([s.ego_track for s in samples], np.int32))
+        arrays[name] = arr
+    arrays["interactive"] = np.array([s.interactive for s in samples], bool)
+    arrays["ego_track"] = np.array([s.ego_track for s in samples], np.int32)
     index = {"source": unit.path, "records": [unit.start, unit.stop], "samples": len(samples),
              "scenario_ids": [s.scenario_id for s in samples], "skipped": dict(skips.counts),
-             "bad_records": dict(bad), "errors": errors}
-    (tmp / "index.json").write_text(json.dumps(index, indent=1, sort_keys=True))
+             "bad_records": dict(read.skipped), "errors": read.errors}
+    return {"arrays": arrays, "index": index}
+
+
+def _save_unit(out: Path, shard: dict) -> dict:
+    """Write a :func:`_compute_unit` result as the shard directory ``out`` (a temporary name,
+    renamed when complete); returns its index."""
+    tmp = out.parent / f".{out.name}.tmp-{socket.gethostname()}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for name, arr in shard["arrays"].items():
+        np.save(tmp / f"{name}.npy", arr)
+    (tmp / "index.json").write_text(json.dumps(shard["index"], indent=1, sort_keys=True))
     os.replace(tmp, out)
-    return index
+    return shard["index"]
 
 
 def _run_unit(args) -> dict:
     unit, out, cfg, ego_mode, skip_bad, window = args
-    try:
-        return _write_unit(unit, out, cfg, ego_mode, skip_bad, window)
-    except RecordError as e:
-        return {"fatal": str(e)}
+    shard = _compute_unit(unit, cfg, ego_mode, skip_bad, window)
+    return shard if "fatal" in shard else _save_unit(out, shard)
 
 
 def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_mode: str = "sdc",
                workers: int = 1, shard: tuple[int, int] = (0, 1), skip_bad: bool = False,
-               records_per_unit: int = 64, progress: bool = True, window: WindowConfig = WindowConfig()) -> dict:
+               records_per_unit: int = 64, progress: bool = True, window: WindowConfig = WindowConfig(),
+               ray: RayConfig | None = None) -> dict:
     """Build (or resume) the cache; returns the summary (also written to summary.json).
 
-    ``window`` cuts long ScenarioNet logs into scenes (it is part of the cache's settings)."""
+    ``window`` cuts long ScenarioNet logs into scenes (it is part of the cache's settings).
+    ``ray``: each unit a task on that Ray cluster (:mod:`flowplan.core.cluster`), its shard
+    written here, by the same code as a local run's workers (the same bytes)."""
     cache = Path(cache)
     if ego_mode not in ("sdc", "tracks_to_predict"):
         raise FlowplanError(f"--ego {ego_mode}: choose sdc or tracks_to_predict")
@@ -147,7 +166,18 @@ def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_
     bar.update(sum(u.stop - u.start for u in units) - sum(u.stop - u.start for u in todo))
     args = [(u, cache / "shards" / u.name, cfg, ego_mode, skip_bad, window) for u in todo]
     fatal = []
-    if workers <= 1 or len(todo) <= 1:
+    if ray is not None:
+        # a worker's working directory is not this one: it reads the inputs by absolute path
+        named = {_absolute(u): u for u in todo}
+        units_args = [(a, cfg, ego_mode, skip_bad, window) for a in named]
+        for (a, *_), shard in run_units(_compute_unit, units_args, ray, bar=bar, weight=lambda a: a[0].stop - a[0].start):
+            u = named[a]
+            if "fatal" in shard:
+                fatal.append(shard["fatal"])
+                break
+            shard["index"]["source"] = u.path  # as a local run writes it
+            _save_unit(cache / "shards" / u.name, shard)
+    elif workers <= 1 or len(todo) <= 1:
         results = map(_run_unit, args)
         for u, r in zip(todo, results):
             bar.update(u.stop - u.start)

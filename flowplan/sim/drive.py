@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
+import tempfile
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from multiprocessing.connection import wait
@@ -18,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flowplan.core.cluster import RayConfig, run_units
 from flowplan.core.constants import FUTURE
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
@@ -59,6 +61,7 @@ class DriveConfig:
     #: flow methods: start each tick's flow at this time from the previous tick's plan (None: from noise)
     warm_start: float | None = None
     warm_steps: int = 1  # with warm_start: Euler steps from it (0: the adaptive sampler)
+    ray: RayConfig | None = None  # every scene a task on this Ray cluster (flowplan.core.cluster)
 
     @property
     def group(self) -> str:
@@ -117,28 +120,42 @@ def _drive_one(sim, planner, cfg: DriveConfig, path: Path, errors: Counter) -> R
     return r
 
 
-def _replay(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, errors: Counter, bar) -> None:
-    scenarios = read_scenarios(list(cfg.data), skip_bad=cfg.skip_bad)
+def _replay_scenes(cfg: DriveConfig):
+    """The scenarios a replay run drives: every ``stride``-th of the inputs, ``scenes`` of them."""
     n = 0
-    for i, sc in enumerate(scenarios):
+    for i, sc in enumerate(read_scenarios(list(cfg.data), skip_bad=cfg.skip_bad)):
         if cfg.scenes is not None and n >= cfg.scenes:
-            break
-        if i % cfg.stride:
-            continue
-        n += 1
-        folder = root / _safe(sc.scenario_id)
-        try:
-            ReplaySim(sc, agents=cfg.agents, goal=cfg.goal, ticks=cfg.ticks)
-        except NotDrivable as e:
-            skips[e.reason] += 1
-            bar.update(len(cfg.methods))
-            continue
-        for m in cfg.methods:
-            path = folder / f"{m}.npz"
-            if not Rollout.is_current(path):
-                sim = ReplaySim(sc, agents=cfg.agents, goal=cfg.goal, ticks=cfg.ticks)
-                _drive_one(sim, planners[m], cfg, path, errors)
-            bar.update(1)
+            return
+        if i % cfg.stride == 0:
+            n += 1
+            yield sc
+
+
+def _replay_scene(sc, cfg: DriveConfig, planners: _Planners, root: Path) -> dict:
+    """Every method on one replayed scenario; returns its skip reason and errors."""
+    errors: Counter = Counter()
+    try:
+        ReplaySim(sc, agents=cfg.agents, goal=cfg.goal, ticks=cfg.ticks)
+    except NotDrivable as e:
+        return {"skip": e.reason, "errors": {}}
+    for m in cfg.methods:
+        path = root / _safe(sc.scenario_id) / f"{m}.npz"
+        if not Rollout.is_current(path):
+            sim = ReplaySim(sc, agents=cfg.agents, goal=cfg.goal, ticks=cfg.ticks)
+            _drive_one(sim, planners[m], cfg, path, errors)
+    return {"skip": None, "errors": dict(errors)}
+
+
+def _account(result: dict, cfg: DriveConfig, skips: Counter, errors: Counter, bar) -> None:
+    if result["skip"]:
+        skips[result["skip"]] += 1
+    errors.update(result["errors"])
+    bar.update(len(cfg.methods))
+
+
+def _replay(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, errors: Counter, bar) -> None:
+    for sc in _replay_scenes(cfg):
+        _account(_replay_scene(sc, cfg, planners, root), cfg, skips, errors, bar)
 
 
 def _sumo_scene(scene, cfg: DriveConfig, planners: _Planners, root: Path) -> dict:
@@ -201,12 +218,6 @@ def _sumo(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, err
         parent.send(scene)
         running[parent] = (proc, scene)
 
-    def account(result):
-        if result["skip"]:
-            skips[result["skip"]] += 1
-        errors.update(result["errors"])
-        bar.update(len(cfg.methods))
-
     try:
         while todo or running:
             while todo and len(running) < max(1, cfg.workers):
@@ -216,7 +227,7 @@ def _sumo(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, err
                 proc, scene = running[conn]
                 if conn in ready or conn.poll():
                     try:
-                        account(conn.recv())
+                        _account(conn.recv(), cfg, skips, errors, bar)
                     except EOFError:
                         pass
                     else:
@@ -241,6 +252,47 @@ def _sumo(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, err
             proc.kill()
 
 
+#: a Ray worker's planners, built at its first unit of a run (keyed by the run's config)
+_WORKER_PLANNERS: dict[str, _Planners] = {}
+
+
+def _folder_unit(kind: str, item, cfg: DriveConfig, folder: str, files: dict[str, bytes]) -> dict:
+    """A Ray task: one scene's drives (``kind`` sumo or replay) in a scratch copy of its folder
+    (``files``: what the driver has of it); returns the skip / errors result and the files it wrote."""
+    planners = _WORKER_PLANNERS.get(repr(cfg))
+    if planners is None:
+        _WORKER_PLANNERS.clear()
+        planners = _WORKER_PLANNERS[repr(cfg)] = _Planners(cfg)
+    with tempfile.TemporaryDirectory(prefix="flowplan-drive-") as tmp:
+        root = Path(tmp)
+        (root / folder).mkdir(parents=True)
+        for name, data in files.items():
+            (root / folder / name).write_bytes(data)
+        result = (_sumo_scene if kind == "sumo" else _replay_scene)(item, cfg, planners, root)
+        written = {p.name: p.read_bytes() for p in sorted((root / folder).iterdir())
+                   if p.is_file() and files.get(p.name) != p.read_bytes()}
+    return {**result, "files": written}
+
+
+def _on_ray(cfg: DriveConfig, root: Path, skips: Counter, errors: Counter, bar) -> None:
+    """Every scene a Ray task (:func:`_folder_unit`); the driver writes what each returns."""
+    def units():
+        items = (catalogue(cfg.scenes or 10, cfg.seed, cfg.kinds or None) if cfg.sim == "sumo"
+                 else _replay_scenes(cfg))
+        for item in items:
+            folder = item.name if cfg.sim == "sumo" else _safe(item.scenario_id)
+            have = {p.name: p.read_bytes() for p in sorted((root / folder).glob("*")) if p.is_file()}
+            yield cfg.sim, item, cfg, folder, have
+
+    for (_, _, _, folder, _), result in run_units(_folder_unit, units(), cfg.ray, bar=bar,
+                                                    weight=lambda u: len(cfg.methods)):
+        for name, data in result["files"].items():
+            write_atomic(root / folder / name, data)
+        if result["skip"]:
+            skips[result["skip"]] += 1
+        errors.update(result["errors"])
+
+
 def drive(cfg: DriveConfig, progress: bool = True) -> dict:
     """Run (or resume) every rollout, then write ``metrics.json`` and ``closed_loop.md``; returns the report."""
     cfg.check()
@@ -252,7 +304,10 @@ def drive(cfg: DriveConfig, progress: bool = True) -> dict:
     total = len(cfg.methods) * (cfg.scenes or (10 if cfg.sim == "sumo" else 0))
     bar = progress_bar(total or None, f"drive {cfg.group}", "rollout", disable=not progress)
     try:
-        (_sumo if cfg.sim == "sumo" else _replay)(cfg, planners, root, skips, errors, bar)
+        if cfg.ray is not None:
+            _on_ray(cfg, root, skips, errors, bar)
+        else:
+            (_sumo if cfg.sim == "sumo" else _replay)(cfg, planners, root, skips, errors, bar)
     finally:
         bar.close()
     report = collect(out, cfg.group, cfg.methods)

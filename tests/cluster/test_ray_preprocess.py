@@ -1,0 +1,35 @@
+"""``flowplan preprocess --ray`` on a real two-node cluster: the same cache, byte for byte, as
+a local run -- also when a worker process is killed while it runs a unit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from flowplan.core.cluster import RayConfig
+from flowplan.data.preprocess import preprocess
+from flowplan.data.womd import write_scenarios
+
+from tests.conftest import FEATURES, make_scenario
+
+
+def _files(cache: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(cache)): p.read_bytes() for p in sorted(cache.rglob("*")) if p.is_file()}
+
+
+def test_ray_preprocess_equals_local_despite_a_killed_worker(tmp_path, ray_cluster, worker_killer):
+    data = tmp_path / "data"
+    for f in range(2):
+        write_scenarios(data / f"part-{f}.tfrecord", [make_scenario(num_agents=6, seed=100 * f + i) for i in range(24)])
+    local = preprocess([data], tmp_path / "local", FEATURES, workers=1, records_per_unit=3, progress=False)
+    killer = worker_killer()
+    killer.start()
+    try:
+        remote = preprocess([data], tmp_path / "ray", FEATURES, records_per_unit=3, progress=False,
+                            ray=RayConfig(ray_cluster))
+    finally:
+        killer.stop()
+    assert killer.killed is not None, "no worker was running a unit to kill"
+    assert remote == local
+    a, b = _files(tmp_path / "local"), _files(tmp_path / "ray")
+    assert sorted(a) == sorted(b) and len(a) > 16 * 3
+    assert [k for k in a if a[k] != b[k]] == []
