@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from flowplan.cli.preprocess import ray_config
 from flowplan.core.errors import FlowplanError
 from flowplan.core.progress import progress as progress_bar
 from flowplan.eval.harness import default_checkpoints, evaluate
@@ -43,7 +44,7 @@ def run_evaluate(args) -> int:
 
     report = evaluate(args.data, methods, args.out, checkpoints=parse_checkpoints(args.checkpoints),
                       samples=args.samples, seed=args.seed, max_scenes=args.max_scenes, skip_bad=args.skip_bad,
-                      force=args.force, progress=progress, backend=args.backend)
+                      force=args.force, progress=progress, backend=args.backend, ray=ray_config(args))
     for b in bars:
         b.close()
     print((Path(args.out) / "tables.md").read_text())

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from flowplan.checkpoint import load_checkpoint, resolve, shipped
+from flowplan.core.cluster import RayConfig, connect, run_units
 from flowplan.core.methods import REFERENCE, SAMPLE_METHODS
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import content_digest, write_atomic
@@ -144,12 +145,11 @@ def fingerprint(scenes: list[Scene], k: int, seed: int, checkpoint: str | None) 
     return h.hexdigest()[:16]
 
 
-def evaluate_method(method: str, checkpoint, scenes: list[Scene], *, samples: int, seed: int,
-                    progress=None, backend: str = "torch") -> list[dict]:
-    planner = build_planner(method, checkpoint, backend=backend if family(method) == "flow" else "torch")
+def _rows(planner, scenes: list[Scene], first: int, samples: int, seed: int, progress=None) -> list[dict]:
+    """Per-scene metrics of ``scenes``, the i-th planned with seed ``seed + first + i``."""
     rows = []
     for i, sc in enumerate(scenes):
-        plan = planner.plan(sc.sample, num_samples=samples, seed=seed + i)
+        plan = planner.plan(sc.sample, num_samples=samples, seed=seed + first + i)
         r = scene_metrics(plan, sc.sample)
         r.update(scene=sc.source, scenario_id=sc.sample.scenario_id, interactive=sc.interactive,
                  step_times=[np.round(t, 5).tolist() for t in plan.step_times])
@@ -157,6 +157,56 @@ def evaluate_method(method: str, checkpoint, scenes: list[Scene], *, samples: in
         if progress:
             progress()
     return rows
+
+
+def _build(method: str, checkpoint, backend: str):
+    return build_planner(method, checkpoint, backend=backend if family(method) == "flow" else "torch")
+
+
+def evaluate_method(method: str, checkpoint, scenes: list[Scene], *, samples: int, seed: int,
+                    progress=None, backend: str = "torch") -> list[dict]:
+    return _rows(_build(method, checkpoint, backend), scenes, 0, samples, seed, progress)
+
+
+#: a Ray worker's planner, built at its first chunk of a method
+_WORKER_PLANNER: dict[tuple, object] = {}
+
+
+def _ray_chunk(method: str, checkpoint, scenes: list[Scene], first: int, samples: int, seed: int,
+               backend: str) -> list[dict]:
+    """A Ray task: :func:`_rows` of one chunk of scenes."""
+    key = (method, checkpoint, backend)
+    if key not in _WORKER_PLANNER:
+        _WORKER_PLANNER.clear()
+        _WORKER_PLANNER[key] = _build(method, checkpoint, backend)
+    return _rows(_WORKER_PLANNER[key], scenes, first, samples, seed)
+
+
+class _Ticks:
+    """A progress callback (one call per scene) as the bar :func:`run_units` advances."""
+
+    def __init__(self, tick):
+        self.tick, self.disable = tick, tick is None
+
+    def update(self, n: int = 1) -> None:
+        for _ in range(n if self.tick else 0):
+            self.tick()
+
+    def set_postfix(self, **kw) -> None:
+        pass
+
+
+def evaluate_on_ray(method: str, checkpoint, scenes: list[Scene], ray: RayConfig, *, samples: int, seed: int,
+                    progress=None, backend: str = "torch", chunk: int | None = None) -> list[dict]:
+    """:func:`evaluate_method` with chunks of ``chunk`` scenes as Ray tasks (default: four chunks
+    per CPU of the cluster, 16 scenes at most): the same rows (each scene keeps its seed), but for
+    the timings."""
+    cpus = int(connect(ray).cluster_resources().get("CPU", 1))
+    chunk = chunk or max(1, min(16, -(-len(scenes) // (4 * cpus))))
+    units = [(method, checkpoint, scenes[i:i + chunk], i, samples, seed, backend) for i in range(0, len(scenes), chunk)]
+    parts = {u[3]: rows for u, rows in run_units(_ray_chunk, units, ray, bar=_Ticks(progress),
+                                                 weight=lambda u: len(u[2]))}
+    return [r for first in sorted(parts) for r in parts[first]]
 
 
 def summarise(rows: list[dict]) -> dict[str, dict[str, dict[str, float]]]:
@@ -183,13 +233,14 @@ def collision_curve(rows: list[dict], horizon: int = 80) -> list[float]:
 
 def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 6, seed: int = 0,
              max_scenes: int | None = None, skip_bad: bool = False, force: bool = False, progress=None,
-             backend: str = "torch") -> dict:
+             backend: str = "torch", ray: RayConfig | None = None) -> dict:
     """Run ``methods`` on ``data``; write DIR/methods/*.json, metrics.json, metrics.csv, tables.md.
     ``checkpoints``: family -> checkpoint (path or shipped name; :func:`default_checkpoints` gives
     the shipped ones); a method whose family has none is reported as missing. The sample layout
     is the flow checkpoint's (else the first method's); a checkpoint trained on another layout
     is reported as missing, with the reason. ``backend``: the flow methods' inference backend
-    (torch, torch-graph, onnx; the plans agree to ~1e-6 m, only the timings change)."""
+    (torch, torch-graph, onnx; the plans agree to ~1e-6 m, only the timings change). ``ray``: each
+    method's scenes in chunks on that Ray cluster (:func:`evaluate_on_ray`)."""
     out = Path(out)
     driving = [m for m in methods if m in METHODS and m not in ALL_METHODS]
     if driving:
@@ -236,7 +287,10 @@ def evaluate(data, methods, out, *, checkpoints: dict[str, str], samples: int = 
                     progress(method, None, skipped=True)
                 continue
         tick = progress(method, len(scenes)) if progress else None
-        rows = evaluate_method(method, ck, scenes, samples=samples, seed=seed, progress=tick, backend=backend)
+        if ray is None:
+            rows = evaluate_method(method, ck, scenes, samples=samples, seed=seed, progress=tick, backend=backend)
+        else:
+            rows = evaluate_on_ray(method, ck, scenes, ray, samples=samples, seed=seed, progress=tick, backend=backend)
         results[method] = {"method": method, "status": "done", "fingerprint": fp, "checkpoint": str(ck),
                            "samples": samples, "summary": summarise(rows), "collision_curve": collision_curve(rows),
                            "scenes": rows}

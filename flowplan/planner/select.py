@@ -34,7 +34,7 @@ import numpy as np
 from flowplan.core.comfort import comfortable, path_headings
 from flowplan.core.constants import DT
 from flowplan.core.geometry import box_corners, boxes_overlap
-from flowplan.data.features import AgentChannel, State, from_ego_frame
+from flowplan.data.features import AgentChannel, from_ego_frame
 from flowplan.data.lanes import Polyline, RoadEdges
 
 

@@ -18,11 +18,12 @@ import shutil
 import tempfile
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from flowplan.core.cluster import RayConfig, run_units
 from flowplan.core.constants import DT
 from flowplan.data.sumo.network import KINDS, NetworkSpec, SumoError, build, extract_map
 from flowplan.data.sumo.scenes import WINDOW, SceneConfig, build_scenario, choose_egos, window
@@ -34,6 +35,8 @@ from flowplan.core.progress import progress as progress_bar
 from flowplan.core.io import cache_dir, write_atomic
 
 WARMUP_S = 60.0
+#: the order jobs start in: heaviest networks first, so the last jobs to finish are short ones
+_COST = {"town": 0, "random": 1, "spider": 2, "grid": 3}
 
 
 def default_cache() -> Path:
@@ -51,6 +54,7 @@ class GenerateConfig:
     cache_dir: Path = field(default_factory=default_cache)
     quota: int = 250  # scenarios per job at most
     scene: SceneConfig = SceneConfig()
+    ray: RayConfig | None = None  # every job a task on this Ray cluster (flowplan.core.cluster)
 
 
 @dataclass(frozen=True)
@@ -145,6 +149,15 @@ def _worker(args):
     return result
 
 
+def _ray_job(job: Job, cfg: GenerateConfig) -> tuple[dict, bytes | None]:
+    """A Ray task: one job into a scratch folder; its result and its shard's bytes (None: the job
+    wrote no shard)."""
+    with tempfile.TemporaryDirectory(prefix="flowplan-generate-") as tmp:
+        result = _worker((job, replace(cfg, out=Path(tmp), ray=None)))
+        shard = Path(tmp) / f"scenarios-{job.index:04d}.tfrecord"
+        return result, shard.read_bytes() if shard.exists() else None
+
+
 def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
     """Run all jobs, write shards + ``manifest.json`` into ``cfg.out``; returns the summary."""
     out = Path(cfg.out)
@@ -155,15 +168,20 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
             stale.unlink()  # from an earlier, larger run into the same folder
     results = []
     bar = progress_bar(cfg.scenarios, "generate", "scen", disable=not progress)
-    if cfg.workers <= 1:
+    if cfg.ray is not None:
+        ordered = sorted(jobs, key=lambda j: (_COST.get(j.kind, 9), j.index))
+        for (job, _), (r, shard) in run_units(_ray_job, [(j, cfg) for j in ordered], cfg.ray, bar=bar,
+                                               weight=lambda u: u[0].quota):
+            if shard is not None:  # the driver writes what a local worker would have written
+                write_atomic(out / f"scenarios-{job.index:04d}.tfrecord", shard)
+            results.append(r)
+    elif cfg.workers <= 1:
         for job in jobs:
             results.append(_worker((job, cfg)))
             bar.update(len(results[-1]["entries"]))
     else:
         ctx = mp.get_context("spawn")  # libsumo holds one simulation per process
-        # heaviest networks first, so the last jobs to finish are short ones
-        cost = {"town": 0, "random": 1, "spider": 2, "grid": 3}
-        ordered = sorted(jobs, key=lambda j: (cost.get(j.kind, 9), j.index))
+        ordered = sorted(jobs, key=lambda j: (_COST.get(j.kind, 9), j.index))
         with ctx.Pool(min(cfg.workers, len(jobs)), maxtasksperchild=1) as pool:
             for r in pool.imap_unordered(_worker, [(j, cfg) for j in ordered]):
                 results.append(r)
