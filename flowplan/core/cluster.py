@@ -24,11 +24,17 @@ from __future__ import annotations
 
 import os
 import resource
+import secrets
+import shutil
 import socket
+import subprocess
 import sys
+import tempfile
 import time
 from collections import Counter, deque
-from dataclasses import dataclass
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
 from flowplan.core.errors import FlowplanError
@@ -59,15 +65,24 @@ class RayConfig:
 @dataclass
 class ClusterStats:
     """What :func:`run_units` saw: units done per node, units resubmitted after a worker or node
-    died, and the largest peak RSS (MB) a task's worker process reported."""
+    died, and per finished unit where it ran (``tasks``: node, host, pid, the worker's resident
+    memory after the unit and its peak, in MB, and the unit's wall time)."""
 
-    per_node: Counter
+    per_node: Counter = field(default_factory=Counter)
     failures: int = 0
-    peak_rss_mb: float = 0.0
+    tasks: list = field(default_factory=list)
+
+    @property
+    def peak_rss_mb(self) -> float:
+        return max((t["peak_rss_mb"] for t in self.tasks), default=0.0)
 
     def postfix(self) -> dict:
         nodes = " ".join(f"{k}:{v}" for k, v in sorted(self.per_node.items()))
         return {"nodes": nodes, "failed": self.failures, "rss_mb": round(self.peak_rss_mb)}
+
+    def as_dict(self) -> dict:
+        return {"per_node": dict(self.per_node), "failures": self.failures, "peak_rss_mb": self.peak_rss_mb,
+                "tasks": self.tasks}
 
 
 def _ray():
@@ -94,8 +109,11 @@ def _task(fn: Callable, args: tuple) -> tuple[object, dict]:
     ray = _ray()
     t = time.perf_counter()
     out = fn(*args)
+    with open("/proc/self/statm") as f:  # Linux: pages; the resident set is the second number
+        rss = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
     info = {"node": ray.get_runtime_context().get_node_id()[:8], "host": socket.gethostname(), "pid": os.getpid(),
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "wall_s": time.perf_counter() - t}
+            "rss_mb": rss, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "wall_s": time.perf_counter() - t}
     return out, info
 
 
@@ -107,7 +125,7 @@ def run_units(fn: Callable, units: Iterable[tuple], cfg: RayConfig, *, bar=None,
     failures and peak RSS. ``stats``: filled as units finish."""
     ray = connect(cfg)
     cfg.check()
-    stats = stats if stats is not None else ClusterStats(Counter())
+    stats = stats if stats is not None else ClusterStats()
     remote = ray.remote(num_cpus=1, memory=cfg.memory_mb * 2**20, max_retries=0)(_task)
     inflight = cfg.inflight or max(2, 2 * int(ray.cluster_resources().get("CPU", 1)))
     fn_ref = ray.put(fn)
@@ -138,7 +156,7 @@ def run_units(fn: Callable, units: Iterable[tuple], cfg: RayConfig, *, bar=None,
                         bar.set_postfix(**stats.postfix())
                     continue
                 stats.per_node[info["node"]] += 1
-                stats.peak_rss_mb = max(stats.peak_rss_mb, info["peak_rss_mb"])
+                stats.tasks.append(info)
                 if bar is not None:
                     bar.set_postfix(**stats.postfix())
                     bar.update(weight(unit) if weight else 1)
@@ -152,4 +170,34 @@ def run_units(fn: Callable, units: Iterable[tuple], cfg: RayConfig, *, bar=None,
               f"after a worker or node died, peak worker RSS {stats.peak_rss_mb:.0f} MB", file=sys.stderr, flush=True)
 
 
-__all__ = ["ClusterStats", "RayConfig", "connect", "run_units"]
+@contextmanager
+def local_cluster(nodes: int = 2, cpus: int = 1, object_store_mb: int = 200) -> Iterator[str]:
+    """A throwaway cluster on this machine: a head and ``nodes - 1`` more nodes on 127.0.0.1,
+    ``cpus`` CPUs each, started with ``ray start`` under a fresh token (Ray's token
+    authentication); yields the head's address for :class:`RayConfig`. On exit, this process
+    leaves the cluster and ``ray stop`` stops the Ray processes of this machine. For the tests,
+    the benchmarks, and to try ``--ray`` on one machine."""
+    ray = _ray()
+    exe = Path(sys.executable).with_name("ray")
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    temp = Path(tempfile.mkdtemp(prefix="fp-ray-", dir="/tmp"))  # short: Ray's socket paths are bounded
+    os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(16)  # the nodes and this process share it
+    common = ["--node-ip-address", "127.0.0.1", "--num-cpus", str(cpus),
+              "--object-store-memory", str(object_store_mb * 2**20), "--disable-usage-stats"]
+    try:
+        for k in range(nodes):
+            where = ["--head", "--port", str(port), "--include-dashboard", "false", "--temp-dir", str(temp)] if k == 0 \
+                else ["--address", f"127.0.0.1:{port}"]
+            done = subprocess.run([str(exe), "start", *where, *common], capture_output=True, text=True, timeout=180)
+            if done.returncode:
+                raise FlowplanError(f"ray start failed: {done.stderr.strip()[-500:]}")
+        yield f"127.0.0.1:{port}"
+    finally:
+        ray.shutdown()
+        subprocess.run([str(exe), "stop", "--force"], capture_output=True, timeout=180)
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+__all__ = ["ClusterStats", "RayConfig", "connect", "local_cluster", "run_units"]

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flowplan.core.cluster import RayConfig, run_units
+from flowplan.core.cluster import ClusterStats, RayConfig, run_units
 from flowplan.core.io import write_atomic
 from flowplan.core.progress import progress as progress_bar
 from flowplan.data.features import CACHE_FORMAT, FeatureConfig, Sample, SkipCounter, make_samples, sample_spec
@@ -137,7 +137,8 @@ def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_
 
     ``window`` cuts long ScenarioNet logs into scenes (it is part of the cache's settings).
     ``ray``: each unit a task on that Ray cluster (:mod:`flowplan.core.cluster`), its shard
-    written here, by the same code as a local run's workers (the same bytes)."""
+    written here, by the same code as a local run's workers (the same bytes); the returned
+    summary then also holds ``cluster`` (:meth:`ClusterStats.as_dict`)."""
     cache = Path(cache)
     if ego_mode not in ("sdc", "tracks_to_predict"):
         raise FlowplanError(f"--ego {ego_mode}: choose sdc or tracks_to_predict")
@@ -165,12 +166,13 @@ def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_
     bar = progress_bar(sum(u.stop - u.start for u in units), "preprocess", "scen", disable=not progress)
     bar.update(sum(u.stop - u.start for u in units) - sum(u.stop - u.start for u in todo))
     args = [(u, cache / "shards" / u.name, cfg, ego_mode, skip_bad, window) for u in todo]
-    fatal = []
+    fatal, cluster = [], ClusterStats()
     if ray is not None:
         # a worker's working directory is not this one: it reads the inputs by absolute path
         named = {_absolute(u): u for u in todo}
         units_args = [(a, cfg, ego_mode, skip_bad, window) for a in named]
-        for (a, *_), shard in run_units(_compute_unit, units_args, ray, bar=bar, weight=lambda a: a[0].stop - a[0].start):
+        for (a, *_), shard in run_units(_compute_unit, units_args, ray, bar=bar, stats=cluster,
+                                        weight=lambda a: a[0].stop - a[0].start):
             u = named[a]
             if "fatal" in shard:
                 fatal.append(shard["fatal"])
@@ -198,7 +200,8 @@ def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_
     summary = summarize(cache)
 
     fit_normalizer(cache, tf=cfg.future).save(cache / "stats.json")
-    return summary
+    # how the units ran on the cluster (returned, not written: the cache is a local run's)
+    return summary if ray is None else {**summary, "cluster": cluster.as_dict()}
 
 
 def _remove_stale_tmp(shards: Path) -> None:

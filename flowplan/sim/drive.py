@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flowplan.core.cluster import RayConfig, run_units
+from flowplan.core.cluster import ClusterStats, RayConfig, run_units
 from flowplan.core.constants import FUTURE
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
@@ -274,7 +274,7 @@ def _folder_unit(kind: str, item, cfg: DriveConfig, folder: str, files: dict[str
     return {**result, "files": written}
 
 
-def _on_ray(cfg: DriveConfig, root: Path, skips: Counter, errors: Counter, bar) -> None:
+def _on_ray(cfg: DriveConfig, root: Path, skips: Counter, errors: Counter, bar, stats: ClusterStats) -> None:
     """Every scene a Ray task (:func:`_folder_unit`); the driver writes what each returns."""
     def units():
         items = (catalogue(cfg.scenes or 10, cfg.seed, cfg.kinds or None) if cfg.sim == "sumo"
@@ -284,7 +284,7 @@ def _on_ray(cfg: DriveConfig, root: Path, skips: Counter, errors: Counter, bar) 
             have = {p.name: p.read_bytes() for p in sorted((root / folder).glob("*")) if p.is_file()}
             yield cfg.sim, item, cfg, folder, have
 
-    for (_, _, _, folder, _), result in run_units(_folder_unit, units(), cfg.ray, bar=bar,
+    for (_, _, _, folder, _), result in run_units(_folder_unit, units(), cfg.ray, bar=bar, stats=stats,
                                                     weight=lambda u: len(cfg.methods)):
         for name, data in result["files"].items():
             write_atomic(root / folder / name, data)
@@ -300,12 +300,12 @@ def drive(cfg: DriveConfig, progress: bool = True) -> dict:
     root = out / "rollouts" / cfg.group
     root.mkdir(parents=True, exist_ok=True)
     planners = _Planners(cfg)
-    skips, errors = Counter(), Counter()
+    skips, errors, cluster = Counter(), Counter(), ClusterStats()
     total = len(cfg.methods) * (cfg.scenes or (10 if cfg.sim == "sumo" else 0))
     bar = progress_bar(total or None, f"drive {cfg.group}", "rollout", disable=not progress)
     try:
         if cfg.ray is not None:
-            _on_ray(cfg, root, skips, errors, bar)
+            _on_ray(cfg, root, skips, errors, bar, cluster)
         else:
             (_sumo if cfg.sim == "sumo" else _replay)(cfg, planners, root, skips, errors, bar)
     finally:
@@ -314,6 +314,8 @@ def drive(cfg: DriveConfig, progress: bool = True) -> dict:
     report["skipped"] = dict(skips)
     report["planner_errors"] = dict(errors)
     report["config"] = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()}
+    if cfg.ray is not None:
+        report["cluster"] = cluster.as_dict()
     write_report(out, cfg.group, report)
     return report
 

@@ -33,6 +33,7 @@ def _both(cfg: DriveConfig, tmp_path, address: str, killer) -> tuple[dict, dict]
     finally:
         killer.stop()
     assert killer.killed is not None, "no worker was driving a scene to kill"
+    assert remote["cluster"]["failures"] >= 1
     return local, remote
 
 

@@ -19,17 +19,22 @@ def _files(cache: Path) -> dict[str, bytes]:
 def test_ray_preprocess_equals_local_despite_a_killed_worker(tmp_path, ray_cluster, worker_killer):
     data = tmp_path / "data"
     for f in range(2):
-        write_scenarios(data / f"part-{f}.tfrecord", [make_scenario(num_agents=6, seed=100 * f + i) for i in range(24)])
-    local = preprocess([data], tmp_path / "local", FEATURES, workers=1, records_per_unit=3, progress=False)
-    killer = worker_killer()
-    killer.start()
-    try:
-        remote = preprocess([data], tmp_path / "ray", FEATURES, records_per_unit=3, progress=False,
-                            ray=RayConfig(ray_cluster))
-    finally:
-        killer.stop()
-    assert killer.killed is not None, "no worker was running a unit to kill"
-    assert remote == local
-    a, b = _files(tmp_path / "local"), _files(tmp_path / "ray")
-    assert sorted(a) == sorted(b) and len(a) > 16 * 3
-    assert [k for k in a if a[k] != b[k]] == []
+        write_scenarios(data / f"part-{f}.tfrecord", [make_scenario(num_agents=8, seed=100 * f + i) for i in range(30)])
+    local = preprocess([data], tmp_path / "local", FEATURES, workers=1, records_per_unit=5, progress=False)
+    for attempt in range(3):  # a kill can land as a unit ends, and cost nothing: kill again
+        out = tmp_path / f"ray-{attempt}"
+        killer = worker_killer()
+        killer.start()
+        try:
+            remote = preprocess([data], out, FEATURES, records_per_unit=5, progress=False, ray=RayConfig(ray_cluster))
+        finally:
+            killer.stop()
+        cluster = remote.pop("cluster")
+        assert remote == local
+        a, b = _files(tmp_path / "local"), _files(out)
+        assert sorted(a) == sorted(b) and len(a) > 12 * 3
+        assert [k for k in a if a[k] != b[k]] == []
+        assert sum(cluster["per_node"].values()) == 12 and len(cluster["per_node"]) == 2  # each unit written once
+        if killer.killed is not None and cluster["failures"] >= 1:
+            break
+    assert cluster["failures"] >= 1, "no kill landed while a worker ran a unit"
