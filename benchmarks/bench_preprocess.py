@@ -84,6 +84,44 @@ def _formats(cache: Path, reads: int = 300) -> list[dict]:
     return rows
 
 
+def _best_ms(f, reps: int = 10, rounds: int = 7) -> float:
+    """The fastest of ``rounds`` means over ``reps`` calls, in ms (the machine's noise removed)."""
+    f()
+    best = float("inf")
+    for _ in range(rounds):
+        t = time.perf_counter()
+        for _ in range(reps):
+            f()
+        best = min(best, (time.perf_counter() - t) / reps * 1e3)
+    return best
+
+
+def _stages() -> list[dict]:
+    """Where one real WOMD record's time goes, per shared record: decode, the lane index, the
+    logged route, the map polylines, and the whole feature function (one process)."""
+    from flowplan.data import features as F
+    from flowplan.data.lanes import LaneIndex
+    from flowplan.data.womd.decode import decode_scenario
+    from flowplan.data.womd.tfrecord import iter_records
+
+    cfg, rows = F.FeatureConfig(), []
+    for name in ("motion_data_one_scenario.tfrecord", "womd_scenario_input.tfrecord"):
+        if not (REAL / name).exists():
+            continue
+        data = next(iter(iter_records(REAL / name)))[1]
+        sc = decode_scenario(data)[0]
+        tr, ego, cur = sc.tracks, sc.sdc_index, sc.current_time_index
+        lanes = LaneIndex(sc.map)
+        origin = np.array([tr.xyz[ego, cur, 0], tr.xyz[ego, cur, 1], float(tr.heading[ego, cur])], np.float64)
+        rows.append({"record": name, "lane_points": len(sc.map.lanes.points),
+                     "decode_ms": _best_ms(lambda: decode_scenario(data)),
+                     "lane_index_ms": _best_ms(lambda: LaneIndex(sc.map)),
+                     "route_ms": _best_ms(lambda: F.logged_route(sc, sc.sdc_index, cfg, lanes)),
+                     "map_polylines_ms": _best_ms(lambda: F.map_polylines(sc, origin, cfg)),
+                     "features_ms": _best_ms(lambda: F.make_samples(sc, cfg))})
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--generated", type=Path, default=None, help="existing flowplan generate output")
@@ -93,7 +131,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "preprocess.json")
     args = ap.parse_args()
     root = Path(tempfile.mkdtemp(prefix="bench-preprocess-"))
-    rows, loader, formats = [], [], []
+    rows, loader, formats, stages = [], [], [], []
     try:
         gen = args.generated
         if gen is None:
@@ -117,11 +155,16 @@ def main() -> None:
         for w in (0, 2):
             loader.append({"workers": w, "samples_per_s": _loader(root / "cache-sumo", w)})
         formats = _formats(root / "cache-sumo")
+        stages = _stages()
     finally:
         shutil.rmtree(root, ignore_errors=True)
     print(f"{'preprocess':<34}{'scen':>6}{'samples':>9}{'wall s':>8}{'scen/s':>9}")
     for r in rows:
         print(f"{r['data']:<34}{r['scenarios']:>6}{r['samples']:>9}{r['wall_s']:>8.2f}{r['scen_per_s']:>9.1f}")
+    print(f"\n{'one real record, ms (best of 7)':<38}{'decode':>8}{'lanes':>8}{'route':>8}{'map':>8}{'features':>10}")
+    for r in stages:
+        print(f"{r['record']:<38}{r['decode_ms']:>8.2f}{r['lane_index_ms']:>8.2f}{r['route_ms']:>8.2f}"
+              f"{r['map_polylines_ms']:>8.2f}{r['features_ms']:>10.2f}")
     print(f"\n{'dataloader (batch 64)':<34}{'samples/s':>10}")
     for r in loader:
         print(f"{str(r['workers']) + ' workers':<34}{r['samples_per_s']:>10.0f}")
@@ -133,7 +176,8 @@ def main() -> None:
 
     args.json.write_text(json.dumps({"machine": cpu_info(), "meta": {"python": platform.python_version(), "cpus": os.cpu_count(),
                                               "workers": args.workers},
-                                     "preprocess": rows, "loader": loader, "formats": formats}, indent=1))
+                                     "preprocess": rows, "stages": stages, "loader": loader, "formats": formats},
+                                    indent=1))
     print(f"wrote {args.json}")
 
 

@@ -16,7 +16,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import torch
 
-from flowplan.core.constants import DT, FUTURE, NUM_AGENTS
+from flowplan.core.constants import DT
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
 from flowplan.data.features import (FeatureConfig, GoalChannel, MapCache, Sample, SkipCounter, State,
@@ -167,8 +167,8 @@ class ScenePlanner:
     expert = False
 
     def __init__(self, backend, features: FeatureConfig, space: TrajectorySpace, generator, refiner=None, *,
-                 future: int = FUTURE, num_agents: int = NUM_AGENTS, name: str = "custom", first_sample: str = "mode",
-                 selector: SampleSelector | None = None, conditioning: str = "goal"):
+                 name: str = "custom", first_sample: str = "mode", selector: SampleSelector | None = None,
+                 conditioning: str = "goal"):
         if first_sample not in FIRST_SAMPLE:
             raise FlowplanError(f"first_sample {first_sample!r}: one of {', '.join(FIRST_SAMPLE)}")
         self.first_sample = first_sample
@@ -176,10 +176,10 @@ class ScenePlanner:
         self.features = features
         self.generator = generator
         self.refiner = refiner if refiner is not None else NoRefinement()
-        self.future = future
-        self.num_agents = num_agents
         self.name = name
         self.space = space.eval()
+        #: the plan's steps and predicted agents: the trajectory space's
+        self.future, self.num_agents = space.future, space.slots - 1
         #: picks the driven sample by the scored prediction (None: the one nearest the goal), and
         #: plans with at least its K samples
         self.selector = selector

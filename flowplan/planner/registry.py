@@ -114,8 +114,7 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
     # the QP's compiled kernels load (or compile, after a fresh install) here, not inside the first
     # timed plan; after the first planner of a process this is one ~1 ms refinement
     refiner.warm_up()
-    return ScenePlanner(be, ck.features, space_of(ck), generator, refiner, future=run.model.future,
-                        num_agents=run.model.num_agents, name=name, first_sample=first_sample,
+    return ScenePlanner(be, ck.features, space_of(ck), generator, refiner, name=name, first_sample=first_sample,
                         selector=SampleSelector() if spec.select == "cost" else None,
                         conditioning=spec.conditioning)
 
