@@ -1,18 +1,18 @@
 """Throughput of ``--ray`` on a two-node cluster against the sum of its nodes' local throughputs.
 
 Starts a cluster on 127.0.0.1 (:func:`flowplan.core.cluster.local_cluster`: a head and one more
-node, one CPU each) and measures, on this machine:
+node, one CPU each) and measures, on this machine,
 
-1. preprocess: the shared real WOMD records repeated to ``--real-copies`` scenes; a local run
-   with one worker (one node's throughput) against the same run with ``--ray``;
+1. preprocess: the shared real WOMD records repeated to ``--real-copies`` scenes;
 2. drive: log replay with IDM agents of ``--drive-scenes`` generated scenes (``--drive-data``,
-   else generated here), methods idm and constant-velocity; locally (one process) and with
-   ``--ray``;
-3. memory: every unit's worker resident memory over the preprocess run (first and last unit of
-   each worker process, and the peak).
+   else generated here; half from each of its first two files), methods idm and
+   constant-velocity;
 
-The target (issue 34): cluster throughput >= 0.9 x the sum of the nodes' local throughputs.
-Both nodes share this machine's cores, so "the sum" is twice the one-worker run.
+each as two local runs side by side, one per half of the work (the nodes' local throughputs,
+both busy at once on this machine's cores, as in the cluster), and as ``--ray`` runs over all of
+it on the warm cluster; and 3. every unit's worker resident memory over the preprocess run (the
+first and last unit of each worker process, and the peak). The target (issue 34): cluster
+throughput >= 0.9 x the sum of the nodes' local throughputs, with the same outputs.
 
     python benchmarks/bench_cluster.py [--real-copies 1000] [--drive-scenes 40] [--json OUT]
 """
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 import shutil
 import tempfile
 import time
@@ -59,10 +60,31 @@ def _memory(tasks: list[dict]) -> dict:
                         for pid, ts in by_pid.items()]}
 
 
+def _timed(fn, kwargs: dict, queue) -> None:
+    t = time.perf_counter()
+    fn(**kwargs)
+    queue.put(time.perf_counter() - t)
+
+
+def _side_by_side(fn, jobs: list[dict]) -> list[float]:
+    """Run ``fn(**job)`` for every job at once, each in its own process (as the cluster's nodes
+    run at once on this machine's cores); the wall time of each."""
+    ctx = mp.get_context("spawn")
+    queues = [ctx.Queue() for _ in jobs]
+    procs = [ctx.Process(target=_timed, args=(fn, job, q)) for job, q in zip(jobs, queues)]
+    for p in procs:
+        p.start()
+    walls = [q.get() for q in queues]
+    for p in procs:
+        p.join()
+    return walls
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--real-copies", type=int, default=1000)
-    ap.add_argument("--drive-data", type=Path, default=None, help="WOMD Scenario files to replay (default: generated)")
+    ap.add_argument("--drive-data", type=Path, default=None, help="a folder of WOMD Scenario files to replay "
+                                                                   "(default: generated); its first two files are used")
     ap.add_argument("--drive-scenes", type=int, default=40)
     ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "cluster.json")
     args = ap.parse_args()
@@ -76,41 +98,55 @@ def main() -> None:
     rows, memory = [], {}
     try:
         real = _real_input(root, args.real_copies)
-        gen = _drive_data(root, args.drive_data, args.drive_scenes)
-        drive_cfg = DriveConfig(sim="replay", methods=("idm", "constant-velocity"), out=root / "d-local",
-                                data=(str(gen),), agents="idm", scenes=args.drive_scenes)
-        t = time.perf_counter()
-        preprocess([real], root / "c-local", workers=1, progress=False)
-        local_pre = args.real_copies / (time.perf_counter() - t)
-        t = time.perf_counter()
-        rep = drive(drive_cfg, progress=False)
-        n_drives = sum(s["rollouts"] for s in rep["summary"].values())
-        local_drive = n_drives / (time.perf_counter() - t)
+        files = sorted(str(p) for p in _drive_data(root, args.drive_data, args.drive_scenes).glob("*.tfrecord"))[:2]
+        half = args.drive_scenes // 2
+        cfg = dict(sim="replay", methods=("idm", "constant-velocity"), agents="idm", scenes=half)
+        # each node's local throughput, both nodes busy at once: half the work each
+        pre = _side_by_side(preprocess, [dict(paths=[real], cache=root / f"c-local-{i}", workers=1, progress=False,
+                                              shard=(i, 2)) for i in range(2)])
+        drv = _side_by_side(drive, [dict(cfg=DriveConfig(out=root / f"d-local-{i}", data=(f,), **cfg), progress=False)
+                                    for i, f in enumerate(files)])
+        n_drives = 2 * len(cfg["methods"]) * half
+        records = [min(64, args.real_copies - 64 * j) for j in range(-(-args.real_copies // 64))]  # per unit
+        local_pre = [sum(records[i::2]) / w for i, w in enumerate(pre)]
+        local_drive = [len(cfg["methods"]) * half / w for w in drv]
         with local_cluster(nodes=2, cpus=1) as address:
             ray = RayConfig(address)
-            # the workers start (and import flowplan) on a small run first
+            # the workers start (and import what each command needs) on a small run first
             preprocess([_real_input(root, 16, "warm")], root / "c-warm", progress=False, ray=ray, records_per_unit=4)
             t = time.perf_counter()
             summary = preprocess([real], root / "c-ray", workers=1, progress=False, ray=ray)
             ray_pre = args.real_copies / (time.perf_counter() - t)
             memory = _memory(summary["cluster"]["tasks"])
+            drive(DriveConfig(out=root / "d-warm", data=(files[0],), ray=ray, **{**cfg, "scenes": 4}), progress=False)
+            reports = []
             t = time.perf_counter()
-            rep_ray = drive(DriveConfig(**{**drive_cfg.__dict__, "out": root / "d-ray", "ray": ray}), progress=False)
-            ray_drive = sum(s["rollouts"] for s in rep_ray["summary"].values()) / (time.perf_counter() - t)
-        same_cache = all((root / "c-local" / p.relative_to(root / "c-ray")).read_bytes() == p.read_bytes()
-                         for p in (root / "c-ray").rglob("*") if p.is_file())
-        same_drive = all(rep["per_rollout"][m][s]["score"] == rep_ray["per_rollout"][m][s]["score"]
-                         for m in rep["per_rollout"] for s in rep["per_rollout"][m])
-        rows = [{"work": f"preprocess, real WOMD ({args.real_copies} scenes)", "unit": "scenes/s", "local_1_worker": local_pre,
-                 "ray_2_nodes": ray_pre, "ratio_to_sum": ray_pre / (2 * local_pre), "identical": same_cache},
-                {"work": f"drive, replay IDM agents ({n_drives} drives)", "unit": "drives/s", "local_1_worker": local_drive,
-                 "ray_2_nodes": ray_drive, "ratio_to_sum": ray_drive / (2 * local_drive), "identical": same_drive}]
+            for i, f in enumerate(files):  # one run per file (as the local halves), the files' scenes on both nodes
+                reports.append(drive(DriveConfig(out=root / f"d-ray-{i}", data=(f,), ray=ray, **cfg), progress=False))
+            ray_drive = n_drives / (time.perf_counter() - t)
+        local_rep = [json.loads((root / f"d-local-{i}" / "metrics.json").read_text())["groups"]["replay-idm"]
+                     for i in range(len(files))]
+        def local_shard(name):  # each shard is in exactly one of the two local halves
+            (where,) = [root / f"c-local-{i}" / "shards" / name for i in range(2)
+                        if (root / f"c-local-{i}" / "shards" / name).exists()]
+            return where
+
+        same_cache = all((local_shard(p.name) / f.name).read_bytes() == f.read_bytes()
+                         for p in (root / "c-ray" / "shards").iterdir() for f in p.iterdir())
+        same_drive = all(a["per_rollout"][m][s]["score"] == b["per_rollout"][m][s]["score"]
+                         for a, b in zip(local_rep, reports) for m in a["per_rollout"] for s in a["per_rollout"][m])
+        rows = [{"work": f"preprocess, real WOMD ({args.real_copies} scenes)", "unit": "scenes/s",
+                 "local_nodes": [round(x, 1) for x in local_pre], "ray_2_nodes": ray_pre,
+                 "ratio_to_sum": ray_pre / sum(local_pre), "identical": same_cache},
+                {"work": f"drive, replay IDM agents ({n_drives} drives)", "unit": "drives/s",
+                 "local_nodes": [round(x, 2) for x in local_drive], "ray_2_nodes": ray_drive,
+                 "ratio_to_sum": ray_drive / sum(local_drive), "identical": same_drive}]
     finally:
         shutil.rmtree(root, ignore_errors=True)
-    print(f"{'work':<44}{'local 1 worker':>15}{'ray 2 nodes':>13}{'/ sum':>7}{'same':>6}")
+    print(f"{'work':<44}{'local, per node':>18}{'ray, 2 nodes':>14}{'/ sum':>7}{'same':>6}")
     for r in rows:
-        print(f"{r['work']:<44}{r['local_1_worker']:>11.1f} {r['unit'][:-2]:<3}{r['ray_2_nodes']:>10.1f}   "
-              f"{r['ratio_to_sum']:>6.2f}{str(r['identical']):>6}")
+        per = " + ".join(f"{x:g}" for x in r["local_nodes"])
+        print(f"{r['work']:<44}{per:>18}{r['ray_2_nodes']:>14.2f}{r['ratio_to_sum']:>7.2f}{str(r['identical']):>6}")
     for w in memory.get("workers", []):
         print(f"worker {w['pid']}: {w['units']} units, RSS {w['first_rss_mb']} -> {w['last_rss_mb']} MB, "
               f"peak {w['peak_rss_mb']} MB")

@@ -271,11 +271,21 @@ def _folder_unit(kind: str, item, cfg: DriveConfig, folder: str, files: dict[str
         result = (_sumo_scene if kind == "sumo" else _replay_scene)(item, cfg, planners, root)
         written = {p.name: p.read_bytes() for p in sorted((root / folder).iterdir())
                    if p.is_file() and files.get(p.name) != p.read_bytes()}
-    return {**result, "files": written}
+        # the metrics of what it drove, computed here rather than by the one driver afterwards
+        metrics = {name: _metrics(root / folder / name) for name in written if name.endswith(".npz")}
+    return {**result, "files": written, "metrics": metrics}
 
 
-def _on_ray(cfg: DriveConfig, root: Path, skips: Counter, errors: Counter, bar, stats: ClusterStats) -> None:
-    """Every scene a Ray task (:func:`_folder_unit`); the driver writes what each returns."""
+def _metrics(path: Path) -> tuple[dict, np.ndarray]:
+    """A saved rollout's metrics and its planner latencies (what :func:`collect` reads of it)."""
+    r = Rollout.load(path)
+    return rollout_metrics(r), r.latency_ms
+
+
+def _on_ray(cfg: DriveConfig, root: Path, skips: Counter, errors: Counter, bar, stats: ClusterStats,
+            known: dict) -> None:
+    """Every scene a Ray task (:func:`_folder_unit`); the driver writes what each returns, and
+    keeps the metrics the tasks computed in ``known`` (rollout path -> :func:`_metrics`)."""
     def units():
         items = (catalogue(cfg.scenes or 10, cfg.seed, cfg.kinds or None) if cfg.sim == "sumo"
                  else _replay_scenes(cfg))
@@ -288,6 +298,7 @@ def _on_ray(cfg: DriveConfig, root: Path, skips: Counter, errors: Counter, bar, 
                                                     weight=lambda u: len(cfg.methods)):
         for name, data in result["files"].items():
             write_atomic(root / folder / name, data)
+        known.update({root / folder / name: m for name, m in result["metrics"].items()})
         if result["skip"]:
             skips[result["skip"]] += 1
         errors.update(result["errors"])
@@ -300,17 +311,17 @@ def drive(cfg: DriveConfig, progress: bool = True) -> dict:
     root = out / "rollouts" / cfg.group
     root.mkdir(parents=True, exist_ok=True)
     planners = _Planners(cfg)
-    skips, errors, cluster = Counter(), Counter(), ClusterStats()
+    skips, errors, cluster, known = Counter(), Counter(), ClusterStats(), {}
     total = len(cfg.methods) * (cfg.scenes or (10 if cfg.sim == "sumo" else 0))
     bar = progress_bar(total or None, f"drive {cfg.group}", "rollout", disable=not progress)
     try:
         if cfg.ray is not None:
-            _on_ray(cfg, root, skips, errors, bar, cluster)
+            _on_ray(cfg, root, skips, errors, bar, cluster, known)
         else:
             (_sumo if cfg.sim == "sumo" else _replay)(cfg, planners, root, skips, errors, bar)
     finally:
         bar.close()
-    report = collect(out, cfg.group, cfg.methods)
+    report = collect(out, cfg.group, cfg.methods, known)
     report["skipped"] = dict(skips)
     report["planner_errors"] = dict(errors)
     report["config"] = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()}
@@ -320,17 +331,19 @@ def drive(cfg: DriveConfig, progress: bool = True) -> dict:
     return report
 
 
-def collect(out: Path, group: str, methods) -> dict:
-    """Metrics of every saved rollout of ``group``, per method (in ``methods`` order)."""
+def collect(out: Path, group: str, methods, known: dict | None = None) -> dict:
+    """Metrics of every saved rollout of ``group``, per method (in ``methods`` order). ``known``:
+    rollout path -> (metrics, latencies) already computed (by the Ray tasks that drove them)."""
     root = Path(out) / "rollouts" / group
+    known = known or {}
     per: dict[str, dict] = {}
     summary: dict[str, dict] = {}
     for m in methods:
         rows, lat = {}, []
         for path in sorted(root.glob(f"*/{m}.npz")):
-            r = Rollout.load(path)
-            rows[path.parent.name] = rollout_metrics(r)
-            lat.append(r.latency_ms)
+            metrics, latency = known[path] if path in known else _metrics(path)
+            rows[path.parent.name] = metrics
+            lat.append(latency)
         per[m] = rows
         summary[m] = aggregate(list(rows.values()), lat)
     return {"group": group, "methods": list(methods), "summary": summary, "per_rollout": per}
