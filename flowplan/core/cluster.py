@@ -97,6 +97,13 @@ def connect(cfg: RayConfig):
     """Join the cluster at ``cfg.address`` (once per process); returns the ``ray`` module."""
     ray = _ray()
     if not ray.is_initialized():
+        host, _, port = cfg.address.rpartition(":")
+        if host and port.isdigit():  # Ray retries a wrong address for minutes: ask once, quickly
+            try:
+                socket.create_connection((host, int(port)), timeout=5).close()
+            except OSError as e:
+                raise FlowplanError(f"--ray {cfg.address}: no Ray head answers there ({e}); start one with "
+                                    f"'ray start --head --port {port}'") from None
         try:
             ray.init(address=cfg.address, log_to_driver=False, configure_logging=False)
         except (ConnectionError, ValueError, RuntimeError) as e:
@@ -123,8 +130,8 @@ def run_units(fn: Callable, units: Iterable[tuple], cfg: RayConfig, *, bar=None,
     completion order). ``units`` is read lazily, ``cfg.inflight`` at a time. ``bar``: a progress
     bar advanced by ``weight(unit)`` (default 1) per unit, its postfix the per-node counts,
     failures and peak RSS. ``stats``: filled as units finish."""
-    ray = connect(cfg)
     cfg.check()
+    ray = connect(cfg)
     stats = stats if stats is not None else ClusterStats()
     remote = ray.remote(num_cpus=1, memory=cfg.memory_mb * 2**20, max_retries=0)(_task)
     inflight = cfg.inflight or max(2, 2 * int(ray.cluster_resources().get("CPU", 1)))
