@@ -112,7 +112,8 @@ def connect(cfg: RayConfig):
 
 
 def _task(fn: Callable, args: tuple) -> tuple[object, dict]:
-    """Inside a worker: one unit, and where it ran (node, host, pid, the process's peak RSS)."""
+    """Inside a worker: one unit, and where it ran (node, host, pid), the worker's resident memory
+    after it and at its peak (MB), and its wall time."""
     ray = _ray()
     t = time.perf_counter()
     out = fn(*args)
@@ -151,9 +152,11 @@ def run_units(fn: Callable, units: Iterable[tuple], cfg: RayConfig, *, bar=None,
                 unit, attempt = pending.pop(ref)
                 try:
                     out, info = ray.get(ref)
-                except ray.exceptions.RayTaskError as e:  # the unit's own error: the command's
-                    cause = e.as_instanceof_cause()
-                    raise (cause if isinstance(cause, FlowplanError) else FlowplanError(str(e))) from None
+                except ray.exceptions.RayTaskError as e:  # the unit's own error is the command's, as locally
+                    cause = getattr(e, "cause", None)
+                    if isinstance(cause, FlowplanError):
+                        raise FlowplanError(str(cause)) from None  # one line
+                    raise (cause if isinstance(cause, BaseException) else e) from e  # with the worker's traceback
                 except ray.exceptions.RayError as e:  # its worker or node died: run it again
                     stats.failures += 1
                     if attempt >= cfg.retries:

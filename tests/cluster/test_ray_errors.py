@@ -6,7 +6,7 @@ import socket
 
 import pytest
 
-from flowplan.core.cluster import RayConfig, connect
+from flowplan.core.cluster import RayConfig, connect, run_units
 from flowplan.core.errors import FlowplanError
 
 
@@ -24,3 +24,9 @@ def test_limits_are_checked():
         RayConfig("auto", memory_mb=0).check()
     with pytest.raises(FlowplanError, match="'auto' or the head"):
         RayConfig("").check()
+
+
+def test_a_units_own_error_is_the_commands_in_one_line(ray_cluster):
+    # RayConfig.check on a bad config raises a FlowplanError inside the worker
+    with pytest.raises(FlowplanError, match="^--ray: give 'auto' or the head's host:port$"):
+        list(run_units(RayConfig.check, [(RayConfig(""),)], RayConfig(ray_cluster)))
