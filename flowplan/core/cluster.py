@@ -93,10 +93,18 @@ def _ray():
     return ray
 
 
+#: the address this process joined (Ray's connection is one per process)
+_JOINED: list[str] = []
+
+
 def connect(cfg: RayConfig):
-    """Join the cluster at ``cfg.address`` (once per process); returns the ``ray`` module."""
+    """Join the cluster at ``cfg.address`` (once per process and address: asked for another, this
+    process leaves the one it is in); returns the ``ray`` module."""
     ray = _ray()
+    if ray.is_initialized() and _JOINED != [cfg.address]:
+        ray.shutdown()
     if not ray.is_initialized():
+        _JOINED.clear()
         host, _, port = cfg.address.rpartition(":")
         if host and port.isdigit():  # Ray retries a wrong address for minutes: ask once, quickly
             try:
@@ -108,6 +116,7 @@ def connect(cfg: RayConfig):
             ray.init(address=cfg.address, log_to_driver=False, configure_logging=False)
         except (ConnectionError, ValueError, RuntimeError) as e:
             raise FlowplanError(f"--ray {cfg.address}: cannot join the cluster ({e})") from None
+        _JOINED.append(cfg.address)
     return ray
 
 
@@ -206,6 +215,7 @@ def local_cluster(nodes: int = 2, cpus: int = 1, object_store_mb: int = 200) -> 
         yield f"127.0.0.1:{port}"
     finally:
         ray.shutdown()
+        _JOINED.clear()
         subprocess.run([str(exe), "stop", "--force"], capture_output=True, timeout=180)
         shutil.rmtree(temp, ignore_errors=True)
 
