@@ -34,7 +34,7 @@ def test_ray_preprocess_equals_local_despite_a_killed_worker(tmp_path, ray_clust
         a, b = _files(tmp_path / "local"), _files(out)
         assert sorted(a) == sorted(b) and len(a) > 12 * 3
         assert [k for k in a if a[k] != b[k]] == []
-        assert sum(cluster["per_node"].values()) == 12 and len(cluster["per_node"]) == 2  # each unit written once
+        assert sum(cluster["per_node"].values()) == 12  # each unit written once (a node may take them all)
         if killer.killed is not None and cluster["failures"] >= 1:
             break
     assert cluster["failures"] >= 1, "no kill landed while a worker ran a unit"
