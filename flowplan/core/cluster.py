@@ -120,6 +120,19 @@ def connect(cfg: RayConfig):
     return ray
 
 
+#: what a worker process built for the current run (:func:`worker_cached`)
+_BUILT: dict = {}
+
+
+def worker_cached(key, build: Callable):
+    """Inside a Ray task: ``build()``, once per worker process and ``key`` (a planner for the run's
+    settings); a new key drops what the last one built."""
+    if key not in _BUILT:
+        _BUILT.clear()
+        _BUILT[key] = build()
+    return _BUILT[key]
+
+
 def _task(fn: Callable, args: tuple) -> tuple[object, dict]:
     """Inside a worker: one unit, and where it ran (node, host, pid), the worker's resident memory
     after it and at its peak (MB), and its wall time."""
@@ -220,4 +233,4 @@ def local_cluster(nodes: int = 2, cpus: int = 1, object_store_mb: int = 200) -> 
         shutil.rmtree(temp, ignore_errors=True)
 
 
-__all__ = ["ClusterStats", "RayConfig", "connect", "local_cluster", "run_units"]
+__all__ = ["ClusterStats", "RayConfig", "connect", "local_cluster", "run_units", "worker_cached"]

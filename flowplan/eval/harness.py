@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from flowplan.checkpoint import load_checkpoint, resolve, shipped
-from flowplan.core.cluster import RayConfig, connect, run_units
+from flowplan.core.cluster import RayConfig, connect, run_units, worker_cached
 from flowplan.core.methods import REFERENCE, SAMPLE_METHODS
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import content_digest, write_atomic
@@ -168,18 +168,11 @@ def evaluate_method(method: str, checkpoint, scenes: list[Scene], *, samples: in
     return _rows(_build(method, checkpoint, backend), scenes, 0, samples, seed, progress)
 
 
-#: a Ray worker's planner, built at its first chunk of a method
-_WORKER_PLANNER: dict[tuple, object] = {}
-
-
 def _ray_chunk(method: str, checkpoint, scenes: list[Scene], first: int, samples: int, seed: int,
                backend: str) -> list[dict]:
     """A Ray task: :func:`_rows` of one chunk of scenes."""
-    key = (method, checkpoint, backend)
-    if key not in _WORKER_PLANNER:
-        _WORKER_PLANNER.clear()
-        _WORKER_PLANNER[key] = _build(method, checkpoint, backend)
-    return _rows(_WORKER_PLANNER[key], scenes, first, samples, seed)
+    planner = worker_cached((method, checkpoint, backend), lambda: _build(method, checkpoint, backend))
+    return _rows(planner, scenes, first, samples, seed)
 
 
 class _Ticks:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flowplan.core.cluster import ClusterStats, RayConfig, run_units
+from flowplan.core.cluster import ClusterStats, RayConfig, run_units, worker_cached
 from flowplan.core.constants import FUTURE
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import write_atomic
@@ -252,25 +252,18 @@ def _sumo(cfg: DriveConfig, planners: _Planners, root: Path, skips: Counter, err
             proc.kill()
 
 
-#: a Ray worker's planners, built at its first unit of a run (keyed by the run's config)
-_WORKER_PLANNERS: dict[str, _Planners] = {}
-
-
 def _folder_unit(kind: str, item, cfg: DriveConfig, folder: str, files: dict[str, bytes]) -> dict:
     """A Ray task: one scene's drives (``kind`` sumo or replay) in a scratch copy of its folder
     (``files``: what the driver has of it); returns the skip / errors result and the files it wrote."""
-    planners = _WORKER_PLANNERS.get(repr(cfg))
-    if planners is None:
-        _WORKER_PLANNERS.clear()
-        planners = _WORKER_PLANNERS[repr(cfg)] = _Planners(cfg)
+    planners = worker_cached(repr(cfg), lambda: _Planners(cfg))
     with tempfile.TemporaryDirectory(prefix="flowplan-drive-") as tmp:
         root = Path(tmp)
         (root / folder).mkdir(parents=True)
         for name, data in files.items():
             (root / folder / name).write_bytes(data)
         result = (_sumo_scene if kind == "sumo" else _replay_scene)(item, cfg, planners, root)
-        written = {p.name: p.read_bytes() for p in sorted((root / folder).iterdir())
-                   if p.is_file() and files.get(p.name) != p.read_bytes()}
+        now = {p.name: p.read_bytes() for p in sorted((root / folder).iterdir()) if p.is_file()}
+        written = {name: data for name, data in now.items() if files.get(name) != data}
         # the metrics of what it drove, computed here rather than by the one driver afterwards
         metrics = {name: _metrics(root / folder / name) for name in written if name.endswith(".npz")}
     return {**result, "files": written, "metrics": metrics}
