@@ -272,15 +272,17 @@ class ScenePlanner:
                             None if route is None else to_ego_frame(route, sample.origin), carried,
                             state.steps or 0, scene if isinstance(scene, Scenario) else None, route, caches)
         refined = self.refiner.refine(ego[..., :2], ctx)
-        selected = None
+        positions, selected = refined.positions, None
         if self.selector is not None:
             edges = caches.lanes.edges(scene) if isinstance(scene, Scenario) else None
-            selected = self.selector.select(refined.positions, states[:, 1:], sample, goal_xy, edges, ctx.route).selected
+            chosen = self.selector.select(positions, states[:, 1:], sample, goal_xy, edges, ctx.route)
+            selected, positions = chosen.selected, positions.copy()
+            positions[selected] = chosen.plan  # the sample's path, braked where the selector chose so
         t_qp = time.perf_counter()
         timings = {"features": (t_feat - t_start) * 1e3, "encode": (t_enc - t_feat) * 1e3,
                    "sample": (t_samp - t_enc) * 1e3, "qp": (t_qp - t_samp) * 1e3,
                    "total": (time.perf_counter() - t_start) * 1e3}
-        plan = assemble_plan(sample, g, states, refined.positions, refined.status, res.nfe.numpy(),
+        plan = assemble_plan(sample, g, states, positions, refined.status, res.nfe.numpy(),
                              [t.numpy() for t in res.times], timings, selected)
         return replace(plan, qp_rows=refined.rows, qp_solves=refined.solves)
 

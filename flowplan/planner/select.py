@@ -22,7 +22,13 @@ agents standing in for the world:
 - comfort: the plan passes nuPlan's comfort bounds (:func:`~flowplan.core.comfort.comfortable`).
 
 Ties (within 1e-6) go to the sample whose end is nearest the goal, the planner's choice without
-a selector. Shapes: K samples, N predicted agents, T future steps; ego frame unless noted.
+a selector.
+
+The proposals are the K samples and, for each, the same path driven slower: its speed capped by
+braking at each of ``brakes`` m/s^2 from its speed now (:func:`braking_variants`; PDM-Closed's
+proposals likewise vary the speed along a few paths). The samples of one scene often agree on the
+speed, so without these a conflict every sample drives into leaves nothing to choose; the path
+stays the network's. Shapes: K samples, N predicted agents, T future steps; ego frame unless noted.
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ class SelectConfig:
     """What the selector weighs (module docstring)."""
 
     samples: int = 8  # K the method plans with when the caller asks for fewer
+    brakes: tuple[float, ...] = (1.0, 2.0, 4.0)  # m/s^2: each sample also braked at these (none: ())
     horizon_s: float = 4.0
     ttc_s: float = 1.0
     margin_m: float = 0.3
@@ -54,7 +61,8 @@ class SelectConfig:
 
 @dataclass(frozen=True)
 class Scored:
-    """Per-sample terms (K,) and the chosen sample."""
+    """Per-proposal terms (K', the K samples then their braked variants), the chosen proposal
+    ``best``, the sample its path is from (``selected``) and its positions ``plan`` (T, 2)."""
 
     score: np.ndarray
     no_collision: np.ndarray
@@ -63,7 +71,9 @@ class Scored:
     progress: np.ndarray
     ttc: np.ndarray
     comfort: np.ndarray
+    best: int
     selected: int
+    plan: np.ndarray
 
 
 class SampleSelector:
@@ -84,7 +94,25 @@ class SampleSelector:
         """``ego`` (K, T, 2) refined plans, ``agents`` (K, N, T, 4) the predicted agents of each
         sample; ``sample`` the plan's :class:`~flowplan.data.features.Sample` (origin, sizes,
         which slots are filled); ``edges`` world frame; ``route`` (R, 2) ego frame or None."""
-        return score_samples(ego, agents, sample, goal_xy, edges, route, self.cfg)
+        proposals, source = braking_variants(ego, self.cfg.brakes)
+        return score_samples(proposals, agents[source], sample, goal_xy, edges, route, self.cfg, source)
+
+
+def braking_variants(ego: np.ndarray, brakes: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(K (1 + B), T, 2) the plans ``ego`` (K, T, 2), then each along its own path with its speed
+    capped at max(0, v0 - b t) for each b of ``brakes`` (v0 its first step's speed, t the step's
+    time), and (K (1 + B),) the plan each proposal follows the path of."""
+    k, t = ego.shape[:2]
+    paths = np.concatenate([np.zeros((k, 1, 2)), ego], 1)
+    ds = np.linalg.norm(np.diff(paths, axis=1), axis=-1)  # (K, T)
+    arc = np.concatenate([np.zeros((k, 1)), np.cumsum(ds, 1)], 1)  # (K, T + 1), non-decreasing
+    v0 = ds[:, :1] / DT
+    out = [ego]
+    for b in brakes:
+        s = np.cumsum(np.minimum(ds, np.clip(v0 - b * np.arange(1, t + 1) * DT, 0.0, None) * DT), 1)
+        out.append(np.stack([np.stack([np.interp(s[i], arc[i], paths[i, :, d]) for d in (0, 1)], -1)
+                             for i in range(k)]))
+    return np.concatenate(out), np.tile(np.arange(k), len(brakes) + 1)
 
 
 def _others(agents: np.ndarray, sample, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -115,8 +143,11 @@ def _others(agents: np.ndarray, sample, steps: int) -> tuple[np.ndarray, np.ndar
 
 
 def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarray, edges: RoadEdges | None,
-                  route: np.ndarray | None, cfg: SelectConfig = SelectConfig()) -> Scored:
-    """The selector's terms and choice (module docstring)."""
+                  route: np.ndarray | None, cfg: SelectConfig = SelectConfig(),
+                  source: np.ndarray | None = None) -> Scored:
+    """The selector's terms and choice (module docstring) among the proposals ``ego`` (K', T, 2)
+    with their predicted agents (K', N, T, 4); ``source`` (K',) the sample each came from
+    (default: each is its own)."""
     k, t = ego.shape[:2]
     steps = min(t, max(1, int(round(cfg.horizon_s / DT))))
     ego_len = float(sample.ctx_history[0, -1, AgentChannel.LENGTH]) or 4.6
@@ -166,8 +197,9 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
     score = no_col * drivable * on_route * (cfg.w_progress * progress + cfg.w_ttc * ttc + cfg.w_comfort * comfy) / w
     to_goal = np.linalg.norm(ego[:, -1] - np.asarray(goal_xy, np.float64)[None], axis=1)
     top = np.nonzero(score >= score.max() - 1e-6)[0]
-    sel = int(top[np.argmin(to_goal[top])])
-    return Scored(score, no_col, drivable, on_route, progress, ttc, comfy, sel)
+    best_i = int(top[np.argmin(to_goal[top])])
+    sel = best_i if source is None else int(source[best_i])
+    return Scored(score, no_col, drivable, on_route, progress, ttc, comfy, best_i, sel, ego[best_i])
 
 
-__all__ = ["SampleSelector", "Scored", "SelectConfig", "score_samples"]
+__all__ = ["SampleSelector", "Scored", "SelectConfig", "braking_variants", "score_samples"]

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from flowplan.data.features import FEATURE_PRESETS
 from flowplan.data.lanes import LaneIndex, RoadEdges
 from flowplan.planner.planner import sample_of
-from flowplan.planner.select import score_samples
+from flowplan.planner.select import SampleSelector, score_samples
 
 from roads import road_scene
 
@@ -62,3 +64,32 @@ def test_leaving_the_road_or_the_route_loses_and_progress_decides_the_rest():
     assert s.drivable.tolist() == [1.0, 0.0, 1.0] and s.on_route.tolist() == [1.0, 0.0, 1.0]
     assert np.allclose(s.progress[[0, 2]], [1.0, 0.5], atol=0.02)
     assert s.selected == 0 and s.score[0] > s.score[2] > s.score[1] == 0.0
+
+
+def test_braked_variants_follow_the_same_path_no_faster_than_the_cap():
+    from flowplan.planner.select import braking_variants
+    bend = np.stack([8.0 * T, 0.05 * (8.0 * T) ** 1.5], -1)  # a curving path at about 8 m/s
+    out, src = braking_variants(np.stack([_ego(0.0), bend]), (2.0,))
+    assert out.shape == (4, 80, 2) and src.tolist() == [0, 1, 0, 1]
+    speed = np.linalg.norm(np.diff(np.concatenate([np.zeros((1, 2)), out[2]]), axis=0), axis=1) / 0.1
+    assert np.allclose(speed, np.clip(8.0 - 2.0 * T, 0.0, None), atol=1e-9)  # 8 m/s braked at 2 m/s^2
+    assert np.allclose(out[2, -1], [15.6, 0.0])  # stopped after sum of (8 - 0.2 k) 0.1 m, k = 1..40
+    # the braked curve stays on the curve: y = 0.05 x^1.5 at each of its points
+    assert np.allclose(out[3, :, 1], 0.05 * out[3, :, 0] ** 1.5, atol=0.05)
+
+
+def test_a_crossing_every_sample_drives_into_is_braked_for():
+    sc, sample, edges = _scene(x=60.0, v=8.0)  # the car far ahead matters not
+    slots = sample.agents_valid.shape[0]
+    ego = np.stack([_ego(0.0), _ego(0.0)])
+    agents = np.zeros((2, slots, 80, 4))
+    # both samples predict a pedestrian (slot 0) crossing at x = 20 m, reaching the lane at 2.5 s
+    cross = np.zeros((80, 4))
+    cross[:, 0], cross[:, 1], cross[:, 3] = 20.0, -4.0 + 1.6 * T, 1.6
+    agents[:, 0] = cross
+    s = SampleSelector().select(ego, agents, replace(sample, agents_valid=np.eye(1, slots, dtype=bool)[0],
+                                                     agents_ctx_index=np.where(np.arange(slots) == 0, 1, -1)),
+                                np.array([64.0, 0.0]), edges, None)
+    assert s.no_collision[:2].tolist() == [0.0, 0.0]  # both samples at full speed hit it
+    assert s.best >= 2 and s.no_collision[s.best] == 1.0 and s.selected == s.best % 2
+    assert np.linalg.norm(s.plan[-1]) < 20.0 - 2.3  # the chosen plan stops short of the crossing
