@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -54,3 +56,46 @@ class WorkerKiller(threading.Thread):
 @pytest.fixture
 def worker_killer():
     return WorkerKiller
+
+
+class NodeKiller(WorkerKiller):
+    """Starts one more node in the cluster at ``address`` (one CPU), and once one of flowplan's
+    tasks runs on it, kills (SIGKILL) that node's raylet and the task's worker: the node dies
+    mid-unit. ``killed`` holds the raylet's pid."""
+
+    def __init__(self, address: str):
+        super().__init__()
+        before = set(self._raylets())
+        exe = str(Path(sys.executable).with_name("ray"))  # as local_cluster starts its nodes
+        done = subprocess.run([exe, "start", "--address", address, "--node-ip-address", "127.0.0.1", "--num-cpus",
+                               "1", "--object-store-memory", str(100 * 2**20), "--disable-usage-stats"],
+                              capture_output=True, text=True, timeout=180)
+        assert done.returncode == 0, done.stderr[-500:]
+        new = set(self._raylets()) - before
+        assert len(new) == 1, f"no single new raylet: {new}"
+        self.raylet = new.pop()
+
+    @staticmethod
+    def _raylets() -> list[int]:
+        return [int(p) for p in subprocess.run(["pgrep", "-f", "raylet/raylet"], capture_output=True,
+                                               text=True).stdout.split()]
+
+    def run(self) -> None:
+        while not self._done.is_set():
+            for pid in self._busy():
+                try:
+                    with open(f"/proc/{pid}/stat") as f:
+                        ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+                except OSError:
+                    continue
+                if ppid == self.raylet:  # a worker of the new node runs a unit
+                    os.kill(self.raylet, 9)
+                    os.kill(pid, 9)
+                    self.killed = self.raylet
+                    return
+            time.sleep(0.005)
+
+
+@pytest.fixture
+def node_killer():
+    return NodeKiller
