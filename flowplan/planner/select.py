@@ -24,11 +24,12 @@ agents standing in for the world:
 Ties (within 1e-6) go to the sample whose end is nearest the goal, the planner's choice without
 a selector.
 
-The proposals are the K samples and, for each, the same path driven slower: its speed capped by
-braking at each of ``brakes`` m/s^2 from its speed now (:func:`braking_variants`; PDM-Closed's
-proposals likewise vary the speed along a few paths). The samples of one scene often agree on the
-speed, so without these a conflict every sample drives into leaves nothing to choose; the path
-stays the network's. Shapes: K samples, N predicted agents, T future steps; ego frame unless noted.
+The proposals are the K samples and, for each, the same path driven slower (``slowdowns``: a
+fraction of the sample's own speed, reached by braking at up to b m/s^2 from its speed now; a
+fraction 0 brakes to a stop: :func:`slowed_variants`; PDM-Closed's proposals likewise vary the
+speed along a few paths). The samples of one scene often agree on the speed, so without these a
+conflict every sample drives into leaves nothing to choose, and without a fraction above 0 the
+choice at a low speed is between the samples and standing still; the path stays the network's. Shapes: K samples, N predicted agents, T future steps; ego frame unless noted.
 """
 
 from __future__ import annotations
@@ -49,7 +50,8 @@ class SelectConfig:
     """What the selector weighs (module docstring)."""
 
     samples: int = 8  # K the method plans with when the caller asks for fewer
-    brakes: tuple[float, ...] = (1.0, 2.0, 4.0)  # m/s^2: each sample also braked at these (none: ())
+    #: (fraction of the sample's speed, braking m/s^2) of each slowed variant of a sample (none: ())
+    slowdowns: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, 2.0), (0.0, 4.0), (0.5, 2.0))
     horizon_s: float = 4.0
     ttc_s: float = 1.0
     margin_m: float = 0.3
@@ -61,7 +63,7 @@ class SelectConfig:
 
 @dataclass(frozen=True)
 class Scored:
-    """Per-proposal terms (K', the K samples then their braked variants), the chosen proposal
+    """Per-proposal terms (K', the K samples then their slowed variants), the chosen proposal
     ``best``, the sample its path is from (``selected``) and its positions ``plan`` (T, 2)."""
 
     score: np.ndarray
@@ -94,25 +96,26 @@ class SampleSelector:
         """``ego`` (K, T, 2) refined plans, ``agents`` (K, N, T, 4) the predicted agents of each
         sample; ``sample`` the plan's :class:`~flowplan.data.features.Sample` (origin, sizes,
         which slots are filled); ``edges`` world frame; ``route`` (R, 2) ego frame or None."""
-        proposals, source = braking_variants(ego, self.cfg.brakes)
+        proposals, source = slowed_variants(ego, self.cfg.slowdowns)
         return score_samples(proposals, agents[source], sample, goal_xy, edges, route, self.cfg, source)
 
 
-def braking_variants(ego: np.ndarray, brakes: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """(K (1 + B), T, 2) the plans ``ego`` (K, T, 2), then each along its own path with its speed
-    capped at max(0, v0 - b t) for each b of ``brakes`` (v0 its first step's speed, t the step's
-    time), and (K (1 + B),) the plan each proposal follows the path of."""
+def slowed_variants(ego: np.ndarray, slowdowns: tuple[tuple[float, float], ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(K (1 + V), T, 2) the plans ``ego`` (K, T, 2), then each along its own path with its speed
+    v(t) capped at max(f v(t), v0 - b t, 0) for each (f, b) of ``slowdowns`` (v0 its first step's
+    speed, t the step's time), and (K (1 + V),) the plan each proposal follows the path of."""
     k, t = ego.shape[:2]
     paths = np.concatenate([np.zeros((k, 1, 2)), ego], 1)
     ds = np.linalg.norm(np.diff(paths, axis=1), axis=-1)  # (K, T)
     arc = np.concatenate([np.zeros((k, 1)), np.cumsum(ds, 1)], 1)  # (K, T + 1), non-decreasing
     v0 = ds[:, :1] / DT
     out = [ego]
-    for b in brakes:
-        s = np.cumsum(np.minimum(ds, np.clip(v0 - b * np.arange(1, t + 1) * DT, 0.0, None) * DT), 1)
+    for f, b in slowdowns:
+        cap = np.maximum(f * ds, np.clip(v0 - b * np.arange(1, t + 1) * DT, 0.0, None) * DT)
+        s = np.cumsum(np.minimum(ds, cap), 1)
         out.append(np.stack([np.stack([np.interp(s[i], arc[i], paths[i, :, d]) for d in (0, 1)], -1)
                              for i in range(k)]))
-    return np.concatenate(out), np.tile(np.arange(k), len(brakes) + 1)
+    return np.concatenate(out), np.tile(np.arange(k), len(slowdowns) + 1)
 
 
 def _others(agents: np.ndarray, sample, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -202,4 +205,4 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
     return Scored(score, no_col, drivable, on_route, progress, ttc, comfy, best_i, sel, ego[best_i])
 
 
-__all__ = ["SampleSelector", "Scored", "SelectConfig", "braking_variants", "score_samples"]
+__all__ = ["SampleSelector", "Scored", "SelectConfig", "score_samples", "slowed_variants"]

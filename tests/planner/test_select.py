@@ -66,13 +66,17 @@ def test_leaving_the_road_or_the_route_loses_and_progress_decides_the_rest():
     assert s.selected == 0 and s.score[0] > s.score[2] > s.score[1] == 0.0
 
 
-def test_braked_variants_follow_the_same_path_no_faster_than_the_cap():
-    from flowplan.planner.select import braking_variants
+def _speed(path):
+    return np.linalg.norm(np.diff(np.concatenate([np.zeros((1, 2)), path]), axis=0), axis=1) / 0.1
+
+
+def test_slowed_variants_follow_the_same_path_no_faster_than_the_cap():
+    from flowplan.planner.select import slowed_variants
     bend = np.stack([8.0 * T, 0.05 * (8.0 * T) ** 1.5], -1)  # a curving path at about 8 m/s
-    out, src = braking_variants(np.stack([_ego(0.0), bend]), (2.0,))
-    assert out.shape == (4, 80, 2) and src.tolist() == [0, 1, 0, 1]
-    speed = np.linalg.norm(np.diff(np.concatenate([np.zeros((1, 2)), out[2]]), axis=0), axis=1) / 0.1
-    assert np.allclose(speed, np.clip(8.0 - 2.0 * T, 0.0, None), atol=1e-9)  # 8 m/s braked at 2 m/s^2
+    out, src = slowed_variants(np.stack([_ego(0.0), bend]), ((0.0, 2.0), (0.5, 2.0)))
+    assert out.shape == (6, 80, 2) and src.tolist() == [0, 1, 0, 1, 0, 1]
+    assert np.allclose(_speed(out[2]), np.clip(8.0 - 2.0 * T, 0.0, None), atol=1e-9)  # 8 m/s braked at 2 m/s^2
+    assert np.allclose(_speed(out[4]), np.maximum(8.0 - 2.0 * T, 4.0), atol=1e-9)  # ... down to half its speed
     assert np.allclose(out[2, -1], [15.6, 0.0])  # stopped after sum of (8 - 0.2 k) 0.1 m, k = 1..40
     # the braked curve stays on the curve: y = 0.05 x^1.5 at each of its points
     assert np.allclose(out[3, :, 1], 0.05 * out[3, :, 0] ** 1.5, atol=0.05)
