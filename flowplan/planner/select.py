@@ -145,6 +145,18 @@ def _others(agents: np.ndarray, sample, steps: int) -> tuple[np.ndarray, np.ndar
     return box_corners(xy, h, length, width), xy, filled
 
 
+def _overlapping(a: np.ndarray, a_centre: np.ndarray, a_radius: np.ndarray, b: np.ndarray, b_centre: np.ndarray,
+                 b_radius: np.ndarray) -> np.ndarray:
+    """(K, M, S) whether box a[k, s] (K, S, 4, 2) overlaps b[k, m, s] (K, M, S, 4, 2): the
+    separating-axis test only where the two boxes' circles (centres, half-diagonals) meet."""
+    near = np.linalg.norm(a_centre[:, None] - b_centre, axis=-1) <= a_radius[:, None] + b_radius
+    out = np.zeros(near.shape, bool)
+    if near.any():
+        i = np.nonzero(near)
+        out[i] = boxes_overlap(a[i[0], i[2]], b[i])
+    return out
+
+
 def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarray, edges: RoadEdges | None,
                   route: np.ndarray | None, cfg: SelectConfig = SelectConfig(),
                   source: np.ndarray | None = None) -> Scored:
@@ -165,33 +177,49 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
     ab, centres, filled = _others(agents, sample, steps)
     if filled.any():
         ab, centres = ab[:, filled], centres[:, filled]  # (K, M, S, 4, 2), (K, M, S, 2)
-        over = boxes_overlap(np.broadcast_to(boxes[:, None, :steps], ab.shape), ab)  # (K, M, S)
+        radius = np.linalg.norm(ab[..., 0, :] - centres, axis=-1)  # (K, M, S) half-diagonals
         # a hit from behind, or while the ego stands, is not the ego's doing
         u = np.stack([np.cos(heads[:, :steps]), np.sin(heads[:, :steps])], -1)
         behind = ((centres - ego[:, None, :steps]) * u[:, None]).sum(-1) < -0.5 * ego_len
         moving = speed[:, None, :steps] > 0.5
-        no_col = 1.0 - (over & moving & ~behind).any((1, 2))
         reach = speed[:, :steps] * cfg.ttc_s  # (K, S)
-        stretched = box_corners(ego[:, :steps] + 0.5 * reach[..., None] * u, heads[:, :steps], ego_len + reach,
-                                np.full_like(reach, ego_wid))
-        close = boxes_overlap(np.broadcast_to(stretched[:, None], ab.shape), ab)
+        ahead = ego[:, :steps] + 0.5 * reach[..., None] * u
+        stretched = box_corners(ahead, heads[:, :steps], ego_len + reach, np.full_like(reach, ego_wid))
+        # the stretched box holds the ego's: the ego can only hit what it closes on
+        close = _overlapping(stretched, ahead, 0.5 * np.hypot(ego_len + reach, ego_wid), ab, centres, radius)
+        over = np.zeros_like(close)
+        if close.any():
+            i = np.nonzero(close)
+            over[i] = boxes_overlap(boxes[i[0], i[2]], ab[i])
+        no_col = 1.0 - (over & moving & ~behind).any((1, 2))
         ttc = 1.0 - (close & moving & ~behind).any((1, 2))
 
+    # a slowed variant drives a prefix of its sample's path: the road edges and the distance from
+    # the route are measured on the samples (the first rows) only, and a variant is as far off as
+    # its sample is up to the arc length the variant reaches
+    base = k if source is None else int(source.max()) + 1
+    source = np.arange(k) if source is None else np.asarray(source)
+    if not np.array_equal(source[:base], np.arange(base)):
+        raise ValueError("score_samples: the samples must come first, in order")
+    arc = np.cumsum(np.linalg.norm(np.diff(paths, axis=1), axis=-1), 1)  # (K', T)
+    within = arc[source] <= arc[:, -1:] + 1e-6  # (K', T) the sample's steps each proposal reaches
     drivable = np.ones(k)
     if edges is not None and not edges.empty:
-        corners = from_ego_frame(boxes.reshape(-1, 2), sample.origin).reshape(boxes.shape)
+        corners = from_ego_frame(boxes[:base].reshape(-1, 2), sample.origin).reshape(boxes[:base].shape)
         reach = float(np.linalg.norm(boxes, axis=-1).max()) + 20.0  # every edge within 10 m of a corner
         sd = edges.near(sample.origin[None, :2], reach).signed_distance(corners)
-        drivable = 1.0 - ((np.abs(sd) <= 10.0) & (sd > cfg.margin_m)).any((1, 2))
+        bad = ((np.abs(sd) <= 10.0) & (sd > cfg.margin_m)).any(-1)  # (samples, T)
+        drivable = 1.0 - (bad[source] & within).any(1)
 
-    on_route, along = np.ones(k), np.linalg.norm(np.diff(paths, axis=1), axis=-1).sum(1)
+    on_route, along = np.ones(k), arc[:, -1]
     if route is not None and len(route) >= 2:
         line = Polyline.of(route)
-        s, d = line.project(ego)  # (K, T)
+        _, d = line.project(ego[:base])  # (samples, T)
+        s_end, _ = line.project(ego[:, -1])  # (K',)
         s0, _ = line.project(np.zeros(2))
-        worst = np.abs(d).max(1)
+        worst = np.where(within, np.abs(d)[source], 0.0).max(1)
         on_route = np.where(worst <= cfg.route_m, 1.0, np.where(worst <= 2 * cfg.route_m, 0.5, 0.0))
-        along = np.clip(s[:, -1] - float(s0), 0.0, None)
+        along = np.clip(s_end - float(s0), 0.0, None)
     best = along.max()
     progress = along / best if best > 1.0 else np.ones(k)
     comfy = comfortable(paths, heading0=heading0).astype(np.float64)
@@ -201,7 +229,7 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
     to_goal = np.linalg.norm(ego[:, -1] - np.asarray(goal_xy, np.float64)[None], axis=1)
     top = np.nonzero(score >= score.max() - 1e-6)[0]
     best_i = int(top[np.argmin(to_goal[top])])
-    sel = best_i if source is None else int(source[best_i])
+    sel = int(source[best_i])
     return Scored(score, no_col, drivable, on_route, progress, ttc, comfy, best_i, sel, ego[best_i])
 
 
