@@ -12,9 +12,10 @@ agents standing in for the world:
   objects: the sample's predicted agents (the model predicts the nearest few, within 10 m now)
   and every other object the model sees, at constant velocity from its state now;
 - drivable: 0 if a corner of the ego's box lies more than ``margin_m`` beyond the road edges
-  (:class:`~flowplan.data.lanes.RoadEdges`, the metrics' ruler; 1 without a map);
-- on_route: 1 while the plan stays within ``route_m`` of the route's centre line, 0.5 within
-  twice that, else 0 (1 without a route);
+  within ``horizon_s`` (:class:`~flowplan.data.lanes.RoadEdges`, the metrics' ruler; 1 without
+  a map);
+- on_route: 1 while the plan stays within ``route_m`` of the route's centre line over
+  ``horizon_s``, 0.5 within twice that, else 0 (1 without a route);
 - progress: the plan's distance along the route (its path length without one), over the best
   sample's;
 - ttc: 0 if the ego's box, stretched ahead by its speed times ``ttc_s``, overlaps one of those
@@ -54,6 +55,7 @@ class SelectConfig:
     slowdowns: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, 2.0), (0.0, 4.0), (0.5, 2.0))
     horizon_s: float = 4.0
     ttc_s: float = 1.0
+    ttc_horizon_s: float = 4.0  # the TTC term looks this far into the plan (the collision term: horizon_s)
     margin_m: float = 0.3
     route_m: float = 1.5
     w_progress: float = 5.0
@@ -192,32 +194,31 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
             i = np.nonzero(close)
             over[i] = boxes_overlap(boxes[i[0], i[2]], ab[i])
         no_col = 1.0 - (over & moving & ~behind).any((1, 2))
-        ttc = 1.0 - (close & moving & ~behind).any((1, 2))
+        soon = np.arange(steps) < int(round(cfg.ttc_horizon_s / DT))
+        ttc = 1.0 - (close & moving & ~behind & soon).any((1, 2))
 
-    # a slowed variant drives a prefix of its sample's path: the road edges and the distance from
-    # the route are measured on the samples (the first rows) only, and a variant is as far off as
-    # its sample is up to the arc length the variant reaches
+    # the road edges and the route judge a path: a sample's over its first horizon_s, and a slowed
+    # variant (a prefix of its sample's path) has its sample's verdict -- judged over the stretch it
+    # reaches in 8 s, a slow proposal would stay clear of a problem a fast one meets further on
     base = k if source is None else int(source.max()) + 1
     source = np.arange(k) if source is None else np.asarray(source)
     if not np.array_equal(source[:base], np.arange(base)):
         raise ValueError("score_samples: the samples must come first, in order")
-    arc = np.cumsum(np.linalg.norm(np.diff(paths, axis=1), axis=-1), 1)  # (K', T)
-    within = arc[source] <= arc[:, -1:] + 1e-6  # (K', T) the sample's steps each proposal reaches
     drivable = np.ones(k)
     if edges is not None and not edges.empty:
-        corners = from_ego_frame(boxes[:base].reshape(-1, 2), sample.origin).reshape(boxes[:base].shape)
-        reach = float(np.linalg.norm(boxes, axis=-1).max()) + 20.0  # every edge within 10 m of a corner
+        near = boxes[:base, :steps]
+        corners = from_ego_frame(near.reshape(-1, 2), sample.origin).reshape(near.shape)
+        reach = float(np.linalg.norm(near, axis=-1).max()) + 20.0  # every edge within 10 m of a corner
         sd = edges.near(sample.origin[None, :2], reach).signed_distance(corners)
-        bad = ((np.abs(sd) <= 10.0) & (sd > cfg.margin_m)).any(-1)  # (samples, T)
-        drivable = 1.0 - (bad[source] & within).any(1)
+        drivable = (1.0 - ((np.abs(sd) <= 10.0) & (sd > cfg.margin_m)).any((1, 2)))[source]
 
-    on_route, along = np.ones(k), arc[:, -1]
+    on_route, along = np.ones(k), np.linalg.norm(np.diff(paths, axis=1), axis=-1).sum(1)
     if route is not None and len(route) >= 2:
         line = Polyline.of(route)
-        _, d = line.project(ego[:base])  # (samples, T)
+        _, d = line.project(ego[:base, :steps])  # (samples, S)
         s_end, _ = line.project(ego[:, -1])  # (K',)
         s0, _ = line.project(np.zeros(2))
-        worst = np.where(within, np.abs(d)[source], 0.0).max(1)
+        worst = np.abs(d).max(1)[source]
         on_route = np.where(worst <= cfg.route_m, 1.0, np.where(worst <= 2 * cfg.route_m, 0.5, 0.0))
         along = np.clip(s_end - float(s0), 0.0, None)
     best = along.max()

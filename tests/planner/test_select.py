@@ -99,15 +99,17 @@ def test_a_crossing_every_sample_drives_into_is_braked_for():
     assert np.linalg.norm(s.plan[-1]) < 20.0 - 2.3  # the chosen plan stops short of the crossing
 
 
-def test_a_slowed_variant_is_off_the_road_where_its_own_points_are():
+def test_a_slowed_variant_is_judged_on_its_samples_path():
     from flowplan.planner.select import SelectConfig, slowed_variants
     sc, sample, edges = _scene(x=60.0, v=8.0)
-    drift = np.clip(T - 2.0, 0.0, None) * 2.0  # leaves the road from 2 s on (x = 16 m)
+    drift = np.clip(T - 2.0, 0.0, None) * 2.0  # leaves the road and the route from 2 s on (x = 16 m)
     ego = np.stack([_ego(drift), _ego(0.0)])
     cfg = SelectConfig()
     props, src = slowed_variants(ego, cfg.slowdowns)
     agents = np.zeros((len(props), sample.agents_valid.shape[0], 80, 4))
-    fast = score_samples(props, agents, sample, np.array([64.0, 0.0]), edges, None, cfg, src)  # the samples' edges
-    each = score_samples(props, agents, sample, np.array([64.0, 0.0]), edges, None, cfg)  # every proposal's own
-    assert fast.drivable.tolist() == each.drivable.tolist()
-    assert fast.drivable[0] == 0.0 and fast.drivable[2 * 3] == 1.0  # braked at 4 m/s^2 it stops by 8 m
+    route = np.stack([np.arange(-10.0, 200.0), np.zeros(210)], -1)
+    s = score_samples(props, agents, sample, np.array([64.0, 0.0]), edges, route, cfg, src)
+    # braked at 4 m/s^2 the first sample stops by 8 m, before its path leaves the road: the path
+    # is what is judged, so every variant of it loses with it, and the straight sample's win
+    assert s.drivable.tolist() == [0.0, 1.0] * 5 and s.on_route.tolist() == [0.0, 1.0] * 5
+    assert s.selected == 1 and s.best == 1
