@@ -39,8 +39,8 @@ from flowplan.viz.rollout import render_rollout
 from flowplan.viz.web.collect import collect
 from flowplan.viz.web.page import write_static
 
-#: the closed-loop stage's methods: the expert, the strong baseline, the paper's planner, its route variant
-DRIVE_METHODS = ("log", "idm", "flow-adaptive", "flow-adaptive-route")
+#: the closed-loop stage's methods: the expert, the strong baseline, the paper's planner, its guarded variant
+DRIVE_METHODS = ("log", "idm", "flow-adaptive", "flow-adaptive-guarded")
 #: scenes (and rollouts) on the report's viewer page
 VIEW_LIMIT = 20
 
@@ -176,12 +176,12 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
         cfg = DriveConfig(sim="sumo", methods=DRIVE_METHODS, out=out / "drive", scenes=drive_scenes, seed=seed,
                           checkpoints={"flow": str(checkpoint)})
         rep = drive(cfg)
-        shown = sorted((out / "drive" / "rollouts" / "sumo").glob("*/flow-adaptive-route.npz"))[:1]
+        shown = sorted((out / "drive" / "rollouts" / "sumo").glob("*/flow-adaptive-guarded.npz"))[:1]
         for f in shown:
             render_rollout(Rollout.load(f), figs / "drive.gif")
         drive_md = (out / "drive" / "closed_loop.md").read_text().replace("# Closed loop", "## Closed loop")
         if shown:
-            drive_md += f"\nOne drive ({shown[0].parent.name}, flow-adaptive-route): [drive.gif](figures/drive.gif).\n"
+            drive_md += f"\nOne drive ({shown[0].parent.name}, flow-adaptive-guarded): [drive.gif](figures/drive.gif).\n"
         print(f"   {rep['summary']['flow-adaptive']['rollouts']} rollouts per method; {time.perf_counter() - t:.1f} s")
 
     _stage("6/6 report and viewer page")

@@ -25,7 +25,7 @@ def test_demo_end_to_end_small_and_resumes(tmp_path, capsys):
     for method in ("flow-adaptive", "flow-euler-5", "flow-euler-50", "flow-adaptive-noqp", "transformer", "ddpm-10",
                    "ddpm-20", "ddim", "consistency-guided", "goal-spline", "constant-velocity"):
         assert f"| {method} |" in report
-    for method in ("log", "idm", "flow-adaptive-route"):  # the closed-loop table
+    for method in ("log", "idm", "flow-adaptive-guarded"):  # the closed-loop table
         assert report.count(f"| {method} |") >= 1
     for f in ("plan.png", "goal_change.png", "snapshots.png", "plan.gif", "integration_time.png",
               "collision_curve.png", "drive.gif"):

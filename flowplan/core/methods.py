@@ -28,7 +28,7 @@ GENERATORS = ("flow-calibrated", "euler", "ddpm", "ddim", "consistency", "transf
 #: a scene with its map (``idm`` follows lane centre lines), or a simulator (``log``: the expert drives)
 INPUTS = ("sample", "scene", "simulator")
 #: refinements: the QP, capped gradient guidance, nothing
-REFINEMENTS = ("qp", "guidance", "none", "route", "guarded-route")
+REFINEMENTS = ("qp", "guidance", "none", "guarded-route")
 #: which of K samples drives: the one whose end is nearest the goal, or the best by the
 #: selector's score of the sample's own joint prediction (:mod:`flowplan.planner.select`)
 SELECTIONS = ("goal", "cost")
@@ -64,14 +64,10 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "variance-adaptive Euler at the checkpoint's calibrated eta, then the QP (the paper's method)"),
     Method("flow-euler-5", "flow", "cpu-small", "euler", 5, "qp", "5 equal Euler steps, then the QP"),
     Method("flow-euler-50", "flow", "cpu-small", "euler", 50, "qp", "50 equal Euler steps, then the QP"),
-    Method("flow-adaptive-route", "flow", "cpu-small", "flow-calibrated", 0, "route",
-           "variance-adaptive Euler; its speed profile along the route's centre line (lateral offset within "
-           "+-0.25 m), no QP after it (needs a goal with a route, as the closed loop gives; without one it is "
-           "flow-adaptive-noqp)", inputs="scene"),
     Method("flow-adaptive-guarded", "flow", "cpu-small", "flow-calibrated", 0, "guarded-route",
-           "flow-adaptive-route whose progress along the route is capped by an IDM safety envelope behind the "
-           "leader and red lights, computed from the observed scene (needs a goal with a route, as the closed "
-           "loop gives)",
+           "variance-adaptive Euler; its speed profile along the route's centre line (lateral offset within "
+           "+-0.25 m), its progress capped by an IDM safety envelope behind the leader and red lights computed "
+           "from the observed scene, no QP after it (needs a goal with a route, as the closed loop gives)",
            inputs="scene"),
     Method("flow-adaptive-select", "flow", "cpu-small", "flow-calibrated", 0, "qp",
            "variance-adaptive Euler and the QP on K = 8 samples (or more if asked), each also slower along its path "

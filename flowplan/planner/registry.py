@@ -101,7 +101,6 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
         nogoal = dict(w_terminal=0.0, w_goal=0.0) if spec.conditioning == "route" else {}
         refiner = {"qp": lambda: QPRefinement(QPConfig(w_track=track, **nogoal), run.model.future),
                    # the corridor without the QP after it: the QP pulled SUMO drives 1-1.5 m off the centre line
-                   "route": lambda: RouteRefinement(NoRefinement()),
                    "guarded-route": lambda: RouteRefinement(NoRefinement(), envelope=safety_envelope),
                    "guidance": GuidanceRefinement, "none": NoRefinement}[spec.refine]()
     else:
