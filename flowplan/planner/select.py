@@ -55,7 +55,6 @@ class SelectConfig:
     slowdowns: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, 2.0), (0.0, 4.0), (0.5, 2.0))
     horizon_s: float = 4.0
     ttc_s: float = 1.0
-    ttc_horizon_s: float = 4.0  # the TTC term looks this far into the plan (the collision term: horizon_s)
     margin_m: float = 0.3
     route_m: float = 1.5
     w_progress: float = 5.0
@@ -194,8 +193,7 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
             i = np.nonzero(close)
             over[i] = boxes_overlap(boxes[i[0], i[2]], ab[i])
         no_col = 1.0 - (over & moving & ~behind).any((1, 2))
-        soon = np.arange(steps) < int(round(cfg.ttc_horizon_s / DT))
-        ttc = 1.0 - (close & moving & ~behind & soon).any((1, 2))
+        ttc = 1.0 - (close & moving & ~behind).any((1, 2))
 
     # the road edges and the route judge a path: a sample's over its first horizon_s, and a slowed
     # variant (a prefix of its sample's path) has its sample's verdict -- judged over the stretch it
