@@ -70,10 +70,10 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "from the observed scene, no QP after it (needs a goal with a route, as the closed loop gives)",
            inputs="scene"),
     Method("flow-adaptive-select", "flow", "cpu-small", "flow-calibrated", 0, "qp",
-           "variance-adaptive Euler and the QP on K = 8 samples (or more if asked), each also slower along its path "
-           "(braked to a stop, or to half its speed); the one driven is the best by a score of its own joint prediction: collision "
-           "with and time to the predicted agents, road edges, the route, progress and comfort (needs a scene "
-           "with its map; a route if the goal has one)",
+           "variance-adaptive Euler and the QP on K = 8 samples (or more if asked), each also slower along "
+           "its path (braked to a stop, or to half its speed); the one driven is the best by a score of its own "
+           "joint prediction: collision with and time to the predicted agents, road edges, the route, progress "
+           "and comfort (needs a scene with its map; a route if the goal has one)",
            inputs="scene", select="cost"),
     Method("flow-adaptive-route-only", "flow", "cpu-small", "flow-calibrated", 0, "qp",
            "flow-adaptive conditioned on the route alone, no goal pose (needs a checkpoint that sees the route "

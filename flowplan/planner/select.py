@@ -30,7 +30,9 @@ fraction of the sample's own speed, reached by braking at up to b m/s^2 from its
 fraction 0 brakes to a stop: :func:`slowed_variants`; PDM-Closed's proposals likewise vary the
 speed along a few paths). The samples of one scene often agree on the speed, so without these a
 conflict every sample drives into leaves nothing to choose, and without a fraction above 0 the
-choice at a low speed is between the samples and standing still; the path stays the network's. Shapes: K samples, N predicted agents, T future steps; ego frame unless noted.
+choice at a low speed is between the samples and standing still; the path stays the network's.
+
+Shapes: K samples, N predicted agents, T future steps; ego frame unless noted.
 """
 
 from __future__ import annotations
