@@ -19,6 +19,9 @@ NUM_AGENTS = 5
 AGENT_RADIUS = 10.0
 #: channels of a planned / predicted state: x, y, vx, vy
 STATE_DIM = 4
+#: m/s at or below which a vehicle stands: a collision while the ego stands is not its fault
+#: (the closed-loop metrics and the sample selector share it)
+STOPPED = 0.05
 
 
 @dataclass(frozen=True)

@@ -8,9 +8,10 @@ agents standing in for the world:
     score = no_collision x drivable x on_route x (w_p progress + w_t ttc + w_c comfort) / sum(w)
 
 - no_collision: 0 if the ego's box overlaps another object's within ``horizon_s`` while the
-  ego moves and the object is not behind it (a hit from behind is not the ego's fault). The
-  objects: the sample's predicted agents (the model predicts the nearest few, within 10 m now)
-  and every other object the model sees, at constant velocity from its state now;
+  ego moves (faster than the metrics' ``STOPPED``) and the object is not behind it (a hit from
+  behind is not the ego's fault). The objects: the sample's predicted agents (the model predicts
+  the nearest few, within 10 m now) and every object the model sees -- the predicted ones
+  included, a second guess beside the network's -- at constant velocity from its state now;
 - drivable: 0 if a corner of the ego's box lies more than ``margin_m`` beyond the road edges
   within ``horizon_s`` (:class:`~flowplan.data.lanes.RoadEdges`, the metrics' ruler; 1 without
   a map);
@@ -42,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flowplan.core.comfort import comfortable, path_headings
-from flowplan.core.constants import DT
+from flowplan.core.constants import DT, STOPPED
 from flowplan.core.geometry import box_corners, boxes_overlap
 from flowplan.data.features import AgentChannel, from_ego_frame
 from flowplan.data.lanes import Polyline, RoadEdges
@@ -123,9 +124,9 @@ def slowed_variants(ego: np.ndarray, slowdowns: tuple[tuple[float, float], ...])
 
 def _others(agents: np.ndarray, sample, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The objects the ego must not hit over ``steps`` steps: the predicted agents of each
-    sample, and every other context object at constant velocity from its state now (the
-    model predicts only the nearest few, within the paper's R_o). Returns (boxes (K, M, S, 4, 2),
-    centres (K, M, S, 2), filled (M,))."""
+    sample, and every context object (the predicted ones too) at constant velocity from its
+    state now (the model predicts only the nearest few, within the paper's R_o, and a
+    prediction can be wrong). Returns (boxes (K, M, S, 4, 2), centres (K, M, S, 2), filled (M,))."""
     k, n = agents.shape[:2]
     ctx = sample.ctx_history[:, -1].astype(np.float64)  # (C, 8) every object now; row 0 the ego
     size = ctx[:, [AgentChannel.LENGTH, AgentChannel.WIDTH]]
@@ -134,7 +135,6 @@ def _others(agents: np.ndarray, sample, steps: int) -> tuple[np.ndarray, np.ndar
     predicted = np.asarray(sample.agents_valid, bool)[:n] & (rows >= 0)
     rest = np.asarray(sample.ctx_valid, bool) & sample.ctx_history_valid[:, -1] & (size > 0).all(-1)
     rest[0] = False
-    rest[rows[predicted]] = False
     t = np.arange(1, steps + 1) * DT
     cv = ctx[rest, None, :2] + ctx[rest, None, 2:4] * t[:, None]  # (M', S, 2)
     xy = np.concatenate([agents[:, predicted, :steps, :2], np.broadcast_to(cv, (k,) + cv.shape)], 1)
@@ -184,7 +184,7 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
         # a hit from behind, or while the ego stands, is not the ego's doing
         u = np.stack([np.cos(heads[:, :steps]), np.sin(heads[:, :steps])], -1)
         behind = ((centres - ego[:, None, :steps]) * u[:, None]).sum(-1) < -0.5 * ego_len
-        moving = speed[:, None, :steps] > 0.5
+        moving = speed[:, None, :steps] > STOPPED
         reach = speed[:, :steps] * cfg.ttc_s  # (K, S)
         ahead = ego[:, :steps] + 0.5 * reach[..., None] * u
         stretched = box_corners(ahead, heads[:, :steps], ego_len + reach, np.full_like(reach, ego_wid))

@@ -39,7 +39,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from flowplan.core.constants import DT
+from flowplan.core.constants import DT, STOPPED
 from flowplan.core.comfort import comfort
 from flowplan.core.geometry import box_corners, boxes_overlap, wrap_angle
 from flowplan.data.lanes import LANE_HALF_WIDTH, Polyline
@@ -47,7 +47,6 @@ from flowplan.data.types import ObjectType
 from flowplan.sim.rollout import Rollout
 from flowplan.sim.vehicle import inverse
 
-STOPPED = 0.05  # m/s
 TTC_BOUND = 0.95  # s
 TTC_HORIZON = 3.0  # s
 WEIGHTS = {"progress": 5.0, "ttc": 5.0, "speed_limit": 4.0, "comfort": 2.0}

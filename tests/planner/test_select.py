@@ -43,6 +43,17 @@ def test_a_sample_whose_own_agent_it_runs_into_loses():
     assert s.no_collision.tolist() == [1.0, 0.0] and s.ttc[1] == 0.0 and s.selected == 0
 
 
+def test_a_predicted_agent_is_also_kept_at_constant_velocity():
+    sc, sample, edges = _scene(x=8.0, v=0.0)  # a car standing 8 m ahead (predicted: within 10 m)
+    slots = sample.agents_valid.shape[0]
+    assert sample.agents_valid[0]
+    ego = np.stack([_ego(0.0), 0.0 * _ego(0.0)])  # drive on at 8 m/s, or stand
+    agents = np.zeros((2, slots, 80, 4))
+    agents[:, :1] = _agent(8.0 + 8.0 * T)  # the network says it drives off; standing, it is hit
+    s = score_samples(ego, agents, sample, np.array([64.0, 0.0]), edges, None)
+    assert s.no_collision.tolist() == [0.0, 1.0] and s.selected == 1
+
+
 def test_objects_the_model_does_not_predict_move_at_constant_velocity():
     sc, sample, edges = _scene(x=20.0, v=2.0)  # 20 m ahead (beyond the predicted 10 m) at 2 m/s
     assert not sample.agents_valid.any()
