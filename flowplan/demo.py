@@ -173,8 +173,9 @@ def run_demo(out: str | Path = "runs/demo", *, train: bool = False, scenes: int 
     drive_md = ""
     if drive_scenes > 0:
         t = _stage(f"5/6 closed loop: {', '.join(DRIVE_METHODS)} drive {drive_scenes} SUMO catalogue scenes")
+        # each method's shipped model (flow-adaptive's sees the route), or the ones this demo trained
         cfg = DriveConfig(sim="sumo", methods=DRIVE_METHODS, out=out / "drive", scenes=drive_scenes, seed=seed,
-                          checkpoints={"flow": str(checkpoint)})
+                          checkpoints={"flow": str(checkpoint)} if train else {})
         rep = drive(cfg)
         shown = sorted((out / "drive" / "rollouts" / "sumo").glob("*/flow-adaptive-guarded.npz"))[:1]
         for f in shown:

@@ -59,17 +59,23 @@ class Method:
             raise ValueError(f"method {self.name}: bad family, generator or refinement")
 
 
+#: the flow methods' shipped model: cpu-small that sees its route (docs/training.md); it plans
+#: better than cpu-small open loop and drives far better closed loop (docs/closed_loop.md).
+#: ``flow-adaptive-guarded`` keeps cpu-small (it replaces the lateral plan and drove better with
+#: it); cpu-small stays the paper's like-for-like model (the baselines' encoder, the demo's tables)
+ROUTE_MODEL = "cpu-small-route"
+
 METHODS: dict[str, Method] = {m.name: m for m in (
-    Method("flow-adaptive", "flow", "cpu-small", "flow-calibrated", 0, "qp",
+    Method("flow-adaptive", "flow", ROUTE_MODEL, "flow-calibrated", 0, "qp",
            "variance-adaptive Euler at the checkpoint's calibrated eta, then the QP (the paper's method)"),
-    Method("flow-euler-5", "flow", "cpu-small", "euler", 5, "qp", "5 equal Euler steps, then the QP"),
-    Method("flow-euler-50", "flow", "cpu-small", "euler", 50, "qp", "50 equal Euler steps, then the QP"),
+    Method("flow-euler-5", "flow", ROUTE_MODEL, "euler", 5, "qp", "5 equal Euler steps, then the QP"),
+    Method("flow-euler-50", "flow", ROUTE_MODEL, "euler", 50, "qp", "50 equal Euler steps, then the QP"),
     Method("flow-adaptive-guarded", "flow", "cpu-small", "flow-calibrated", 0, "guarded-route",
            "variance-adaptive Euler; its speed profile along the route's centre line (lateral offset within "
            "+-0.25 m), its progress capped by an IDM safety envelope behind the leader and red lights computed "
            "from the observed scene, no QP after it (needs a goal with a route, as the closed loop gives)",
            inputs="scene"),
-    Method("flow-adaptive-select", "flow", "cpu-small", "flow-calibrated", 0, "qp",
+    Method("flow-adaptive-select", "flow", ROUTE_MODEL, "flow-calibrated", 0, "qp",
            "variance-adaptive Euler and the QP on K = 8 samples (or more if asked), each also slower along "
            "its path (braked to a stop, or to half its speed); the one driven is the best by a score of its own "
            "joint prediction: collision with and time to the predicted agents, road edges, the route, progress "
@@ -78,7 +84,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("flow-adaptive-route-only", "flow", "cpu-small", "flow-calibrated", 0, "qp",
            "flow-adaptive conditioned on the route alone, no goal pose (needs a checkpoint that sees the route "
            "and was trained with goal dropout)", conditioning="route"),
-    Method("flow-adaptive-noqp", "flow", "cpu-small", "flow-calibrated", 0, "none",
+    Method("flow-adaptive-noqp", "flow", ROUTE_MODEL, "flow-calibrated", 0, "none",
            "variance-adaptive Euler, no QP"),
     Method("transformer", "transformer", "transformer-cpu-small", "transformer", 0, "none",
            "MTR-style decoder: one pass, the K best-scored joint modes (does not see the goal)"),
