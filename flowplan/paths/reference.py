@@ -101,7 +101,8 @@ def route_following(ego_now: torch.Tensor, goal: torch.Tensor, route: torch.Tens
     Along the route the arc length follows the 1-D cubic Hermite from the ego's speed along the
     route to the goal's projection onto it and the goal's speed (never backwards), or without a
     goal the ego's speed held; across it the ego's lateral offset now decays to zero over
-    ``settle`` seconds (smoothstep) while the goal's offset is taken on over the horizon.
+    ``settle`` seconds (smoothstep) while the goal's offset is taken on over the horizon -- or,
+    for a goal beyond the route's end (a map that ends before it), only past that end.
     Velocities are the central differences of the positions. Samples whose route has fewer than
     two valid points get the Hermite curve to the goal (:func:`hermite`)."""
     b, r = route_valid.shape
@@ -136,8 +137,14 @@ def route_following(ego_now: torch.Tensor, goal: torch.Tensor, route: torch.Tens
     ds_goal = h10 * v_along[:, None] + h01 * (s_goal - s_ego)[:, None] + h11 * vg_along[:, None]
     ds_free = v_along.clamp_min(0.0)[:, None] * t
     ds = torch.where(goal_on[:, None], ds_goal, ds_free).clamp_min(0.0).cummax(-1).values
-    d = d_ego[:, None] * (1.0 - _smoothstep(t / settle)) + torch.where(goal_on, d_goal, 0.0)[:, None] * _smoothstep(u)
     s = s_ego[:, None] + ds  # (B, Tf)
+    # the goal's offset: over the horizon, or, for a goal beyond the route's end (a map that ends
+    # before it), only past that end -- on the mapped route the lane is followed, not cut across
+    s_end = s_start.gather(1, last[:, None])[:, 0] + length.gather(1, last[:, None])[:, 0]
+    beyond = (s_goal > s_end + 1.0)[:, None]
+    take = torch.where(beyond, _smoothstep((s - s_end[:, None]) / (s_goal - s_end).clamp_min(1.0)[:, None]),
+                       _smoothstep(u).expand_as(s))
+    d = d_ego[:, None] * (1.0 - _smoothstep(t / settle)) + torch.where(goal_on, d_goal, 0.0)[:, None] * take
     k, tan = tangent_at(s)
     base = a.gather(1, k[..., None].expand(-1, -1, 2)) + (s - s_start.gather(1, k))[..., None] * tan
     pos = base + d[..., None] * torch.stack([-tan[..., 1], tan[..., 0]], -1)

@@ -46,6 +46,21 @@ def test_past_the_route_end_it_goes_straight_on_and_never_backwards():
     assert (x.diff() >= -1e-12).all()
 
 
+def test_a_goal_beyond_the_route_end_is_turned_to_only_past_that_end():
+    route, valid = straight(0.0, length=40.0)  # the map ends 40 m ahead; the goal lies 20 m left beyond it
+    ego = torch.tensor([[0.0, 0.0, 10.0, 0.0]], dtype=torch.float64)
+    goal = torch.tensor([[80.0, 20.0, 1.0, 0.0, 10.0, 0.0]], dtype=torch.float64)
+    ref = route_following(ego, goal, route, valid, TF, DT)[0]
+    on_map = ref[:, 0] <= 40.0
+    assert on_map.sum() >= 30 and ref[on_map, 1].abs().max() < 1e-9  # the lane, not a cut towards the goal
+    torch.testing.assert_close(ref[-1, :2], torch.tensor([80.0, 20.0], dtype=torch.float64))
+    lane_change = torch.tensor([[80.0, 3.5, 1.0, 0.0, 10.0, 0.0]], dtype=torch.float64)  # a goal on the mapped route
+    far, far_valid = straight(0.0)
+    y = route_following(ego, lane_change, far, far_valid, TF, DT)[0, :, 1]
+    t = torch.arange(1, TF + 1, dtype=torch.float64) * DT / 8.0
+    torch.testing.assert_close(y, 3.5 * t * t * (3 - 2 * t))  # taken on over the horizon, as before
+
+
 def test_a_turn_follows_the_curve():
     # a quarter circle of radius 20 m to the left, then straight on along +y
     a = torch.linspace(0, torch.pi / 2, 40, dtype=torch.float64)
