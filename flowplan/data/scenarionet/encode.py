@@ -1,6 +1,6 @@
 """Typed :class:`~flowplan.data.types.Scenario` -> ScenarioNet scenario dict and files.
 
-The dict follows the WOMD-derived ScenarioNet layout (``docs/scenarionet.md``):
+The dict follows the WOMD-derived ScenarioNet layout (``docs/datasets.md``, "ScenarioNet"):
 string ids, per-step state arrays (positions float64 so a round trip keeps
 flowplan's float64 world coordinates exactly; the rest float32), map features
 by MetaDrive type name, traffic lights keyed by lane id with one state name

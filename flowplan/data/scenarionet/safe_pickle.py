@@ -6,7 +6,7 @@ ScenarioNet pickles need only numpy's array reconstruction, a few builtin
 containers and ``_codecs.encode`` (protocol 2 bytes), so :func:`load` resolves
 exactly those globals itself, from a fixed table, and refuses every other
 one *before* anything is imported or called. The list follows
-``docs/scenarionet.md`` (facts from the two real files and the public
+``docs/datasets.md``, "ScenarioNet" (facts from the two real files and the public
 ScenarioNet/MetaDrive writers).
 """
 
