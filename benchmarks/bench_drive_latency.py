@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import tempfile
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import numpy as np
 import torch
 
 from flowplan.core.io import write_atomic
+from flowplan.core.machine import cpu_info
 from flowplan.sim.drive import DriveConfig, drive
 from flowplan.sim.rollout import Rollout
 
@@ -61,8 +61,7 @@ def main() -> None:
     for m, r in rows.items():
         print(f"{m:<24} {r['ticks']:>6} {r['p50_ms']:>7.1f} {r['p90_ms']:>7.1f} {r['p99_ms']:>7.1f} {r['max_ms']:>7.1f} "
               f"{100 * r['within_50ms']:>6.1f}% {100 * r['within_100ms']:>7.1f}%")
-    out = {"machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
-                       "threads": args.threads, "torch": torch.__version__},
+    out = {"machine": {**cpu_info(), "threads": args.threads},
            "scenes": args.scenes, "seed": args.seed, "backend": args.backend, "warm_start": args.warm_start,
            "checkpoint": args.checkpoint,
            "methods": rows}

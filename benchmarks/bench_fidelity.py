@@ -20,6 +20,7 @@ import numpy as np
 from flowplan.checkpoint import load_checkpoint
 from flowplan.core.constants import DT
 from flowplan.core.io import write_atomic
+from flowplan.core.machine import cpu_info
 from flowplan.data.dataset import CacheDataset
 from flowplan.eval.metrics import path_length
 from flowplan.planner import SamplerConfig, build_planner
@@ -87,7 +88,7 @@ def main() -> None:
     for r in others:
         print(f"| {r['method']} | {r['nfe']:.2f} | {r['ade']:.2f} | {r['median_jerk']:.1f} | {r['goal_error']:.2f} | "
               f"{r['path_length']:.2f} |")
-    write_atomic(args.json, json.dumps({"checkpoint": args.checkpoint, "data": args.data, "scenes": len(samples),
+    write_atomic(args.json, json.dumps({"machine": cpu_info(), "checkpoint": args.checkpoint, "data": args.data, "scenes": len(samples),
                                         "recorded_path_length": truth_len, "flow": rows, "baselines": others},
                                        indent=1))
     print(f"wrote {args.json}")

@@ -32,6 +32,7 @@ import torch
 from flowplan.checkpoint import load_checkpoint
 from flowplan.core.constants import DT, PAPER_LIMITS
 from flowplan.core.io import write_atomic
+from flowplan.core.machine import cpu_info
 from flowplan.data.features import GoalChannel, State
 from flowplan.eval.harness import load_scenes
 from flowplan.core.comfort import comfort
@@ -219,7 +220,7 @@ def main() -> None:
             r = evaluate(ck, data, args.samples, args.max_scenes, args.precision)
             print(table(r) + "\n", flush=True)
             results.append(r)
-    write_atomic(args.json, json.dumps({"limits": dataclasses.asdict(PAPER_LIMITS), "dt": DT, "results": results,
+    write_atomic(args.json, json.dumps({"machine": cpu_info(), "limits": dataclasses.asdict(PAPER_LIMITS), "dt": DT, "results": results,
                                         "sigma": sigma}, indent=1))
     print(f"wrote {args.json}")
 
