@@ -1,0 +1,13 @@
+# ablation of cpu-small-route: no route tokens (the route reference kept)
+preset: cpu-small
+model:
+  encoder: {route: false, ego_history: current}
+  space: {reference: route}
+train:
+  batch_size: 32
+  lr: 0.001
+  warmup_steps: 100
+  max_steps: 4000
+  val_every: 250
+  checkpoint_every: 250
+  augment: {perturb: 0.5}

@@ -1,0 +1,13 @@
+# cpu-small-route + neighbour dropout (the unconditional branch of classifier-free guidance, Flow Planner: p = 0.3)
+preset: cpu-small
+model:
+  encoder: {route: true, ego_history: current}
+  space: {reference: route}
+train:
+  batch_size: 32
+  lr: 0.001
+  warmup_steps: 100
+  max_steps: 4000
+  val_every: 250
+  checkpoint_every: 250
+  augment: {perturb: 0.5, drop_neighbours: 0.3}
