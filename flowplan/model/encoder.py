@@ -16,7 +16,6 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 from torch import nn
 
 from flowplan.core.constants import NUM_AGENTS
@@ -152,13 +151,11 @@ class FullAttention(NamedTuple):
 
 
 class KnnAttention(NamedTuple):
-    """Each query attends its k nearest valid tokens: ``idx`` (B, N, k), ``ok`` (B, N, k) which of
-    them count; ``mask`` (B, 1, N, N) additive: the same neighbours for SDPA in inference (None:
-    gathered, O(N k), in training and the export)."""
+    """Each query attends its k nearest valid tokens, gathered (O(N k)): ``idx`` (B, N, k), ``ok``
+    (B, N, k) which of them count."""
 
     idx: torch.Tensor
     ok: torch.Tensor
-    mask: torch.Tensor | None = None
 
 
 class BlockAttention(NamedTuple):
@@ -262,7 +259,7 @@ class EncoderLayer(nn.Module):
         if isinstance(attention, BlockAttention):
             a = self._blocked(h, *attention)
         elif isinstance(attention, KnnAttention):
-            a = self._local(h, attention.idx, attention.ok) if attention.mask is None else self._full(h, attention.mask)
+            a = self._local(h, attention.idx, attention.ok)
         elif self.explicit:
             a = self._full_explicit(h, attention.bias)
         else:
@@ -345,28 +342,15 @@ def _nearest_exact(p: np.ndarray, k: int) -> np.ndarray:
 
 def nearest(pos: torch.Tensor, k: int) -> torch.Tensor:
     """(n, k) indices of each of the n positions' (n, 2) k nearest (itself included; k <= n), in
-    no particular order; of tokens tied at the k-th distance the lower indices. On the CPU by
-    exact float64 distances: a compiled grid search (0.5 ms for the paper's ~700 tokens, against
-    1.5 ms for scipy's k-d tree query and 2.5 ms for a distance matrix and its top-k,
-    docs/planner.md), or without numba that k-d tree; elsewhere (or while tracing) the float32
-    distance matrix, whose ties -- and near-ties -- fall as its top-k lets them."""
+    no particular order; of tokens tied at the k-th distance the lower indices. By exact float64
+    distances on the CPU, whatever device ``pos`` is on: a compiled grid search (0.5 ms for the
+    paper's ~700 tokens, against 1.5 ms for scipy's k-d tree query and 2.5 ms for a distance
+    matrix and its top-k, docs/planner.md)."""
     n = pos.shape[0]
     if k > n:
         raise ValueError(f"nearest: k = {k} neighbours of {n} positions")
-    if pos.device.type != "cpu" or torch.jit.is_tracing():
-        return torch.cdist(pos[None], pos[None])[0].topk(k, dim=-1, largest=False).indices
-    p = np.ascontiguousarray(pos.detach().to(torch.float64).numpy())
-    if COMPILED:
-        return torch.from_numpy(_nearest_exact(p, k))
-    tree, extra = cKDTree(p), min(n, k + 4)
-    while True:  # a few more than k, to break ties at the k-th distance by the lower index
-        dist, idx = tree.query(p, k=extra)
-        dist, idx = dist.reshape(n, extra), idx.reshape(n, extra)
-        if extra == n or (dist[:, -1] > dist[:, k - 1]).all():
-            break
-        extra = min(n, 2 * extra)
-    order = np.lexsort((idx, dist), axis=1)[:, :k]
-    return torch.from_numpy(np.take_along_axis(idx, order, 1)).to(torch.long)
+    p = np.ascontiguousarray(pos.detach().cpu().to(torch.float64).numpy())
+    return torch.from_numpy(_nearest_exact(p, k)).to(pos.device)
 
 
 @njit(cache=True)
@@ -437,19 +421,9 @@ def knn_blocks(pos: torch.Tensor, k: int, block: int = 64):
     order = code.argsort()
     nb = -(-n // block)
     queries = torch.cat([order, order[-1:].expand(nb * block - n)]).view(nb, block)
-    if pos.device.type == "cpu" and COMPILED and not torch.jit.is_tracing():
-        keys, allowed = (torch.from_numpy(a) for a in _block_keys(idx.numpy(), queries.numpy(), n))
-        bias = torch.zeros(allowed.shape, dtype=pos.dtype).masked_fill_(~allowed, float("-inf"))
-        return order, queries, keys, bias[:, None]
-    nbr = idx[queries].reshape(nb, block * k)  # every query's neighbours, per block
-    member = torch.zeros(nb, n, dtype=torch.bool, device=pos.device).scatter_(1, nbr, True)
-    kmax = int(member.sum(1).max())
-    keys = member.to(torch.float32).topk(kmax, dim=1).indices  # (nb, kmax): members first
-    col = torch.full((nb, n), -1, dtype=torch.long, device=pos.device)
-    col.scatter_(1, keys, torch.arange(kmax, device=pos.device).expand(nb, kmax))
-    allowed = torch.zeros(nb, block, kmax, dtype=torch.bool, device=pos.device)
-    allowed.scatter_(2, col.gather(1, nbr).view(nb, block, k), True)
-    bias = torch.zeros(allowed.shape, dtype=pos.dtype, device=pos.device).masked_fill(~allowed, float("-inf"))
+    keys, allowed = (torch.from_numpy(a).to(pos.device)
+                     for a in _block_keys(idx.cpu().numpy(), queries.cpu().numpy(), n))
+    bias = torch.zeros(allowed.shape, dtype=pos.dtype, device=pos.device).masked_fill_(~allowed, float("-inf"))
     return order, queries, keys, bias[:, None]
 
 
@@ -545,10 +519,10 @@ class SceneEncoder(nn.Module):
         return torch.cat(toks, 1) + self.pos(pos), torch.cat(valids, 1), pos
 
     def attention(self, valid: torch.Tensor, pos: torch.Tensor) -> FullAttention | KnnAttention:
-        """What the layers attend over: :class:`FullAttention` over the valid tokens, or
+        """What the padded layers attend over (training, batches, the export; a planner's batch of
+        one runs :meth:`_compact_layers`): :class:`FullAttention` over the valid tokens, or
         :class:`KnnAttention` over the k nearest valid ones (a query with no valid key attends to
-        itself), with its additive mask in inference (not training, not the export's explicit
-        path)."""
+        itself)."""
         bsz, n = valid.shape
         if self.cfg.attention == "knn":
             d = torch.cdist(pos, pos)
@@ -561,15 +535,7 @@ class SceneEncoder(nn.Module):
             first = torch.arange(k, device=valid.device) == 0
             idx = torch.where(none & first, ar, idx)
             ok = ok | (none & first)
-            if self.training or (self.layers and self.layers[0].explicit):
-                return KnnAttention(idx, ok)
-            # inference: the same neighbours as one (B, 1, N, N) additive mask for SDPA, built once
-            # for every layer -- faster than the gather at batch 1 (docs/planner.md) but O(N^2)
-            # memory per sample, so training keeps the gather
-            # a sum, not a plain scatter: a query's self-fallback index may repeat among its not-ok ones
-            allowed = torch.zeros(bsz, n, n, dtype=pos.dtype, device=valid.device).scatter_add(2, idx, ok.to(pos.dtype)) > 0
-            bias = torch.zeros(allowed.shape, dtype=pos.dtype, device=valid.device).masked_fill(~allowed, float("-inf"))
-            return KnnAttention(idx, ok, bias[:, None])
+            return KnnAttention(idx, ok)
         # every query attends every valid token (key padding); a sample without any valid token
         # lets its first token be a key, so no softmax row is empty (its outputs are zeroed later)
         first = torch.arange(n, device=valid.device) == 0

@@ -1,8 +1,8 @@
-"""The encoder's alternative code paths compute the same function: packed vs dense
-PointNet pooling, the key-padding attention vs nn.MultiheadAttention with a full mask,
-fused vs explicit full attention, and gathered local (kNN) attention vs full attention
-restricted to the same neighbours; at batch 1 the layers on the key tokens alone (local
-attention in blocks) against the padded layers."""
+"""The encoder's code paths compute the same function: packed vs dense PointNet pooling, the
+key-padding attention vs nn.MultiheadAttention with a full mask, fused vs explicit full
+attention, and gathered local (kNN) attention vs full attention restricted to the same
+neighbours; at batch 1 the layers on the key tokens alone (local attention in blocks) against
+the padded layers."""
 
 import dataclasses
 
@@ -25,26 +25,6 @@ def test_pointnet_dense_equals_packed():
         pn.packed = False
         b = pn(x, valid, poly)
     assert torch.allclose(a, b, atol=1e-6) and a[3].abs().max() == 0 and b[3].abs().max() == 0
-
-
-def test_inference_knn_mask_equals_the_gathered_attention():
-    """In eval the kNN layers attend through one (B, 1, N, N) mask of the same neighbours; in
-    training through the gather: the same function."""
-    torch.manual_seed(4)
-    cfg = EncoderConfig(d_model=32, heads=4, layers=2, attention="knn", k_nearest=8)
-    enc = SceneEncoder(cfg).eval()
-    valid, pos = _inputs(b=3)
-    valid[2] = False  # no valid token: every query falls back to itself
-    att = enc.attention(valid, pos)
-    assert att.mask is not None and att.mask.shape == (3, 1, 40, 40)
-    h = torch.randn(3, 40, 32)
-    with torch.no_grad():
-        masked = [layer(h, att) for layer in enc.layers]
-        gathered = [layer(h, att._replace(mask=None)) for layer in enc.layers]
-    for a, b in zip(masked, gathered):
-        assert torch.isfinite(a).all() and torch.allclose(a, b, atol=1e-5)
-    enc.train()
-    assert enc.attention(valid, pos).mask is None
 
 
 def _inputs(n=40, b=2, seed=0):
@@ -130,9 +110,9 @@ def _scene_batch(num_context=8, num_polylines=64, seed=0, empty=False):
 def test_compacted_layers_equal_the_padded_ones(attention, k, route, empty, monkeypatch):
     """At batch 1 in inference the layers run on the key tokens alone (local attention in blocks,
     k = 200 more than there are tokens); the context and every token equal the padded layers'.
-    (Both find neighbours the same way here: the k-d tree of the blocks, exact in float64, and
+    (Both find neighbours the same way here: the blocks' grid search, exact in float64, and
     the padded path's float32 distance matrix order near-ties ~1e-6 m apart differently; the
-    tree is checked against exact distances below.)"""
+    grid search is checked against exact distances below.)"""
     import flowplan.model.encoder as encoder_module
 
     monkeypatch.setattr(encoder_module, "nearest",
@@ -153,19 +133,26 @@ def test_compacted_layers_equal_the_padded_ones(attention, k, route, empty, monk
     torch.testing.assert_close(t1, t2, rtol=1e-5, atol=1e-5)
 
 
+def _plain_python(module, monkeypatch, *names):
+    """Run the named numba kernels of ``module`` as the plain Python functions they compile (what
+    a machine without numba runs)."""
+    for name in names:
+        fn = getattr(module, name)
+        monkeypatch.setattr(module, name, getattr(fn, "py_func", fn))
+
+
 @pytest.mark.parametrize("compiled", [True, False])
 def test_nearest_is_the_exact_k_nearest_with_ties_to_the_lower_index(compiled, monkeypatch):
-    """The neighbours (the compiled grid search, or scipy's k-d tree without numba) are those of
-    exact (float64) distances; among tokens tied at the k-th distance (duplicated positions, a
-    regular grid, points on a line) the lower indices -- also for a scene 1e-7 m wide 100 km out,
-    one far longer than wide, and a single token."""
+    """The neighbours (the grid search, compiled or as plain Python) are those of exact (float64)
+    distances; among tokens tied at the k-th distance (duplicated positions, a regular grid,
+    points on a line) the lower indices -- also for a scene 1e-7 m wide 100 km out, one far
+    longer than wide, and a single token."""
     import numpy as np
 
     import flowplan.model.encoder as encoder_module
 
-    if compiled and not encoder_module.COMPILED:
-        pytest.skip("numba is not installed")
-    monkeypatch.setattr(encoder_module, "COMPILED", compiled)
+    if not compiled:
+        _plain_python(encoder_module, monkeypatch, "_nearest_exact")
     g = torch.Generator().manual_seed(3)
     grid = torch.stack(torch.meshgrid(torch.arange(6.0), torch.arange(6.0), indexing="ij"), -1).reshape(-1, 2)
     line = torch.stack([torch.arange(50.0), torch.zeros(50)], -1)
@@ -188,13 +175,12 @@ def test_nearest_is_the_exact_k_nearest_with_ties_to_the_lower_index(compiled, m
 
 @pytest.mark.parametrize("compiled", [True, False])
 def test_knn_blocks_keep_each_query_to_its_own_neighbours(compiled, monkeypatch):
-    """Each query's unmasked keys are its own k nearest, on the compiled path that builds the
-    blocks' keys and on the torch one."""
+    """Each query's unmasked keys are its own k nearest, with the kernels that build the blocks
+    compiled or as plain Python."""
     import flowplan.model.encoder as encoder_module
 
-    if compiled and not encoder_module.COMPILED:
-        pytest.skip("numba is not installed")
-    monkeypatch.setattr(encoder_module, "COMPILED", compiled)
+    if not compiled:
+        _plain_python(encoder_module, monkeypatch, "_nearest_exact", "_block_keys")
     g = torch.Generator().manual_seed(1)
     pos = torch.randn(150, 2, generator=g) * 30
     order, queries, keys, bias = knn_blocks(pos, 12, block=32)
