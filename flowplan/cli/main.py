@@ -246,9 +246,6 @@ def _add_calibrate(sub) -> None:
     p.add_argument("--target-nfe", type=float, default=5.0)
     p.add_argument("--samples", type=int, default=256)
     p.add_argument("--eps-min", type=float, default=0.01)
-    p.add_argument("--guidance", type=float, default=1.0, metavar="W",
-                   help="classifier-free guidance weight of the ego by the other road users, stored with eta "
-                        "(1: none; a network trained with train.augment.drop_neighbours; Flow Planner: 1.8)")
     p.add_argument("--write", action="store_true", help="store the calibrated sampler in the checkpoint")
     p.add_argument("--threads", type=int, default=None)
     p.set_defaults(func=_cmd_calibrate)

@@ -32,7 +32,7 @@ def run_calibrate(args) -> int:
 
     print(f"calibrating eta for mean NFE {args.target_nfe} on {args.data} ({args.samples} samples at most)")
     cal = calibrate_eta(planner, args.data, args.target_nfe, samples=args.samples, eps_min=args.eps_min,
-                        guidance=args.guidance, progress=show)
+                        progress=show)
     print(f"eta = {cal.eta:.4g} gives mean NFE {cal.mean_nfe:.2f} on {cal.samples} samples")
     if args.write:
         path = write_calibration(resolve(args.checkpoint), cal)

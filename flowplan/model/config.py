@@ -186,10 +186,6 @@ class AugmentConfig:
     recover_s: float = 3.0  # the target's correction back to the log decays over this long
     #: fraction of samples trained without a goal (route-only conditioning; needs ``model.space.free_goal``)
     goal_dropout: float = 0.0
-    #: fraction of samples trained without the other road users (the ego, map, route and goal
-    #: kept; :func:`~flowplan.model.inputs.without_neighbours`): the unconditional branch that
-    #: classifier-free guidance (``SamplerConfig.guidance``) needs (Flow Planner: 0.3)
-    drop_neighbours: float = 0.0
 
 
 @dataclass(frozen=True)

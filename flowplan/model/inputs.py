@@ -3,8 +3,7 @@ as a typed container (shapes as there), so every backend (eager, ONNX) feeds the
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
-from typing import TypeVar
+from dataclasses import dataclass, fields
 
 import torch
 
@@ -42,23 +41,3 @@ class EncoderInputs:
 
 #: the SceneBatch fields the encoder reads, in the order of the ONNX graph's inputs
 ENCODER_INPUTS = tuple(f.name for f in fields(EncoderInputs))
-
-
-Scene = TypeVar("Scene", SceneBatch, EncoderInputs)
-
-
-def without_neighbours(x: Scene, drop: torch.Tensor | None = None) -> Scene:
-    """The scene without its other road users: every context object but the ego (row 0) and
-    every predicted agent slot invalid, in the samples where ``drop`` (B,) bool is True (all
-    when None); the map, the route, the goal and the ego stay. The unconditional branch of
-    classifier-free guidance (:class:`~flowplan.planner.generators.SamplerConfig.guidance`),
-    trained with ``train.augment.drop_neighbours``."""
-    b = x.ctx_valid.shape[0]
-    drop = torch.ones(b, dtype=torch.bool, device=x.ctx_valid.device) if drop is None else drop
-    others = torch.arange(x.ctx_valid.shape[1], device=drop.device) > 0
-    changes = {"ctx_valid": x.ctx_valid & ~(drop[:, None] & others),
-               "agents_ctx_index": torch.where(drop[:, None], torch.full_like(x.agents_ctx_index, -1),
-                                               x.agents_ctx_index)}
-    if isinstance(x, SceneBatch):  # the predicted agents' targets go with them
-        changes["agents_valid"] = x.agents_valid & ~drop[:, None]
-    return replace(x, **changes)

@@ -16,8 +16,7 @@ import torch
 from flowplan.checkpoint import load_checkpoint, save_checkpoint
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import CacheDataset, collate
-from flowplan.model.inputs import EncoderInputs, without_neighbours
-from flowplan.planner.generators import guided_field
+from flowplan.model.inputs import EncoderInputs
 from flowplan.sampling import adaptive_euler
 
 
@@ -32,15 +31,13 @@ class Calibration:
     trials: list[tuple[float, float]]
     eps_min: float
     max_nfe: int
-    guidance: float = 1.0
 
 
 def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int = 256, batch_size: int = 64,
                   eps_min: float = 0.01, max_nfe: int = 100, iterations: int = 14, seed: int = 0,
-                  guidance: float = 1.0, progress=None) -> Calibration:
+                  progress=None) -> Calibration:
     """eta whose mean NFE over the first ``samples`` samples of ``cache`` is nearest
-    ``target_nfe`` (ties: the larger eta, i.e. the cheaper sampler), sampled at ``guidance``
-    (:class:`~flowplan.planner.generators.SamplerConfig`)."""
+    ``target_nfe`` (ties: the larger eta, i.e. the cheaper sampler)."""
     if not 1 <= target_nfe <= max_nfe:
         raise FlowplanError(f"target NFE {target_nfe} must lie in [1, {max_nfe}]")
     ds = CacheDataset(cache)
@@ -52,19 +49,14 @@ def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int
     gen = torch.Generator().manual_seed(seed)
     for k in range(0, n, batch_size):
         b = collate([ds[i] for i in range(k, min(n, k + batch_size))])
-        inputs = EncoderInputs.of(b)
-        c = be.encode(inputs, b.goal)
-        cs.append(c if guidance == 1.0 else (c, be.encode(without_neighbours(inputs), b.goal)))
+        cs.append(be.encode(EncoderInputs.of(b), b.goal))
         zs.append(torch.randn((b.batch_size, 1 + planner.num_agents, planner.space.length, 4), generator=gen))
 
     def mean_nfe(eta: float) -> float:
         total = 0
         for c, z0 in zip(cs, zs):
-            if isinstance(c, tuple):
-                field = guided_field(be, c[0].__getitem__, c[1].__getitem__, guidance)
-            else:
-                field = lambda z, t, i, c=c: be.velocity(z, t, c[i])  # noqa: E731
-            res = adaptive_euler(field, z0, eta=eta, eps_min=eps_min, max_nfe=max_nfe)
+            res = adaptive_euler(lambda z, t, i, c=c: be.velocity(z, t, c[i]), z0, eta=eta, eps_min=eps_min,
+                                 max_nfe=max_nfe)
             total += int(res.nfe.sum())
         return total / n
 
@@ -81,7 +73,7 @@ def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int
         else:
             hi = mid
     eta, m = min(trials, key=lambda em: (abs(em[1] - target_nfe), -em[0]))
-    return Calibration(eta, m, float(target_nfe), n, trials, eps_min, max_nfe, guidance)
+    return Calibration(eta, m, float(target_nfe), n, trials, eps_min, max_nfe)
 
 
 def write_calibration(checkpoint: str | Path, cal: Calibration) -> Path:
@@ -90,10 +82,7 @@ def write_calibration(checkpoint: str | Path, cal: Calibration) -> Path:
     ck = load_checkpoint(checkpoint)
     if ck.kind == "onnx":
         raise FlowplanError(f"{checkpoint}: calibrate the checkpoint file, then export it again")
-    sampler = {"method": "adaptive", "eta": cal.eta, "eps_min": cal.eps_min, "max_nfe": cal.max_nfe}
-    if cal.guidance != 1.0:
-        sampler["guidance"] = cal.guidance
-    ck = ck.with_meta(sampler=sampler,
+    ck = ck.with_meta(sampler={"method": "adaptive", "eta": cal.eta, "eps_min": cal.eps_min, "max_nfe": cal.max_nfe},
                       calibration={"target_nfe": cal.target_nfe, "mean_nfe": cal.mean_nfe, "samples": cal.samples,
                                    "trials": [list(t) for t in cal.trials]})
     return save_checkpoint(ck, ck.source)

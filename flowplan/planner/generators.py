@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 import torch
 
 from flowplan.core.errors import FlowplanError
-from flowplan.model.inputs import EncoderInputs, without_neighbours
+from flowplan.model.inputs import EncoderInputs
 from flowplan.paths.consistency import sampling_sigmas
 from flowplan.sampling import SampleResult, adaptive_euler, euler, heun
 from flowplan.sampling.consistency import consistency_sample
@@ -25,48 +25,25 @@ SAMPLERS = ("adaptive", "euler", "heun")
 @dataclass(frozen=True)
 class SamplerConfig:
     """``adaptive``: the paper's variance-adaptive Euler (eta, eps_min, max_nfe);
-    ``euler`` / ``heun``: ``steps`` equal steps. ``guidance`` w: classifier-free guidance of
-    the ego's velocity by the other road users (Flow Planner), v_ego = v_u + w (v - v_u) with
-    v_u the velocity of the scene without them (:func:`~flowplan.model.inputs.without_neighbours`;
-    the network must have been trained with ``train.augment.drop_neighbours``); 1: none (one
-    network call per step, else one at twice the batch). The agents' slots and sigma keep the
-    full scene's."""
+    ``euler`` / ``heun``: ``steps`` equal steps."""
 
     method: str = "adaptive"
     steps: int = 5
     eta: float = 0.1
     eps_min: float = 0.01
     max_nfe: int = 100
-    guidance: float = 1.0
 
     def __post_init__(self):
         if self.method not in SAMPLERS:
             raise FlowplanError(f"sampler {self.method!r}: one of {', '.join(SAMPLERS)}")
         if self.steps < 1 or self.max_nfe < 1:
             raise FlowplanError("sampler steps and max_nfe must be >= 1")
-        if not self.guidance >= 1.0:
-            raise FlowplanError(f"sampler guidance {self.guidance}: must be >= 1 (1: no guidance)")
 
 
 def _per_sample(ctx: torch.Tensor, k: int):
     """The context rows of the samples still integrating (``index`` into the K samples)."""
     ck = ctx.expand(k, -1).contiguous()
     return lambda index: ck if len(index) == k else ck[index]
-
-
-def guided_field(backend, c, c_u, w: float):
-    """The flow field with classifier-free guidance of the ego's slot (:class:`SamplerConfig`);
-    ``c`` / ``c_u``: index -> the context rows of the samples still integrating, of the full
-    scene and of the scene without its other road users. One network call on both per evaluation."""
-
-    def field(z, t, index):
-        n = len(z)
-        v2, log_sigma = backend.velocity(torch.cat([z, z]), torch.cat([t, t]), torch.cat([c(index), c_u(index)]))
-        v, v_u = v2[:n], v2[n:]
-        ego = v_u[:, :1] + w * (v[:, :1] - v_u[:, :1])
-        return torch.cat([ego, v[:, 1:]], 1), log_sigma[:n]
-
-    return field
 
 
 class FlowGenerator:
@@ -84,21 +61,13 @@ class FlowGenerator:
         return asdict(self.sampler)
 
     def context(self, backend, inputs: EncoderInputs, goal: torch.Tensor):
-        """c (1, C), or with guidance (c, c of the scene without its other road users)."""
-        c = backend.encode(inputs, goal)
-        if self.sampler.guidance == 1.0:
-            return c
-        return c, backend.encode(without_neighbours(inputs), goal)
+        return backend.encode(inputs, goal)
 
     def generate(self, backend, ctx, z0: torch.Tensor, gen, t0: float = 0.0, warm_steps: int | None = None) -> SampleResult:
-        if isinstance(ctx, tuple):
-            k = len(z0)
-            field = guided_field(backend, _per_sample(ctx[0], k), _per_sample(ctx[1], k), self.sampler.guidance)
-        else:
-            c = _per_sample(ctx, len(z0))
+        c = _per_sample(ctx, len(z0))
 
-            def field(z, t, index):
-                return backend.velocity(z, t, c(index))
+        def field(z, t, index):
+            return backend.velocity(z, t, c(index))
 
         sc = self.sampler
         if t0 and warm_steps:  # a warm start with a fixed step budget

@@ -3,11 +3,8 @@ planner's own drift (PlanTF's recipe), **state perturbation**: the ego's current
 (along, across, heading) and the whole sample is re-expressed in the frame of the moved pose;
 the target keeps the logged future, reached from the moved state by a cubic Hermite correction
 that decays to zero over ``recover_s`` seconds -- so the network learns to return to its lane,
-comfortably. **Goal dropout**: the goal vector is zeroed (the "no goal" state: a real
-goal's cos, sin have unit norm), so one network also plans from its route alone. And
-**neighbour dropout**: the other road users are removed
-(:func:`~flowplan.model.inputs.without_neighbours`), so one network also gives the
-unconditional velocity that classifier-free guidance extrapolates from.
+comfortably. And **goal dropout**: the goal vector is zeroed (the "no goal" state: a real
+goal's cos, sin have unit norm), so one network also plans from its route alone.
 
 Each sample is drawn independently from the trainer's seeded generator (the same run gives
 the same batches). Shapes as in the batch.
@@ -23,7 +20,6 @@ from flowplan.core.constants import DT
 from flowplan.data.dataset import SceneBatch
 from flowplan.data.features import AgentChannel
 from flowplan.model.config import AugmentConfig
-from flowplan.model.inputs import without_neighbours
 from flowplan.paths.reference import hermite
 
 
@@ -101,19 +97,9 @@ def drop_goal(batch: SceneBatch, p: float, gen: torch.Generator) -> SceneBatch:
     return replace(batch, goal=batch.goal * keep[:, None].to(batch.goal.dtype))
 
 
-def drop_neighbours(batch: SceneBatch, p: float, gen: torch.Generator) -> SceneBatch:
-    """The batch without its other road users in a fraction ``p`` of its samples (their
-    predicted agents unscored)."""
-    drop = torch.rand(batch.batch_size, generator=gen, device=batch.goal.device) < p
-    return without_neighbours(batch, drop)
-
-
 def augment(batch: SceneBatch, cfg: AugmentConfig, gen: torch.Generator) -> SceneBatch:
-    """The batch as ``cfg`` augments it: :func:`perturb`, :func:`drop_goal`, then
-    :func:`drop_neighbours` (each only when on; the batch itself when all are off)."""
+    """The batch as ``cfg`` augments it: :func:`perturb`, then :func:`drop_goal` (itself when both are off)."""
     if cfg.perturb > 0:
         batch = perturb(batch, cfg, gen)
-    if cfg.goal_dropout > 0:
-        batch = drop_goal(batch, cfg.goal_dropout, gen)
-    return drop_neighbours(batch, cfg.drop_neighbours, gen) if cfg.drop_neighbours > 0 else batch
+    return drop_goal(batch, cfg.goal_dropout, gen) if cfg.goal_dropout > 0 else batch
 

@@ -16,7 +16,6 @@ CHANGES = {  # file -> the (dotted) fields that differ from cpu-small-route, and
     "abl-noroute": {"model.encoder.route": False},
     "abl-hermite": {"model.space.reference": "hermite"},
     "abl-quarter": {},  # the same config on a quarter of the data
-    "route-cfg": {"train.augment.drop_neighbours": 0.3},
 }
 
 

@@ -8,7 +8,7 @@ from conftest import FEATURES, make_scenario
 from flowplan.data.dataset import collate
 from flowplan.data.features import AgentChannel, Sample, make_sample
 from flowplan.model.config import AugmentConfig
-from flowplan.train.augment import augment, drop_goal, drop_neighbours, perturb
+from flowplan.train.augment import drop_goal, perturb
 
 ALWAYS = AugmentConfig(perturb=1.0, along=1.0, across=0.75, heading=0.3, recover_s=3.0)
 
@@ -70,27 +70,3 @@ def test_goal_dropout_zeroes_whole_goals():
     half = drop_goal(b, 0.5, torch.Generator().manual_seed(2)).goal
     zero = (half == 0).all(-1)
     assert ((half == b.goal).all(-1) | zero).all()
-
-
-def test_neighbour_dropout_leaves_the_ego_map_route_and_goal():
-    b = batch()
-    d = drop_neighbours(b, 1.0, torch.Generator().manual_seed(0))
-    assert not d.ctx_valid[:, 1:].any() and (d.ctx_valid[:, 0] == b.ctx_valid[:, 0]).all()
-    assert (d.agents_ctx_index == -1).all() and not d.agents_valid.any()
-    assert not d.target_valid[:, 1:].any()  # the agents' futures go unscored
-    torch.testing.assert_close(d.target_valid[:, 0], b.target_valid[:, 0])
-    for f in ("goal", "route", "map_points", "ego_future", "ctx_history"):
-        torch.testing.assert_close(getattr(d, f), getattr(b, f))
-    assert drop_neighbours(b, 0.0, torch.Generator().manual_seed(0)).ctx_valid.equal(b.ctx_valid)
-    half = drop_neighbours(b, 0.5, torch.Generator().manual_seed(4))
-    dropped = ~half.ctx_valid[:, 1:].any(-1) & b.ctx_valid[:, 1:].any(-1)
-    kept = half.ctx_valid.equal(b.ctx_valid)
-    assert 0 < int(dropped.sum()) < 6 and not kept
-    assert (half.agents_valid[~dropped] == b.agents_valid[~dropped]).all()
-
-
-def test_augment_applies_neighbour_dropout_only_when_on():
-    b = batch()
-    assert augment(b, AugmentConfig(), torch.Generator().manual_seed(0)) is b
-    d = augment(b, AugmentConfig(drop_neighbours=1.0), torch.Generator().manual_seed(0))
-    assert not d.ctx_valid[:, 1:].any()
