@@ -22,7 +22,8 @@ from flowplan.core.errors import FlowplanError
 from flowplan.core.geometry import box_corners, boxes_overlap
 from flowplan.data.lanes import LaneIndex, Polyline, RoadEdges, route_along
 from flowplan.data.types import ObjectType, Scenario
-from flowplan.planner.idm import IDM_PRESETS, IdmParams, idm_accel, route_goal
+from flowplan.data.idm import IDM_PRESETS, IdmParams, idm_accel
+from flowplan.planner.idm import route_goal
 from flowplan.planner.planner import Goal
 from flowplan.sim.vehicle import EgoState, from_track
 from flowplan.sim.world import World

@@ -1,4 +1,4 @@
-"""The IDM law, the IDM planner and the route corridor (flowplan.planner.idm, .refiners)."""
+"""The IDM law (flowplan.data.idm), the IDM planner and the route corridor (flowplan.planner.idm, .refiners)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ import pytest
 
 from flowplan.data.features import FEATURE_PRESETS
 from flowplan.data.lanes import Polyline
-from flowplan.planner.idm import IDM_PRESETS, IdmParams, IdmPlanner, curve_speed_cap, idm_accel, idm_profile, route_leader
+from flowplan.data.idm import IDM_PRESETS, IdmParams, curve_speed_cap, idm_accel, idm_profile, route_leader
+from flowplan.planner.idm import IdmPlanner
 
 from conftest import make_scenario
 from roads import road_scene
