@@ -195,22 +195,31 @@ class IdmGoal:
     v: np.ndarray
 
 
-def idm_goal(route: Polyline, scenario: Scenario, ego: int, index: LaneIndex | None = None,
-             params: IdmParams = IDM_PRESETS["planner"], steps: int = 80) -> IdmGoal:
-    """Where an IDM driver on ``route`` would be after ``steps`` steps from the scenario's current
-    step: the distance follows the leader and the lights (:func:`route_leader`); the speed limit
-    and the curves (:func:`curve_speed_cap`) cap the speed."""
+def route_profile(route: Polyline, scenario: Scenario, ego: int, index: LaneIndex | None, params: IdmParams,
+                  steps: int, *, limit_scale: float = 1.0, lat_accel: float = 2.5):
+    """(s_ego, arc lengths (steps,), speeds (steps,)) of an IDM driver on ``route`` from the ego's
+    state at the scenario's current step: the distance follows the leader and the lights
+    (:func:`route_leader`); the speed limit where the ego is about to be (x ``limit_scale``) and
+    the curves (:func:`curve_speed_cap` at ``lat_accel``) cap the speed. Arc lengths from the
+    ego's projection ``s_ego`` onto the route."""
     tr, cur = scenario.tracks, scenario.current_time_index
-    ego_xy = tr.xyz[ego, cur, :2]
     v = float(np.hypot(*tr.velocity[ego, cur].astype(np.float64)))
     lead = route_leader(route, scenario, ego)
-    s_ego, _ = route.project(ego_xy)
+    s_ego, _ = route.project(tr.xyz[ego, cur, :2])
     ahead, _ = route.at(np.array(s_ego + 20.0))  # the limit where the ego is about to be (not a junction's)
-    v0 = curve_speed_cap(route, s_ego, route_speed_limit(index, ahead, params.desired_speed))
+    v_max = limit_scale * route_speed_limit(index, ahead, params.desired_speed)
+    v0 = curve_speed_cap(route, s_ego, v_max, lat_accel=lat_accel)
     s_rel, speed = idm_profile(v, lead.gap, lead.speed, params, v0, steps)
+    return float(s_ego), s_rel, speed
+
+
+def idm_goal(route: Polyline, scenario: Scenario, ego: int, index: LaneIndex | None = None,
+             params: IdmParams = IDM_PRESETS["planner"], steps: int = 80) -> IdmGoal:
+    """Where an IDM driver on ``route`` (:func:`route_profile`) would be after ``steps`` steps."""
+    s_ego, s_rel, speed = route_profile(route, scenario, ego, index, params, steps)
     xy, h = route.at(np.array(s_ego + s_rel[-1]), extrapolate=True)
     return IdmGoal(np.asarray(xy, np.float64), float(h), float(speed[-1]), s_rel, speed)
 
 
 __all__ = ["IDM_PRESETS", "IdmGoal", "IdmParams", "Leader", "curve_speed_cap", "idm_accel", "idm_goal", "idm_profile",
-           "route_leader", "route_speed_limit"]
+           "route_leader", "route_profile", "route_speed_limit"]

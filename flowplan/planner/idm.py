@@ -17,7 +17,7 @@ import numpy as np
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
 from flowplan.data.features import FeatureConfig, Sample, rotate_to_ego, to_ego_frame
-from flowplan.data.idm import IDM_PRESETS, IdmParams, curve_speed_cap, idm_goal, idm_profile, route_leader, route_speed_limit
+from flowplan.data.idm import IDM_PRESETS, IdmParams, idm_goal, route_profile
 from flowplan.data.lanes import LaneIndex, Polyline
 from flowplan.data.types import Scenario
 from flowplan.paths.reference import constant_velocity
@@ -38,14 +38,7 @@ def safety_envelope(route: Polyline, scenario: Scenario, ego: int, index: LaneIn
     """(steps,) the arc length along ``route`` (from the ego's projection) a brisk IDM driver
     (:data:`IDM_PRESETS` "envelope") reaches by each step behind the route's leader and red lights,
     with the speed limit (x 1.1) and curves capping its speed: the most a plan may progress."""
-    tr, cur = scenario.tracks, scenario.current_time_index
-    ego_xy = tr.xyz[ego, cur, :2]
-    v = float(np.hypot(*tr.velocity[ego, cur].astype(np.float64)))
-    lead = route_leader(route, scenario, ego)
-    s_ego, _ = route.project(ego_xy)
-    ahead, _ = route.at(np.array(s_ego + 20.0))
-    v0 = curve_speed_cap(route, s_ego, 1.1 * route_speed_limit(index, ahead, params.desired_speed), lat_accel=3.5)
-    s_rel, _ = idm_profile(v, lead.gap, lead.speed, params, v0, steps)
+    _, s_rel, _ = route_profile(route, scenario, ego, index, params, steps, limit_scale=1.1, lat_accel=3.5)
     return s_rel
 
 
