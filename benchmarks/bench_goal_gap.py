@@ -1,6 +1,6 @@
 """Where the closed loop's goal and the training goal part: for each scene, the arc length along
 the ego's logged route between the IDM goal (where an IDM driver on that route would be after the
-horizon, ``flowplan preprocess --goal idm``) and the logged pose then (the paper's goal).
+horizon: the closed loop's goal) and the logged pose then (the paper's goal).
 Positive: IDM would be further along -- the expert slowed for something IDM does not foresee.
 
     python benchmarks/bench_goal_gap.py --data runs/val-data/sumo --scenes 250 --stride 2 [--json OUT]

@@ -132,9 +132,6 @@ def _add_preprocess(sub) -> None:
     p.add_argument("--ego", default="sdc", choices=["sdc", "tracks_to_predict"],
                    help="ego per sample: the SDC, or also every vehicle in tracks_to_predict")
     p.add_argument("--preset", default="cpu-small", help="feature sizes: cpu-small (N_ctx 64, N_m 256) or paper")
-    p.add_argument("--goal", default="log", choices=["log", "idm"],
-                   help="each sample's goal: the logged pose 8 s ahead (the paper's), or where an IDM driver on "
-                        "the logged route would be then (the closed loop's goal; docs/training.md)")
     p.add_argument("--skip-bad", action="store_true", help="skip and count bad records instead of failing")
     p.add_argument("--records-per-unit", type=int, default=64, help="records per cache shard (default 64)")
     p.add_argument("--quiet", action="store_true")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from pathlib import Path
 
@@ -32,8 +31,7 @@ def run_preprocess(args) -> int:
     if args.preset not in FEATURE_PRESETS:
         raise FlowplanError(f"--preset {args.preset}: choose from {', '.join(FEATURE_PRESETS)}")
     t = time.perf_counter()
-    features = dataclasses.replace(FEATURE_PRESETS[args.preset], goal=args.goal)
-    summary = preprocess(args.inputs, Path(args.out), features, ego_mode=args.ego,
+    summary = preprocess(args.inputs, Path(args.out), FEATURE_PRESETS[args.preset], ego_mode=args.ego,
                          workers=args.workers, shard=parse_shard(args.shard), skip_bad=args.skip_bad,
                          records_per_unit=args.records_per_unit, progress=not args.quiet,
                          window=WindowConfig(stride=args.window_stride), ray=ray_config(args))

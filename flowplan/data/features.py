@@ -22,7 +22,6 @@ import numpy as np
 
 from flowplan.core.constants import AGENT_RADIUS, FUTURE, HISTORY, NUM_AGENTS
 from flowplan.core.geometry import wrap_angle
-from flowplan.data.idm import idm_goal
 from flowplan.data.lanes import LaneIndex, Polyline, route_along
 from flowplan.data.types import ObjectType, Scenario, SignalState
 
@@ -122,20 +121,7 @@ class FeatureConfig:
     split_gap: float = 1.0  # split polylines where points are further apart than this
     route_points: int = 64  # R points of the route ahead of the ego ...
     route_spacing: float = 2.5  # ... this many metres apart (64 x 2.5 m: 8 s at 20 m/s)
-    #: the goal of a training sample (one planned towards a given goal ignores it): "log", the
-    #: ego's logged state at the last future step (the paper's); "idm", where an IDM driver on the
-    #: logged route would be then (:func:`~flowplan.data.idm.idm_goal`: the closed loop's goal,
-    #: which does not hold the expert's reaction to what IDM does not see). Not part of the
-    #: layout: samples of either compare equal in every other use
-    goal: str = field(default="log", compare=False)
 
-    def __post_init__(self):
-        if self.goal not in GOAL_SOURCES:
-            raise ValueError(f"feature goal {self.goal!r}: one of {', '.join(GOAL_SOURCES)}")
-
-
-#: what :attr:`FeatureConfig.goal` can be
-GOAL_SOURCES = ("log", "idm")
 
 FEATURE_PRESETS = {
     "cpu-small": FeatureConfig(),
@@ -554,8 +540,7 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     counted in ``skips``). The one feature function of training, evaluation and driving.
 
     ``goal`` None (training, open-loop evaluation): the goal is the ego's logged state at the
-    last future step (or with ``cfg.goal`` "idm" an IDM driver's on the logged route), and the
-    ego's whole future must be recorded. ``goal`` given (online
+    last future step, and the ego's whole future must be recorded. ``goal`` given (online
     planning, closed loop): a world-frame pose (x, y, heading, vx, vy); no future is needed,
     and the future arrays hold whatever the scenario records (their masks say what).
     ``map_cache``: reuse the map's ego-independent part across calls (same result).
@@ -640,16 +625,7 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     mp, mpv, mt, ml, mv, mids = map_polylines(scenario, origin, cfg, static, with_ids=True)
 
     goal_given = goal is not None
-    if not goal_given and cfg.goal == "idm" and lanes is None:
-        lanes = LaneIndex(scenario.map)  # the route's and the speed limits' (one index for both)
-    if route is None and not goal_given:
-        route = logged_route(scenario, ego, cfg, lanes)
-    if goal is None and cfg.goal == "idm" and route is not None:
-        line = route if isinstance(route, Polyline) else Polyline.of(route)
-        g = idm_goal(line, scenario, ego, lanes, steps=cfg.future)
-        g_pos, g_head = g.xy, g.heading
-        g_vel = g.speed * np.array([np.cos(g_head), np.sin(g_head)])
-    elif goal is None:  # the logged goal (also "idm" where the scene has no lane route)
+    if goal is None:
         last = fut[-1]
         g_pos, g_vel, g_head = tr.xyz[ego, last, :2], tr.velocity[ego, last], float(tr.heading[ego, last])
     else:
@@ -660,6 +636,8 @@ def make_sample(scenario: Scenario, ego: int, cfg: FeatureConfig, skips: SkipCou
     g_h = float(wrap_angle(g_head - origin[2]))
     goal = np.array([g_xy[0], g_xy[1], np.cos(g_h), np.sin(g_h), g_v[0], g_v[1]], np.float32)
 
+    if route is None and not goal_given:
+        route = logged_route(scenario, ego, cfg, lanes)
     route_xy, route_valid = route_ahead(route, origin, cfg)
 
     ooi = set(scenario.objects_of_interest.tolist())

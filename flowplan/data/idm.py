@@ -1,7 +1,6 @@
 """The Intelligent Driver Model along a route: the driver that the ``idm`` planner, the safety
 envelope and the reactive agents of log replay follow, and the goal it gives -- where such a
-driver would be some steps ahead (the closed loop's goal from a route; a training goal that
-does not hold the expert's reaction, ``FeatureConfig.goal``).
+driver would be some steps ahead (the closed loop's goal from a route).
 
 IDM (Treiber et al. 2000): a = a_max [1 - (v / v0)^delta - (s* / s)^2], with the desired gap
 s* = s0 + v T + v (v - v_lead) / (2 sqrt(a_max b)). Leaders on the route are found by

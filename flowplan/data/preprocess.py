@@ -148,7 +148,6 @@ def preprocess(paths, cache: Path, cfg: FeatureConfig = FeatureConfig(), *, ego_
     if meta_path.exists():
         old = json.loads(meta_path.read_text())
         old.setdefault("window", asdict(WindowConfig()))  # caches from before ScenarioNet support
-        old["features"].setdefault("goal", "log")  # caches from before the goal's source was a setting
         if old != meta:
             raise FlowplanError(f"{cache}: cache was built with other settings ({meta_path}); use a new --out")
     (cache / "shards").mkdir(parents=True, exist_ok=True)
