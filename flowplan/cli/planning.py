@@ -25,14 +25,18 @@ from flowplan.planner.online import check_warm_start
 
 
 def run_calibrate(args) -> int:
-    planner = build_planner("flow-adaptive-noqp", args.checkpoint, threads=args.threads)
+    ck = load_checkpoint(args.checkpoint)
+    # a checkpoint trained without goals is calibrated as it plans: from the route alone
+    goal = ck.run.train.augment.goal_dropout < 1.0
+    planner = build_planner("flow-adaptive-noqp" if goal else "flow-adaptive-route-only", ck, threads=args.threads,
+                            qp=None)
 
     def show(eta, nfe):
         print(f"  eta {eta:.4g}: mean NFE {nfe:.2f}", flush=True)
 
     print(f"calibrating eta for mean NFE {args.target_nfe} on {args.data} ({args.samples} samples at most)")
     cal = calibrate_eta(planner, args.data, args.target_nfe, samples=args.samples, eps_min=args.eps_min,
-                        progress=show)
+                        progress=show, goal=goal)
     print(f"eta = {cal.eta:.4g} gives mean NFE {cal.mean_nfe:.2f} on {cal.samples} samples")
     if args.write:
         path = write_calibration(resolve(args.checkpoint), cal)

@@ -35,9 +35,10 @@ class Calibration:
 
 def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int = 256, batch_size: int = 64,
                   eps_min: float = 0.01, max_nfe: int = 100, iterations: int = 14, seed: int = 0,
-                  progress=None) -> Calibration:
+                  progress=None, goal: bool = True) -> Calibration:
     """eta whose mean NFE over the first ``samples`` samples of ``cache`` is nearest
-    ``target_nfe`` (ties: the larger eta, i.e. the cheaper sampler)."""
+    ``target_nfe`` (ties: the larger eta, i.e. the cheaper sampler); ``goal`` False: each sample
+    conditioned on its route alone (the all-zero goal vector)."""
     if not 1 <= target_nfe <= max_nfe:
         raise FlowplanError(f"target NFE {target_nfe} must lie in [1, {max_nfe}]")
     ds = CacheDataset(cache)
@@ -49,7 +50,7 @@ def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int
     gen = torch.Generator().manual_seed(seed)
     for k in range(0, n, batch_size):
         b = collate([ds[i] for i in range(k, min(n, k + batch_size))])
-        cs.append(be.encode(EncoderInputs.of(b), b.goal))
+        cs.append(be.encode(EncoderInputs.of(b), b.goal if goal else torch.zeros_like(b.goal)))
         zs.append(torch.randn((b.batch_size, 1 + planner.num_agents, planner.space.length, 4), generator=gen))
 
     def mean_nfe(eta: float) -> float:
