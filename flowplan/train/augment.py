@@ -91,8 +91,11 @@ def perturb(batch: SceneBatch, cfg: AugmentConfig, gen: torch.Generator) -> Scen
         goal=goal, origin=origin)
 
 
-def drop_goal(batch: SceneBatch, p: float, gen: torch.Generator) -> SceneBatch:
-    """The batch with the goal vector zeroed (no goal) in a fraction ``p`` of its samples."""
+def drop_goal(batch: SceneBatch, p: float, gen: torch.Generator | None) -> SceneBatch:
+    """The batch with the goal vector zeroed (no goal) in a fraction ``p`` of its samples (all of
+    them for ``p`` >= 1, drawing nothing from ``gen``)."""
+    if p >= 1.0:
+        return replace(batch, goal=torch.zeros_like(batch.goal))
     keep = torch.rand(batch.batch_size, generator=gen, device=batch.goal.device) >= p
     return replace(batch, goal=batch.goal * keep[:, None].to(batch.goal.dtype))
 

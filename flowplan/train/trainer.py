@@ -37,7 +37,7 @@ from flowplan.data.dataset import CacheDataset, collate
 from flowplan.data.normalize import Normalizer
 from flowplan.model.baselines import build_net
 from flowplan.model.config import RunConfig, for_method, run_config_to_dict
-from flowplan.train.augment import augment
+from flowplan.train.augment import augment, drop_goal
 
 
 def lr_factor(step: int, warmup: int, total: int, floor: float = 0.1) -> float:
@@ -165,7 +165,8 @@ class Trainer:
 
     @torch.no_grad()
     def validate(self, model: nn.Module | None = None) -> float:
-        """Mean total loss over up to ``val_batches`` fixed validation batches (fixed noise);
+        """Mean total loss over up to ``val_batches`` fixed validation batches (fixed noise; without
+        goals for a run trained only without them, ``augment.goal_dropout`` 1);
         also sets ``self.last_val`` = {loss, flow, encoder, error} (error: the velocity MSE e,
         comparable across variance couplings, unlike the loss)."""
         model = model or self.ema
@@ -176,8 +177,12 @@ class Trainer:
             return float("nan")
         bs = self.cfg.train.batch_size
         rows = []
+        # a model trained only without goals is validated as it plans: from the route alone
+        goal_free = self.cfg.train.augment.goal_dropout >= 1.0
         for k in range(min(self.cfg.train.val_batches, math.ceil(len(idx) / bs))):
             b = collate([self.val_set[int(i)] for i in idx[k * bs : (k + 1) * bs]]).to(self.device)
+            if goal_free:
+                b = drop_goal(b, 1.0, None)
             g = torch.Generator(device=self.device).manual_seed(12345 + k)
             terms = model(b, g)
             rows.append([terms.total.item(), terms.flow.item(), terms.encoder.item(), terms.error.mean().item()])

@@ -5,10 +5,12 @@ import sys
 import pytest
 import torch
 
-from conftest import TINY
+from conftest import TINY, TINY_ROUTE
 from flowplan.checkpoint import build_net, load_checkpoint
 from flowplan.core.errors import FlowplanError
-from flowplan.model.config import RunConfig, TrainConfig, load_run_config
+from flowplan.data.dataset import collate
+from flowplan.model.config import AugmentConfig, RunConfig, TrainConfig, load_run_config
+from flowplan.train.augment import drop_goal
 from flowplan.train.trainer import Trainer, export_weights, lr_factor
 
 
@@ -118,3 +120,19 @@ def test_slim_export_loads_the_ema_weights(cache, tmp_path):
     for a, b in zip(net.state_dict().values(), tr.ema.state_dict().values()):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     assert (tmp_path / "s" / "tensorboard").is_dir()
+
+
+def test_a_goal_free_run_is_validated_without_goals(cache, tmp_path):
+    def run(dropout):
+        c = RunConfig(model=TINY_ROUTE, preset="cpu-small", train=TrainConfig(
+            batch_size=4, warmup_steps=1, max_steps=1, val_fraction=0.25, augment=AugmentConfig(goal_dropout=dropout)))
+        return Trainer(c, cache, tmp_path / f"v{dropout}", progress=False)
+
+    free, some = run(1.0), run(0.5)
+    some.ema.load_state_dict(free.ema.state_dict())  # the same weights: only the validation's goals differ
+    assert free.validate() != some.validate()
+    # the goal-free run's validation is the loss on the held-out batches with their goals zeroed
+    b = collate([free.val_set[int(i)] for i in free.val_idx[:4]])
+    free.ema.eval()
+    expect = free.ema(drop_goal(b, 1.0, None), torch.Generator().manual_seed(12345)).total.item()
+    assert free.last_val["loss"] == pytest.approx(expect, rel=1e-6)
