@@ -16,6 +16,7 @@ CHANGES = {  # file -> the (dotted) fields that differ from cpu-small-route, and
     "abl-noroute": {"model.encoder.route": False},
     "abl-hermite": {"model.space.reference": "hermite"},
     "abl-quarter": {},  # the same config on a quarter of the data
+    "abl-double": {},  # the same config on twice the data
 }
 
 
