@@ -21,10 +21,8 @@ per agent group and type, and the share of agents that had a lane.
 
 from __future__ import annotations
 
-import argparse
 import json
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -33,11 +31,11 @@ from flowplan.core.io import write_atomic
 from flowplan.core.machine import cpu_info
 from flowplan.data.features import FeatureConfig, route_ahead, select_agents, rotate_to_ego, from_ego_frame
 from flowplan.data.lanes import LaneIndex, route_along
-from flowplan.data.sources import read_scenarios
 from flowplan.data.types import ObjectType
 from flowplan.paths.reference import constant_velocity, route_following
 
-REPO = Path(__file__).resolve().parents[1]
+from scenes import command, scene_parser, strided
+
 HORIZONS = {"1s": 10, "3s": 30, "8s": 80}
 TF = 80
 #: the lane-following variants: the agent's offset from the lane's centre line decays over this many
@@ -64,22 +62,15 @@ def extrapolate(scenario, index: LaneIndex, agent: int, cur: int, cfg: FeatureCo
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", nargs="+", required=True, help="WOMD / ScenarioNet scene files or folders")
-    ap.add_argument("--scenes", type=int, default=250)
-    ap.add_argument("--stride", type=int, default=2, help="every stride-th scene of the inputs")
-    ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "agent_reference.json")
-    args = ap.parse_args()
+    args = scene_parser(__doc__, "agent_reference.json", scenes=250, stride=2).parse_args()
     cfg = FeatureConfig()
     # errs[group][type][reference][horizon] -> list of displacements (m)
     errs: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(lambda: defaultdict(list))))
     laned: dict = defaultdict(list)
     n = 0
-    for i, sc in enumerate(read_scenarios(args.data)):
+    for sc in strided(args.data, args.stride):
         if n == args.scenes:
             break
-        if i % args.stride:
-            continue
         n += 1
         tr, cur, ego = sc.tracks, sc.current_time_index, sc.sdc_index
         index = LaneIndex(sc.map)
@@ -112,8 +103,7 @@ def main() -> None:
             for ref, hs in by_ref.items():
                 cells = "  ".join(f"{h} {np.mean(v):6.2f} m (n {len(v)})" for h, v in hs.items())
                 print(f"  {kind:<11} {ref:<18} {cells}")
-    cmd = "python benchmarks/bench_agent_reference.py --data " + " ".join(args.data) + \
-          f" --scenes {args.scenes} --stride {args.stride}"
+    cmd = command("bench_agent_reference.py", args)
     write_atomic(args.json, json.dumps({"command": cmd, "machine": cpu_info(), "scenes": n, "results": rows}, indent=1))
     print(f"wrote {args.json}")
 

@@ -8,9 +8,7 @@ Positive: IDM would be further along -- the expert slowed for something IDM does
 
 from __future__ import annotations
 
-import argparse
 import json
-from pathlib import Path
 
 import numpy as np
 
@@ -19,25 +17,19 @@ from flowplan.core.machine import cpu_info
 from flowplan.data.features import FeatureConfig, logged_route
 from flowplan.data.idm import idm_goal
 from flowplan.data.lanes import LaneIndex
-from flowplan.data.sources import read_scenarios
 
-REPO = Path(__file__).resolve().parents[1]
+from scenes import command, scene_parser, strided
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", nargs="+", required=True, help="WOMD / ScenarioNet scene files or folders")
-    ap.add_argument("--scenes", type=int, default=250)
-    ap.add_argument("--stride", type=int, default=2, help="every stride-th scene of the inputs")
-    ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "goal_gap.json")
-    args = ap.parse_args()
+    args = scene_parser(__doc__, "goal_gap.json", scenes=250, stride=2).parse_args()
     cfg, gaps = FeatureConfig(), []
-    for i, sc in enumerate(read_scenarios(args.data)):
+    for sc in strided(args.data, args.stride):
         if len(gaps) == args.scenes:
             break
         ego, cur, tr = sc.sdc_index, sc.current_time_index, sc.tracks
         end = cur + cfg.future
-        if i % args.stride or end >= tr.num_steps or not tr.valid[ego, end]:
+        if end >= tr.num_steps or not tr.valid[ego, end]:
             continue
         lanes = LaneIndex(sc.map)
         route = logged_route(sc, ego, cfg, lanes)
@@ -54,7 +46,7 @@ def main() -> None:
     print(f"{row['scenes']} scenes: IDM goal minus logged pose along the route, mean {row['mean_m']:.1f} m, "
           f"median {row['median_m']:.1f} m; > 5 m short {100 * row['share_idm_5m_short']:.0f} %, "
           f"> 5 m beyond {100 * row['share_idm_5m_beyond']:.0f} %, > 10 m beyond {100 * row['share_idm_10m_beyond']:.0f} %")
-    cmd = f"python benchmarks/bench_goal_gap.py --data {' '.join(args.data)} --scenes {args.scenes} --stride {args.stride}"
+    cmd = command("bench_goal_gap.py", args)
     write_atomic(args.json, json.dumps({"command": cmd, "machine": cpu_info(), "result": row}, indent=1))
     print(f"wrote {args.json}")
 

@@ -18,10 +18,9 @@ share of scenes where they differ by more than 1 m at 3 s.
 
 from __future__ import annotations
 
-import argparse
+import itertools
 import dataclasses
 import json
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -29,10 +28,9 @@ import torch
 from flowplan.core.io import write_atomic
 from flowplan.core.machine import cpu_info
 from flowplan.core.methods import METHODS
-from flowplan.data.sources import read_scenarios
 from flowplan.planner import build_planner
 
-REPO = Path(__file__).resolve().parents[1]
+from scenes import command, scene_parser, strided
 
 
 def alone(scenario):
@@ -57,25 +55,16 @@ def measure(planner, scenes) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", nargs="+", required=True, help="WOMD / ScenarioNet scene files or folders")
-    ap.add_argument("--scenes", type=int, default=100)
-    ap.add_argument("--stride", type=int, default=5, help="every stride-th scene of the inputs")
+    ap = scene_parser(__doc__, "interaction.json", scenes=100, stride=5)
     ap.add_argument("--methods", default="idm,flow-adaptive")
     ap.add_argument("--checkpoints", default=None,
                     help="comma-separated flow checkpoints: each learned method runs once per checkpoint "
                          "(default: its shipped model)")
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "interaction.json")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     checkpoints = args.checkpoints.split(",") if args.checkpoints else [None]
-    scenes = []
-    for i, sc in enumerate(read_scenarios(args.data)):
-        if len(scenes) == args.scenes:
-            break
-        if i % args.stride == 0:
-            scenes.append(sc)
+    scenes = list(itertools.islice(strided(args.data, args.stride), args.scenes))
     rows = {}
     for m in args.methods.split(","):
         for ck in (checkpoints if METHODS[m].family == "flow" else [None]):
@@ -84,9 +73,8 @@ def main() -> None:
             print(f"{name:<36} scenes {r['scenes']}  |d| at 3 s mean {r['mean_3s_m']:.2f} m median "
                   f"{r['median_3s_m']:.2f}  at 8 s mean {r['mean_8s_m']:.2f} median {r['median_8s_m']:.2f}  "
                   f"> 1 m at 3 s: {100 * r['share_over_1m_at_3s']:.0f} %")
-    cmd = "python benchmarks/bench_interaction.py --data " + " ".join(args.data) + \
-          f" --scenes {args.scenes} --stride {args.stride} --methods {args.methods}" + \
-          (f" --checkpoints {args.checkpoints}" if args.checkpoints else "")
+    cmd = command("bench_interaction.py", args, f" --methods {args.methods}"
+                  + (f" --checkpoints {args.checkpoints}" if args.checkpoints else ""))
     write_atomic(args.json, json.dumps({"command": cmd, "machine": cpu_info(), "results": rows}, indent=1))
     print(f"wrote {args.json}")
 
