@@ -27,7 +27,7 @@ from flowplan.planner.online import check_warm_start
 def run_calibrate(args) -> int:
     ck = load_checkpoint(args.checkpoint)
     # a checkpoint trained without goals is calibrated as it plans: from the route alone
-    goal = ck.run.train.augment.goal_dropout < 1.0
+    goal = not ck.run.train.augment.goal_free
     planner = build_planner("flow-adaptive-noqp" if goal else "flow-adaptive-route-only", ck, threads=args.threads,
                             qp=None)
 

@@ -187,6 +187,11 @@ class AugmentConfig:
     #: fraction of samples trained without a goal (route-only conditioning; needs ``model.space.free_goal``)
     goal_dropout: float = 0.0
 
+    @property
+    def goal_free(self) -> bool:
+        """Trained only without goals: such a model is calibrated, validated and planned from its route alone."""
+        return self.goal_dropout >= 1.0
+
 
 @dataclass(frozen=True)
 class TrainConfig:

@@ -109,7 +109,7 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
         raise FlowplanError(f"{ck.source}: method {name} plans from the route alone, and this checkpoint "
                             + ("was not trained without goals (train.augment.goal_dropout)" if run.model.encoder.route
                                else "does not see the route"))
-    if spec.family == "flow" and spec.conditioning == "goal" and run.train.augment.goal_dropout >= 1.0:
+    if spec.family == "flow" and spec.conditioning == "goal" and run.train.augment.goal_free:
         raise FlowplanError(f"{ck.source}: trained without goals (train.augment.goal_dropout 1); method {name} "
                             "plans towards a goal pose: use flow-adaptive-route-only")
     generator = make_generator(spec, ck, sampler)

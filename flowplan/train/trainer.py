@@ -178,7 +178,7 @@ class Trainer:
         bs = self.cfg.train.batch_size
         rows = []
         # a model trained only without goals is validated as it plans: from the route alone
-        goal_free = self.cfg.train.augment.goal_dropout >= 1.0
+        goal_free = self.cfg.train.augment.goal_free
         for k in range(min(self.cfg.train.val_batches, math.ceil(len(idx) / bs))):
             b = collate([self.val_set[int(i)] for i in idx[k * bs : (k + 1) * bs]]).to(self.device)
             if goal_free:
