@@ -33,9 +33,12 @@ class Calibration:
     max_nfe: int
 
 
-def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int = 256, batch_size: int = 64,
-                  eps_min: float = 0.01, max_nfe: int = 100, iterations: int = 14, seed: int = 0,
-                  progress=None, goal: bool = True) -> Calibration:
+_BATCH = 64  # samples encoded and sampled at a time
+_SEED = 0  # the initial noise's: every calibration of one checkpoint on one cache draws the same
+
+
+def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int = 256, eps_min: float = 0.01,
+                  max_nfe: int = 100, iterations: int = 14, progress=None, goal: bool = True) -> Calibration:
     """eta whose mean NFE over the first ``samples`` samples of ``cache`` is nearest
     ``target_nfe`` (ties: the larger eta, i.e. the cheaper sampler); ``goal`` False: each sample
     conditioned on its route alone (the all-zero goal vector)."""
@@ -47,9 +50,9 @@ def calibrate_eta(planner, cache: str | Path, target_nfe: float, *, samples: int
         raise FlowplanError(f"{cache}: empty cache")
     be = planner.backend
     cs, zs = [], []
-    gen = torch.Generator().manual_seed(seed)
-    for k in range(0, n, batch_size):
-        b = collate([ds[i] for i in range(k, min(n, k + batch_size))])
+    gen = torch.Generator().manual_seed(_SEED)
+    for k in range(0, n, _BATCH):
+        b = collate([ds[i] for i in range(k, min(n, k + _BATCH))])
         cs.append(be.encode(EncoderInputs.of(b), b.goal if goal else torch.zeros_like(b.goal)))
         zs.append(torch.randn((b.batch_size, 1 + planner.num_agents, planner.space.length, 4), generator=gen))
 
