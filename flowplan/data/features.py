@@ -195,6 +195,10 @@ class Sample:
     def array_fields() -> list[str]:
         return [f for f in Sample.__dataclass_fields__ if f not in ("scenario_id", "ego_track", "interactive", "map_ids")]
 
+    def arrays(self) -> dict[str, np.ndarray]:
+        """{array field: its array}: one item of :func:`flowplan.data.dataset.collate`."""
+        return {k: getattr(self, k) for k in Sample.array_fields()}
+
 
 def sample_spec(cfg: FeatureConfig) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
     """{array field: (shape, dtype)} of a :class:`Sample` under ``cfg``."""

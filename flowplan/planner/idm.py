@@ -90,7 +90,7 @@ class IdmPlanner:
         origin = sample.origin
         ego_states = np.concatenate([to_ego_frame(xy, origin),
                                      rotate_to_ego(np.stack([speed * np.cos(h), speed * np.sin(h)], -1), origin[2])], -1)
-        b = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
+        b = collate([sample.arrays()])
         agents_now = b.agents_history[:, :, -1].double()
         agents = constant_velocity(agents_now[..., :2], agents_now[..., 2:4], tf)[0].numpy()
         states = np.concatenate([ego_states[None], agents], 0)[None].repeat(num_samples, 0)

@@ -240,7 +240,7 @@ class ScenePlanner:
             scene, self.features, goal=goal, map_cache=caches.map_features, future=False,
             lanes=caches.lanes.get(scene) if goal is not None and goal.route is None else None)
         g = sample.goal if goal is None else self.goal_vector(sample, goal)
-        batch = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
+        batch = collate([sample.arrays()])
         t_feat = time.perf_counter()
         goal_t = torch.from_numpy(np.asarray(g, np.float32))[None]
         if self.conditioning == "route":

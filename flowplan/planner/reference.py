@@ -57,7 +57,7 @@ class ReferencePlanner:
         sample = scene if isinstance(scene, Sample) else sample_of(scene, self.features, goal=goal,
                                                                     map_cache=cache, future=False, lanes=lanes)
         g = sample.goal if goal is None else goal_vector(sample, goal)
-        b = collate([{k: getattr(sample, k) for k in Sample.array_fields()}])
+        b = collate([sample.arrays()])
         t1 = time.perf_counter()
         tf = self.features.future
         ego_now, agents_now = b.ego_history[:, -1].double(), b.agents_history[:, :, -1].double()

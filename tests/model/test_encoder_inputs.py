@@ -8,14 +8,14 @@ import torch
 
 from conftest import FEATURES, make_scenario
 from flowplan.data.dataset import collate
-from flowplan.data.features import Sample, make_sample
+from flowplan.data.features import make_sample
 from flowplan.model.config import EncoderConfig
 from flowplan.model.encoder import SceneEncoder
 
 
 def batch():
     s = make_sample(make_scenario(seed=2), 0, FEATURES)
-    return collate([{k: getattr(s, k) for k in Sample.array_fields()}])
+    return collate([s.arrays()])
 
 
 def context(enc, b):

@@ -10,7 +10,7 @@ import torch
 from conftest import FEATURES, make_scenario
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
-from flowplan.data.features import MapCache, Sample, StaticMap, make_sample, map_polylines
+from flowplan.data.features import MapCache, StaticMap, make_sample, map_polylines
 from flowplan.model.inputs import EncoderInputs
 from flowplan.planner import build_planner
 from flowplan.planner.online import OnlinePlanner
@@ -137,7 +137,7 @@ def test_graph_backend_agrees_with_eager(tiny):
 
 def _enc_inputs(planner, sc):
     s = planner.sample_of(sc)
-    batch = collate([{k: getattr(s, k) for k in Sample.array_fields()}])
+    batch = collate([s.arrays()])
     return EncoderInputs.of(batch), torch.from_numpy(np.asarray(s.goal, np.float32))[None]
 
 
@@ -196,7 +196,7 @@ def test_warm_start_continues_the_previous_plan(tiny):
     planner = build_planner("flow-adaptive")
     prev = planner.plan(ticks[0], goal=goal, num_samples=1, seed=0)
     s = sample_of(ticks[1], planner.features, goal=goal)
-    batch = collate([{k: getattr(s, k) for k in Sample.array_fields()}])
+    batch = collate([s.arrays()])
     g = torch.from_numpy(np.asarray(s.goal, np.float32))[None]
     ref = planner.space.reference_of(batch, g)
     z = planner.warm_guess(WarmStart(prev, 1, 0.6), s, ref, 1)

@@ -6,7 +6,7 @@ import torch
 
 from conftest import FEATURES, make_scenario
 from flowplan.data.dataset import collate
-from flowplan.data.features import AgentChannel, Sample, make_sample
+from flowplan.data.features import AgentChannel, make_sample
 from flowplan.model.config import AugmentConfig
 from flowplan.train.augment import augment, drop_goal, jitter_goal, perturb
 
@@ -15,7 +15,7 @@ ALWAYS = AugmentConfig(perturb=1.0, along=1.0, across=0.75, heading=0.3, recover
 
 def batch():
     samples = [make_sample(make_scenario(seed=i), 0, FEATURES) for i in range(6)]
-    return collate([{k: getattr(s, k) for k in Sample.array_fields()} for s in samples])
+    return collate([s.arrays() for s in samples])
 
 
 def test_off_is_the_identity():
