@@ -186,11 +186,6 @@ class AugmentConfig:
     recover_s: float = 3.0  # the target's correction back to the log decays over this long
     #: fraction of samples trained without a goal (route-only conditioning; needs ``model.space.free_goal``)
     goal_dropout: float = 0.0
-    #: fraction of samples whose goal is moved along its heading by u x ``goal_scale`` of its
-    #: distance and its speed scaled by 1 + u x ``goal_scale`` (u uniform +-1; the target keeps
-    #: the log): the goal becomes a hint the scene must correct, as the closed loop's goals are
-    goal_jitter: float = 0.0
-    goal_scale: float = 0.25
 
     @property
     def goal_free(self) -> bool:

@@ -17,7 +17,6 @@ CHANGES = {  # file -> the (dotted) fields that differ from cpu-small-route, and
     "abl-hermite": {"model.space.reference": "hermite"},
     "abl-quarter": {},  # the same config on a quarter of the data
     "abl-double": {},  # the same config on twice the data
-    "abl-goaljitter": {"train.augment.goal_jitter": 0.5},
 }
 
 
