@@ -3,7 +3,8 @@
 bf16 arithmetic is fast only on CPUs with native bf16 instructions (Intel AMX, AVX512-BF16): a
 2048 x 2048 bf16 matmul ran at 0.3 GFLOP/s on a 2-core AMD EPYC with AVX2 only, against 104
 GFLOP/s in fp32 (torch 2.13, 2 threads) -- there every bf16 path is hundreds of times slower --
-while on an Intel Xeon with AMX the paper U-Net's bf16 GEMMs ran 2-3x faster than fp32
+while on an Intel Xeon with AMX the paper U-Net's bf16 GEMMs ran 2-3x faster than fp32, and on an
+AMD EPYC with AVX512-BF16 (no AMX) the paper preset's online tick ran 2.2x faster in bf16-gemm
 (docs/planner.md).
 """
 
