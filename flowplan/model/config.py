@@ -63,10 +63,6 @@ class LossConfig:
     #: the error sigma is trained on: "joint" (ego and agents, the paper) or "ego" (what the
     #: planner's step size should follow; needs the "detached" coupling)
     variance_target: str = "joint"
-    #: weight of the collision term (PLUTO's auxiliary loss, in square metres): the ego's denoised
-    #: plan x1_hat = z_t + (1 - t) v against every other object's logged future ahead of it
-    #: (:func:`~flowplan.model.flow.collision_penalty`); 0 trains on the flow loss alone
-    collision: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -190,11 +186,6 @@ class AugmentConfig:
     recover_s: float = 3.0  # the target's correction back to the log decays over this long
     #: fraction of samples trained without a goal (route-only conditioning; needs ``model.space.free_goal``)
     goal_dropout: float = 0.0
-    #: fraction of samples whose goal is moved along its heading by u x ``goal_scale`` of its
-    #: distance and its speed scaled by 1 + u x ``goal_scale`` (u uniform +-1; the target keeps
-    #: the log): the goal becomes a hint the scene must correct, as the closed loop's goals are
-    goal_jitter: float = 0.0
-    goal_scale: float = 0.25
 
     @property
     def goal_free(self) -> bool:

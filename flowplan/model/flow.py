@@ -30,7 +30,6 @@ class LossTerms:
     encoder: torch.Tensor
     error: torch.Tensor  # (B,) per-sample mean squared velocity error e
     log_sigma: torch.Tensor  # (B,)
-    collision: torch.Tensor | None = None  # the unweighted collision term (``loss.collision`` > 0)
 
 
 def flow_loss(error: torch.Tensor, log_sigma: torch.Tensor, cfg: LossConfig,
@@ -62,47 +61,6 @@ def masked_error(target_velocity: torch.Tensor, v: torch.Tensor, valid: torch.Te
     sq = (target_velocity - v).pow(2).mean(-1)  # (B, S, Tf) mean over the state channels
     w = valid.float()
     return (sq * w).sum((1, 2)) / w.sum((1, 2)).clamp_min(1)
-
-
-#: discs per box along its length (the ego's and every other object's footprint)
-DISCS = 3
-
-
-def _discs(xy: torch.Tensor, heading: torch.Tensor, length: torch.Tensor, width: torch.Tensor):
-    """Centres (..., DISCS, 2) and radius (...) of DISCS discs of diameter ``width`` covering a box
-    of ``length`` x ``width`` centred at ``xy`` (..., 2) along the unit ``heading`` (..., 2)."""
-    half = (length - width).clamp_min(0.0) / 2
-    k = torch.linspace(-1.0, 1.0, DISCS, device=xy.device, dtype=xy.dtype)
-    return xy[..., None, :] + (k * half[..., None])[..., None] * heading[..., None, :], width / 2
-
-
-def _unit(v: torch.Tensor, fallback: torch.Tensor) -> torch.Tensor:
-    """v (..., 2) normalised, ``fallback`` (broadcastable unit vectors) where v is under 0.5 m/s."""
-    n = v.norm(dim=-1, keepdim=True)
-    return torch.where(n > 0.5, v / n.clamp_min(1e-6), fallback)
-
-
-def collision_penalty(ego: torch.Tensor, batch: SceneBatch) -> torch.Tensor:
-    """(B,) mean over the future steps of the summed squared overlap (m^2) between the ego's discs
-    along ``ego`` (B, Tf, 4: x, y, vx, vy in the sample's frame) and those of every other object's
-    logged future (``ctx_future``, rows 1: of the context; sizes from their last history step),
-    counted where the object's centre is ahead of the ego's (the ego's front half: what it would
-    be at fault for; a follower's log, recorded behind the expert, is not). Headings follow the
-    velocities, the current heading below 0.5 m/s."""
-    now = batch.ctx_history[:, :, -1]  # (B, C, 8)
-    size = now[..., 6:8]
-    head_now = now[..., 4:6]
-    ego_h = _unit(ego[..., 2:4], head_now[:, 0, None])  # (B, Tf, 2)
-    ego_c, ego_r = _discs(ego[..., :2], ego_h, size[:, 0, None, 0], size[:, 0, None, 1])  # (B, Tf, D, 2), (B, 1)
-    fut = batch.ctx_future[:, 1:]  # (B, C-1, Tf, 4)
-    obj_h = _unit(fut[..., 2:4], head_now[:, 1:, None])
-    obj_c, obj_r = _discs(fut[..., :2], obj_h, size[:, 1:, None, 0], size[:, 1:, None, 1])  # (B, C-1, Tf, D, 2)
-    gap = (ego_c[:, None, :, :, None] - obj_c[:, :, :, None]).norm(dim=-1)  # (B, C-1, Tf, D, D)
-    reach = (ego_r[:, None, :, None, None] + obj_r[..., None, None])  # (B, C-1, 1, 1, 1)
-    overlap = (reach - gap).clamp_min(0.0).pow(2).sum((-1, -2))  # (B, C-1, Tf)
-    ahead = ((fut[..., :2] - ego[:, None, :, :2]) * ego_h[:, None]).sum(-1) > 0
-    valid = batch.ctx_future_valid[:, 1:] & batch.ctx_valid[:, 1:, None] & ahead
-    return (overlap * valid).sum(1).mean(-1)
 
 
 class SceneNet(nn.Module):
@@ -196,13 +154,7 @@ class FlowPlannerNet(SceneNet):
         else:
             lf = flow_loss(err, log_sigma, lc)
         le = self.encoder_loss(batch, tokens)
-        total = lc.beta_encoder * le + lc.beta_flow * lf
-        if lc.collision <= 0:
-            return LossTerms(total, lf, le, err.detach(), log_sigma.detach())
-        z1_hat = zt + (1 - t)[:, None, None, None] * v  # the denoised joint future
-        plan = self.space.decode(z1_hat, self.space.reference_of(batch), batch.goal)[:, 0]  # the ego's
-        col = collision_penalty(plan, batch).mean()
-        return LossTerms(total + lc.collision * col, lf, le, err.detach(), log_sigma.detach(), col.detach())
+        return LossTerms(lc.beta_encoder * le + lc.beta_flow * lf, lf, le, err.detach(), log_sigma.detach())
 
 
 def count_parameters(module: nn.Module) -> int:

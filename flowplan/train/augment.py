@@ -3,10 +3,7 @@ planner's own drift (PlanTF's recipe), **state perturbation**: the ego's current
 (along, across, heading) and the whole sample is re-expressed in the frame of the moved pose;
 the target keeps the logged future, reached from the moved state by a cubic Hermite correction
 that decays to zero over ``recover_s`` seconds -- so the network learns to return to its lane,
-comfortably. **Goal jitter**: the goal is moved along its heading and its speed scaled by one
-random factor (the target keeps the log), so the goal is a hint whose error the scene -- a
-leader, a light, a pedestrian -- must correct, as the closed loop's goals (an IDM driver's
-position 8 s ahead, not the expert's) are. And **goal dropout**: the goal vector is zeroed (the "no goal" state: a real
+comfortably. And **goal dropout**: the goal vector is zeroed (the "no goal" state: a real
 goal's cos, sin have unit norm), so one network also plans from its route alone.
 
 Each sample is drawn independently from the trainer's seeded generator (the same run gives
@@ -23,7 +20,7 @@ from flowplan.core.constants import DT
 from flowplan.data.dataset import SceneBatch
 from flowplan.data.features import AgentChannel
 from flowplan.model.config import AugmentConfig
-from flowplan.paths.reference import has_goal, hermite
+from flowplan.paths.reference import hermite
 
 
 def _rot(v: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
@@ -94,19 +91,6 @@ def perturb(batch: SceneBatch, cfg: AugmentConfig, gen: torch.Generator) -> Scen
         goal=goal, origin=origin)
 
 
-def jitter_goal(batch: SceneBatch, cfg: AugmentConfig, gen: torch.Generator) -> SceneBatch:
-    """The batch with the goal of a ``cfg.goal_jitter`` fraction of its samples moved by
-    u x ``cfg.goal_scale`` x its distance from the ego along its own heading and its velocity
-    scaled by 1 + u x ``cfg.goal_scale`` (u uniform in [-1, 1], one per sample: a farther goal is a
-    faster one); a sample without a goal keeps its zeros."""
-    g = batch.goal
-    hit = (torch.rand(batch.batch_size, generator=gen, device=g.device) < cfg.goal_jitter) & has_goal(g)
-    u = (torch.rand(batch.batch_size, generator=gen, device=g.device) * 2.0 - 1.0) * cfg.goal_scale * hit.to(g.dtype)
-    shift = (u * g[:, 0:2].norm(dim=-1))[:, None] * g[:, 2:4]
-    goal = torch.cat([g[:, 0:2] + shift, g[:, 2:4], g[:, 4:6] * (1.0 + u)[:, None]], -1)
-    return replace(batch, goal=goal)
-
-
 def drop_goal(batch: SceneBatch, p: float, gen: torch.Generator | None) -> SceneBatch:
     """The batch with the goal vector zeroed (no goal) in a fraction ``p`` of its samples (all of
     them for ``p`` >= 1, drawing nothing from ``gen``)."""
@@ -117,11 +101,8 @@ def drop_goal(batch: SceneBatch, p: float, gen: torch.Generator | None) -> Scene
 
 
 def augment(batch: SceneBatch, cfg: AugmentConfig, gen: torch.Generator) -> SceneBatch:
-    """The batch as ``cfg`` augments it: :func:`perturb`, :func:`jitter_goal`, then :func:`drop_goal`
-    (itself when all are off)."""
+    """The batch as ``cfg`` augments it: :func:`perturb`, then :func:`drop_goal` (itself when both are off)."""
     if cfg.perturb > 0:
         batch = perturb(batch, cfg, gen)
-    if cfg.goal_jitter > 0:
-        batch = jitter_goal(batch, cfg, gen)
     return drop_goal(batch, cfg.goal_dropout, gen) if cfg.goal_dropout > 0 else batch
 

@@ -159,12 +159,9 @@ class Trainer:
             for be, bm in zip(self.ema.buffers(), self.model.buffers()):
                 be.copy_(bm)
         self.step += 1
-        row = {"loss": terms.total.item(), "flow": terms.flow.item(), "encoder": terms.encoder.item(),
-               "sigma": terms.log_sigma.exp().mean().item(), "grad_norm": float(gnorm),
-               "lr": self.sched.get_last_lr()[0], "samples": batch.batch_size * self.world}
-        if terms.collision is not None:
-            row["collision"] = terms.collision.item()
-        return row
+        return {"loss": terms.total.item(), "flow": terms.flow.item(), "encoder": terms.encoder.item(),
+                "sigma": terms.log_sigma.exp().mean().item(), "grad_norm": float(gnorm),
+                "lr": self.sched.get_last_lr()[0], "samples": batch.batch_size * self.world}
 
     @torch.no_grad()
     def validate(self, model: nn.Module | None = None) -> float:
@@ -282,9 +279,8 @@ class Trainer:
                         self.save("best.pt")
                     last["val_loss"] = v
                 if self.rank == 0:
-                    for k in ("loss", "flow", "encoder", "sigma", "grad_norm", "lr", "collision"):
-                        if k in last:
-                            tb.add_scalar(f"train/{k}", last[k], self.step)
+                    for k in ("loss", "flow", "encoder", "sigma", "grad_norm", "lr"):
+                        tb.add_scalar(f"train/{k}", last[k], self.step)
                     tb.add_scalar("train/samples_per_s", sps, self.step)
                     if val:
                         tb.add_scalar("val/loss", last["val_loss"], self.step)

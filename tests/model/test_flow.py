@@ -11,7 +11,7 @@ from conftest import TINY, make_scenario
 from flowplan.data.dataset import collate
 from flowplan.data.features import FeatureConfig, make_sample, sample_spec
 from flowplan.model.config import LossConfig
-from flowplan.model.flow import FlowPlannerNet, collision_penalty, flow_loss, masked_error
+from flowplan.model.flow import FlowPlannerNet, flow_loss, masked_error
 
 FEAT = FeatureConfig(num_context=8, num_polylines=12)
 
@@ -235,45 +235,3 @@ def test_torch_compile_precompiles_one_sample_and_batches_up_to_k(net):
     assert be._sizes == {(1, 6, 80, 4), (2, 6, 80, 4)}
     be.precompile((1, 6, 80, 4))
     assert len(seen) == 3 and seen[-1][0][0] == 1
-
-
-def _two_cars(dx: float, vx: float = 0.0):
-    """A one-sample batch whose context holds the ego (row 0) and one car dx metres ahead on the
-    ego's x axis, both 4.6 x 2.0 m, heading +x, the car standing (or at vx) for the whole future."""
-    b = batch(1)
-    c, th, tf = b.ctx_history.shape[1], b.ctx_history.shape[2], b.ctx_future.shape[2]
-    hist = torch.zeros(1, c, th, 8)
-    hist[..., 4], hist[..., 6], hist[..., 7] = 1.0, 4.6, 2.0
-    hist[0, 1, :, 0] = dx
-    fut = torch.zeros(1, c, tf, 4)
-    fut[0, 1, :, 0], fut[0, 1, :, 2] = dx, vx
-    valid = torch.zeros(1, c, dtype=torch.bool)
-    valid[0, :2] = True
-    return dataclasses.replace(b, ctx_history=hist, ctx_future=fut, ctx_valid=valid,
-                               ctx_future_valid=torch.ones(1, c, tf, dtype=torch.bool)), tf
-
-
-def test_collision_penalty_closed_form():
-    b, tf = _two_cars(4.0)
-    ego = torch.zeros(1, tf, 4, requires_grad=True)  # standing at the origin, heading +x (its current heading)
-    # discs at -1.3, 0, 1.3 and 2.7, 4, 5.3 (radius 1): only 1.3 / 2.7 overlap, by 2 - 1.4 = 0.6 m
-    pen = collision_penalty(ego, b)
-    assert pen.item() == pytest.approx(0.36, abs=1e-5)
-    pen.sum().backward()
-    assert (ego.grad[0, :, 0] > 0).all() and ego.grad[0, :, 1].abs().max() < 1e-6  # it pushes the ego back
-    assert collision_penalty(torch.zeros(1, tf, 4), _two_cars(6.0)[0]).item() == 0.0  # 2.4 m apart: no overlap
-    assert collision_penalty(torch.zeros(1, tf, 4), _two_cars(-4.0)[0]).item() == 0.0  # behind: not the ego's fault
-    b_gone = dataclasses.replace(b, ctx_valid=torch.zeros_like(b.ctx_valid))
-    assert collision_penalty(torch.zeros(1, tf, 4), b_gone).item() == 0.0
-
-
-def test_collision_term_enters_the_loss_only_when_weighted():
-    torch.manual_seed(0)
-    b = batch(3)
-    plain = FlowPlannerNet(TINY).loss(b, generator=torch.Generator().manual_seed(1))
-    assert plain.collision is None
-    cfg = dataclasses.replace(TINY, loss=dataclasses.replace(TINY.loss, collision=10.0))
-    torch.manual_seed(0)
-    weighted = FlowPlannerNet(cfg).loss(b, generator=torch.Generator().manual_seed(1))
-    assert weighted.flow.item() == pytest.approx(plain.flow.item())
-    assert weighted.total.item() == pytest.approx(plain.total.item() + 10.0 * weighted.collision.item(), rel=1e-6)

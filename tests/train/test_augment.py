@@ -8,7 +8,7 @@ from conftest import FEATURES, make_scenario
 from flowplan.data.dataset import collate
 from flowplan.data.features import AgentChannel, make_sample
 from flowplan.model.config import AugmentConfig
-from flowplan.train.augment import augment, drop_goal, jitter_goal, perturb
+from flowplan.train.augment import drop_goal, perturb
 
 ALWAYS = AugmentConfig(perturb=1.0, along=1.0, across=0.75, heading=0.3, recover_s=3.0)
 
@@ -71,28 +71,3 @@ def test_goal_dropout_zeroes_whole_goals():
     zero = (half == 0).all(-1)
     assert ((half == b.goal).all(-1) | zero).all()
 
-
-def test_goal_jitter_moves_along_the_heading_and_scales_the_speed_by_one_factor():
-    b = drop_goal(batch(), 0.5, torch.Generator().manual_seed(2))  # some samples without a goal
-    cfg = AugmentConfig(goal_jitter=1.0, goal_scale=0.3)
-    j = jitter_goal(b, cfg, torch.Generator().manual_seed(4)).goal
-    g = b.goal
-    free = (g == 0).all(-1)
-    assert free.any() and (~free).any()
-    assert (j[free] == 0).all()  # no goal stays no goal
-    torch.testing.assert_close(j[:, 2:4], g[:, 2:4])  # the heading is kept
-    shift = j[:, 0:2] - g[:, 0:2]
-    cross = shift[:, 0] * g[:, 3] - shift[:, 1] * g[:, 2]
-    torch.testing.assert_close(cross, torch.zeros_like(cross), atol=1e-5, rtol=0)  # along the heading
-    along = (shift * g[:, 2:4]).sum(-1)
-    u = along[~free] / g[~free, 0:2].norm(dim=-1)
-    assert (u.abs() <= 0.3 + 1e-6).all() and (u.abs() > 1e-4).all()
-    torch.testing.assert_close(j[~free, 4:6], g[~free, 4:6] * (1.0 + u)[:, None], atol=1e-5, rtol=1e-5)
-    again = jitter_goal(b, cfg, torch.Generator().manual_seed(4)).goal
-    torch.testing.assert_close(again, j)
-
-
-def test_augment_with_everything_off_is_the_identity():
-    b = batch()
-    assert augment(b, AugmentConfig(), torch.Generator().manual_seed(0)) is b
-    assert jitter_goal(b, AugmentConfig(goal_jitter=0.0), torch.Generator().manual_seed(0)).goal.equal(b.goal)
