@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 
 from flowplan import __version__
-from flowplan.checkpoint.migrate import legacy_version, migrate, retire_encoder_options
+from flowplan.checkpoint.migrate import legacy_version, migrate, retire_encoder_options, retire_training_options
 from flowplan.core.errors import FlowplanError
 from flowplan.core.io import atomic_path
 from flowplan.data.features import FeatureConfig
@@ -161,6 +161,8 @@ def load_checkpoint(name_or_path: str | Path, map_location="cpu") -> Checkpoint:
         raw = {**raw, "meta": json.loads(raw["meta"])}
         raw = migrate(raw, v, VERSION, str(path))
     meta = raw["meta"]
+    if isinstance(meta.get("config"), dict):
+        retire_training_options(meta["config"])
     missing = [k for k in ("kind", "config", "features", "normalizer") if k not in meta]
     if missing:
         raise FlowplanError(f"{path}: checkpoint metadata lacks {', '.join(missing)}")
@@ -181,7 +183,7 @@ def _load_export(path: Path) -> Checkpoint:
         raise FlowplanError(f"{meta_path}: not a flowplan export of this version (format {m.get('format')!r}); "
                             "export the checkpoint again")
     meta = m["checkpoint_meta"]
-    meta["config"] = retire_encoder_options(meta["config"], str(meta_path), "slots")  # exports of older flowplans
+    meta["config"] = retire_training_options(retire_encoder_options(meta["config"], str(meta_path), "slots"))
     return Checkpoint({**meta, "kind": "onnx", "onnx": {k: v for k, v in m.items() if k != "checkpoint_meta"}}, {}, None,
                       str(path))
 

@@ -75,6 +75,28 @@ def retire_encoder_options(config: dict, where: str, unnamed_context: str = "poo
     return config
 
 
+#: options flowplan had that change only how a network was trained, not the network or how it plans
+#: (key path in the run config -> the commit that removed it, after its measurement lost): a
+#: checkpoint trained with one loads as the network it is; a YAML config naming one is still an error
+RETIRED_TRAINING_OPTIONS = {
+    ("train", "augment", "goal_jitter"): "8583eaa",
+    ("train", "augment", "goal_scale"): "8583eaa",
+    ("train", "augment", "drop_neighbours"): "69d61a3",
+    ("model", "loss", "collision"): "b36150d",
+}
+
+
+def retire_training_options(config: dict) -> dict:
+    """A checkpoint's plain config without :data:`RETIRED_TRAINING_OPTIONS` (in place; returned)."""
+    for path in RETIRED_TRAINING_OPTIONS:
+        node = config
+        for key in path[:-1]:
+            node = node.get(key) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.pop(path[-1], None)
+    return config
+
+
 def _v2_to_v3(raw: dict, where: str) -> dict:
     """Version 2 -> 3: the retired encoder options (:func:`retire_encoder_options`)."""
     meta = json.loads(raw["meta"]) if isinstance(raw["meta"], str) else raw["meta"]

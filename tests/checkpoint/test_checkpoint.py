@@ -16,6 +16,7 @@ from flowplan.checkpoint import (FORMAT, VERSION, build_net, load_checkpoint, re
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
 from flowplan.data.features import FEATURE_PRESETS, make_sample, sample_spec
+from flowplan.model.config import load_run_config
 from flowplan.model.flow import FlowPlannerNet
 from flowplan.train.trainer import Trainer
 
@@ -167,3 +168,20 @@ def test_shipped_models_by_name_load_run_and_are_small():
         v, log_sigma = net.velocity(torch.zeros(1, 6, 80, 4), torch.full((1,), 0.5), c)
     assert torch.isfinite(v).all() and torch.isfinite(log_sigma).all()
     assert load_checkpoint("cpu-small").sampler["method"] == "adaptive"  # calibrated
+
+
+def test_retired_training_options_load_as_the_network_they_trained(tmp_path, tiny):
+    """A run trained with an option flowplan has since removed, one that changed only the training
+    (goal jitter, a loss term), loads as its network; a config file naming one is still an error."""
+    raw = torch.load(tiny[0], weights_only=True)
+    meta = json.loads(raw["meta"])
+    meta["config"]["train"].setdefault("augment", {})["goal_jitter"] = 0.5
+    meta["config"]["model"].setdefault("loss", {})["collision"] = 10.0
+    torch.save({**raw, "meta": json.dumps(meta)}, tmp_path / "retired.pt")
+    ck, ref = load_checkpoint(tmp_path / "retired.pt"), load_checkpoint(tiny[0])
+    assert ck.run == ref.run
+    assert all(torch.equal(ck.weights[k], v) for k, v in ref.weights.items())
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text("preset: cpu-small\ntrain: {augment: {goal_jitter: 0.5}}\n")
+    with pytest.raises(FlowplanError, match="unknown key"):
+        load_run_config(cfg)
