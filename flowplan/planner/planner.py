@@ -25,7 +25,7 @@ from flowplan.data.lanes import LaneIndex
 from flowplan.data.types import Scenario
 from flowplan.model.inputs import EncoderInputs
 from flowplan.model.space import TrajectorySpace
-from flowplan.planner.refiners import NoRefinement, RefineContext
+from flowplan.planner.refiners import NoRefinement, RefineContext, predicted_obstacles
 from flowplan.planner.select import SampleSelector
 from flowplan.planner.state import PlanState
 
@@ -270,7 +270,8 @@ class ScenePlanner:
         carried = state.previous.qp_rows if state.continues and state.carry_qp_rows else ()
         ctx = RefineContext(goal_xy, sample.ego_history[-1, [State.VX, State.VY]].astype(np.float64),
                             None if route is None else to_ego_frame(route, sample.origin), carried,
-                            state.steps or 0, scene if isinstance(scene, Scenario) else None, route, caches)
+                            state.steps or 0, scene if isinstance(scene, Scenario) else None, route, caches,
+                            predicted_obstacles(states[:, 1:], sample) if self.refiner.reads_obstacles else ())
         refined = self.refiner.refine(ego[..., :2], ctx)
         positions, selected = refined.positions, None
         if self.selector is not None:

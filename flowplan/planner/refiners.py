@@ -11,10 +11,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from flowplan.data.features import AgentChannel, Sample, State
 from flowplan.data.lanes import Polyline
 from flowplan.data.types import Scenario
 from flowplan.planner.state import PlanCaches
 from flowplan.refine import QPConfig, QPRefiner
+from flowplan.refine.qp import Obstacles, discs_of_boxes
 from flowplan.refine.guidance import GuidanceConfig, guide
 
 
@@ -24,7 +26,9 @@ class RefineContext:
     the ego's velocity now (None: the plans' own), ``route`` (R, 2) the route's centre line
     (None: none). ``carried``: per sample the QP working set the drive's plan of ``steps`` steps
     ago ended with (empty: none), which the QP adds to its first one. ``scene`` (the observed scenario, None for a prepared sample), ``route_world`` (R, 2)
-    and ``caches``: for refinements that read the scene (the guarded corridor's envelope)."""
+    and ``caches``: for refinements that read the scene (the guarded corridor's envelope).
+    ``obstacles``: per sample the other road users of its own joint prediction
+    (:func:`predicted_obstacles`; empty: none), which a QP with clearance rows keeps behind."""
 
     goal: np.ndarray
     velocity: np.ndarray | None = None
@@ -34,6 +38,31 @@ class RefineContext:
     scene: Scenario | None = None
     route_world: np.ndarray | None = None
     caches: PlanCaches | None = None
+    obstacles: tuple = ()
+
+
+#: m/s: below this predicted speed an agent's box keeps its last observed heading
+HEADING_SPEED = 0.5
+
+
+def predicted_obstacles(agents: np.ndarray, sample: Sample) -> tuple[Obstacles, ...]:
+    """Per sample the :class:`~flowplan.refine.qp.Obstacles` of the agents it predicts, ego
+    frame: ``agents`` (K, N_o, Tf, 4) predicted :class:`State` of the sample's agent slots; each
+    a box of its observed length and width, heading along its predicted velocity (slower than
+    HEADING_SPEED: its last observed heading); empty slots are not obstacles."""
+    ok = sample.agents_valid.astype(bool) & (sample.agents_ctx_index >= 0)
+    now = sample.ctx_history[np.maximum(sample.agents_ctx_index, 0), -1]  # (N_o, 8) the last history step
+    ego = sample.ctx_history[0, -1]
+    ego_size = (float(ego[AgentChannel.LENGTH]), float(ego[AgentChannel.WIDTH]))
+    still = np.arctan2(now[:, AgentChannel.SIN_H], now[:, AgentChannel.COS_H]).astype(np.float64)
+    out = []
+    for states in np.asarray(agents, np.float64):
+        vx, vy = states[..., State.VX], states[..., State.VY]
+        heading = np.where(np.hypot(vx, vy) >= HEADING_SPEED, np.arctan2(vy, vx), still[:, None])
+        valid = np.broadcast_to(ok[:, None], heading.shape)
+        out.append(discs_of_boxes(states[..., :2], heading, now[:, AgentChannel.LENGTH], now[:, AgentChannel.WIDTH],
+                                  valid, ego_size))
+    return tuple(out)
 
 
 class Refined(NamedTuple):
@@ -49,6 +78,9 @@ class Refined(NamedTuple):
 
 
 class NoRefinement:
+    #: whether :meth:`refine` reads ``ctx.obstacles`` (the planner builds them only then)
+    reads_obstacles = False
+
     def describe(self) -> str:
         return "none"
 
@@ -71,9 +103,10 @@ class QPRefinement:
     def __init__(self, cfg: QPConfig = QPConfig(), horizon: int = 80):
         self.cfg = cfg
         self.refiner = QPRefiner(cfg, horizon)
+        self.reads_obstacles = cfg.clearance is not None
 
     def describe(self) -> str:
-        return "qp"
+        return "qp" if self.cfg.clearance is None else f"qp, clear of the predicted agents by {self.cfg.clearance:g} m"
 
     def config(self) -> dict:
         return asdict(self.cfg)
@@ -86,8 +119,9 @@ class QPRefinement:
         for i in range(len(ego_xy)):
             last = ctx.carried[i] if i < len(ctx.carried) else None
             hint = None if last is None else self.refiner.shift_rows(last, ctx.steps)
+            obstacles = ctx.obstacles[i] if i < len(ctx.obstacles) else None
             r = self.refiner.refine(ego_xy[i], np.zeros(2), goal=ctx.goal, heading=0.0, velocity=ctx.velocity,
-                                    rows_hint=hint)
+                                    rows_hint=hint, obstacles=obstacles)
             out[i] = r.positions
             status.append(r.status)
             rows.append(r.rows)
@@ -97,6 +131,8 @@ class QPRefinement:
 
 class GuidanceRefinement:
     """Covariant gradient steps on the constraint cost (:func:`flowplan.refine.guidance.guide`)."""
+
+    reads_obstacles = False
 
     def __init__(self, cfg: GuidanceConfig = GuidanceConfig()):
         self.cfg = cfg
@@ -134,6 +170,7 @@ class RouteRefinement:
 
     def __init__(self, inner, half_width: float = 0.25, envelope: Envelope | None = None):
         self.inner, self.half_width, self.envelope = inner, half_width, envelope
+        self.reads_obstacles = inner.reads_obstacles
 
     def describe(self) -> str:
         g = ", capped by the safety envelope" if self.envelope is not None else ""

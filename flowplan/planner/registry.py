@@ -66,6 +66,11 @@ def _onnx_dir(ck: Checkpoint) -> Path:
     return cache_dir() / "onnx" / f"{Path(ck.source).stem}-{content_digest(ck.source)}"
 
 
+#: the methods' QP keeps its plan this many metres behind the agents it predicts on the ego's way
+#: (:class:`~flowplan.refine.qp.QPConfig` ``clearance``; docs/closed_loop.md)
+METHOD_CLEARANCE = 1.0
+
+
 def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, *, backend: str = "torch",
                   sampler: SamplerConfig | None = None, qp: QPConfig | None | str = METHOD_QP,
                   threads: int | None = None, precision: str = "auto", device: str = "cpu",
@@ -99,7 +104,8 @@ def build_planner(name: str, checkpoint: str | Path | Checkpoint | None = None, 
         # a plan from the route alone has no goal to be pulled to (with the goal box: SUMO 49.8 ->
         # 66.9 without, first 19 catalogue scenes, docs/closed_loop.md)
         nogoal = dict(w_terminal=0.0, w_goal=0.0) if spec.conditioning == "route" else {}
-        refiner = {"qp": lambda: QPRefinement(QPConfig(w_track=track, **nogoal), run.model.future),
+        refiner = {"qp": lambda: QPRefinement(QPConfig(w_track=track, clearance=METHOD_CLEARANCE, **nogoal),
+                                              run.model.future),
                    # the corridor without the QP after it: the QP pulled SUMO drives 1-1.5 m off the centre line
                    "guarded-route": lambda: RouteRefinement(NoRefinement(), envelope=safety_envelope),
                    "guidance": GuidanceRefinement, "none": NoRefinement}[spec.refine]()

@@ -40,6 +40,19 @@ u_{k-1} (v_k . u_{k-1} >= -creep) nor leave the cone of ``heading_step`` around 
 (|v_k x u_{k-1}| <= tan(heading_step) v_k . u_{k-1} + creep): no reversing, no sideways creep, no
 turn on the spot. The rows are linear around the linearisation path's headings.
 
+Clearance rows (``clearance``, not in the paper: the obstacle constraints its section VI leaves
+to future work): the plan stays behind what is on its way -- the discs that cover the other road
+users' boxes as the planner itself predicts them (:class:`Obstacles`). A disc is on the way at a
+moment when it lies ahead of the current point along the path and within the ego's half width
++ its radius + LATERAL_MARGIN of the path; the first moment it is, the ego yields to it if it is
+ahead of the ego's point of that moment (else the ego passed first; what comes from behind is
+not the ego's to avoid). Then point k's station along the path stays at most the disc's
+station less the ego's half length, the disc's radius and ``clearance``: one row per point,
+s_k ~ s_k(Q) + u_k . (d_k - E_k) <= limit_k, linear in d with the heading held, soft (price
+``w_clear`` per metre). Longitudinal only: a prediction never pushes the plan sideways out of
+its lane; the ego brakes, follows, or waits for a crossing pedestrian, as the network's own
+joint prediction says.
+
 Low speed: where the linearisation path moves slower than ``min_speed``, alpha and omega are
 ill-posed (omega = a_lat / |v|). There both rows bound the acceleration along the car's
 direction u and across it: |a . u| <= a_lim and |a . n| <= w_lim * min_speed.
@@ -124,6 +137,10 @@ class QPConfig:
     #: first try the unconstrained minimiser of the cost and return it when it meets every true
     #: limit: it is then the QP's exact optimum and no solver runs (off: the paper's QP)
     unconstrained_first: bool = True
+    #: clearance rows (module docstring): the plan keeps this many metres between the ego's discs
+    #: and those of the obstacles it is given ahead of it (None: no clearance rows, the paper's QP)
+    clearance: float | None = None
+    w_clear: float = 1000.0  # linear price of a clearance row's slack, per metre per point
     eps: float = 1e-6  # accuracy asked of the solver
     max_iter: int = 200
 
@@ -186,6 +203,51 @@ class RefineResult:
         return self._violations(1)
 
 
+class Obstacles(NamedTuple):
+    """What the clearance rows keep the plan behind, as discs: ``centres`` (T, M, 2) of M discs
+    at the moments of the T planned points (row k: point k + 1), same frame as the plan;
+    ``radius`` (M,); ``valid`` (T, M) where a disc is known; ``ego_size`` (2,) the ego's length
+    and width (the plan's points are its centre). :func:`discs_of_boxes` covers boxes with discs."""
+
+    centres: np.ndarray
+    radius: np.ndarray
+    valid: np.ndarray
+    ego_size: np.ndarray
+
+
+#: discs that cover a box of length L and width W: DISCS along its length, each of radius
+#: sqrt((L / (2 DISCS))^2 + (W / 2)^2) (every corner inside one)
+DISCS = 3
+
+
+def _cover(length, width) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets (..., DISCS) along the heading, radius (...)) of the discs covering boxes."""
+    length, width = np.asarray(length, np.float64), np.asarray(width, np.float64)
+    step = length / DISCS
+    offsets = (np.arange(DISCS) + 0.5 - DISCS / 2) * step[..., None]
+    return offsets, np.hypot(step / 2, width / 2)
+
+
+def discs_of_boxes(xy: np.ndarray, heading: np.ndarray, length: np.ndarray, width: np.ndarray, valid: np.ndarray,
+                   ego_size: tuple[float, float]) -> Obstacles:
+    """:class:`Obstacles` of N boxes over T steps: centres ``xy`` (N, T, 2), ``heading`` (N, T),
+    ``length`` / ``width`` (N,), ``valid`` (N, T); the ego a box of ``ego_size`` (length, width)."""
+    xy = np.asarray(xy, np.float64)
+    n, t = xy.shape[:2]
+    offsets, radius = _cover(length, width)  # (N, D), (N,)
+    heading = np.asarray(heading, np.float64)
+    along = np.stack([np.cos(heading), np.sin(heading)], -1)  # (N, T, 2)
+    centres = xy[:, :, None] + offsets[:, None, :, None] * along[:, :, None]  # (N, T, D, 2)
+    return Obstacles(np.ascontiguousarray(centres.transpose(1, 0, 2, 3).reshape(t, n * DISCS, 2)),
+                     np.repeat(radius, DISCS), np.ascontiguousarray(np.repeat(np.asarray(valid, bool).T, DISCS, 1)),
+                     np.array(ego_size, np.float64).reshape(2))
+
+
+def no_obstacles(horizon: int) -> Obstacles:
+    """:class:`Obstacles` with no discs."""
+    return Obstacles(np.zeros((horizon, 0, 2)), np.zeros(0), np.zeros((horizon, 0), bool), np.zeros(2))
+
+
 class _Scalars(NamedTuple):
     """The configuration's scalars as the compiled kernels read them (limits less the margin)."""
 
@@ -210,12 +272,15 @@ class _Scalars(NamedTuple):
     shortcut: bool  # QPConfig.unconstrained_first
     passes: int
     nh_first: float  # NONHOLONOMIC_FIRST
+    clearance: float  # m; < 0: no clearance rows
+    w_clear: float
 
 
 class _Pattern(NamedTuple):
     """What is fixed per horizon: the cost, the differences, the rows' pattern (G in CSC order)
-    and the working set's thresholds. m = 7 (T - 1) + 4 rows: alpha upper, alpha lower, omega
-    upper, omega lower, forward velocity, heading cone left, right (T - 1 each), goal box (4)."""
+    and the working set's thresholds. m = 7 (T - 1) + 4 (+ T) rows: alpha upper, alpha lower,
+    omega upper, omega lower, forward velocity, heading cone left, right (T - 1 each), goal box
+    (4), and with ``clearance`` one clearance row per planned point."""
 
     d3: np.ndarray  # (4,) the jerk stencil / dt^3
     c0: np.ndarray  # (n,) the cost's fixed linear term (the slack prices)
@@ -229,6 +294,7 @@ class _Pattern(NamedTuple):
     indices: np.ndarray  # G's CSC row indices
     row_scale: np.ndarray  # (m,) how near its bound a row must be to enter the first working set
     tol_rows: np.ndarray  # (m,) by how much an answer may violate a row outside the working set
+    clear_csc: np.ndarray  # (T, 2) G.data entry of each clearance row's (x, y) coefficient ((0, 2): no rows)
 
 
 class _Start(NamedTuple):
@@ -239,7 +305,7 @@ class _Start(NamedTuple):
     (full_rel without the short cut), free_dev its deviation (empty without the short cut),
     free_ok (it meets every limit: the QP's exact optimum), E, Q (T + 1, 2) the first pass's
     deviation and path, u (T - 1, 2) Q's directions, merit and nh Q's merit and non-holonomic
-    excess."""
+    excess, obs the obstacles relative to the current point."""
 
     full_rel: np.ndarray
     g_rel: np.ndarray
@@ -255,6 +321,7 @@ class _Start(NamedTuple):
     u: np.ndarray
     merit: float
     nh: float
+    obs: Obstacles  # relative to the current point
 
 
 class QPRefiner:
@@ -269,7 +336,9 @@ class QPRefiner:
         self.cfg = cfg
         self.T = T = horizon
         self.R = R = T - 1  # interior points k = 1 .. T - 1 carry alpha/omega rows
-        self.n = 2 * T + 2 * R + 2  # columns: x deviations, y deviations, alpha / omega / goal slacks
+        self.clear = cfg.clearance is not None
+        # columns: x deviations, y deviations, alpha / omega / goal slacks (, clearance slacks)
+        self.n = 2 * T + 2 * R + 2 + (T if self.clear else 0)
         heading_step = (1 - cfg.margin) * cfg.w_lim * cfg.dt if cfg.heading_step is None else cfg.heading_step
         up = cfg.a_lim if cfg.accel_lim is None else cfg.accel_lim
         self._prm = _Scalars(
@@ -277,8 +346,8 @@ class QPRefiner:
             -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim, cfg.min_speed, cfg.nonholonomic,
             heading_step, float(np.tan(heading_step)), cfg.creep, cfg.goal_radius, cfg.w_track, cfg.w_terminal,
             cfg.w_smooth, cfg.w_jerk, cfg.w_acc, cfg.w_omega, cfg.w_goal, cfg.unconstrained_first, cfg.passes,
-            NONHOLONOMIC_FIRST)
-        G, slot_csc, csc_const = _row_pattern(T, self.n)
+            NONHOLONOMIC_FIRST, -1.0 if cfg.clearance is None else float(cfg.clearance), cfg.w_clear)
+        G, slot_csc, csc_const, clear_csc = _row_pattern(T, self.n, self.clear)
         self.m = G.shape[0]
         P, c0, Pa_inv = _cost(cfg, T, self.n)
         # per row: how close (in its own units) to its bound a row must be at the start point to
@@ -288,15 +357,17 @@ class QPRefiner:
         scale[:2 * R] = 0.25 * cfg.a_lim
         scale[2 * R:4 * R] = 0.25 * cfg.w_lim
         scale[4 * R:7 * R] = 0.05
+        scale[7 * R + 4:] = 0.5  # m of clearance
         self._pat = _Pattern(
             np.array([-1.0, 3.0, -3.0, 1.0]) / cfg.dt**3, c0, Pa_inv,
             _gauss_weights(float(cfg.smooth_start)) if cfg.smooth_start > 0 else np.zeros(0),
             np.array([-1.0 / (2 * cfg.dt), 0.0, 1.0 / (2 * cfg.dt)]), np.array([1.0, -2.0, 1.0]) / cfg.dt**2,
             slot_csc, csc_const, G.indptr.astype(np.int64), G.indices.astype(np.int64), scale,
-            np.full(self.m, 10 * cfg.eps))
+            np.full(self.m, 10 * cfg.eps), clear_csc)
         self._band = ipm.setup_band(P, G, cfg.eps * 1e-6, cfg.max_iter, WARM_DELTA)
         self._nan2 = np.full(2, np.nan)
         self._no_rows = np.zeros(0, bool)
+        self._no_obstacles = no_obstacles(T)
 
     def warm_up(self) -> None:
         """Refine one plan that brakes too hard: numba compiles (or loads from its cache, ~0.2 s)
@@ -307,14 +378,15 @@ class QPRefiner:
 
     def refine(self, ref: np.ndarray, current: np.ndarray, goal: np.ndarray | None = None,
                heading: float = 0.0, velocity: np.ndarray | None = None,
-               rows_hint: np.ndarray | None = None) -> RefineResult:
+               rows_hint: np.ndarray | None = None, obstacles: Obstacles | None = None) -> RefineResult:
         """Refine one plan: ref (T, 2) planned points after the current position ``current``
         (2,), ``goal`` (2,) (None: the plan's own end), ``heading`` the ego's heading now
         (direction used while the whole plan stands still), ``velocity`` (2,) the ego's
         velocity now, which the comfort term's first steps continue (None: the plan's own).
         ``rows_hint`` (m,) bool: rows to put in the first working set besides those near their
         bound (the last tick's, :meth:`shift_rows`). It changes how many rounds the working set
-        takes, not the answer: the rounds end only when no row is violated."""
+        takes, not the answer: the rounds end only when no row is violated. ``obstacles``: what
+        the clearance rows keep the plan clear of (read only with ``cfg.clearance``; None: nothing)."""
         cfg, T = self.cfg, self.T
         # contiguous float64 throughout: the compiled calls would compile (and run) a slower
         # variant for strided arrays, such as a planner's (K, T, 4) states' x, y
@@ -325,11 +397,13 @@ class QPRefiner:
         goal_in = self._nan2 if goal is None else np.ascontiguousarray(goal, np.float64).reshape(2)
         vel_in = self._nan2 if velocity is None else np.ascontiguousarray(velocity, np.float64).reshape(2)
         hint = self._no_rows if rows_hint is None else np.ascontiguousarray(rows_hint, bool)
+        obs = self._obstacles(obstacles)
+        motion = np.array([vel_in[0], vel_in[1], float(heading)])
         limits = (cfg.dt, cfg.a_lim, cfg.w_lim, cfg.min_speed, heading)
         t0 = time.perf_counter()
         try:
             outcome, ipm_status, passes, full_rel, best, rows, solves, iters = _refine(
-                ref, current, goal_in, goal is not None, vel_in, float(heading), self._prm, self._pat, self._band, hint)
+                ref, current, goal_in, goal is not None, motion, self._prm, self._pat, self._band, hint, obs)
         except Exception as e:  # a solver error must not stop the planning loop
             return RefineResult(ref.copy(), f"failed: {type(e).__name__}: {e}", 0, (time.perf_counter() - t0) * 1e3)
         ms = (time.perf_counter() - t0) * 1e3
@@ -342,18 +416,37 @@ class QPRefiner:
         status = "solved" if outcome == _SOLVED else "solved_first_pass"
         return RefineResult(best[1:] + current, status, passes, ms, rows, solves, iters, (full_rel, best, *limits))
 
+    def _obstacles(self, obstacles: Obstacles | None) -> Obstacles:
+        """``obstacles`` checked and contiguous (none without clearance rows)."""
+        if obstacles is None or not self.clear:
+            return self._no_obstacles
+        centres = np.ascontiguousarray(obstacles.centres, np.float64)
+        m = centres.shape[1] if centres.ndim == 3 else -1
+        radius = np.ascontiguousarray(obstacles.radius, np.float64)
+        valid = np.ascontiguousarray(obstacles.valid, bool)
+        if centres.shape != (self.T, m, 2) or radius.shape != (m,) or valid.shape != (self.T, m):
+            raise ValueError(f"obstacles: centres must be ({self.T}, M, 2), radius (M,), valid ({self.T}, M); got "
+                             f"{centres.shape}, {radius.shape}, {valid.shape}")
+        valid = valid & np.isfinite(centres).all(-1)
+        return Obstacles(np.where(valid[..., None], centres, 0.0), radius, valid,
+                         np.array(obstacles.ego_size, np.float64).reshape(2))
+
     def shift_rows(self, rows: np.ndarray, steps: int) -> np.ndarray:
         """The rows (m,) of a plan made ``steps`` steps earlier, moved to the same moments of
         time in a plan made now: each block's row of interior point k + steps becomes that of
-        point k (the last ``steps`` of each block start empty); the goal box rows stay."""
+        point k (the last ``steps`` of each block start empty), the clearance rows alike; the
+        goal box rows stay."""
         rows = np.asarray(rows, bool)
         if rows.shape != (self.m,):
             raise ValueError(f"rows must be ({self.m},), got {rows.shape}")
+        R, g = self.R, 7 * self.R
         out = np.zeros_like(rows)
-        out[7 * self.R:] = rows[7 * self.R:]
-        if 0 <= steps < self.R:
-            blocks, moved = rows[:7 * self.R].reshape(7, self.R), out[:7 * self.R].reshape(7, self.R)
-            moved[:, :self.R - steps] = blocks[:, steps:]
+        out[g:g + 4] = rows[g:g + 4]
+        if 0 <= steps < R:
+            blocks, moved = rows[:g].reshape(7, R), out[:g].reshape(7, R)
+            moved[:, :R - steps] = blocks[:, steps:]
+        if self.clear and 0 <= steps < self.T:
+            out[g + 4:self.m - steps] = rows[g + 4 + steps:]
         return out
 
     def merit(self, path: np.ndarray, ref: np.ndarray, goal: np.ndarray, fallback: np.ndarray,
@@ -361,12 +454,13 @@ class QPRefiner:
         """The QP's objective with the slacks replaced by the true violations of ``path``
         (T + 1, 2) -- an exact-penalty merit -- against the reference ``ref`` (T + 1, 2, the
         current point first), ``goal`` (2,), the heading now ``fallback`` (2,) and the velocity
-        now (None: the reference's first step), all relative to the current point."""
+        now (None: the reference's first step), all relative to the current point; no obstacles
+        (the clearance rows' term is zero)."""
         ref = np.ascontiguousarray(ref, np.float64)
         vel = self._nan2 if velocity is None else np.ascontiguousarray(velocity, np.float64).reshape(2)
-        return float(_merit(np.ascontiguousarray(path, np.float64), ref, float(goal[0]), float(goal[1]),
-                            float(fallback[0]), float(fallback[1]), _ghost(ref, vel, self.cfg.dt), self._prm,
-                            self._pat.d3, np.empty((len(path) - 2, 2)))[0])
+        gf = np.array([goal[0], goal[1], fallback[0], fallback[1]], np.float64)
+        return float(_merit(np.ascontiguousarray(path, np.float64), ref, gf, _ghost(ref, vel, self.cfg.dt), self._prm,
+                            self._pat.d3, np.empty((len(path) - 2, 2)), self._no_obstacles)[0])
 
     def excess(self, path: np.ndarray, goal: np.ndarray, fallback: np.ndarray) -> tuple[float, float, float]:
         """Summed excess of ``path`` (T + 1, 2) over the true (nonlinear) acceleration rows, yaw-rate
@@ -378,10 +472,12 @@ class QPRefiner:
         return va, vw + vnh, vg
 
 
-def _row_pattern(T: int, n: int) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+def _row_pattern(T: int, n: int, clear: bool = False) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray, np.ndarray]:
     """G (m, n) in CSC with its fixed values, the G.data entry of each (block, row, point offset,
-    axis) (:class:`_Pattern`), and the fixed values in G.data's order. Rows as in
-    :class:`_Pattern`; the alpha / omega blocks carry a slack, the goal rows d_T -/+ s_g."""
+    axis) (:class:`_Pattern`), the fixed values in G.data's order, and the G.data entries of the
+    clearance rows ((T, 2); (0, 2) without them). Rows as in :class:`_Pattern`; the alpha /
+    omega blocks carry a slack, the goal rows d_T -/+ s_g, the clearance row of point j
+    u_j . d_j - s_j."""
     R = T - 1
     sa, sw, sg = 2 * T, 2 * T + R, 2 * T + 2 * R  # first alpha, omega and goal slack columns
     rows, cols, slack_entries = [], [], []
@@ -407,7 +503,17 @@ def _row_pattern(T: int, n: int) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]
             slack_entries += [(len(rows), 1.0), (len(rows) + 1, sign)]  # the d_T coefficient, the slack's
             rows += [row, row]
             cols += [ax * T + T - 1, sg + ax]
-    m = 7 * R + 4
+    clear_index = np.zeros((T if clear else 0, 2), dtype=np.int64)
+    for j in range(clear_index.shape[0]):  # the row of point j + 1
+        row = 7 * R + 4 + j
+        for ax in range(2):
+            clear_index[j, ax] = len(rows)
+            rows.append(row)
+            cols.append(ax * T + j)
+        slack_entries.append((len(rows), -1.0))
+        rows.append(row)
+        cols.append(sg + 2 + j)
+    m = 7 * R + 4 + clear_index.shape[0]
     rows, cols = np.array(rows), np.array(cols)
     csc_pos = np.empty(len(rows), dtype=np.int64)
     csc_pos[np.lexsort((rows, cols))] = np.arange(len(rows))  # CSC order: by column, then row
@@ -421,7 +527,7 @@ def _row_pattern(T: int, n: int) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]
     G.sort_indices()
     assert G.nnz == len(rows)
     G.data[:] = csc_const
-    return G, slot_csc, csc_const
+    return G, slot_csc, csc_const, csc_pos[clear_index]
 
 
 def _cost(cfg: QPConfig, T: int, n: int) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
@@ -444,7 +550,8 @@ def _cost(cfg: QPConfig, T: int, n: int) -> tuple[sp.csc_matrix, np.ndarray, np.
     c = np.zeros(n)
     c[2 * T:2 * T + R] = cfg.w_acc
     c[2 * T + R:2 * T + 2 * R] = cfg.w_omega
-    c[2 * T + 2 * R:] = cfg.w_goal
+    c[2 * T + 2 * R:2 * T + 2 * R + 2] = cfg.w_goal
+    c[2 * T + 2 * R + 2:] = cfg.w_clear
     return sp.triu(P, format="csc"), c, np.linalg.inv(Pa.toarray())
 
 
@@ -505,16 +612,164 @@ def _ghost(full_rel, velocity, dt):
 
 
 @njit(cache=True)
-def _merit(path, ref, gx, gy, fx, fy, ghost, prm, d3, u):
+def _merit(path, ref, gf, ghost, prm, d3, u, obs):
     """The QP's objective at ``path`` (T + 1, 2) with its slacks replaced by the true violations
-    -- an exact-penalty merit -- against ``ref``, goal (gx, gy), the heading now (fx, fy) and the
-    ghost points. Returns (merit, acceleration, yaw-rate (with the non-holonomic rows), goal box,
-    non-holonomic excess); ``u`` (T - 1, 2) gets the car's directions along the path
-    (:func:`_path_excess`), where a pass linearises."""
+    -- an exact-penalty merit -- against ``ref``, ``gf`` (4,) the goal (x, y) and the heading now
+    (x, y), the ghost points and the obstacles ``obs``. Returns (merit, acceleration, yaw-rate
+    (with the non-holonomic rows), goal box, non-holonomic, clearance excess); ``u`` (T - 1, 2)
+    gets the car's directions along the path (:func:`_path_excess`), where a pass linearises."""
+    gx, gy = gf[0], gf[1]
     cost = _path_cost(path, ref, gx, gy, ghost, prm, d3)
-    va, vw, vg, vnh = _path_excess(path, gx, gy, fx, fy, prm, u)
-    merit = cost + prm.w_acc * va + prm.w_omega * (vw + vnh) + prm.w_goal * vg
-    return merit, va, vw + vnh, vg, vnh
+    va, vw, vg, vnh = _path_excess(path, gx, gy, gf[2], gf[3], prm, u)
+    vc = _clearance_excess(path, u, obs, prm)
+    merit = cost + prm.w_acc * va + prm.w_omega * (vw + vnh) + prm.w_goal * vg + prm.w_clear * vc
+    return merit, va, vw + vnh, vg, vnh, vc
+
+
+#: metres by which an obstacle disc may miss the ego's swept width and still be in its way
+LATERAL_MARGIN = 0.3
+#: metres beyond its bound within which a point's clearance row gets its bound in a pass (farther: none)
+CLEAR_REACH = 5.0
+
+
+@njit(cache=True)
+def _stations(path):
+    """(T + 1,) the distance travelled along ``path`` (T + 1, 2) to each point."""
+    s = np.zeros(path.shape[0])
+    for k in range(1, path.shape[0]):
+        s[k] = s[k - 1] + math.hypot(path[k, 0] - path[k - 1, 0], path[k, 1] - path[k - 1, 1])
+    return s
+
+
+@njit(cache=True)
+def _segment(path, s, i, last, ux, uy, ax, ay):
+    """(squared distance, station, lateral offset) of the point (ax, ay) to segment i of
+    ``path`` (stations ``s``); the ``last`` one extends beyond the end (along (ux, uy) where it
+    has no length); a segment of no length other than the last: (inf, 0, 0)."""
+    ex, ey = path[i + 1, 0] - path[i, 0], path[i + 1, 1] - path[i, 1]
+    seg = s[i + 1] - s[i]
+    if seg < 1e-9:
+        if i < last:
+            return np.inf, 0.0, 0.0
+        ex, ey, seg = ux, uy, 1.0
+    ex, ey = ex / seg, ey / seg
+    dx, dy = ax - path[i, 0], ay - path[i, 1]
+    t = dx * ex + dy * ey
+    t = max(t, 0.0) if i == last else min(max(t, 0.0), s[i + 1] - s[i])
+    px, py = dx - t * ex, dy - t * ey
+    return px * px + py * py, s[i] + t, ex * dy - ey * dx
+
+
+@njit(cache=True)
+def _project(path, s, ux, uy, ax, ay, hint):
+    """(station, lateral offset, segment) of the point (ax, ay) on ``path`` (stations ``s``):
+    the nearest point of its segments, the last one extended beyond the end (a path shorter than
+    0.1 m: the line from its first point along (ux, uy)). Starts from segment ``hint`` and skips
+    every run of segments that the distance to their first point, less their length, shows to be
+    farther than the nearest yet."""
+    if s[-1] < 0.1:
+        dx, dy = ax - path[0, 0], ay - path[0, 1]
+        return dx * ux + dy * uy, ux * dy - uy * dx, 0
+    last = path.shape[0] - 2
+    best, st, lat = _segment(path, s, hint, last, ux, uy, ax, ay)
+    seg = hint
+    d2, st2, lat2 = _segment(path, s, last, last, ux, uy, ax, ay)
+    if d2 < best:
+        best, st, lat, seg = d2, st2, lat2, last
+    i = 0
+    while i < last:
+        di = math.hypot(ax - path[i, 0], ay - path[i, 1])
+        reach = di - math.sqrt(best)  # segments ending within this arc length of point i may be nearer
+        if reach > 0.0:
+            j = i
+            while j < last and s[j + 1] - s[i] < reach:
+                j += 1
+            if j > i:
+                i = j
+                continue
+        d2, st2, lat2 = _segment(path, s, i, last, ux, uy, ax, ay)
+        if d2 < best:
+            best, st, lat, seg = d2, st2, lat2, i
+        i += 1
+    return st, lat, seg
+
+
+@njit(cache=True)
+def _station_limits(path, u, obs, prm):
+    """(T + 1,) the farthest station each point of ``path`` may reach (inf: no limit), its
+    stations (T + 1,). An obstacle disc is on the ego's way at moment k when it lies ahead of
+    the current point along the path and within the ego's half width + its radius +
+    LATERAL_MARGIN of it. The first time it is, the ego yields to it if it is ahead of the ego's
+    point of that moment (else the ego has passed it first: what comes from behind is not the
+    ego's to avoid); then at every moment it is on the way, the ego's point stays behind it by
+    the ego's half length, its radius and ``prm.clearance``. Discs outside the path's bounding
+    box widened by what could still give a limit within CLEAR_REACH are skipped unprojected."""
+    s = _stations(path)
+    limit = np.full(path.shape[0], np.inf)
+    if prm.clearance < 0:
+        return limit, s
+    half_l, half_w = 0.5 * obs.ego_size[0], 0.5 * obs.ego_size[1]
+    ux0, uy0 = _point_direction(u, 1)
+    lo_x, hi_x, lo_y, hi_y = path[:, 0].min(), path[:, 0].max(), path[:, 1].min(), path[:, 1].max()
+    for j in range(obs.radius.shape[0]):
+        r = obs.radius[j]
+        wide = max(half_w + LATERAL_MARGIN, half_l + prm.clearance + CLEAR_REACH) + r
+        decided, yields = False, False
+        seg = 0
+        for k in range(1, path.shape[0]):
+            if not obs.valid[k - 1, j]:
+                continue
+            ax, ay = obs.centres[k - 1, j, 0], obs.centres[k - 1, j, 1]
+            if ax < lo_x - wide or ax > hi_x + wide or ay < lo_y - wide or ay > hi_y + wide:
+                continue
+            st, lat, seg = _project(path, s, ux0, uy0, ax, ay, seg)
+            if st <= 0.0 or abs(lat) >= half_w + r + LATERAL_MARGIN:
+                continue
+            if not decided:
+                decided, yields = True, st > s[k]
+            if not yields:
+                break
+            limit[k] = min(limit[k], st - half_l - r - prm.clearance)
+    return limit, s
+
+
+@njit(cache=True)
+def _point_direction(u, j):
+    """The car's direction at point j (1 .. T) of a path whose interior directions are ``u``."""
+    r = min(max(j - 1, 0), u.shape[0] - 1)
+    return u[r, 0], u[r, 1]
+
+
+@njit(cache=True)
+def _clearance_excess(path, u, obs, prm):
+    """Summed distance (m) by which the points of ``path`` (T + 1, 2), directions ``u``, pass
+    their :func:`_station_limits` (0 without clearance rows)."""
+    if prm.clearance < 0 or obs.radius.shape[0] == 0:
+        return 0.0
+    limit, s = _station_limits(path, u, obs, prm)
+    total = 0.0
+    for k in range(1, path.shape[0]):
+        total += max(s[k] - limit[k], 0.0)
+    return total
+
+
+@njit(cache=True)
+def _clear_rows(Q, E, u, obs, prm, pat, vals, h_l, h_u):
+    """The clearance rows of one pass, linearised at ``Q`` (deviation ``E``, directions ``u``):
+    point j's station s_j ~ s_j(Q) + u_j . (d_j - E_j) at most its :func:`_station_limits`
+    (the ego stays behind what is on its way ahead); points without a limit within CLEAR_REACH
+    get wide bounds."""
+    base = h_l.shape[0] - pat.clear_csc.shape[0]
+    limit, s = _station_limits(Q, u, obs, prm)
+    for j in range(1, pat.clear_csc.shape[0] + 1):
+        row = base + j - 1
+        ux, uy = _point_direction(u, j)
+        vals[pat.clear_csc[j - 1, 0]], vals[pat.clear_csc[j - 1, 1]] = ux, uy
+        h_l[row] = -np.inf
+        if limit[j] - s[j] < CLEAR_REACH:
+            h_u[row] = limit[j] - s[j] + ux * E[j, 0] + uy * E[j, 1]
+        else:
+            h_u[row] = _WIDE
 
 
 @njit(cache=True)
@@ -543,12 +798,14 @@ def _linear_term(full_rel, g_rel, ghost, prm, pat):
 
 
 @njit(cache=True)
-def _prepare(ref, current, goal, has_goal, velocity, heading, prm, pat):
+def _prepare(ref, current, goal, has_goal, motion, prm, pat, obs):
     """Everything a refinement computes before its first pass, in one compiled call: ``ref``
     (T, 2), ``current`` (2,), ``goal`` (2,) (``has_goal`` False: the plan's own end),
-    ``velocity`` (2,) (not finite: the plan's first step), ``heading``. Works relative to
-    ``current`` (conditioning at world coordinates of 1e5 m). Returns (valid -- False: a point
-    or the goal is not finite, and the state is a placeholder --, the :class:`_Start`)."""
+    ``motion`` (3,) the velocity now (x, y; not finite: the plan's first step) and the heading
+    now, the obstacles ``obs``. Works relative to ``current`` (conditioning at world coordinates
+    of 1e5 m). Returns (valid -- False: a point or the goal is not finite, and the state is a
+    placeholder --, the :class:`_Start`)."""
+    velocity, heading = motion[:2], motion[2]
     T = ref.shape[0]
     R = T - 1
     none = np.zeros((0, 2))
@@ -559,7 +816,7 @@ def _prepare(ref, current, goal, has_goal, velocity, heading, prm, pat):
         valid = valid and np.isfinite(goal[0]) and np.isfinite(goal[1])
     if not valid:
         z2, z = np.zeros(2), np.zeros((T + 1, 2))
-        return False, _Start(z, z2, z2, pat.c0, z, z2, z, none, False, z, z, np.zeros((R, 2)), 0.0, 0.0)
+        return False, _Start(z, z2, z2, pat.c0, z, z2, z, none, False, z, z, np.zeros((R, 2)), 0.0, 0.0, obs)
     full_rel = np.zeros((T + 1, 2))
     for k in range(T):
         full_rel[k + 1, 0] = ref[k, 0] - current[0]
@@ -569,7 +826,13 @@ def _prepare(ref, current, goal, has_goal, velocity, heading, prm, pat):
     goal_dev = np.array([g_rel[0] - full_rel[T, 0], g_rel[1] - full_rel[T, 1]])
     ghost = _ghost(full_rel, velocity, prm.dt)
     c = _linear_term(full_rel, g_rel, ghost, prm, pat)
-    fx, fy = fallback[0], fallback[1]
+    gf = np.array([g_rel[0], g_rel[1], fallback[0], fallback[1]])
+    centres = obs.centres.copy()
+    for k in range(centres.shape[0]):
+        for j in range(centres.shape[1]):
+            centres[k, j, 0] -= current[0]
+            centres[k, j, 1] -= current[1]
+    obs = Obstacles(centres, obs.radius, obs.valid, obs.ego_size)
     u = np.empty((R, 2))
     free, free_dev = full_rel, none
     if prm.shortcut:
@@ -583,21 +846,22 @@ def _prepare(ref, current, goal, has_goal, velocity, heading, prm, pat):
                     t += pat.Pa_inv[i, j] * c[a * T + j]
                 free[i + 1, a] -= t
         free_dev = _minus(free, full_rel)
-        _, va, vw, vg, _ = _merit(free, full_rel, g_rel[0], g_rel[1], fx, fy, ghost, prm, pat.d3, u)
-        if va == 0.0 and vw == 0.0 and vg == 0.0:
+        _, va, vw, vg, _, vc = _merit(free, full_rel, gf, ghost, prm, pat.d3, u, obs)
+        if va == 0.0 and vw == 0.0 and vg == 0.0 and vc == 0.0:
             return True, _Start(full_rel, g_rel, fallback, c, ghost, goal_dev, free, free_dev, True,
-                                np.zeros_like(full_rel), full_rel, u, 0.0, 0.0)
-    merit, _, _, _, nh = _merit(full_rel, full_rel, g_rel[0], g_rel[1], fx, fy, ghost, prm, pat.d3, u)
+                                np.zeros_like(full_rel), full_rel, u, 0.0, 0.0, obs)
+    merit, _, _, _, nh, _ = _merit(full_rel, full_rel, gf, ghost, prm, pat.d3, u, obs)
     E, Q = np.zeros_like(full_rel), full_rel
     if pat.smooth_w.shape[0] > 0:
         # linearise the first pass around a low-pass filtered plan when that is better by the
         # merit: a jittery flow output gives alpha/omega directions that change every step
         sm = _smooth(full_rel, pat.smooth_w)
         u_sm = np.empty((R, 2))
-        m_sm, _, _, _, nh_sm = _merit(sm, full_rel, g_rel[0], g_rel[1], fx, fy, ghost, prm, pat.d3, u_sm)
+        m_sm, _, _, _, nh_sm, _ = _merit(sm, full_rel, gf, ghost, prm, pat.d3, u_sm, obs)
         if m_sm < merit:
             E, Q, merit, nh, u = _minus(sm, full_rel), sm, m_sm, nh_sm, u_sm
-    return True, _Start(full_rel, g_rel, fallback, c, ghost, goal_dev, free, free_dev, False, E, Q, u, merit, nh)
+    return True, _Start(full_rel, g_rel, fallback, c, ghost, goal_dev, free, free_dev, False, E, Q, u, merit, nh,
+                        obs)
 
 
 @njit(cache=True)
@@ -609,8 +873,8 @@ def _line_search(st, Q, E, x, merit, nh, u, prm, d3):
     ``prm.nh_first``) a step that halves it is taken whatever the merit, which weighs them like
     the yaw-rate rows: on a reference that reverses, it preferred to keep reversing over leaving
     the reference behind. Returns (step length (0: none taken), the path, its merit,
-    acceleration, yaw-rate and goal excess, non-holonomic excess); ``u`` gets the path's
-    directions (where no step is taken: unchanged)."""
+    acceleration, yaw-rate and goal excess, non-holonomic and clearance excess); ``u`` gets the
+    path's directions (where no step is taken: unchanged)."""
     T = Q.shape[0] - 1
     step = np.zeros_like(Q)
     for k in range(T):
@@ -618,17 +882,17 @@ def _line_search(st, Q, E, x, merit, nh, u, prm, d3):
         step[k + 1, 1] = x[T + k] - E[k + 1, 1]
     u_c = np.empty_like(u)
     cand = np.empty_like(Q)
+    gf = np.array([st.g_rel[0], st.g_rel[1], st.fallback[0], st.fallback[1]])
     for lam in (1.0, 0.5, 0.25, 0.125):
         for k in range(T + 1):
             cand[k, 0] = Q[k, 0] + lam * step[k, 0]
             cand[k, 1] = Q[k, 1] + lam * step[k, 1]
-        m, va, vw, vg, nh_c = _merit(cand, st.full_rel, st.g_rel[0], st.g_rel[1], st.fallback[0], st.fallback[1],
-                                     st.ghost, prm, d3, u_c)
+        m, va, vw, vg, nh_c, vc = _merit(cand, st.full_rel, gf, st.ghost, prm, d3, u_c, st.obs)
         if m <= merit or (nh > prm.nh_first and nh_c <= 0.5 * nh):
             for k in range(u.shape[0]):
                 u[k, 0], u[k, 1] = u_c[k, 0], u_c[k, 1]
-            return lam, cand, m, va, vw, vg, nh_c
-    return 0.0, Q, merit, 0.0, 0.0, 0.0, nh
+            return lam, cand, m, va, vw, vg, nh_c, vc
+    return 0.0, Q, merit, 0.0, 0.0, 0.0, nh, 0.0
 
 
 @njit(cache=True)
@@ -687,7 +951,7 @@ def _passes(st, prm, pat, band, hint):
     have_last = False
     for k in range(prm.passes):
         vals, h_l, h_u = pat.csc_const.copy(), np.empty(m), np.empty(m)
-        _linearise(Q, E, u, st.fallback, st.goal_dev, prm, pat, vals, h_l, h_u)
+        _linearise(Q, E, u, st, prm, pat, vals, h_l, h_u)
         keep = _start_rows(pat, vals, E, st.free_dev, h_l, h_u, hint if k == 0 else empty_rows, rows, band.n_all)
         warm = rows.shape[0] > 0 and have_last  # the solver's last solve was this plan's previous pass
         x, status, found, s, it, last, have_last = _working_set(pat, band, st.c, vals, h_l, h_u, keep, warm, last)
@@ -701,26 +965,26 @@ def _passes(st, prm, pat, band, hint):
             if not have_last:
                 rows = empty_rows
             return (_NO_PASS if done == 0 else _FIRST_PASS), status, done, best, rows, solves, iters
-        lam_s, cand, m_c, va, vw, vg, nh_c = _line_search(st, Q, E, x, merit, nh, u, prm, pat.d3)
+        lam_s, cand, m_c, va, vw, vg, nh_c, vc = _line_search(st, Q, E, x, merit, nh, u, prm, pat.d3)
         E, Q = _minus(cand, st.full_rel), cand
         merit, nh = m_c, nh_c
         best = cand
         done += 1
         if lam_s == 0.0:
             break
-        if lam_s == 1.0 and va == 0.0 and vw == 0.0 and vg == 0.0:
+        if lam_s == 1.0 and va == 0.0 and vw == 0.0 and vg == 0.0 and vc == 0.0:
             break  # the full step meets every true limit: a re-linearisation would barely move it
     return _SOLVED, status, done, best, rows, solves, iters
 
 
 @njit(cache=True)
-def _refine(ref, current, goal, has_goal, velocity, heading, prm, pat, band, hint):
+def _refine(ref, current, goal, has_goal, motion, prm, pat, band, hint, obs):
     """A whole refinement in one compiled call (:func:`_prepare`, then the short cut or
     :func:`_passes`): nothing crosses into Python between them. Returns (outcome: _SOLVED (also
     for the short cut, 0 passes), _NO_PASS, _FIRST_PASS or _INVALID (a point or the goal is not
     finite), the solver's last status, passes, full_rel (T + 1, 2), the best path, the last
     working set (empty: none), solves, iterations)."""
-    valid, st = _prepare(ref, current, goal, has_goal, velocity, heading, prm, pat)
+    valid, st = _prepare(ref, current, goal, has_goal, motion, prm, pat, obs)
     none = np.zeros(0, np.bool_)
     if not valid:
         return _INVALID, ipm_SOLVED, 0, st.full_rel, st.full_rel, none, 0, 0
@@ -737,7 +1001,8 @@ def _start_rows(pat, data, start, free_dev, h_l, h_u, hint, warm, n):
     masks ``hint`` and ``warm`` (empty: none)."""
     m = h_l.shape[0]
     keep = np.zeros(m, np.bool_)
-    keep[m - 4:] = True
+    g0 = m - pat.clear_csc.shape[0] - 4
+    keep[g0:g0 + 4] = True
     g = np.empty(m)
     x = np.empty(n)
     margin = np.empty(m)
@@ -864,10 +1129,11 @@ def _path_excess(path, gx, gy, fx, fy, prm, u):
 
 
 @njit(cache=True)
-def _linearise(Q, E, u, fallback, goal_dev, prm, pat, vals, h_l, h_u):
+def _linearise(Q, E, u, st, prm, pat, vals, h_l, h_u):
     """The rows of one pass linearised at the path ``Q`` (T + 1, 2), whose deviation from the
-    reference is ``E``, with the car's directions ``u`` (T - 1, 2) along it and ``goal_dev`` =
-    g - p^ref_T: their values into ``vals`` (G.data's order), their bounds into ``h_l``, ``h_u``.
+    reference is ``E``, with the car's directions ``u`` (T - 1, 2) along it, the heading now, the
+    goal's offset g - p^ref_T and the obstacles of the :class:`_Start` ``st``: their values into
+    ``vals`` (G.data's order), their bounds into ``h_l``, ``h_u`` (the clearance rows: :func:`_clear_rows`).
 
     Per interior point k (row r = k - 1) of the path Q: alpha = a . v / |v| and omega = (v x a) /
     |v|^2 and their gradients in v and a (below min_speed the acceleration along the car's
@@ -879,7 +1145,8 @@ def _linearise(Q, E, u, fallback, goal_dev, prm, pat, vals, h_l, h_u):
     entry of G.data of each (row block, row, point offset, axis), -1 for the fixed point 0."""
     dt, min_speed, nonholonomic, tan = prm.dt, prm.min_speed, prm.nonholonomic, prm.tan_step
     accel_up, brake, w_keep, lat_keep, creep = prm.accel_up, prm.brake, prm.w_keep, prm.lat_keep, prm.creep
-    fx, fy, cv, ca, slot_index = fallback[0], fallback[1], pat.cv, pat.ca, pat.slot_csc
+    fx, fy, cv, ca, slot_index = st.fallback[0], st.fallback[1], pat.cv, pat.ca, pat.slot_csc
+    goal_dev = st.goal_dev
     R = Q.shape[0] - 2
     J = np.empty((7, 3, 2))
     for r in range(R):
@@ -953,3 +1220,5 @@ def _linearise(Q, E, u, fallback, goal_dev, prm, pat, vals, h_l, h_u):
     h_l[g + 1], h_u[g + 1] = -goal_radius + gdx, np.inf
     h_l[g + 2], h_u[g + 2] = -np.inf, goal_radius + gdy
     h_l[g + 3], h_u[g + 3] = -goal_radius + gdy, np.inf
+    if pat.clear_csc.shape[0] > 0:
+        _clear_rows(Q, E, u, st.obs, prm, pat, vals, h_l, h_u)

@@ -26,3 +26,24 @@ def test_goal_spline_ends_at_the_goal_state_and_constant_velocity_goes_straight(
     # a user goal re-targets the spline
     moved = build_planner("goal-spline").plan(sc, goal=Goal(float(sample.origin[0]) + 40, float(sample.origin[1])))
     assert np.allclose(moved.ego_plan_world[-1], moved.goal_world[:2], atol=1e-4)
+
+
+def test_predicted_obstacles_are_the_sample_agents_boxes_along_their_predicted_motion():
+    from flowplan.data.features import AgentChannel
+    from flowplan.planner.refiners import predicted_obstacles
+    from flowplan.refine.qp import DISCS
+
+    sample = make_sample(make_scenario(seed=3), 0, FEATURES)
+    cv = build_planner("constant-velocity").plan(sample, num_samples=2)
+    obs = predicted_obstacles(cv.agents_pred_ego, sample)
+    n = sample.agents_valid.shape[0]
+    assert len(obs) == 2 and obs[0].centres.shape == (80, n * DISCS, 2)
+    ok = sample.agents_valid.astype(bool) & (sample.agents_ctx_index >= 0)
+    assert np.array_equal(obs[0].valid, np.repeat(np.broadcast_to(ok, (80, n)), DISCS, 1))
+    a = int(np.flatnonzero(ok)[0])
+    discs = obs[0].centres[:, a * DISCS:(a + 1) * DISCS]  # along the agent's +x motion, centred on its box
+    assert np.allclose(discs.mean(1), cv.agents_pred_ego[0, a, :, :2], atol=1e-6)
+    length = sample.ctx_history[sample.agents_ctx_index[a], -1, AgentChannel.LENGTH]
+    assert np.allclose(discs[:, -1, 0] - discs[:, 0, 0], length * (DISCS - 1) / DISCS, atol=1e-4)
+    assert np.allclose(discs[..., 1], cv.agents_pred_ego[0, a, :, 1:2], atol=1e-6)
+    assert np.allclose(obs[0].ego_size, sample.ctx_history[0, -1, [AgentChannel.LENGTH, AgentChannel.WIDTH]])

@@ -12,18 +12,19 @@ from flowplan.refine import qp as qpm
 
 
 def first_pass(q: QPRefiner, ref: np.ndarray, goal: np.ndarray | None = None,
-               velocity: np.ndarray | None = None) -> tuple:
+               velocity: np.ndarray | None = None, obstacles: qpm.Obstacles | None = None) -> tuple:
     """(c, G (CSC, the pass's values), h_l, h_u) of the first pass of ``q.refine(ref, 0, goal,
-    velocity=velocity)`` with the current point at the origin."""
+    velocity=velocity, obstacles=obstacles)`` with the current point at the origin."""
     nan2 = np.full(2, np.nan)
     ref = np.ascontiguousarray(ref, np.float64)
     g = nan2 if goal is None else np.asarray(goal, np.float64)
     v = nan2 if velocity is None else np.asarray(velocity, np.float64)
-    valid, st = qpm._prepare(ref, np.zeros(2), g, goal is not None, v, 0.0, q._prm, q._pat)
+    valid, st = qpm._prepare(ref, np.zeros(2), g, goal is not None, np.array([v[0], v[1], 0.0]), q._prm, q._pat,
+                             q._obstacles(obstacles))
     assert valid
     vals, h_l, h_u = q._pat.csc_const.copy(), np.empty(q.m), np.empty(q.m)
-    qpm._linearise(st.Q, st.E, st.u.copy(), st.fallback, st.goal_dev, q._prm, q._pat, vals, h_l, h_u)
-    G, _, _ = qpm._row_pattern(q.T, q.n)
+    qpm._linearise(st.Q, st.E, st.u.copy(), st, q._prm, q._pat, vals, h_l, h_u)
+    G = qpm._row_pattern(q.T, q.n, q.clear)[0]
     G.data[:] = vals
     return st.c, G, h_l, h_u
 

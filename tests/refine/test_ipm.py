@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from flowplan.refine import QPConfig, QPRefiner, ipm
+from flowplan.refine import qp as qpm
 import referee  # tests/refine/referee.py
 
 
@@ -161,12 +162,17 @@ def test_one_pass_is_as_optimal_as_piqp_on_all_rows():
     to 1e-3 m. (The cost is only 2-strongly convex against ~1e3 in value: a relative gap of 1e-12
     already leaves ~1e-5 m in x, so the objective, not x, is what two solvers can agree on.)"""
     pytest.importorskip("piqp", reason="PIQP is the referee of the dev extras (pip install -e .[dev])")
-    for nonholonomic in (True, False):
-        q = QPRefiner(QPConfig(unconstrained_first=False, passes=1, smooth_start=0.0, nonholonomic=nonholonomic))
+    for nonholonomic, clearance in ((True, None), (False, None), (True, 1.0)):
+        q = QPRefiner(QPConfig(unconstrained_first=False, passes=1, smooth_start=0.0, nonholonomic=nonholonomic,
+                               clearance=clearance))
         P = referee.quadratic(q).toarray()
         P = P + P.T - np.diag(np.diag(P))
         for ref in _plans(6, seed=1):
-            c, G, h_l, h_u = referee.first_pass(q, ref, goal=ref[-1])
+            # with clearance rows: a car standing on the plan 60 % of the way along it
+            xy = np.broadcast_to(ref[int(0.6 * len(ref))], (1, len(ref), 2))
+            car = qpm.discs_of_boxes(xy, np.zeros((1, len(ref))), np.array([4.5]), np.array([2.0]),
+                                     np.ones((1, len(ref)), bool), (4.8, 2.0))
+            c, G, h_l, h_u = referee.first_pass(q, ref, goal=ref[-1], obstacles=car)
             xa, xb = referee.ours_solve(q, c, G, h_l, h_u), referee.piqp_solve(q, c, G, h_l, h_u)
             for x in (xa, xb):  # both feasible, with the slacks they report
                 assert np.all(G @ x <= h_u + 1e-6) and np.all(G @ x >= h_l - 1e-6) and np.all(x[160:] >= -1e-9)

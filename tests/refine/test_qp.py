@@ -362,3 +362,68 @@ def test_strided_or_integer_inputs_reuse_the_compiled_passes():
     assert r.status == "solved"
     if hasattr(qpm._prepare, "signatures"):  # compiled by numba
         assert (len(qpm._prepare.signatures), len(qpm._passes.signatures), len(qpm._refine.signatures)) == before
+
+
+# ----------------------------------------------------------------------------- clearance rows
+def _car(x: float | np.ndarray, y: float = 0.0, size=(4.5, 2.0)) -> qpm.Obstacles:
+    """A car box at x (scalar: standing; (T,): moving) and y, heading +x, as the QP's obstacles;
+    the ego 4.8 x 2 m."""
+    xy = np.zeros((1, T, 2))
+    xy[0, :, 0], xy[0, :, 1] = x, y
+    return qpm.discs_of_boxes(xy, np.zeros((1, T)), np.array([size[0]]), np.array([size[1]]), np.ones((1, T), bool),
+                              (4.8, 2.0))
+
+
+def test_clearance_rows_stop_the_plan_behind_a_standing_car():
+    ref = np.stack([10 * TIME, 0 * TIME], 1)  # 10 m/s straight through a car standing at 40 m
+    cfg = QPConfig(clearance=1.0)
+    r = QPRefiner(cfg, T).refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]), obstacles=_car(40.0))
+    assert r.ok
+    # the ego's front stays behind the car's rear disc by the clearance (discs: 3 of radius
+    # hypot(0.75, 1) = 1.25 m, the rear one centred 1.5 m behind the car's centre)
+    limit = 40.0 - 1.5 - 1.25 - 2.4 - cfg.clearance
+    assert r.positions[:, 0].max() <= limit + 5e-3 and r.positions[:, 0].max() > limit - 0.5
+    assert np.diff(r.positions[:, 0]).min() >= -1e-3  # no reversing
+    assert r.after.acc_max < 1e-6  # within the braking limit
+
+
+def test_clearance_rows_leave_alone_what_is_beside_behind_or_absent():
+    ref = np.stack([10 * TIME, 0 * TIME], 1)
+    plain = QPRefiner(QPConfig(), T).refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]))
+    q = QPRefiner(QPConfig(clearance=1.0), T)
+    for obstacles in (None, _car(10 * TIME + 5, y=3.5), _car(8 * TIME - 10)):  # none, the next lane, slower behind
+        r = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]), obstacles=obstacles)
+        assert np.array_equal(r.positions, plain.positions)
+    for seed in range(3):  # with no obstacle the clearance QP is the plain QP, bit for bit
+        ref = wiggly(seed)
+        assert np.array_equal(q.refine(ref, np.zeros(2), goal=ref[-1]).positions,
+                              QPRefiner(QPConfig(), T).refine(ref, np.zeros(2), goal=ref[-1]).positions)
+    with pytest.raises(ValueError, match="obstacles"):
+        q.refine(ref, np.zeros(2), obstacles=qpm.Obstacles(np.zeros((T - 1, 3, 2)), np.ones(3), np.ones((T - 1, 3), bool),
+                                                           np.array([4.8, 2.0])))
+
+
+def test_clearance_rows_follow_a_slower_leader_and_yield_to_a_crossing_pedestrian():
+    ref = np.stack([10 * TIME, 0 * TIME], 1)
+    q = QPRefiner(QPConfig(clearance=1.0), T)
+    lead = 20 + 5 * TIME  # 5 m/s, 20 m ahead
+    r = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]), obstacles=_car(lead))
+    gap = lead - r.positions[:, 0]
+    assert gap.min() >= 1.5 + 1.25 + 2.4 + 1.0 - 1e-3  # never closer than the clearance behind it
+    # a pedestrian (0.5 m) crossing 30 m ahead from y = -4 to 4 at 1 m/s, on the ego's way for t = 2.5 .. 5.5 s
+    xy = np.zeros((1, T, 2))
+    xy[0, :, 0], xy[0, :, 1] = 30.0, -4.0 + TIME
+    ped = qpm.discs_of_boxes(xy, np.full((1, T), np.pi / 2), np.array([0.5]), np.array([0.5]), np.ones((1, T), bool),
+                             (4.8, 2.0))
+    r = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]), obstacles=ped)
+    on_way = np.abs(xy[0, :, 1]) < 1.0 + qpm._cover(0.5, 0.5)[1] + qpm.LATERAL_MARGIN
+    assert on_way.any() and (r.positions[on_way, 0] <= 30.0 - 2.4 - 1.0 + 1e-3).all()
+    assert r.positions[-1, 0] > 30.0  # and goes on once it has crossed
+
+
+def test_shift_rows_moves_the_clearance_rows_on():
+    q = QPRefiner(QPConfig(clearance=1.0), T)
+    R, g = T - 1, 7 * (T - 1)
+    rows = np.zeros(q.m, bool)
+    rows[[g + 1, g + 4, g + 4 + 2, q.m - 1]] = True  # a goal row, clearance rows of points 1, 3 and T
+    assert set(np.flatnonzero(q.shift_rows(rows, 2))) == {g + 1, g + 4, q.m - 3}
