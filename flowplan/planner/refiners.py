@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from flowplan.core.constants import DT
 from flowplan.data.features import AgentChannel, Sample, State
 from flowplan.data.lanes import Polyline
 from flowplan.data.types import Scenario
@@ -46,22 +47,35 @@ HEADING_SPEED = 0.5
 
 
 def predicted_obstacles(agents: np.ndarray, sample: Sample) -> tuple[Obstacles, ...]:
-    """Per sample the :class:`~flowplan.refine.qp.Obstacles` of the agents it predicts, ego
-    frame: ``agents`` (K, N_o, Tf, 4) predicted :class:`State` of the sample's agent slots; each
-    a box of its observed length and width, heading along its predicted velocity (slower than
-    HEADING_SPEED: its last observed heading); empty slots are not obstacles."""
-    ok = sample.agents_valid.astype(bool) & (sample.agents_ctx_index >= 0)
-    now = sample.ctx_history[np.maximum(sample.agents_ctx_index, 0), -1]  # (N_o, 8) the last history step
+    """Per sample the :class:`~flowplan.refine.qp.Obstacles` of every road user the sample
+    observes, ego frame: the agents it predicts where ``agents`` (K, N_o, Tf, 4) -- that sample's
+    predicted :class:`State` of the agent slots -- puts them, every other context agent at its
+    constant velocity (the agents' reference; the network predicts only the N_o nearest within
+    R_o). Each is a box of its observed length and width heading along its velocity (slower
+    than HEADING_SPEED: its last observed heading)."""
+    ctx = sample.ctx_history[:, -1].astype(np.float64)  # (C, 8) the last history step
+    slot_ctx = np.asarray(sample.agents_ctx_index, np.int64)
+    ok = sample.agents_valid.astype(bool) & (slot_ctx >= 0)
+    rest = np.asarray(sample.ctx_valid, bool) & np.asarray(sample.ctx_history_valid[:, -1], bool)
+    rest[0] = False  # the ego
+    rest[slot_ctx[ok]] = False
+    rest = np.flatnonzero(rest)
+    tf = agents.shape[2]
+    ahead = np.arange(1, tf + 1)[:, None] * DT
+    cv = np.concatenate([ctx[rest, None, :2] + ctx[rest, None, 2:4] * ahead, np.broadcast_to(
+        ctx[rest, None, 2:4], (len(rest), tf, 2))], -1)  # (R, Tf, 4) constant velocity
+    rows = np.concatenate([np.maximum(slot_ctx, 0), rest])
+    still = np.arctan2(ctx[rows, AgentChannel.SIN_H], ctx[rows, AgentChannel.COS_H])
+    valid = np.broadcast_to(np.concatenate([ok, np.ones(len(rest), bool)])[:, None], (len(rows), tf))
     ego = sample.ctx_history[0, -1]
     ego_size = (float(ego[AgentChannel.LENGTH]), float(ego[AgentChannel.WIDTH]))
-    still = np.arctan2(now[:, AgentChannel.SIN_H], now[:, AgentChannel.COS_H]).astype(np.float64)
     out = []
     for states in np.asarray(agents, np.float64):
+        states = np.concatenate([states, cv])
         vx, vy = states[..., State.VX], states[..., State.VY]
         heading = np.where(np.hypot(vx, vy) >= HEADING_SPEED, np.arctan2(vy, vx), still[:, None])
-        valid = np.broadcast_to(ok[:, None], heading.shape)
-        out.append(discs_of_boxes(states[..., :2], heading, now[:, AgentChannel.LENGTH], now[:, AgentChannel.WIDTH],
-                                  valid, ego_size))
+        out.append(discs_of_boxes(states[..., :2], heading, ctx[rows, AgentChannel.LENGTH],
+                                  ctx[rows, AgentChannel.WIDTH], valid, ego_size))
     return tuple(out)
 
 
