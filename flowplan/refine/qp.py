@@ -702,7 +702,9 @@ def _station_limits(path, u, obs, prm):
     LATERAL_MARGIN of it. The first time it is, the ego yields to it if it is ahead of the ego's
     point of that moment (else the ego has passed it first: what comes from behind is not the
     ego's to avoid); then at every moment it is on the way, the ego's point stays behind it by
-    the ego's half length, its radius and ``prm.clearance``. Discs outside the path's bounding
+    the ego's half length, its radius and ``prm.clearance`` -- where the disc misses the ego's
+    width (within the margin) the limit moves on in proportion, to beyond the path's reach at
+    the margin's edge, so that it does not jump there. Discs outside the path's bounding
     box widened by what could still give a limit within CLEAR_REACH are skipped unprojected."""
     s = _stations(path)
     limit = np.full(path.shape[0], np.inf)
@@ -723,13 +725,17 @@ def _station_limits(path, u, obs, prm):
             if ax < lo_x - wide or ax > hi_x + wide or ay < lo_y - wide or ay > hi_y + wide:
                 continue
             st, lat, seg = _project(path, s, ux0, uy0, ax, ay, seg)
-            if st <= 0.0 or abs(lat) >= half_w + r + LATERAL_MARGIN:
+            beside = abs(lat) - half_w - r  # > 0: the disc misses the ego's width by that much
+            if st <= 0.0 or beside >= LATERAL_MARGIN:
                 continue
             if not decided:
                 decided, yields = True, st > s[k]
             if not yields:
                 break
-            limit[k] = min(limit[k], st - half_l - r - prm.clearance)
+            lim = st - half_l - r - prm.clearance
+            if beside > 0.0:  # fading out across the margin, to where no point reaches it: no jump at its edge
+                lim += beside / LATERAL_MARGIN * max(s[-1] + CLEAR_REACH - lim, 0.0)
+            limit[k] = min(limit[k], lim)
     return limit, s
 
 

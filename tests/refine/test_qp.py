@@ -416,7 +416,7 @@ def test_clearance_rows_follow_a_slower_leader_and_yield_to_a_crossing_pedestria
     ped = qpm.discs_of_boxes(xy, np.full((1, T), np.pi / 2), np.array([0.5]), np.array([0.5]), np.ones((1, T), bool),
                              (4.8, 2.0))
     r = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([10.0, 0.0]), obstacles=ped)
-    on_way = np.abs(xy[0, :, 1]) < 1.0 + qpm._cover(0.5, 0.5)[1] + qpm.LATERAL_MARGIN
+    on_way = np.abs(xy[0, :, 1]) < 1.0 + qpm._cover(0.5, 0.5)[1]  # (the limit fades out over the margin beyond)
     assert on_way.any() and (r.positions[on_way, 0] <= 30.0 - 2.4 - 1.0 + 1e-3).all()
     assert r.positions[-1, 0] > 30.0  # and goes on once it has crossed
 
