@@ -11,7 +11,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from flowplan.core.constants import DT
 from flowplan.data.features import AgentChannel, Sample, State
 from flowplan.data.lanes import Polyline
 from flowplan.data.types import Scenario
@@ -47,35 +46,26 @@ HEADING_SPEED = 0.5
 
 
 def predicted_obstacles(agents: np.ndarray, sample: Sample) -> tuple[Obstacles, ...]:
-    """Per sample the :class:`~flowplan.refine.qp.Obstacles` of every road user the sample
-    observes, ego frame: the agents it predicts where ``agents`` (K, N_o, Tf, 4) -- that sample's
-    predicted :class:`State` of the agent slots -- puts them, every other context agent at its
-    constant velocity (the agents' reference; the network predicts only the N_o nearest within
-    R_o). Each is a box of its observed length and width heading along its velocity (slower
-    than HEADING_SPEED: its last observed heading)."""
-    ctx = sample.ctx_history[:, -1].astype(np.float64)  # (C, 8) the last history step
+    """Per sample the :class:`~flowplan.refine.qp.Obstacles` of the agents it predicts, ego
+    frame: ``agents`` (K, N_o, Tf, 4), that sample's predicted :class:`State` of the sample's
+    agent slots (the N_o nearest within R_o, the paper's); each a box of its observed length and
+    width heading along its predicted velocity (slower than HEADING_SPEED: its last observed
+    heading); empty slots are not obstacles. (The other context agents at constant velocity were
+    measured as obstacles too and left out: they stopped open-loop plans that the expert drove,
+    minFDE at K = 1 2.39 m against 0.48 on the demo's 100 scenes, docs/closed_loop.md.)"""
     slot_ctx = np.asarray(sample.agents_ctx_index, np.int64)
     ok = sample.agents_valid.astype(bool) & (slot_ctx >= 0)
-    rest = np.asarray(sample.ctx_valid, bool) & np.asarray(sample.ctx_history_valid[:, -1], bool)
-    rest[0] = False  # the ego
-    rest[slot_ctx[ok]] = False
-    rest = np.flatnonzero(rest)
-    tf = agents.shape[2]
-    ahead = np.arange(1, tf + 1)[:, None] * DT
-    cv = np.concatenate([ctx[rest, None, :2] + ctx[rest, None, 2:4] * ahead, np.broadcast_to(
-        ctx[rest, None, 2:4], (len(rest), tf, 2))], -1)  # (R, Tf, 4) constant velocity
-    rows = np.concatenate([np.maximum(slot_ctx, 0), rest])
-    still = np.arctan2(ctx[rows, AgentChannel.SIN_H], ctx[rows, AgentChannel.COS_H])
-    valid = np.broadcast_to(np.concatenate([ok, np.ones(len(rest), bool)])[:, None], (len(rows), tf))
+    now = sample.ctx_history[np.maximum(slot_ctx, 0), -1].astype(np.float64)  # (N_o, 8) the last history step
+    still = np.arctan2(now[:, AgentChannel.SIN_H], now[:, AgentChannel.COS_H])
     ego = sample.ctx_history[0, -1]
     ego_size = (float(ego[AgentChannel.LENGTH]), float(ego[AgentChannel.WIDTH]))
     out = []
     for states in np.asarray(agents, np.float64):
-        states = np.concatenate([states, cv])
         vx, vy = states[..., State.VX], states[..., State.VY]
         heading = np.where(np.hypot(vx, vy) >= HEADING_SPEED, np.arctan2(vy, vx), still[:, None])
-        out.append(discs_of_boxes(states[..., :2], heading, ctx[rows, AgentChannel.LENGTH],
-                                  ctx[rows, AgentChannel.WIDTH], valid, ego_size))
+        valid = np.broadcast_to(ok[:, None], heading.shape)
+        out.append(discs_of_boxes(states[..., :2], heading, now[:, AgentChannel.LENGTH], now[:, AgentChannel.WIDTH],
+                                  valid, ego_size))
     return tuple(out)
 
 

@@ -28,32 +28,26 @@ def test_goal_spline_ends_at_the_goal_state_and_constant_velocity_goes_straight(
     assert np.allclose(moved.ego_plan_world[-1], moved.goal_world[:2], atol=1e-4)
 
 
-def test_obstacles_are_the_predicted_agents_and_the_other_context_agents_at_constant_velocity():
+def test_obstacles_are_the_agents_each_sample_predicts_boxes_along_their_predicted_motion():
     from flowplan.data.features import AgentChannel
     from flowplan.planner.refiners import predicted_obstacles
     from flowplan.refine.qp import DISCS
 
     sample = make_sample(make_scenario(num_agents=9, seed=3), 0, FEATURES)
     ok = sample.agents_valid.astype(bool) & (sample.agents_ctx_index >= 0)
-    rest = [c for c in np.flatnonzero(sample.ctx_valid)[1:] if c not in set(sample.agents_ctx_index[ok])]
-    assert ok.any() and rest  # both kinds in this scene
+    assert ok.any() and not ok.all()  # filled and empty slots
     plan = build_planner("goal-spline").plan(sample, num_samples=2)
     pred = plan.agents_pred_ego.copy()
     pred[1, ..., 1] += 1.0  # the second sample predicts every agent a metre to the left
     obs = predicted_obstacles(pred, sample)
     n = sample.agents_valid.shape[0]
-    assert len(obs) == 2 and obs[0].centres.shape == (80, (n + len(rest)) * DISCS, 2)
-    assert np.array_equal(obs[0].valid[0], np.repeat(np.concatenate([ok, np.ones(len(rest), bool)]), DISCS))
+    assert len(obs) == 2 and obs[0].centres.shape == (80, n * DISCS, 2)
+    assert np.array_equal(obs[0].valid, np.repeat(np.broadcast_to(ok, (80, n)), DISCS, 1))
     a = int(np.flatnonzero(ok)[0])
-    for k in range(2):  # the slots where the sample's own prediction puts them, the discs along the box
+    for k in range(2):  # where the sample's own prediction puts them, the discs along the box
         discs = obs[k].centres[:, a * DISCS:(a + 1) * DISCS]
         assert np.allclose(discs.mean(1), pred[k, a, :, :2], atol=1e-6)
         assert np.allclose(discs[..., 1], pred[k, a, :, 1:2], atol=1e-6)
     length = sample.ctx_history[sample.agents_ctx_index[a], -1, AgentChannel.LENGTH]
     assert np.allclose(discs[:, -1, 0] - discs[:, 0, 0], length * (DISCS - 1) / DISCS, atol=1e-4)
-    # a context agent the network does not predict: straight on at its last velocity
-    now = sample.ctx_history[rest[0], -1].astype(np.float64)
-    cv = obs[0].centres[:, n * DISCS:(n + 1) * DISCS].mean(1)
-    assert np.allclose(cv, now[:2] + np.arange(1, 81)[:, None] * 0.1 * now[2:4], atol=1e-4)
-    assert np.allclose(obs[1].centres[:, n * DISCS:], obs[0].centres[:, n * DISCS:])
     assert np.allclose(obs[0].ego_size, sample.ctx_history[0, -1, [AgentChannel.LENGTH, AgentChannel.WIDTH]])
