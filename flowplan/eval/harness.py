@@ -38,8 +38,8 @@ SCENE_METRICS = ("minade_1", "minfde_1", "minade_k", "minfde_k", "angle_change",
                  "miss_8s", "time_ms", "nfe")
 FORMAT = "flowplan-eval/1"
 #: bumped when planning changes what the same checkpoint and seed produce (2: the first sample
-#: starts at the noise's mode; the comfort QP), so earlier saved results are not reused
-PLANNING_VERSION = 2
+#: starts at the noise's mode; the comfort QP; 3: the QP's clearance rows), so earlier saved results are not reused
+PLANNING_VERSION = 3
 
 
 @dataclass(frozen=True)

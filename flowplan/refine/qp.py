@@ -44,9 +44,9 @@ Clearance rows (``clearance``, not in the paper: the obstacle constraints its se
 to future work): the plan stays behind what is on its way -- the discs that cover the other road
 users' boxes as the planner itself predicts them (:class:`Obstacles`). A disc is on the way at a
 moment when it lies ahead of the current point along the path and within the ego's half width
-+ its radius + LATERAL_MARGIN of the path; the first moment it is, the ego yields to it if it is
-ahead of the ego's front then (else it is beside or behind, or the ego passed first: braking
-cannot keep clear of it, and what comes from behind is not the ego's to avoid). Then point k's station along the path stays at most the disc's
++ its radius + LATERAL_MARGIN of the path; the first moment it is, the ego yields to it if its
+near edge is ahead of the ego's centre then (else it is beside or behind, or the ego passed
+first: braking cannot keep clear of it, and what comes from behind is not the ego's to avoid). Then point k's station along the path stays at most the disc's
 station less the ego's half length, the disc's radius and ``clearance``: one row per point,
 s_k ~ s_k(Q) + u_k . (d_k - E_k) <= limit_k, linear in d with the heading held, soft (price
 ``w_clear`` per metre). Longitudinal only: a prediction never pushes the plan sideways out of
@@ -699,9 +699,10 @@ def _station_limits(path, u, obs, prm):
     """(T + 1,) the farthest station each point of ``path`` may reach (inf: no limit), its
     stations (T + 1,). An obstacle disc is on the ego's way at moment k when it lies ahead of
     the current point along the path and within the ego's half width + its radius +
-    LATERAL_MARGIN of it. The first time it is, the ego yields to it if it is ahead of the ego's
-    front at that moment (else it is beside or behind, or the ego passed it first: braking cannot
-    keep the ego clear of it, and what comes from behind is not the ego's to avoid); then at every moment it is on the way, the ego's point stays behind it by
+    LATERAL_MARGIN of it. The first time it is, the ego yields to it if its near edge is ahead of
+    the ego's centre at that moment (else it is beside or behind, or the ego passed it first:
+    braking cannot keep the ego clear of it, and what comes from behind is not the ego's to
+    avoid); then at every moment it is on the way, the ego's point stays behind it by
     the ego's half length, its radius and ``prm.clearance`` -- where the disc misses the ego's
     width (within the margin) the limit moves on in proportion, to beyond the path's reach at
     the margin's edge, so that it does not jump there. Discs outside the path's bounding
@@ -728,8 +729,8 @@ def _station_limits(path, u, obs, prm):
             beside = abs(lat) - half_w - r  # > 0: the disc misses the ego's width by that much
             if st <= 0.0 or beside >= LATERAL_MARGIN:
                 continue
-            if not decided:  # ahead: its near edge beyond the ego's front at that moment
-                decided, yields = True, st - r > s[k] + half_l
+            if not decided:  # ahead: its near edge beyond the ego's centre at that moment
+                decided, yields = True, st - r > s[k]
             if not yields:
                 break
             lim = st - half_l - r - prm.clearance
