@@ -628,6 +628,9 @@ def _merit(path, ref, gf, ghost, prm, d3, u, obs):
 
 #: metres by which an obstacle disc may miss the ego's swept width and still be in its way
 LATERAL_MARGIN = 0.3
+#: metres over which the yield decision fades in: a disc whose near edge is this far ahead of the
+#: ego's centre when it first comes on the way is yielded to in full, one level with it not at all
+YIELD_BAND = 1.0
 #: metres beyond its bound within which a point's clearance row gets its bound in a pass (farther: none)
 CLEAR_REACH = 5.0
 
@@ -700,9 +703,9 @@ def _station_limits(path, u, obs, prm):
     stations (T + 1,). An obstacle disc is on the ego's way at moment k when it lies ahead of
     the current point along the path and within the ego's half width + its radius +
     LATERAL_MARGIN of it. The first time it is, the ego yields to it if its near edge is ahead of
-    the ego's centre at that moment (else it is beside or behind, or the ego passed it first:
-    braking cannot keep the ego clear of it, and what comes from behind is not the ego's to
-    avoid); then at every moment it is on the way, the ego's point stays behind it by
+    the ego's centre at that moment, fully from YIELD_BAND ahead (else it is beside or behind,
+    or the ego passed it first: braking cannot keep the ego clear of it, and what comes from
+    behind is not the ego's to avoid); then at every moment it is on the way, the ego's point stays behind it by
     the ego's half length, its radius and ``prm.clearance`` -- where the disc misses the ego's
     width (within the margin) the limit moves on in proportion, to beyond the path's reach at
     the margin's edge, so that it does not jump there. Discs outside the path's bounding
@@ -717,7 +720,7 @@ def _station_limits(path, u, obs, prm):
     for j in range(obs.radius.shape[0]):
         r = obs.radius[j]
         wide = max(half_w + LATERAL_MARGIN, half_l + prm.clearance + CLEAR_REACH) + r
-        decided, yields = False, False
+        decided, yields = False, 0.0
         seg = 0
         for k in range(1, path.shape[0]):
             if not obs.valid[k - 1, j]:
@@ -729,13 +732,16 @@ def _station_limits(path, u, obs, prm):
             beside = abs(lat) - half_w - r  # > 0: the disc misses the ego's width by that much
             if st <= 0.0 or beside >= LATERAL_MARGIN:
                 continue
-            if not decided:  # ahead: its near edge beyond the ego's centre at that moment
-                decided, yields = True, st - r > s[k]
-            if not yields:
+            if not decided:  # ahead: its near edge beyond the ego's centre at that moment (fully: by YIELD_BAND)
+                decided, yields = True, min(max((st - r - s[k]) / YIELD_BAND, 0.0), 1.0)
+            if yields == 0.0:
                 break
             lim = st - half_l - r - prm.clearance
-            if beside > 0.0:  # fading out across the margin, to where no point reaches it: no jump at its edge
-                lim += beside / LATERAL_MARGIN * max(s[-1] + CLEAR_REACH - lim, 0.0)
+            # faded out across the lateral margin and the yield band, towards where no point
+            # reaches it: a disc at either edge moves the limit a little, never by a jump
+            fade = 1.0 - yields * (1.0 - max(beside, 0.0) / LATERAL_MARGIN)
+            if fade > 0.0:
+                lim += fade * max(s[-1] + CLEAR_REACH - lim, 0.0)
             limit[k] = min(limit[k], lim)
     return limit, s
 
