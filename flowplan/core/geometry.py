@@ -10,6 +10,17 @@ def wrap_angle(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
+#: m/s: an object slower than this keeps the heading it has now instead of its velocity's
+MOVING_SPEED = 0.5
+
+
+def heading_along(velocity: np.ndarray, still) -> np.ndarray:
+    """(...) the heading of ``velocity`` (..., 2) where its speed exceeds MOVING_SPEED, else
+    ``still`` (broadcast: the object's heading now)."""
+    v = np.asarray(velocity, np.float64)
+    return np.where(np.hypot(v[..., 0], v[..., 1]) > MOVING_SPEED, np.arctan2(v[..., 1], v[..., 0]), still)
+
+
 def box_corners(xy, heading, length, width) -> np.ndarray:
     """(..., 4, 2) corners of oriented boxes centred at ``xy`` (..., 2), counter-clockwise
     from the front left: front left, rear left, rear right, front right."""

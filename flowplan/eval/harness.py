@@ -24,6 +24,7 @@ from flowplan.checkpoint import load_checkpoint, resolve, shipped
 from flowplan.core.cluster import RayConfig, connect, run_units, worker_cached
 from flowplan.core.methods import REFERENCE, SAMPLE_METHODS
 from flowplan.core.errors import FlowplanError
+from flowplan.core.geometry import heading_along
 from flowplan.core.io import content_digest, write_atomic
 from flowplan.data.dataset import SPLITS, CacheDataset
 from flowplan.data.features import AgentChannel, Sample, SkipCounter, State, make_sample
@@ -105,8 +106,7 @@ def _others(sample: Sample):
     now = sample.ctx_history[1:, -1]
     size = now[:, [AgentChannel.LENGTH, AgentChannel.WIDTH]].astype(np.float64)
     h_now = np.arctan2(now[:, AgentChannel.SIN_H], now[:, AgentChannel.COS_H])
-    speed = np.hypot(fut[..., State.VX], fut[..., State.VY])
-    heading = np.where(speed > 0.5, np.arctan2(fut[..., State.VY], fut[..., State.VX]), h_now[:, None])
+    heading = heading_along(fut[..., [State.VX, State.VY]], h_now[:, None])
     return fut[..., :2], valid, size, heading
 
 

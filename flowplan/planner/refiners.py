@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from flowplan.core.geometry import heading_along
 from flowplan.data.features import AgentChannel, Sample, State
 from flowplan.data.lanes import Polyline
 from flowplan.data.types import Scenario
@@ -41,16 +42,12 @@ class RefineContext:
     obstacles: tuple = ()
 
 
-#: m/s: below this predicted speed an agent's box keeps its last observed heading
-HEADING_SPEED = 0.5
-
-
 def predicted_obstacles(agents: np.ndarray, sample: Sample) -> tuple[Obstacles, ...]:
     """Per sample the :class:`~flowplan.refine.qp.Obstacles` of the agents it predicts, ego
     frame: ``agents`` (K, N_o, Tf, 4), that sample's predicted :class:`State` of the sample's
     agent slots (the N_o nearest within R_o, the paper's); each a box of its observed length and
-    width heading along its predicted velocity (slower than HEADING_SPEED: its last observed
-    heading); empty slots are not obstacles. (The other context agents at constant velocity were
+    width heading along its predicted velocity (:func:`~flowplan.core.geometry.heading_along`);
+    empty slots are not obstacles. (The other context agents at constant velocity were
     measured as obstacles too and left out: they stopped open-loop plans that the expert drove,
     minFDE at K = 1 2.39 m against 0.48 on the demo's 100 scenes, docs/closed_loop.md.)"""
     slot_ctx = np.asarray(sample.agents_ctx_index, np.int64)
@@ -61,8 +58,7 @@ def predicted_obstacles(agents: np.ndarray, sample: Sample) -> tuple[Obstacles, 
     ego_size = (float(ego[AgentChannel.LENGTH]), float(ego[AgentChannel.WIDTH]))
     out = []
     for states in np.asarray(agents, np.float64):
-        vx, vy = states[..., State.VX], states[..., State.VY]
-        heading = np.where(np.hypot(vx, vy) >= HEADING_SPEED, np.arctan2(vy, vx), still[:, None])
+        heading = heading_along(states[..., [State.VX, State.VY]], still[:, None])
         valid = np.broadcast_to(ok[:, None], heading.shape)
         out.append(discs_of_boxes(states[..., :2], heading, now[:, AgentChannel.LENGTH], now[:, AgentChannel.WIDTH],
                                   valid, ego_size))

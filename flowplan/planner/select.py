@@ -44,7 +44,7 @@ import numpy as np
 
 from flowplan.core.comfort import comfortable, path_headings
 from flowplan.core.constants import DT, STOPPED
-from flowplan.core.geometry import box_corners, boxes_overlap
+from flowplan.core.geometry import box_corners, boxes_overlap, heading_along
 from flowplan.data.features import AgentChannel, from_ego_frame
 from flowplan.data.lanes import Polyline, RoadEdges
 
@@ -141,7 +141,7 @@ def _others(agents: np.ndarray, sample, steps: int) -> tuple[np.ndarray, np.ndar
     v = np.concatenate([agents[:, predicted, :steps, 2:4],
                         np.broadcast_to(ctx[rest, None, 2:4], (k, int(rest.sum()), steps, 2))], 1)
     rows_all = np.concatenate([rows[predicted], np.nonzero(rest)[0]])
-    h = np.where(np.hypot(v[..., 0], v[..., 1]) > 0.5, np.arctan2(v[..., 1], v[..., 0]), h_now[rows_all][None, :, None])
+    h = heading_along(v, h_now[rows_all][None, :, None])
     length = np.broadcast_to(size[rows_all, None, 0], h.shape)
     width = np.broadcast_to(size[rows_all, None, 1], h.shape)
     filled = (size[rows_all] > 0).all(-1)

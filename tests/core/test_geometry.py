@@ -25,3 +25,11 @@ def test_box_overlap_rotated():
     c = box_corners(np.array([3.5, 0.0]), np.pi / 4, 2.0, 2.0)  # reaches 2.09 > 2: apart
     assert boxes_overlap(a, b) and not boxes_overlap(a, c)
 
+
+
+def test_heading_along_the_velocity_or_the_heading_now_when_slow():
+    from flowplan.core.geometry import MOVING_SPEED, heading_along
+
+    v = np.array([[0.0, 2.0], [-3.0, 0.0], [0.9 * MOVING_SPEED, 0.0], [0.0, 0.0]])
+    assert np.allclose(heading_along(v, 0.25), [np.pi / 2, np.pi, 0.25, 0.25])
+    assert heading_along(np.zeros((2, 3, 2)), np.array([[1.0], [2.0]])).tolist() == [[1.0] * 3, [2.0] * 3]
