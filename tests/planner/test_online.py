@@ -121,9 +121,10 @@ def test_graph_backend_agrees_with_eager(tiny):
     for scene, k in ((sc, 1), (sc, 3), (make_scenario(seed=9, num_agents=2), 3)):
         a, b = eager.plan(scene, num_samples=k, seed=0), graph.plan(scene, num_samples=k, seed=0)
         assert np.array_equal(a.nfe, b.nfe)
-        # the networks' plans (the QP's clearance rows and line search are discrete choices: run
-        # after the whole test suite, 1e-6 of difference in the plans once moved a refined one 5 cm)
         assert np.abs(a.ego_samples_unrefined_world - b.ego_samples_unrefined_world).max() < 1e-3
+        # refined: the QP's line search and working set are discrete choices, so a 1e-6 m change
+        # of its input can move a refined plan by centimetres (4.9 cm after the whole suite)
+        assert np.abs(a.ego_samples_world - b.ego_samples_world).max() < 0.1
         assert np.abs(a.agents_pred_world - b.agents_pred_world).max() < 1e-3
     z = torch.randn(3, 1 + eager.num_agents, eager.space.length, 4)
     t = torch.tensor([0.1, 0.5, 0.9])
