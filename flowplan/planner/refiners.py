@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from flowplan.core.constants import DT
 from flowplan.core.geometry import heading_along
 from flowplan.data.features import AgentChannel, Sample, State
 from flowplan.data.lanes import Polyline
@@ -42,25 +43,45 @@ class RefineContext:
     obstacles: tuple = ()
 
 
+#: seconds for which the context agents beyond the predicted slots are obstacles, at their
+#: constant velocity (:func:`predicted_obstacles`)
+CONTEXT_HORIZON = 3.0
+
+
 def predicted_obstacles(agents: np.ndarray, sample: Sample) -> tuple[Obstacles, ...]:
-    """Per sample the :class:`~flowplan.refine.qp.Obstacles` of the agents it predicts, ego
-    frame: ``agents`` (K, N_o, Tf, 4), that sample's predicted :class:`State` of the sample's
-    agent slots (the N_o nearest within R_o, the paper's); each a box of its observed length and
-    width heading along its predicted velocity (:func:`~flowplan.core.geometry.heading_along`);
-    empty slots are not obstacles. (The other context agents at constant velocity were
-    measured as obstacles too and left out: they stopped open-loop plans that the expert drove,
-    minFDE at K = 1 2.39 m against 0.48 on the demo's 100 scenes, docs/closed_loop.md.)"""
+    """Per sample the :class:`~flowplan.refine.qp.Obstacles` of the road users it observes, ego
+    frame: the agents it predicts where ``agents`` (K, N_o, Tf, 4) -- that sample's predicted
+    :class:`State` of the agent slots, the N_o nearest within R_o (the paper's) -- puts them, for
+    the whole horizon; every other context agent at its constant velocity (the agents' reference)
+    for the first CONTEXT_HORIZON s. Each is a box of its observed length and width heading along
+    its velocity (:func:`~flowplan.core.geometry.heading_along`); empty slots are not obstacles.
+    The short horizon is where constant velocity is good enough and where the slots' R_o leaves a
+    blind spot: at 15 m/s R_o = 10 m is 0.7 s. (Context agents at constant velocity over the
+    whole 8 s stopped open-loop plans that the expert drove, minFDE at K = 1 2.39 m against 0.48
+    on the demo's 100 scenes; docs/closed_loop.md.)"""
+    ctx = sample.ctx_history[:, -1].astype(np.float64)  # (C, 8) the last history step
     slot_ctx = np.asarray(sample.agents_ctx_index, np.int64)
     ok = sample.agents_valid.astype(bool) & (slot_ctx >= 0)
-    now = sample.ctx_history[np.maximum(slot_ctx, 0), -1].astype(np.float64)  # (N_o, 8) the last history step
-    still = np.arctan2(now[:, AgentChannel.SIN_H], now[:, AgentChannel.COS_H])
+    rest = np.asarray(sample.ctx_valid, bool) & np.asarray(sample.ctx_history_valid[:, -1], bool)
+    rest[0] = False  # the ego
+    rest[slot_ctx[ok]] = False
+    rest = np.flatnonzero(rest)
+    tf = agents.shape[2]
+    ahead = np.arange(1, tf + 1)[:, None] * DT
+    cv = np.concatenate([ctx[rest, None, :2] + ctx[rest, None, 2:4] * ahead,
+                         np.broadcast_to(ctx[rest, None, 2:4], (len(rest), tf, 2))], -1)  # (R, Tf, 4)
+    rows = np.concatenate([np.maximum(slot_ctx, 0), rest])
+    still = np.arctan2(ctx[rows, AgentChannel.SIN_H], ctx[rows, AgentChannel.COS_H])
+    soon = np.arange(tf) < round(CONTEXT_HORIZON / DT)
+    valid = np.concatenate([np.broadcast_to(ok[:, None], (len(ok), tf)),
+                            np.broadcast_to(soon[None], (len(rest), tf))])
     ego = sample.ctx_history[0, -1]
     ego_size = (float(ego[AgentChannel.LENGTH]), float(ego[AgentChannel.WIDTH]))
     out = []
     for states in np.asarray(agents, np.float64):
+        states = np.concatenate([states, cv])
         heading = heading_along(states[..., [State.VX, State.VY]], still[:, None])
-        valid = np.broadcast_to(ok[:, None], heading.shape)
-        out.append(discs_of_boxes(states[..., :2], heading, now[:, AgentChannel.LENGTH], now[:, AgentChannel.WIDTH],
+        out.append(discs_of_boxes(states[..., :2], heading, ctx[rows, AgentChannel.LENGTH], ctx[rows, AgentChannel.WIDTH],
                                   valid, ego_size))
     return tuple(out)
 
