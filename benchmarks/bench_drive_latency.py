@@ -6,7 +6,7 @@ prints p50 / p90 / p99 / max of the planner's wall time per tick, and the share 
 within the 50 ms of a 20 Hz loop and the 100 ms of a 10 Hz one; writes JSON.
 
     python benchmarks/bench_drive_latency.py --methods idm,flow-adaptive,flow-adaptive-guarded \\
-        --scenes 5 --threads 2 [--backend torch-graph] [--warm-start 0.7] [--json benchmarks/results/drive_latency.json]
+        --scenes 5 --threads 2 [--backend torch-graph] [--json benchmarks/results/drive_latency.json]
 """
 
 from __future__ import annotations
@@ -35,8 +35,6 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2, help="torch threads of the planner (set before the drive)")
     ap.add_argument("--backend", default="torch", choices=("torch", "torch-graph", "onnx"), help="of the flow methods")
-    ap.add_argument("--warm-start", type=float, default=None, metavar="T0",
-                    help="the flow methods start each tick at flow time T0 on the previous plan (one Euler step)")
     ap.add_argument("--checkpoint", default=None, help="the flow methods' checkpoint (default: the shipped model)")
     ap.add_argument("--json", default=str(REPO / "benchmarks" / "results" / "drive_latency.json"))
     args = ap.parse_args()
@@ -45,7 +43,7 @@ def main() -> None:
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     with tempfile.TemporaryDirectory() as tmp:
         cfg = DriveConfig(sim="sumo", methods=("log",) + tuple(m for m in methods if m != "log"), out=Path(tmp),
-                          scenes=args.scenes, seed=args.seed, backend=args.backend, warm_start=args.warm_start,
+                          scenes=args.scenes, seed=args.seed, backend=args.backend,
                           checkpoints={"flow": args.checkpoint} if args.checkpoint else {})
         drive(cfg, progress=False)
         rows = {}
@@ -62,7 +60,7 @@ def main() -> None:
         print(f"{m:<24} {r['ticks']:>6} {r['p50_ms']:>7.1f} {r['p90_ms']:>7.1f} {r['p99_ms']:>7.1f} {r['max_ms']:>7.1f} "
               f"{100 * r['within_50ms']:>6.1f}% {100 * r['within_100ms']:>7.1f}%")
     out = {"machine": {**cpu_info(), "threads": args.threads},
-           "scenes": args.scenes, "seed": args.seed, "backend": args.backend, "warm_start": args.warm_start,
+           "scenes": args.scenes, "seed": args.seed, "backend": args.backend,
            "checkpoint": args.checkpoint,
            "methods": rows}
     write_atomic(Path(args.json), json.dumps(out, indent=1))

@@ -9,7 +9,7 @@ plans (m) -- the carried rows change the rounds, not the optimum. The first ``--
 each scene are left out of the timings. Prints a table and writes JSON.
 
     python benchmarks/bench_qp_online.py [--checkpoint cpu-small | --preset paper]
-        [--data FILE ...] [--scenes 3] [--ticks 30] [--warm-start 0.7] [--json OUT]
+        [--data FILE ...] [--scenes 3] [--ticks 30] [--json OUT]
 """
 
 from __future__ import annotations
@@ -43,7 +43,6 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=3)
     ap.add_argument("--ticks", type=int, default=30)
     ap.add_argument("--skip", type=int, default=2)
-    ap.add_argument("--warm-start", type=float, default=0.7)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "qp_online.json")
     args = ap.parse_args()
@@ -56,7 +55,7 @@ def main() -> None:
         precision = "bf16-gemm" if args.checkpoint is None else "fp32"
         planners = {carry: OnlinePlanner(build_planner("flow-adaptive", ck, backend="torch", threads=args.threads,
                                                        precision=precision),
-                                         warm_start=args.warm_start, carry_qp_rows=carry) for carry in (False, True)}
+                                         carry_qp_rows=carry) for carry in (False, True)}
         stats = {carry: {"solves": [], "qp_ms": []} for carry in planners}
         diff, used = 0.0, 0
         for f in files:
@@ -83,7 +82,7 @@ def main() -> None:
                 diff = max(diff, float(np.abs(plans[True].ego_plan_world - plans[False].ego_plan_world).max()))
     rows = []
     print(f"checkpoint {args.checkpoint or args.preset + ' (seeded, untrained)'}, {used} scene(s) x {args.ticks} "
-          f"ticks ({args.skip} skipped each), warm start {args.warm_start}, {args.threads} threads")
+          f"ticks ({args.skip} skipped each), {args.threads} threads")
     print("| QP working set | solves per tick (mean) | QP p50 (ms) | QP p90 (ms) | QP mean (ms) |")
     print("| --- | --- | --- | --- | --- |")
     for carry, s in stats.items():
@@ -97,7 +96,7 @@ def main() -> None:
     print(f"largest ego plan difference, carried against afresh: {diff:.2g} m")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"machine": cpu_info(), "checkpoint": str(args.checkpoint or args.preset), "scenes": used,
-                                     "ticks": args.ticks, "skip": args.skip, "warm_start": args.warm_start,
+                                     "ticks": args.ticks, "skip": args.skip,
                                      "max_plan_difference_m": diff, "rows": rows}, indent=1))
     print(f"wrote {args.json}")
 

@@ -191,18 +191,10 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-#: the rows of the online benchmark: (label, backend, online[, warm-start t0]); the first is the
-#: speed-up baseline
+#: the rows of the online benchmark: (label, backend, online); the first is the speed-up baseline
 ONLINE_MODES = (("cold, eager torch", "torch", False), ("online, eager torch", "torch", True),
                 ("online, torch-graph", "torch-graph", True), ("online, torch-compile", "torch-compile", True),
                 ("online, onnx", "onnx", True))
-
-
-def warm_mode(t0: float, backend: str = "torch-graph", steps: int = 1) -> tuple:
-    """The online benchmark row of ``backend`` with a warm start from flow time ``t0`` (``steps``
-    Euler steps; 0: the adaptive sampler)."""
-    how = "adaptive" if steps == 0 else f"{steps} Euler step{'s' if steps > 1 else ''}"
-    return (f"online, {backend}, warm start t0 = {t0:g}, {how}", backend, True, t0, steps)
 
 
 def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | None = None, ticks: int = 40,
@@ -218,7 +210,7 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
     the plan's quality next to it: the ego plan's ADE to the log (m), the selected sample's agent
     predictions' ADE to their logged futures (m; the same slots, selected on the full log), the
     largest distance from the first mode's plan (m), median jerk (m/s^3), mean NFE. A mode is
-    (label, backend, online[, warm-start t0 or None, Euler steps]);
+    (label, backend, online);
     ``precision`` applies to the online modes (the cold eager baseline stays fp32); ``sampler``
     overrides the method's (untrained weights: Euler-5, as :func:`bench`)."""
     threads = threads or torch.get_num_threads()
@@ -229,16 +221,13 @@ def bench_online(scenes, *, checkpoint: str | Path | None = None, method: str | 
         precision = auto_precision(width, device)
     with tempfile.TemporaryDirectory(prefix="flowplan-bench-") as tmp:
         planners = []
-        for label, be, online, *warm in modes:
+        for label, be, online in modes:
             kw = {"onnx": OnnxOptions(Path(tmp) / "onnx")} if be == "onnx" else {"device": device}
             kw["precision"] = precision if online and be != "onnx" else "fp32"
             if sampler is not None:
                 kw["sampler"] = sampler
             p = build_planner(name, ck, backend=be, threads=threads, **kw)
-            on_kw = {}
-            if warm and warm[0] is not None:
-                on_kw.update(warm_start=warm[0], warm_steps=warm[1] if len(warm) > 1 else 1)
-            planners.append((label, be, OnlinePlanner(p, **on_kw) if online else p))
+            planners.append((label, be, OnlinePlanner(p) if online else p))
         labels = [m[0] for m in modes]
         times = {label: {s: [] for s in TICK_STAGES} for label in labels}
         quality = {label: {"ade": [], "agents_ade": [], "dev": [], "jerk": [], "nfe": []} for label in labels}

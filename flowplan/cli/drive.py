@@ -20,11 +20,7 @@ def run_drive(args) -> int:
                       agents=args.agents, goal=args.goal, scenes=args.scenes, seed=args.seed, ticks=args.ticks,
                       replan_every=args.replan_every, samples=args.samples,
                       checkpoints=parse_checkpoints(args.checkpoints), kinds=kinds, skip_bad=args.skip_bad,
-                      workers=args.workers, stride=args.stride, backend=args.backend,
-                      warm_start=args.warm_start, warm_steps=1 if args.warm_steps is None else args.warm_steps,
-                      ray=ray_config(args))
-    if args.warm_steps is not None and args.warm_start is None:
-        raise FlowplanError("--warm-steps needs --warm-start")
+                      workers=args.workers, stride=args.stride, backend=args.backend, ray=ray_config(args))
     if cfg.sim == "sumo" and cfg.scenes is None:
         cfg = DriveConfig(**{**cfg.__dict__, "scenes": 10})
     report = drive(cfg, progress=not args.quiet)

@@ -304,11 +304,6 @@ def _add_bench(sub) -> None:
                    help="time online ticks on these scenes (WOMD / ScenarioNet / SUMO files) instead")
     p.add_argument("--ticks", type=int, default=40, help="--online: ticks per scene (default 40)")
     p.add_argument("--scenes", type=int, default=5, help="--online: at most this many scenes (default 5)")
-    p.add_argument("--warm-start", type=float, default=None, metavar="T0",
-                   help="--online: add rows whose flow starts at time T0 from the previous tick's plan "
-                        "(0 < T0 < 1; not exact, see docs/planner.md)")
-    p.add_argument("--warm-steps", type=int, default=None, metavar="N",
-                   help="with --warm-start: N Euler steps from T0 (default 1; 0: the adaptive sampler)")
     p.add_argument("--json", default=None, help="also write the table as JSON")
     p.set_defaults(func=_cmd_bench)
 
@@ -404,11 +399,6 @@ def _add_drive(sub) -> None:
     p.add_argument("--checkpoints", default=None, help="family=PATH,... (default: the shipped models)")
     p.add_argument("--backend", default="torch", choices=BACKENDS,
                    help="inference backend of the flow methods (torch-graph: frozen TorchScript graphs)")
-    p.add_argument("--warm-start", type=float, default=None, metavar="T0",
-                   help="flow methods: start each tick's flow at time T0 on the path to the previous tick's plan "
-                        "(0 < T0 < 1; not exact, see docs/planner.md; use its own --out)")
-    p.add_argument("--warm-steps", type=int, default=None, metavar="N",
-                   help="with --warm-start: N Euler steps from T0 (default 1; 0: the adaptive sampler)")
     p.add_argument("--workers", type=int, default=1,
                    help="sumo: scenes driven in parallel, each in its own process (set OMP_NUM_THREADS=1 with > 1)")
     p.add_argument("--video", action="store_true", help="also write a GIF per rollout (DIR/videos/)")

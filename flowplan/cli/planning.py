@@ -16,12 +16,11 @@ from flowplan.core.machine import cpu_info, native_bf16
 from flowplan.core.progress import progress
 from flowplan.data.sources import read_scenarios
 from flowplan.bench.latency import (ONLINE_MODES, bench, bench_online, format_online, format_table,
-                                    untrained_checkpoint, warm_mode)
+                                    untrained_checkpoint)
 from flowplan.export import export_onnx
 from flowplan.model.config import load_run_config
 from flowplan.planner import SamplerConfig, build_planner
 from flowplan.planner.calibrate import calibrate_eta, write_calibration
-from flowplan.planner.online import check_warm_start
 
 
 def run_calibrate(args) -> int:
@@ -106,13 +105,6 @@ def _bench_online(args, backends) -> int:
     if args.ticks < 4 or args.scenes < 1:
         raise FlowplanError("--ticks must be >= 4 and --scenes >= 1")
     modes = tuple(m for m in ONLINE_MODES if m[1] in backends or not m[2])
-    if args.warm_steps is not None and args.warm_start is None:
-        raise FlowplanError("--warm-steps needs --warm-start")
-    steps = 1 if args.warm_steps is None else args.warm_steps
-    check_warm_start(args.warm_start, steps)
-    if args.warm_start is not None:
-        modes += tuple(warm_mode(args.warm_start, b, steps) for b in ("torch", "torch-graph", "torch-compile")
-                       if b in backends)
     scenes = list(itertools.islice(read_scenarios(args.online), args.scenes))
     model, preset = _untrained_model(args)
     ck = args.checkpoint or ("cpu-small" if preset == "cpu-small" and model is None else None)

@@ -53,7 +53,6 @@ class TrajectorySpace(nn.Module):
         # the per-step statistics of the states layout (the network's norm_mean / norm_std buffers)
         self._mean = torch.tensor(norm.mean[self.group], dtype=torch.float32)
         self._std = torch.tensor(norm.std[self.group], dtype=torch.float32)
-        self._projection: torch.Tensor | None = None  # encode_slots' fixed ridge projection (L, Tf), on first use
 
     @property
     def length(self) -> int:
@@ -107,21 +106,6 @@ class TrajectorySpace(nn.Module):
         zvalid = (valid.sum(-1) >= MIN_VALID_STEPS)[..., None].expand(*valid.shape[:2], self.length)
         z = self._fit(r, w) / self._scale(goal, x)
         return torch.where(zvalid[..., None], z, torch.zeros_like(z)), zvalid
-
-    def encode_slots(self, x: torch.Tensor, slot_valid: torch.Tensor, reference: torch.Tensor | None,
-                     goal: torch.Tensor | None = None) -> torch.Tensor:
-        """z (B, S, L, 4) of futures x (B, S, Tf, 4) whose slots are valid at every step or at
-        none (``slot_valid`` (B, S)): :meth:`encode` with every fit weight 1, so the ridge fit is
-        one fixed projection (a warm start's guess each tick; no per-slot solve)."""
-        if self.cfg.kind == "states":
-            z = (x - self._mean.to(x)) / self._std.to(x)
-        else:
-            if self._projection is None:
-                bm = self.basis.double()
-                a = bm.T @ bm + self.cfg.ridge * torch.eye(bm.shape[1], dtype=torch.float64)
-                self._projection = torch.linalg.solve(a, bm.T).float()  # (L, Tf)
-            z = torch.einsum("nt,bstd->bsnd", self._projection.to(x), x - reference) / self._scale(goal, x)
-        return z * slot_valid[..., None, None].to(z.dtype)
 
     def decode(self, z: torch.Tensor, reference: torch.Tensor | None, goal: torch.Tensor | None = None) -> torch.Tensor:
         """Futures (B, S, Tf, 4) of z (B, S, L, 4): the exact inverse of :meth:`encode` on the fitted part."""

@@ -47,12 +47,7 @@ def _per_sample(ctx: torch.Tensor, k: int):
 
 
 class FlowGenerator:
-    """The flow ODE from noise (t = 0) to data (t = 1) with :class:`SamplerConfig`'s sampler;
-    ``generate(..., t0=...)`` integrates from a later time (a warm start's point on the path):
-    ``warm_steps`` Euler steps, or (None) the adaptive sampler from t0."""
-
-    #: the planner may start it part-way along the path (:class:`~flowplan.planner.WarmStart`)
-    warm_start = True
+    """The flow ODE from noise (t = 0) to data (t = 1) with :class:`SamplerConfig`'s sampler."""
 
     def __init__(self, sampler: SamplerConfig = SamplerConfig()):
         self.sampler = sampler
@@ -63,19 +58,15 @@ class FlowGenerator:
     def context(self, backend, inputs: EncoderInputs, goal: torch.Tensor):
         return backend.encode(inputs, goal)
 
-    def generate(self, backend, ctx, z0: torch.Tensor, gen, t0: float = 0.0, warm_steps: int | None = None) -> SampleResult:
+    def generate(self, backend, ctx, z0: torch.Tensor, gen) -> SampleResult:
         c = _per_sample(ctx, len(z0))
 
         def field(z, t, index):
             return backend.velocity(z, t, c(index))
 
         sc = self.sampler
-        if t0 and warm_steps:  # a warm start with a fixed step budget
-            return euler(field, z0, warm_steps, t0=t0)
-        if t0 and sc.method != "adaptive":
-            raise FlowplanError(f"a warm start needs the adaptive sampler or a step budget, not {sc.method}")
         if sc.method == "adaptive":
-            return adaptive_euler(field, z0, eta=sc.eta, eps_min=sc.eps_min, max_nfe=sc.max_nfe, t0=t0)
+            return adaptive_euler(field, z0, eta=sc.eta, eps_min=sc.eps_min, max_nfe=sc.max_nfe)
         if sc.method == "euler":
             return euler(field, z0, sc.steps)
         return heun(field, z0, sc.steps)
@@ -88,8 +79,6 @@ class DiffusionGenerator:
         if mode not in ("ddpm", "ddim"):
             raise FlowplanError(f"diffusion mode {mode!r}: ddpm | ddim")
         self.mode, self.steps = mode, steps
-
-    warm_start = False
 
     def describe(self) -> dict:
         return {"method": self.mode, "steps": self.steps}
@@ -110,8 +99,6 @@ class DiffusionGenerator:
 
 class ConsistencyGenerator:
     """Multistep consistency sampling at ``steps`` Karras levels (the checkpoint's schedule)."""
-
-    warm_start = False
 
     def __init__(self, steps: int, sigma_min: float, sigma_max: float, rho: float, grid: int, schedule_s: float):
         self.sigmas = sampling_sigmas(steps, sigma_min, sigma_max, rho, grid)
@@ -141,8 +128,6 @@ class ConsistencyGenerator:
 class TransformerGenerator:
     """One decoder pass; the K best-scored modes (repeated in score order when K > modes).
     It does not see the goal, and makes no function evaluations of an ODE: NFE 0."""
-
-    warm_start = False
 
     def describe(self) -> dict:
         return {"method": "transformer", "steps": 1}

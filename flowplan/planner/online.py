@@ -19,12 +19,6 @@ What is kept, and why it is safe:
 
 Not kept: the scene encoding. The encoder sees the map in the ego frame, which moves every
 tick, so its map tokens change with the ego's pose; caching them would change the plan.
-
-Optional, and *not* exact: ``warm_start=t0`` starts each tick's flow at time t0 on the path
-to the previous tick's ego plan (:class:`~flowplan.planner.planner.WarmStart`) and takes
-``warm_steps`` Euler steps from there (default 1; 0: the adaptive sampler, which measured more
-steps from a warm start than from noise). The plan then depends on the previous one; docs/planner.md
-measures what it saves and what it changes, open and closed loop.
 """
 
 from __future__ import annotations
@@ -34,23 +28,13 @@ from dataclasses import replace
 import numpy as np
 
 from flowplan.core.constants import DT, FUTURE
-from flowplan.core.errors import FlowplanError
 from flowplan.data.features import MapCache
 from flowplan.data.types import Scenario
-from flowplan.planner.planner import Goal, Plan, ScenePlanner
+from flowplan.planner.planner import Goal, Plan
 from flowplan.planner.state import PlanCaches, PlanState
 
 #: the stages of a tick, as :attr:`Plan.timings_ms` names them
 TICK_STAGES = ("features", "encode", "sample", "qp", "total")
-
-
-def check_warm_start(t0: float | None, steps: int = 1) -> None:
-    """A one-line error for warm-start options the online planner cannot take (t0 None: off)."""
-    if t0 is not None and not 0.0 < t0 < 1.0:
-        raise FlowplanError(f"warm_start (--warm-start) {t0}: a flow time in (0, 1), or None")
-    if steps < 0:
-        raise FlowplanError(f"warm_steps (--warm-steps) {steps}: Euler steps from the warm start (>= 1), "
-                            "or 0 for the adaptive sampler")
 
 
 class OnlinePlanner:
@@ -62,13 +46,9 @@ class OnlinePlanner:
     with ``carry_qp_rows``, bit for bit without); ``ticks`` records each call's stage timings
     (ms) for :meth:`latency`."""
 
-    def __init__(self, planner, cache_size: int = 4, warm_start: float | None = None, warm_steps: int = 1,
-                 carry_qp_rows: bool = True):
-        check_warm_start(warm_start, warm_steps)
+    def __init__(self, planner, cache_size: int = 4, carry_qp_rows: bool = True):
         self.planner = planner
-        caches = PlanCaches(MapCache(cache_size))
-        self._base = PlanState(warm_start=warm_start if isinstance(planner, ScenePlanner) else None,
-                               warm_steps=warm_steps or None, carry_qp_rows=carry_qp_rows, caches=caches)
+        self._base = PlanState(carry_qp_rows=carry_qp_rows, caches=PlanCaches(MapCache(cache_size)))
         self.ticks: list[dict[str, float]] = []
         self._last: tuple[str, int, float, Plan] | None = None  # scenario id, ego track, time (s), plan
 
@@ -130,4 +110,4 @@ class OnlinePlanner:
         return out
 
 
-__all__ = ["OnlinePlanner", "TICK_STAGES", "check_warm_start"]
+__all__ = ["OnlinePlanner", "TICK_STAGES"]

@@ -16,7 +16,6 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import torch
 
-from flowplan.core.constants import DT
 from flowplan.core.errors import FlowplanError
 from flowplan.data.dataset import collate
 from flowplan.data.features import (FeatureConfig, GoalChannel, MapCache, Sample, SkipCounter, State,
@@ -114,30 +113,6 @@ class Plan:
 FIRST_SAMPLE = ("mode", "random")
 
 
-@dataclass(frozen=True)
-class WarmStart:
-    """Start the flow part-way along the path, from the previous plan (closed loop: SDEdit for
-    flows). ``plan``: the plan made ``steps`` steps (of 0.1 s) ago for the same ego; its ego
-    future, shifted by ``steps`` (the last steps extrapolated at constant velocity) and moved into
-    the new ego frame, is the ego slot's guess; each agent slot's guess is its reference (constant
-    velocity) -- carrying the previous agent predictions over as well measured worse for both
-    (docs/planner.md). The sampler starts at flow time ``t0`` from z_t0 = (1 - t0) z_0 + t0 z^
-    (z_0 the sample's noise, zero for the mode sample) and integrates to 1 in ``euler_steps``
-    equal steps, or adaptively. Not exact: the plan depends on the previous one."""
-
-    plan: "Plan"
-    steps: int
-    t0: float = 0.5
-    #: None: the adaptive sampler from t0; n: n equal Euler steps from t0 (a fixed NFE)
-    euler_steps: int | None = None
-
-    def __post_init__(self):
-        if not 0.0 < self.t0 < 1.0:
-            raise FlowplanError(f"warm start t0 {self.t0}: must be in (0, 1)")
-        if self.steps < 1:
-            raise FlowplanError("warm start steps must be >= 1")
-
-
 @runtime_checkable
 class Planner(Protocol):
     """What every method offers (after nuPlan's planner interface): one call from a scene
@@ -229,8 +204,7 @@ class ScenePlanner:
         """Plan for the SDC of a scenario (or a prepared sample). ``goal`` replaces the
         sample's goal (paper Fig. 3); ``seed`` fixes the sampler noise (bit-identical plans);
         ``state`` what the drive carries from its last plan: its caches, and where it continues
-        that plan, the warm start (:class:`WarmStart`; generators that cannot start part-way
-        ignore it) and the QP working sets."""
+        that plan, the QP working sets."""
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
         state = PlanState() if state is None else state
@@ -252,14 +226,7 @@ class ScenePlanner:
         k = max(num_samples, self.selector.samples) if self.selector is not None else num_samples
         gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
         z0 = self.noise(k, gen)
-        device = self.backend.device
-        if state.continues and state.warm_start is not None and self.generator.warm_start:
-            warm = WarmStart(state.previous, state.steps, state.warm_start, state.warm_steps)
-            guess = self.warm_guess(warm, sample, reference, k, goal_t)
-            z0 = (1.0 - warm.t0) * z0 + warm.t0 * guess
-            res = self.generator.generate(self.backend, ctx, z0.to(device), gen, t0=warm.t0, warm_steps=warm.euler_steps)
-        else:
-            res = self.generator.generate(self.backend, ctx, z0.to(device), gen)
+        res = self.generator.generate(self.backend, ctx, z0.to(self.backend.device), gen)
         ref = None if reference is None else reference.expand(k, -1, -1, -1)
         with torch.no_grad():
             states = self.space.decode(res.z.cpu(), ref, goal_t).numpy().astype(np.float64)  # (K, 1 + N_o, Tf, 4)
@@ -286,32 +253,6 @@ class ScenePlanner:
         plan = assemble_plan(sample, g, states, positions, refined.status, res.nfe.numpy(),
                              [t.numpy() for t in res.times], timings, selected)
         return replace(plan, qp_rows=refined.rows, qp_solves=refined.solves)
-
-    def warm_guess(self, warm: WarmStart, sample: Sample, reference: torch.Tensor | None, k: int,
-                   goal: torch.Tensor | None = None) -> torch.Tensor:
-        """(K, S, L, 4) z^ of a :class:`WarmStart` in this plan's trajectory space: the ego slot
-        of sample k continues sample k mod K' of the previous plan (K' its samples); the agent
-        slots are zero (their references)."""
-        prev = warm.plan
-        ego = np.asarray(prev.ego_states_ego, np.float64)  # (K', Tf, 4) in the previous ego frame
-        kp, tf = ego.shape[:2]
-        e = min(warm.steps, tf - 1)
-        last = ego[:, -1:]
-        ahead = np.arange(1, e + 1, dtype=np.float64)[:, None] * DT
-        ext = np.concatenate([last[..., :2] + last[..., 2:] * ahead, np.broadcast_to(last[..., 2:], (kp, e, 2))], -1)
-        shifted = np.concatenate([ego[:, e:], ext], 1)  # step j of the new plan = step j + e of the old
-        # the previous ego frame in this one: a rotation by the heading change and the old origin's offset
-        dh = float(prev.origin[2] - sample.origin[2])
-        rot_t = np.array([[np.cos(dh), np.sin(dh)], [-np.sin(dh), np.cos(dh)]])  # R(dh)^T
-        x = np.zeros((kp, self.space.slots, tf, 4))
-        x[:, 0, :, :2] = shifted[..., :2] @ rot_t + to_ego_frame(prev.origin[:2], sample.origin)
-        x[:, 0, :, 2:] = shifted[..., 2:] @ rot_t
-        ref = None if reference is None else reference.expand(kp, -1, -1, -1)
-        slots = torch.zeros(kp, self.space.slots, dtype=torch.bool)
-        slots[:, 0] = True
-        with torch.no_grad():
-            z = self.space.encode_slots(torch.from_numpy(x).float(), slots, ref, goal)
-        return z[torch.arange(k) % kp]
 
 
 def sample_of(scenario: Scenario, features: FeatureConfig, ego: int | None = None, goal: Goal | None = None,
@@ -391,4 +332,4 @@ def assemble_plan(sample: Sample, g: np.ndarray, states: np.ndarray, refined: np
         timings_ms=timings)
 
 
-__all__ = ["Goal", "Plan", "Planner", "ScenePlanner", "WarmStart", "assemble_plan", "goal_vector", "sample_of"]
+__all__ = ["Goal", "Plan", "Planner", "ScenePlanner", "assemble_plan", "goal_vector", "sample_of"]

@@ -5,8 +5,8 @@ calls from ``state`` (a :class:`PlanState`) and keeps nothing itself; the
 :class:`~flowplan.planner.online.OnlinePlanner` is the object a drive keeps, and builds each
 tick's state from the last tick's plan. Two kinds of content:
 
-- what changes the plan: the previous plan and the steps since it (the warm start's guess) and
-  the QP working sets it ended with (which change the solver's rounds, not its optimum);
+- the previous plan and the steps since it, for the QP working sets it ended with (which change
+  the solver's rounds, not its optimum);
 - memo caches (:class:`PlanCaches`) whose contents never change a plan: the map's
   ego-independent features and the lane index.
 """
@@ -55,16 +55,12 @@ class PlanCaches:
 class PlanState:
     """The input a plan takes from the drive it belongs to. ``previous``: the last plan of this
     drive's ego and ``steps`` the 0.1-s steps since it (None: there is none -- the first tick, a
-    new scene, a jump back in time); ``warm_start``: start the flow at this time on the path to
-    ``previous``'s ego plan (None: from noise) with ``warm_steps`` Euler steps (None: the adaptive
-    sampler; :class:`~flowplan.planner.planner.WarmStart`); ``carry_qp_rows``: each sample's QP
+    new scene, a jump back in time); ``carry_qp_rows``: each sample's QP
     starts its first working set with the rows ``previous`` ended with, moved on by ``steps``;
     ``caches``: the drive's :class:`PlanCaches`."""
 
     previous: object | None = None  # a Plan
     steps: int | None = None
-    warm_start: float | None = None
-    warm_steps: int | None = None
     carry_qp_rows: bool = True
     caches: PlanCaches = field(default_factory=PlanCaches)
 

@@ -35,31 +35,29 @@ def _velocity(out) -> tuple[torch.Tensor, torch.Tensor | None]:
     return out, None
 
 
-def _fixed_steps(field: Field, z0: torch.Tensor, steps: int, heun_step: bool, t0: float = 0.0) -> SampleResult:
-    """K equal steps of (1 - t0) / K from flow time t0: Euler (1 evaluation per step) or Heun (2)."""
+def _fixed_steps(field: Field, z0: torch.Tensor, steps: int, heun_step: bool) -> SampleResult:
+    """K equal steps of 1 / K from noise: Euler (1 evaluation per step) or Heun (2)."""
     if steps < 1:
         raise ValueError("steps must be >= 1")
-    if not 0.0 <= t0 < 1.0:
-        raise ValueError("t0 must be in [0, 1)")
     b = z0.shape[0]
     idx = torch.arange(b, device=z0.device)
     z = z0.clone()
-    dt = (1.0 - t0) / steps
+    dt = 1.0 / steps
     for k in range(steps):
-        t = torch.full((b,), t0 + k * dt, device=z0.device, dtype=z0.dtype)
+        t = torch.full((b,), k * dt, device=z0.device, dtype=z0.dtype)
         v, _ = _velocity(field(z, t, idx))
         if heun_step:
             v2, _ = _velocity(field(z + dt * v, t + dt, idx))
             v = 0.5 * (v + v2)
         z = z + dt * v
-    grid = torch.linspace(t0, 1, steps + 1, dtype=torch.float64)
+    grid = torch.linspace(0, 1, steps + 1, dtype=torch.float64)
     per_step = 2 if heun_step else 1
     return SampleResult(z, torch.full((b,), per_step * steps, dtype=torch.int64), [grid.clone() for _ in range(b)])
 
 
-def euler(field: Field, z0: torch.Tensor, steps: int, t0: float = 0.0) -> SampleResult:
-    """Euler-K: ``steps`` equal steps of (1 - t0) / K (t0 = 0: from noise)."""
-    return _fixed_steps(field, z0, steps, heun_step=False, t0=t0)
+def euler(field: Field, z0: torch.Tensor, steps: int) -> SampleResult:
+    """Euler-K: ``steps`` equal steps of 1 / K."""
+    return _fixed_steps(field, z0, steps, heun_step=False)
 
 
 def heun(field: Field, z0: torch.Tensor, steps: int) -> SampleResult:
@@ -68,21 +66,18 @@ def heun(field: Field, z0: torch.Tensor, steps: int) -> SampleResult:
 
 
 def adaptive_euler(field: Field, z0: torch.Tensor, *, eta: float = 0.1, eps_min: float = 0.01,
-                   max_nfe: int = 200, t0: float = 0.0) -> SampleResult:
+                   max_nfe: int = 200) -> SampleResult:
     """Variance-adaptive Euler (paper eq. step_size): eps_t = clip(eta / sigma, eps_min, 1 - t),
     per sample, with sigma = exp(log_sigma) from the same evaluation as v. Samples that
     reach t = 1 stop; the field is called only for the others. ``max_nfe`` bounds the
-    loop (a last step then jumps to t = 1). ``t0``: the flow time ``z0`` is at (0: noise;
-    a warm start passes a point on the path to a guess, see :class:`~flowplan.planner.WarmStart`)."""
+    loop (a last step then jumps to t = 1)."""
     if not (eta > 0 and 0 < eps_min <= 1):
         raise ValueError("need eta > 0 and 0 < eps_min <= 1")
-    if not 0.0 <= t0 < 1.0:
-        raise ValueError("t0 must be in [0, 1)")
     b = z0.shape[0]
     z = z0.clone()
-    t = torch.full((b,), float(t0), dtype=torch.float64, device=z0.device)
+    t = torch.zeros(b, dtype=torch.float64, device=z0.device)
     nfe = torch.zeros(b, dtype=torch.int64)
-    times: list[list[float]] = [[float(t0)] for _ in range(b)]
+    times: list[list[float]] = [[0.0] for _ in range(b)]
     active = torch.arange(b, device=z0.device)
     while len(active):
         v, log_sigma = _velocity(field(z[active], t[active].to(z0.dtype), active))

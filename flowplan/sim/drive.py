@@ -27,7 +27,6 @@ from flowplan.core.methods import BACKENDS, METHODS
 from flowplan.core.progress import progress as progress_bar
 from flowplan.data.sumo.network import SumoError
 from flowplan.data.sources import read_scenarios
-from flowplan.planner.online import OnlinePlanner, check_warm_start
 from flowplan.planner.registry import build_planner
 from flowplan.sim.metrics import aggregate, rollout_metrics
 from flowplan.sim.replay import AGENT_MODES, GOAL_MODES, NotDrivable, ReplaySim
@@ -58,9 +57,6 @@ class DriveConfig:
     workers: int = 1  # sumo: scenes driven in parallel (each in its own process)
     stride: int = 1  # replay: every stride-th scenario of the inputs (spread over shards)
     backend: str = "torch"  # of the flow methods: torch | torch-graph | onnx (the others run eager torch)
-    #: flow methods: start each tick's flow at this time from the previous tick's plan (None: from noise)
-    warm_start: float | None = None
-    warm_steps: int = 1  # with warm_start: Euler steps from it (0: the adaptive sampler)
     ray: RayConfig | None = None  # every scene a task on this Ray cluster (flowplan.core.cluster)
 
     @property
@@ -86,7 +82,6 @@ class DriveConfig:
             raise FlowplanError("--scenes must be >= 1")
         if self.backend not in BACKENDS:
             raise FlowplanError(f"--backend {self.backend!r}: one of {', '.join(BACKENDS)}")
-        check_warm_start(self.warm_start, self.warm_steps)
 
 
 class _Planners:
@@ -109,8 +104,6 @@ def _safe(name: str) -> str:
 
 
 def _drive_one(sim, planner, cfg: DriveConfig, path: Path, errors: Counter) -> Rollout | None:
-    if cfg.warm_start is not None:  # a fresh online planner per drive: its warm start is this drive's
-        planner = OnlinePlanner(planner, warm_start=cfg.warm_start, warm_steps=cfg.warm_steps)
     try:
         r = rollout(sim, planner, replan_every=cfg.replan_every, num_samples=cfg.samples, seed=cfg.seed)
     except FlowplanError as e:  # a planner that cannot plan a tick: counted, shown, never silent

@@ -45,14 +45,11 @@ def test_online_bench_rows_and_quality(tiny):
     from conftest import make_scenario
     from flowplan.bench.latency import ONLINE_MODES, bench_online, format_online
 
-    from flowplan.bench.latency import warm_mode
-
-    modes = (*ONLINE_MODES[:3], warm_mode(0.6, "torch", 1))
+    modes = ONLINE_MODES[:3]
     res = bench_online([make_scenario(seed=1), make_scenario(seed=2)], checkpoint=tiny[0], ticks=6, warmup=2,
                        modes=modes)
     assert res["scenes"] == 2 and [r["mode"] for r in res["rows"]] == [m[0] for m in modes]
-    cold, online, graph, warm = res["rows"]
-    assert warm["nfe"] == 1.0 and warm["dev"] > 0  # every timed tick warm-started: one step, another plan
+    cold, online, graph = res["rows"]
     assert all(np.isfinite(r["agents_ade"]) for r in res["rows"])
     # the caches change nothing but the QP's carried working set, to the solver's tolerance; the graph ~1e-6
     assert online["dev"] < 1e-5 and graph["dev"] < 1e-3

@@ -423,7 +423,7 @@ def test_clearance_rows_follow_a_slower_leader_and_yield_to_a_crossing_pedestria
 
 def test_shift_rows_moves_the_clearance_rows_on():
     q = QPRefiner(QPConfig(clearance=1.0), T)
-    R, g = T - 1, 7 * (T - 1)
+    g = 7 * (T - 1)
     rows = np.zeros(q.m, bool)
     rows[[g + 1, g + 4, g + 4 + 2, q.m - 1]] = True  # a goal row, clearance rows of points 1, 3 and T
     assert set(np.flatnonzero(q.shift_rows(rows, 2))) == {g + 1, g + 4, q.m - 3}

@@ -71,19 +71,3 @@ def test_seeded_sampling_is_deterministic():
     assert torch.equal(a.z, b.z) and torch.equal(a.nfe, b.nfe)
 
 
-def test_samplers_start_part_way_along_the_path():
-    """A warm start's point z_t0 on the straight path to z1 integrates from t0 to exactly z1."""
-    z0, z1 = torch.randn(3, 2, dtype=torch.float64), torch.randn(3, 2, dtype=torch.float64)
-    t0 = 0.6
-    zt = (1 - t0) * z0 + t0 * z1
-    for k in (1, 2):
-        r = euler(straight(z1), zt, k, t0=t0)
-        torch.testing.assert_close(r.z, z1, rtol=0, atol=1e-12)
-        torch.testing.assert_close(r.times[0], torch.linspace(t0, 1, k + 1, dtype=torch.float64))
-    # sigma 0.25, eta 0.1: steps of 0.4 from 0.6 -> one step to 1
-    r = adaptive_euler(lambda z, t, i: (straight(z1)(z, t, i), torch.full((len(i),), math.log(0.25))), zt, t0=t0)
-    torch.testing.assert_close(r.z, z1, rtol=0, atol=1e-12)
-    assert r.nfe.tolist() == [1, 1, 1] and r.times[0].tolist() == pytest.approx([0.6, 1.0])
-    for bad in (-0.1, 1.0):
-        with pytest.raises(ValueError, match="t0"):
-            euler(straight(z1), zt, 1, t0=bad)

@@ -54,8 +54,5 @@ def test_drive_cli_errors_are_one_line(tmp_path, capsys):
     assert main(["drive", "--sim", "replay", "--methods", "idm", "--out", str(tmp_path)]) == 2
     assert "--data" in capsys.readouterr().err
     assert main(["drive", "--sim", "replay", "--methods", "idm", "--data", "x", "--out", str(tmp_path),
-                 "--warm-steps", "1"]) == 2
-    assert "needs --warm-start" in capsys.readouterr().err
-    assert main(["drive", "--sim", "replay", "--methods", "idm", "--data", "x", "--out", str(tmp_path),
-                 "--warm-start", "1.5"]) == 2
-    assert "(0, 1)" in capsys.readouterr().err
+                 "--ticks", "0"]) == 2
+    assert "--ticks" in capsys.readouterr().err
