@@ -203,7 +203,7 @@ class ScenePlanner:
              seed: int | None = None, state: PlanState | None = None) -> Plan:
         """Plan for the SDC of a scenario (or a prepared sample). ``goal`` replaces the
         sample's goal (paper Fig. 3); ``seed`` fixes the sampler noise (bit-identical plans);
-        ``state`` what the drive carries from its last plan: its caches, and where it continues
+        ``state`` what the drive carries from its last plan: its caches and, where it continues
         that plan, the QP working sets."""
         if num_samples < 1:
             raise FlowplanError("num_samples must be >= 1")
