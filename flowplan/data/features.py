@@ -20,7 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from flowplan.core.constants import AGENT_RADIUS, FUTURE, HISTORY, NUM_AGENTS
+from flowplan.core.constants import AGENT_RADIUS, DT, FUTURE, HISTORY, NUM_AGENTS
 from flowplan.core.geometry import wrap_angle
 from flowplan.data.lanes import LaneIndex, Polyline, route_along
 from flowplan.data.types import ObjectType, Scenario, SignalState
@@ -229,6 +229,19 @@ class SkipCounter:
 
     def add(self, reason: str) -> None:
         self.counts[reason] += 1
+
+
+def context_constant_velocity(sample: Sample, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The context objects a sample observes now, the ego and boxes without a size left out:
+    their rows of ``ctx_history`` (M,) and their states (M, steps, 4) (:class:`State`, ego frame)
+    at constant velocity from the last history step, at t = dt .. steps dt (the agents' reference)."""
+    now = sample.ctx_history[:, -1].astype(np.float64)
+    ok = (np.asarray(sample.ctx_valid, bool) & np.asarray(sample.ctx_history_valid[:, -1], bool)
+          & (now[:, [AgentChannel.LENGTH, AgentChannel.WIDTH]] > 0).all(-1))
+    ok[0] = False
+    rows = np.flatnonzero(ok)
+    xy = now[rows, None, :2] + now[rows, None, 2:4] * (np.arange(1, steps + 1)[:, None] * DT)
+    return rows, np.concatenate([xy, np.broadcast_to(now[rows, None, 2:4], xy.shape)], -1)
 
 
 # ------------------------------------------------------------------ frames

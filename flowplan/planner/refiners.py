@@ -13,7 +13,7 @@ import numpy as np
 
 from flowplan.core.constants import DT
 from flowplan.core.geometry import heading_along
-from flowplan.data.features import AgentChannel, Sample, State
+from flowplan.data.features import AgentChannel, Sample, State, context_constant_velocity
 from flowplan.data.lanes import Polyline
 from flowplan.data.types import Scenario
 from flowplan.planner.state import PlanCaches
@@ -62,14 +62,10 @@ def predicted_obstacles(agents: np.ndarray, sample: Sample) -> tuple[Obstacles, 
     ctx = sample.ctx_history[:, -1].astype(np.float64)  # (C, 8) the last history step
     slot_ctx = np.asarray(sample.agents_ctx_index, np.int64)
     ok = sample.agents_valid.astype(bool) & (slot_ctx >= 0)
-    rest = np.asarray(sample.ctx_valid, bool) & np.asarray(sample.ctx_history_valid[:, -1], bool)
-    rest[0] = False  # the ego
-    rest[slot_ctx[ok]] = False
-    rest = np.flatnonzero(rest)
     tf = agents.shape[2]
-    ahead = np.arange(1, tf + 1)[:, None] * DT
-    cv = np.concatenate([ctx[rest, None, :2] + ctx[rest, None, 2:4] * ahead,
-                         np.broadcast_to(ctx[rest, None, 2:4], (len(rest), tf, 2))], -1)  # (R, Tf, 4)
+    rest, cv = context_constant_velocity(sample, tf)  # (R,), (R, Tf, 4)
+    others = ~np.isin(rest, slot_ctx[ok])
+    rest, cv = rest[others], cv[others]
     rows = np.concatenate([np.maximum(slot_ctx, 0), rest])
     still = np.arctan2(ctx[rows, AgentChannel.SIN_H], ctx[rows, AgentChannel.COS_H])
     soon = np.arange(tf) < round(CONTEXT_HORIZON / DT)

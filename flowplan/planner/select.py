@@ -45,7 +45,7 @@ import numpy as np
 from flowplan.core.comfort import comfortable, path_headings
 from flowplan.core.constants import DT, STOPPED
 from flowplan.core.geometry import box_corners, boxes_overlap, heading_along
-from flowplan.data.features import AgentChannel, from_ego_frame
+from flowplan.data.features import AgentChannel, context_constant_velocity, from_ego_frame
 from flowplan.data.lanes import Polyline, RoadEdges
 
 
@@ -133,14 +133,10 @@ def _others(agents: np.ndarray, sample, steps: int) -> tuple[np.ndarray, np.ndar
     h_now = np.arctan2(ctx[:, AgentChannel.SIN_H], ctx[:, AgentChannel.COS_H])
     rows = np.asarray(sample.agents_ctx_index, np.int64)[:n]
     predicted = np.asarray(sample.agents_valid, bool)[:n] & (rows >= 0)
-    rest = np.asarray(sample.ctx_valid, bool) & sample.ctx_history_valid[:, -1] & (size > 0).all(-1)
-    rest[0] = False
-    t = np.arange(1, steps + 1) * DT
-    cv = ctx[rest, None, :2] + ctx[rest, None, 2:4] * t[:, None]  # (M', S, 2)
-    xy = np.concatenate([agents[:, predicted, :steps, :2], np.broadcast_to(cv, (k,) + cv.shape)], 1)
-    v = np.concatenate([agents[:, predicted, :steps, 2:4],
-                        np.broadcast_to(ctx[rest, None, 2:4], (k, int(rest.sum()), steps, 2))], 1)
-    rows_all = np.concatenate([rows[predicted], np.nonzero(rest)[0]])
+    rest, cv = context_constant_velocity(sample, steps)  # (M',), (M', S, 4)
+    xy = np.concatenate([agents[:, predicted, :steps, :2], np.broadcast_to(cv[..., :2], (k,) + cv.shape[:2] + (2,))], 1)
+    v = np.concatenate([agents[:, predicted, :steps, 2:4], np.broadcast_to(cv[..., 2:], (k,) + cv.shape[:2] + (2,))], 1)
+    rows_all = np.concatenate([rows[predicted], rest])
     h = heading_along(v, h_now[rows_all][None, :, None])
     length = np.broadcast_to(size[rows_all, None, 0], h.shape)
     width = np.broadcast_to(size[rows_all, None, 1], h.shape)

@@ -37,7 +37,9 @@ def test_obstacles_are_the_agents_each_sample_predicts_then_the_others_at_consta
     sample = make_sample(make_scenario(num_agents=9, seed=3), 0, FEATURES)
     ok = sample.agents_valid.astype(bool) & (sample.agents_ctx_index >= 0)
     assert ok.any() and not ok.all()  # filled and empty slots
-    rest = sample.ctx_valid.astype(bool) & sample.ctx_history_valid[:, -1].astype(bool)
+    now = sample.ctx_history[:, -1]
+    rest = (sample.ctx_valid.astype(bool) & sample.ctx_history_valid[:, -1].astype(bool)
+            & (now[:, [AgentChannel.LENGTH, AgentChannel.WIDTH]] > 0).all(-1))
     rest[0] = False
     rest[sample.agents_ctx_index[ok]] = False
     rest = np.flatnonzero(rest)
