@@ -44,16 +44,21 @@ def test_ray_preprocess_equals_local_when_a_node_dies(tmp_path, ray_cluster, nod
     data = tmp_path / "data"
     write_scenarios(data / "part.tfrecord", [make_scenario(num_agents=8, seed=i) for i in range(60)])
     local = preprocess([data], tmp_path / "local", FEATURES, workers=1, records_per_unit=5, progress=False)
-    killer = node_killer(ray_cluster)  # a third node, killed once it runs a unit
-    killer.start()
-    try:
-        remote = preprocess([data], tmp_path / "ray", FEATURES, records_per_unit=5, progress=False,
-                            ray=RayConfig(ray_cluster, inflight=6))
-    finally:
-        killer.stop()
-    cluster = remote.pop("cluster")
-    assert killer.killed is not None, "no unit ran on the added node"
-    assert cluster["failures"] >= 1 and remote == local
-    a, b = _files(tmp_path / "local"), _files(tmp_path / "ray")
-    assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
-    assert sum(cluster["per_node"].values()) == 12  # each unit written once
+    for attempt in range(3):  # on a busy machine the others may take every unit first: add another node
+        out = tmp_path / f"ray-{attempt}"
+        killer = node_killer(ray_cluster)  # one more node, killed once it runs a unit
+        killer.start()
+        try:
+            remote = preprocess([data], out, FEATURES, records_per_unit=5, progress=False,
+                                ray=RayConfig(ray_cluster, inflight=6))
+        finally:
+            killer.stop()
+        cluster = remote.pop("cluster")
+        assert remote == local
+        a, b = _files(tmp_path / "local"), _files(out)
+        assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
+        assert sum(cluster["per_node"].values()) == 12  # each unit written once
+        if killer.killed is not None:
+            break
+    assert killer.killed is not None, "no unit ran on an added node in 3 runs"
+    assert cluster["failures"] >= 1
