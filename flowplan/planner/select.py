@@ -7,9 +7,10 @@ agents standing in for the world:
 
     score = no_collision x drivable x on_route x (w_p progress + w_t ttc + w_c comfort) / sum(w)
 
-- no_collision: 0 if the ego's box overlaps another object's within ``horizon_s`` while the
-  ego moves (faster than the metrics' ``STOPPED``) and the object is not behind it (a hit from
-  behind is not the ego's fault). The objects: the sample's predicted agents (the model predicts
+- no_collision: 0 if the ego's box overlaps another object's within ``horizon_s`` and, where
+  that contact begins, the ego moves (faster than the metrics' ``STOPPED``) and the object is
+  not behind it (a hit from behind is not the ego's fault; the metrics judge a collision where
+  it begins, too). The objects: the sample's predicted agents (the model predicts
   the nearest few, within 10 m now) and every object the model sees -- the predicted ones
   included, a second guess beside the network's -- at constant velocity from its state now;
 - drivable: 0 if a corner of the ego's box lies more than ``margin_m`` beyond the road edges
@@ -156,6 +157,17 @@ def _overlapping(a: np.ndarray, a_centre: np.ndarray, a_radius: np.ndarray, b: n
     return out
 
 
+def _at_fault(hit: np.ndarray, moving: np.ndarray, behind: np.ndarray) -> np.ndarray:
+    """(K,) whether a proposal's first contact (K, M, S) with some object is its own doing: the ego
+    moves then and the object is not behind it. Judged where the contact begins, as the metrics
+    judge a collision: a car that runs into the ego from behind has its centre past the ego's
+    rear a few steps later, and a contact that began from behind stays the other's."""
+    first = np.argmax(hit, axis=2)[..., None]  # (K, M, 1) the first step of each contact
+    begins = np.take_along_axis(hit, first, 2)[..., 0]
+    own = np.take_along_axis(np.broadcast_to(moving, hit.shape) & ~behind, first, 2)[..., 0]
+    return (begins & own).any(1)
+
+
 def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarray, edges: RoadEdges | None,
                   route: np.ndarray | None, cfg: SelectConfig = SelectConfig(),
                   source: np.ndarray | None = None) -> Scored:
@@ -190,8 +202,8 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
         if close.any():
             i = np.nonzero(close)
             over[i] = boxes_overlap(boxes[i[0], i[2]], ab[i])
-        no_col = 1.0 - (over & moving & ~behind).any((1, 2))
-        ttc = 1.0 - (close & moving & ~behind).any((1, 2))
+        no_col = 1.0 - _at_fault(over, moving, behind)
+        ttc = 1.0 - _at_fault(close, moving, behind)
 
     # the road edges and the route judge a path: a sample's over its first horizon_s, and a slowed
     # variant (a prefix of its sample's path) has its sample's verdict -- judged over the stretch it

@@ -124,3 +124,22 @@ def test_a_slowed_variant_is_judged_on_its_samples_path():
     # is what is judged, so every variant of it loses with it, and the straight sample's win
     assert s.drivable.tolist() == [0.0, 1.0] * 5 and s.on_route.tolist() == [0.0, 1.0] * 5
     assert s.selected == 1 and s.best == 1
+
+
+def test_a_car_that_runs_into_the_ego_from_behind_is_not_the_egos_doing():
+    # a car 20 m behind at 10 m/s (not predicted: beyond 10 m) catches a 2-m/s ego within 4 s; a
+    # few steps into the contact its centre is past the ego's rear, but the contact began behind
+    sc = road_scene(agents=[(-20.0, 0.0, 10.0, 1)], ego_speed=2.0)
+    sample = sample_of(sc, FEATURE_PRESETS["cpu-small"])
+    edges = RoadEdges.of(sc.map, LaneIndex(sc.map))
+    assert not sample.agents_valid.any()
+    ego = np.stack([0.25 * _ego(0.0), 0.25 * _ego(0.0)])  # 2 m/s
+    s = score_samples(ego, np.zeros((2, sample.agents_valid.shape[0], 80, 4)), sample, np.array([16.0, 0.0]), edges,
+                      None)
+    assert s.no_collision.tolist() == [1.0, 1.0] and s.ttc.tolist() == [1.0, 1.0]
+    # the same car ahead of the ego, standing: the ego drives into it
+    sc = road_scene(agents=[(12.0, 0.0, 0.0, 1)], ego_speed=2.0)
+    sample = sample_of(sc, FEATURE_PRESETS["cpu-small"])
+    s = score_samples(ego, np.zeros((2, sample.agents_valid.shape[0], 80, 4)), sample, np.array([16.0, 0.0]), edges,
+                      None)
+    assert s.no_collision.tolist() == [0.0, 0.0]
