@@ -24,8 +24,10 @@ agents standing in for the world:
   objects within ``horizon_s`` (the ego would close on it within ``ttc_s``);
 - comfort: the plan passes nuPlan's comfort bounds (:func:`~flowplan.core.comfort.comfortable`).
 
-Ties (within 1e-6) go to the sample whose end is nearest the goal, the planner's choice without
-a selector.
+Ties (within 1e-6) go to the proposal whose at-fault contact comes latest -- where every
+proposal scores 0 because each hits something, the one that hits last, which leaves the next
+ticks the most time -- then to the one whose end is nearest the goal, the planner's choice
+without a selector.
 
 The proposals are the K samples and, for each, the same path driven slower (``slowdowns``: a
 fraction of the sample's own speed, reached by braking at up to b m/s^2 from its speed now; a
@@ -158,14 +160,16 @@ def _overlapping(a: np.ndarray, a_centre: np.ndarray, a_radius: np.ndarray, b: n
 
 
 def _at_fault(hit: np.ndarray, moving: np.ndarray, behind: np.ndarray) -> np.ndarray:
-    """(K,) whether a proposal's first contact (K, M, S) with some object is its own doing: the ego
-    moves then and the object is not behind it. Judged where the contact begins, as the metrics
-    judge a collision: a car that runs into the ego from behind has its centre past the ego's
-    rear a few steps later, and a contact that began from behind stays the other's."""
+    """(K,) the step of a proposal's first contact (K, M, S) with some object that is its own
+    doing -- the ego moves then and the object is not behind it -- or S where there is none.
+    Judged where the contact begins, as the metrics judge a collision: a car that runs into the
+    ego from behind has its centre past the ego's rear a few steps later, and a contact that
+    began from behind stays the other's."""
+    steps = hit.shape[2]
     first = np.argmax(hit, axis=2)[..., None]  # (K, M, 1) the first step of each contact
     begins = np.take_along_axis(hit, first, 2)[..., 0]
     own = np.take_along_axis(np.broadcast_to(moving, hit.shape) & ~behind, first, 2)[..., 0]
-    return (begins & own).any(1)
+    return np.where(begins & own, first[..., 0], steps).min(1)
 
 
 def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarray, edges: RoadEdges | None,
@@ -185,6 +189,7 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
     boxes = box_corners(ego, heads, np.full((k, t), ego_len), np.full((k, t), ego_wid))  # (K, T, 4, 2)
 
     no_col, ttc = np.ones(k), np.ones(k)
+    contact = np.full(k, steps)  # the step of each proposal's first at-fault contact (none: steps)
     ab, centres, filled = _others(agents, sample, steps)
     if filled.any():
         ab, centres = ab[:, filled], centres[:, filled]  # (K, M, S, 4, 2), (K, M, S, 2)
@@ -202,8 +207,9 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
         if close.any():
             i = np.nonzero(close)
             over[i] = boxes_overlap(boxes[i[0], i[2]], ab[i])
-        no_col = 1.0 - _at_fault(over, moving, behind)
-        ttc = 1.0 - _at_fault(close, moving, behind)
+        contact = _at_fault(over, moving, behind)
+        no_col = (contact >= steps).astype(np.float64)
+        ttc = (_at_fault(close, moving, behind) >= steps).astype(np.float64)
 
     # the road edges and the route judge a path: a sample's over its first horizon_s, and a slowed
     # variant (a prefix of its sample's path) has its sample's verdict -- judged over the stretch it
@@ -237,6 +243,7 @@ def score_samples(ego: np.ndarray, agents: np.ndarray, sample, goal_xy: np.ndarr
     score = no_col * drivable * on_route * (cfg.w_progress * progress + cfg.w_ttc * ttc + cfg.w_comfort * comfy) / w
     to_goal = np.linalg.norm(ego[:, -1] - np.asarray(goal_xy, np.float64)[None], axis=1)
     top = np.nonzero(score >= score.max() - 1e-6)[0]
+    top = top[contact[top] == contact[top].max()]  # where every proposal hits: the latest contact
     best_i = int(top[np.argmin(to_goal[top])])
     sel = int(source[best_i])
     return Scored(score, no_col, drivable, on_route, progress, ttc, comfy, best_i, sel, ego[best_i])

@@ -143,3 +143,13 @@ def test_a_car_that_runs_into_the_ego_from_behind_is_not_the_egos_doing():
     s = score_samples(ego, np.zeros((2, sample.agents_valid.shape[0], 80, 4)), sample, np.array([16.0, 0.0]), edges,
                       None)
     assert s.no_collision.tolist() == [0.0, 0.0]
+
+
+def test_where_every_proposal_hits_the_one_that_hits_last_is_chosen():
+    sc, sample, edges = _scene(x=12.0, v=0.0)  # a car standing 12 m ahead (not predicted)
+    assert not sample.agents_valid.any()
+    ego = np.stack([_ego(0.0), 0.5 * _ego(0.0), 0.25 * _ego(0.0)])  # 8, 4 and 2 m/s: all reach it
+    s = score_samples(ego, np.zeros((3, sample.agents_valid.shape[0], 80, 4)), sample, np.array([64.0, 0.0]), edges,
+                      None)
+    assert s.no_collision.tolist() == [0.0, 0.0, 0.0] and s.score.tolist() == [0.0, 0.0, 0.0]
+    assert s.selected == 2  # not the sample nearest the goal, which hits first
