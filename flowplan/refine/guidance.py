@@ -28,9 +28,8 @@ class GuidanceConfig:
     #: mean squared distance to the sampled plan (as the QP's tracking term): keeps the guided plan
     #: the model's; without it the covariant steps slid whole plans along the velocity direction
     w_track: float = 100.0
-    #: 3 covariant iterations (~1 ms each here) cost what the flow planner's QP costs per
-    #: trajectory (3.2 vs 2.7 ms in bench_guidance, ~3.1 vs 3.5 ms inside plan()), so both methods
-    #: spend the same time after sampling (the paper's time-matching)
+    #: covariant iterations per plan (0.6-0.9 ms each in bench_guidance, docs/baselines.md); a
+    #: count, not a time budget, so seeded plans stay bit-identical
     max_iters: int = 3
     min_speed: float = PAPER_LIMITS.min_speed
 
