@@ -5,16 +5,22 @@ node, one CPU each) and measures, on this machine,
 
 1. preprocess: the shared real WOMD records repeated to ``--real-copies`` scenes;
 2. drive: log replay with IDM agents of ``--drive-scenes`` generated scenes (``--drive-data``,
-   else generated here; half from each of its first two files), methods idm and
-   constant-velocity;
+   else generated here; the first half of them from its first file, the rest from its second),
+   methods idm and constant-velocity;
 
-each as two local runs side by side, one per half of the work (the nodes' local throughputs,
-both busy at once on this machine's cores, as in the cluster), and as ``--ray`` runs over all of
-it on the warm cluster; and 3. every unit's worker resident memory over the preprocess run (the
-first and last unit of each worker process, and the peak). The target (issue 34): cluster
-throughput >= 0.9 x the sum of the nodes' local throughputs, with the same outputs.
+each as two local runs side by side, one per half of the work, each process warmed by a small
+run of its own (the nodes' local throughputs, both busy at once on this machine's cores, as in
+the cluster; no Ray service running), and as one ``--ray`` run over all of it on the warm
+cluster, and 3. every unit's worker resident memory over the preprocess
+run (the first and last unit of each worker process, and the peak). This machine's speed drifts
+between runs minutes apart, so each command runs locally before the cluster starts and again
+after it stops, and the
+``--ray`` throughput is compared with the mean of the two local ones around it. The target
+(issue 34): cluster throughput >= 0.9 x the sum of the nodes' local throughputs, with the same
+outputs. ``busy`` is the share of the two workers' time the ``--ray`` run kept them working (the
+rest: the last units' tail, and handing units out).
 
-    python benchmarks/bench_cluster.py [--real-copies 1000] [--drive-scenes 40] [--json OUT]
+    python benchmarks/bench_cluster.py [--real-copies 4000] [--drive-scenes 80] [--json OUT]
 """
 
 from __future__ import annotations
@@ -42,13 +48,30 @@ def _real_input(root: Path, copies: int, name: str = "real") -> Path:
     return root / name
 
 
-def _drive_data(root: Path, given: Path | None, scenes: int) -> Path:
-    if given is not None:
-        return given
-    from flowplan.data.sumo.generate import GenerateConfig, generate
+def _drive_halves(root: Path, given: Path | None, scenes: int) -> list[Path]:
+    """Two files of ``scenes // 2`` scenario records each: the first records of the first two
+    files of ``given`` (default: scenes generated here)."""
+    from flowplan.data.womd.tfrecord import TFRecordWriter, iter_records
 
-    generate(GenerateConfig(out=root / "gen", scenarios=scenes, seed=11, workers=2), progress=False)
-    return root / "gen"
+    if given is None:
+        from flowplan.data.sumo.generate import GenerateConfig, generate
+
+        given = root / "gen"  # 4 files (one per network kind) of scenes / 2 each
+        generate(GenerateConfig(out=given, scenarios=2 * scenes, seed=11, workers=2), progress=False)
+    halves = []
+    for i, src in enumerate(sorted(given.glob("*.tfrecord"))[:2]):
+        out = root / "drive" / f"half-{i}.tfrecord"
+        with TFRecordWriter(out) as w:
+            n = 0
+            for _, data in iter_records(src):
+                if n == scenes // 2:
+                    break
+                w.write(data)
+                n += 1
+        if n < scenes // 2:
+            raise SystemExit(f"{src} holds {n} scenes, fewer than --drive-scenes / 2 = {scenes // 2}")
+        halves.append(out)
+    return halves
 
 
 def _memory(tasks: list[dict]) -> dict:
@@ -60,18 +83,20 @@ def _memory(tasks: list[dict]) -> dict:
                         for pid, ts in by_pid.items()]}
 
 
-def _timed(fn, kwargs: dict, queue) -> None:
+def _timed(fn, warm: dict, kwargs: dict, queue) -> None:
+    fn(**warm)  # as the cluster's workers are: imports done, compiled code loaded
     t = time.perf_counter()
     fn(**kwargs)
     queue.put(time.perf_counter() - t)
 
 
-def _side_by_side(fn, jobs: list[dict]) -> list[float]:
+def _side_by_side(fn, warm: list[dict], jobs: list[dict]) -> list[float]:
     """Run ``fn(**job)`` for every job at once, each in its own process (as the cluster's nodes
-    run at once on this machine's cores); the wall time of each."""
+    run at once on this machine's cores) after a small ``warm`` run of its own; the wall time of
+    each job."""
     ctx = mp.get_context("spawn")
     queues = [ctx.Queue() for _ in jobs]
-    procs = [ctx.Process(target=_timed, args=(fn, job, q)) for job, q in zip(jobs, queues)]
+    procs = [ctx.Process(target=_timed, args=(fn, w, job, q)) for w, job, q in zip(warm, jobs, queues)]
     for p in procs:
         p.start()
     walls = [q.get() for q in queues]
@@ -80,73 +105,142 @@ def _side_by_side(fn, jobs: list[dict]) -> list[float]:
     return walls
 
 
+def _busy(tasks: list[dict], wall: float, cpus: int = 2) -> float:
+    return sum(t["wall_s"] for t in tasks) / (cpus * wall)
+
+
+def _row(work: str, unit: str, local: list[list[float]], ray: float, busy: float, identical: bool) -> dict:
+    sums = [sum(x) for x in local]
+    mean = sum(sums) / len(sums)
+    return {"work": work, "unit": unit, "local_nodes": [[round(x, 2) for x in run] for run in local],
+            "local_sum_mean": mean, "ray_2_nodes": ray, "ratio_to_sum": ray / mean, "busy": busy,
+            "identical": identical}
+
+
+class _Preprocess:
+    """The preprocess row: its inputs, its local runs and its ``--ray`` run."""
+
+    def __init__(self, root: Path, copies: int):
+        self.root, self.copies = root, copies
+        self.real = _real_input(root, copies)
+        self.warm = _real_input(root, 16, "warm")
+        self.records = [min(64, copies - 64 * j) for j in range(-(-copies // 64))]  # per unit
+        self.local_runs: list[list[float]] = []
+
+    def local(self) -> None:
+        from flowplan.data.preprocess import preprocess
+
+        tag = len(self.local_runs)
+        warm = [dict(paths=[self.warm], cache=self.root / f"c-warm-{tag}-{i}", progress=False, records_per_unit=4)
+                for i in range(2)]
+        walls = _side_by_side(preprocess, warm, [dict(paths=[self.real], cache=self.root / f"c-local-{tag}-{i}",
+                                                      workers=1, progress=False, shard=(i, 2)) for i in range(2)])
+        self.local_runs.append([sum(self.records[i::2]) / w for i, w in enumerate(walls)])
+
+    def ray(self, address: str) -> None:
+        from flowplan.core.cluster import RayConfig
+        from flowplan.data.preprocess import preprocess
+
+        ray = RayConfig(address)
+        preprocess([self.warm], self.root / "c-warm-ray", progress=False, ray=ray, records_per_unit=4)
+        t = time.perf_counter()
+        summary = preprocess([self.real], self.root / "c-ray", workers=1, progress=False, ray=ray)
+        self.wall, self.tasks = time.perf_counter() - t, summary["cluster"]["tasks"]
+
+    def row(self) -> dict:
+        def local_shard(name):  # each shard is in exactly one of the two local halves
+            (where,) = [self.root / f"c-local-0-{i}" / "shards" / name for i in range(2)
+                        if (self.root / f"c-local-0-{i}" / "shards" / name).exists()]
+            return where
+
+        same = all((local_shard(p.name) / f.name).read_bytes() == f.read_bytes()
+                   for p in (self.root / "c-ray" / "shards").iterdir() for f in p.iterdir())
+        return _row(f"preprocess, real WOMD ({self.copies} scenes)", "scenes/s", self.local_runs,
+                    self.copies / self.wall, _busy(self.tasks, self.wall), same)
+
+
+def _count(report: dict) -> int:
+    return sum(len(rows) for rows in report["per_rollout"].values())
+
+
+class _Drive:
+    """The drive row: two files of half the scenes each, local runs of one file each side by
+    side, and one ``--ray`` run over both."""
+
+    def __init__(self, root: Path, given: Path | None, scenes: int):
+        self.root = root
+        self.halves = _drive_halves(root, given, scenes)
+        self.warm = self.halves[0].parent / "warm"
+        self.warm.mkdir()
+        shutil.copy(self.halves[0], self.warm / "half-0.tfrecord")
+        self.cfg = dict(sim="replay", methods=("idm", "constant-velocity"), agents="idm", scenes=None)
+        self.local_runs: list[list[float]] = []
+
+    def local(self) -> None:
+        from flowplan.sim.drive import DriveConfig, drive
+
+        tag = len(self.local_runs)
+        warm = [dict(cfg=DriveConfig(out=self.root / f"d-warm-{tag}-{i}", data=(str(self.warm),),
+                                     **{**self.cfg, "scenes": 4}), progress=False) for i in range(2)]
+        outs = [self.root / f"d-local-{tag}-{i}" for i in range(2)]
+        walls = _side_by_side(drive, warm, [dict(cfg=DriveConfig(out=o, data=(str(f),), **self.cfg), progress=False)
+                                            for o, f in zip(outs, self.halves)])
+        reports = [json.loads((o / "metrics.json").read_text())["groups"]["replay-idm"] for o in outs]
+        self.local_runs.append([_count(r) / w for r, w in zip(reports, walls)])
+        self.local_reports = reports
+
+    def ray(self, address: str) -> None:
+        from flowplan.core.cluster import RayConfig
+        from flowplan.sim.drive import DriveConfig, drive
+
+        ray = RayConfig(address)
+        drive(DriveConfig(out=self.root / "d-warm-ray", data=(str(self.warm),), ray=ray, **{**self.cfg, "scenes": 4}),
+              progress=False)
+        t = time.perf_counter()
+        self.report = drive(DriveConfig(out=self.root / "d-ray", data=tuple(str(f) for f in self.halves), ray=ray,
+                                        **self.cfg), progress=False)
+        self.wall = time.perf_counter() - t
+
+    def row(self) -> dict:
+        n, rep = _count(self.report), self.report
+        same = n == sum(_count(r) for r in self.local_reports) and all(
+            a["per_rollout"][m][s]["score"] == rep["per_rollout"][m][s]["score"]
+            for a in self.local_reports for m in a["per_rollout"] for s in a["per_rollout"][m])
+        return _row(f"drive, replay IDM agents ({n} drives)", "drives/s", self.local_runs, n / self.wall,
+                    _busy(rep["cluster"]["tasks"], self.wall), same)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--real-copies", type=int, default=1000)
+    ap.add_argument("--real-copies", type=int, default=4000)
     ap.add_argument("--drive-data", type=Path, default=None, help="a folder of WOMD Scenario files to replay "
                                                                    "(default: generated); its first two files are used")
-    ap.add_argument("--drive-scenes", type=int, default=40)
+    ap.add_argument("--drive-scenes", type=int, default=80)
     ap.add_argument("--json", type=Path, default=REPO / "benchmarks" / "results" / "cluster.json")
     args = ap.parse_args()
 
-    from flowplan.core.cluster import RayConfig, local_cluster
+    from flowplan.core.cluster import local_cluster
     from flowplan.core.machine import cpu_info
-    from flowplan.data.preprocess import preprocess
-    from flowplan.sim.drive import DriveConfig, drive
 
     root = Path(tempfile.mkdtemp(prefix="bench-cluster-"))
-    rows, memory = [], {}
     try:
-        real = _real_input(root, args.real_copies)
-        files = sorted(str(p) for p in _drive_data(root, args.drive_data, args.drive_scenes).glob("*.tfrecord"))[:2]
-        half = args.drive_scenes // 2
-        cfg = dict(sim="replay", methods=("idm", "constant-velocity"), agents="idm", scenes=half)
-        # each node's local throughput, both nodes busy at once: half the work each
-        pre = _side_by_side(preprocess, [dict(paths=[real], cache=root / f"c-local-{i}", workers=1, progress=False,
-                                              shard=(i, 2)) for i in range(2)])
-        drv = _side_by_side(drive, [dict(cfg=DriveConfig(out=root / f"d-local-{i}", data=(f,), **cfg), progress=False)
-                                    for i, f in enumerate(files)])
-        n_drives = 2 * len(cfg["methods"]) * half
-        records = [min(64, args.real_copies - 64 * j) for j in range(-(-args.real_copies // 64))]  # per unit
-        local_pre = [sum(records[i::2]) / w for i, w in enumerate(pre)]
-        local_drive = [len(cfg["methods"]) * half / w for w in drv]
+        work = [_Preprocess(root, args.real_copies), _Drive(root, args.drive_data, args.drive_scenes)]
+        for w in work:  # before the cluster starts: its services would share the cores
+            w.local()
         with local_cluster(nodes=2, cpus=1) as address:
-            ray = RayConfig(address)
-            # the workers start (and import what each command needs) on a small run first
-            preprocess([_real_input(root, 16, "warm")], root / "c-warm", progress=False, ray=ray, records_per_unit=4)
-            t = time.perf_counter()
-            summary = preprocess([real], root / "c-ray", workers=1, progress=False, ray=ray)
-            ray_pre = args.real_copies / (time.perf_counter() - t)
-            memory = _memory(summary["cluster"]["tasks"])
-            drive(DriveConfig(out=root / "d-warm", data=(files[0],), ray=ray, **{**cfg, "scenes": 4}), progress=False)
-            reports = []
-            t = time.perf_counter()
-            for i, f in enumerate(files):  # one run per file (as the local halves), the files' scenes on both nodes
-                reports.append(drive(DriveConfig(out=root / f"d-ray-{i}", data=(f,), ray=ray, **cfg), progress=False))
-            ray_drive = n_drives / (time.perf_counter() - t)
-        local_rep = [json.loads((root / f"d-local-{i}" / "metrics.json").read_text())["groups"]["replay-idm"]
-                     for i in range(len(files))]
-        def local_shard(name):  # each shard is in exactly one of the two local halves
-            (where,) = [root / f"c-local-{i}" / "shards" / name for i in range(2)
-                        if (root / f"c-local-{i}" / "shards" / name).exists()]
-            return where
-
-        same_cache = all((local_shard(p.name) / f.name).read_bytes() == f.read_bytes()
-                         for p in (root / "c-ray" / "shards").iterdir() for f in p.iterdir())
-        same_drive = all(a["per_rollout"][m][s]["score"] == b["per_rollout"][m][s]["score"]
-                         for a, b in zip(local_rep, reports) for m in a["per_rollout"] for s in a["per_rollout"][m])
-        rows = [{"work": f"preprocess, real WOMD ({args.real_copies} scenes)", "unit": "scenes/s",
-                 "local_nodes": [round(x, 1) for x in local_pre], "ray_2_nodes": ray_pre,
-                 "ratio_to_sum": ray_pre / sum(local_pre), "identical": same_cache},
-                {"work": f"drive, replay IDM agents ({n_drives} drives)", "unit": "drives/s",
-                 "local_nodes": [round(x, 2) for x in local_drive], "ray_2_nodes": ray_drive,
-                 "ratio_to_sum": ray_drive / sum(local_drive), "identical": same_drive}]
+            for w in work:
+                w.ray(address)
+        for w in work:
+            w.local()
+        rows = [w.row() for w in work]
+        memory = _memory(work[0].tasks)
     finally:
         shutil.rmtree(root, ignore_errors=True)
-    print(f"{'work':<44}{'local, per node':>18}{'ray, 2 nodes':>14}{'/ sum':>7}{'same':>6}")
+    print(f"{'work':<44}{'local, per node (before; after)':>34}{'ray, 2 nodes':>14}{'/ sum':>7}{'busy':>6}{'same':>6}")
     for r in rows:
-        per = " + ".join(f"{x:g}" for x in r["local_nodes"])
-        print(f"{r['work']:<44}{per:>18}{r['ray_2_nodes']:>14.2f}{r['ratio_to_sum']:>7.2f}{str(r['identical']):>6}")
+        per = "; ".join(" + ".join(f"{x:g}" for x in run) for run in r["local_nodes"])
+        print(f"{r['work']:<44}{per:>34}{r['ray_2_nodes']:>14.2f}{r['ratio_to_sum']:>7.2f}{r['busy']:>6.2f}"
+              f"{str(r['identical']):>6}")
     for w in memory.get("workers", []):
         print(f"worker {w['pid']}: {w['units']} units, RSS {w['first_rss_mb']} -> {w['last_rss_mb']} MB, "
               f"peak {w['peak_rss_mb']} MB")
