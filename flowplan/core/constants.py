@@ -31,13 +31,15 @@ class VehicleLimits:
     a_lim: m/s^2 on |tangential acceleration| (on braking when ``accel_lim`` is set);
     accel_lim: m/s^2 on speeding up (None: a_lim); w_lim: rad/s on |yaw rate|; lat_lim: m/s^2
     on |lateral acceleration| (None: only the yaw rate); min_speed: m/s below which yaw rate
-    and curvature are ill-posed and skipped."""
+    and curvature are ill-posed and skipped; max_curvature: 1/m on |curvature|, the tightest
+    turn the car can steer at any speed (None: none)."""
 
     a_lim: float = 6.0
     w_lim: float = 0.3
     min_speed: float = 0.5
     accel_lim: float | None = None
     lat_lim: float | None = None
+    max_curvature: float | None = None
 
 
 #: the paper's limits (section V-A): a_lim = 6.0 m/s^2, w_lim = 0.3 rad/s. The evaluation's
@@ -45,10 +47,11 @@ class VehicleLimits:
 PAPER_LIMITS = VehicleLimits()
 
 #: named limit sets for the refinement. ``default``: nuPlan's comfort bounds (closed_loop.md):
-#: braking 4.05 and speeding up 2.40 m/s^2, yaw rate 0.95 rad/s, lateral acceleration 4.89 m/s^2.
+#: braking 4.05 and speeding up 2.40 m/s^2, yaw rate 0.95 rad/s, lateral acceleration 4.89 m/s^2,
+#: and the curvature the simulated car steers at most (0.3 1/m, Waymax's bicycle model).
 #: The paper's 0.3 rad/s is exceeded at 8 % of the moving steps of the recorded SUMO egos (p99
 #: 2.1 rad/s) and by an ordinary urban turn (5 m/s on a 10 m radius is 0.5 rad/s), so a plan held
 #: to it cannot follow the road through a junction; the comfort bounds are what a driven plan is
 #: scored against.
 VEHICLE_LIMITS = {"paper": PAPER_LIMITS,
-                  "default": VehicleLimits(a_lim=4.05, w_lim=0.95, accel_lim=2.40, lat_lim=4.89)}
+                  "default": VehicleLimits(a_lim=4.05, w_lim=0.95, accel_lim=2.40, lat_lim=4.89, max_curvature=0.3)}

@@ -90,29 +90,40 @@ def _fill_directions(v, moving, fx, fy, out):
         out[k, 0], out[k, 1] = v[j, 0] / sp, v[j, 1] / sp
 
 
-def car_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray, max_turn: float = np.pi) -> np.ndarray:
+def car_directions(v: np.ndarray, moving: np.ndarray, fallback: np.ndarray, max_turn: float = np.pi,
+                   curvature_dt: float = -1.0) -> np.ndarray:
     """(N, 2) unit heading of a car that only drives forwards and turns at most ``max_turn`` rad
     per row: it follows the direction of v where the car moves and v points ahead of the
     previous row's heading (the first row's previous heading: ``fallback`` (2,), the heading
-    now), turning towards it by at most ``max_turn``; elsewhere it holds the previous heading.
+    now), turning towards it by at most ``max_turn`` -- and, with ``curvature_dt`` >= 0 (a
+    curvature bound times dt), by at most ``curvature_dt`` x |v|: no sharper than that curvature
+    over the distance the row moves; elsewhere it holds the previous heading.
     Held while the car stands or creeps, as the comfort metric holds it; a backwards step never
     turns it round, and a path that turns on the spot leaves it behind."""
     out = np.empty((len(v), 2))
     _car_directions(np.ascontiguousarray(v, np.float64), np.ascontiguousarray(moving, np.bool_),
-                    float(fallback[0]), float(fallback[1]), float(max_turn), out)
+                    float(fallback[0]), float(fallback[1]), float(max_turn), float(curvature_dt), out)
     return out
 
 
 @njit(cache=True)
-def _car_directions(v, moving, fx, fy, max_turn, out):
+def turn_limit(max_turn, curvature_dt, speed):
+    """The most a heading may turn (rad) over one step at ``speed`` (m/s): ``max_turn``, and with
+    ``curvature_dt`` >= 0 (a curvature bound times dt) at most ``curvature_dt`` x speed."""
+    return max_turn if curvature_dt < 0 else min(max_turn, curvature_dt * speed)
+
+
+@njit(cache=True)
+def _car_directions(v, moving, fx, fy, max_turn, curvature_dt, out):
     """:func:`car_directions` into ``out``, row by row (compiled: it runs inside the QP's merit)."""
     norm = max(math.sqrt(fx * fx + fy * fy), 1e-12)
     hx, hy = fx / norm, fy / norm
-    c = max(math.cos(max_turn), 0.0)
-    ct, st = math.cos(max_turn), math.sin(max_turn)
     for k in range(v.shape[0]):
         if moving[k]:
             sp = max(math.sqrt(v[k, 0] * v[k, 0] + v[k, 1] * v[k, 1]), 1e-12)
+            turn = turn_limit(max_turn, curvature_dt, sp)
+            c = max(math.cos(turn), 0.0)
+            ct, st = math.cos(turn), math.sin(turn)
             ox, oy = v[k, 0] / sp, v[k, 1] / sp
             ahead = ox * hx + oy * hy
             if ahead > c:  # within max_turn of the heading: the car points where it goes

@@ -38,7 +38,10 @@ heading of a car that only drives forwards (:func:`~flowplan.refine.kinematics.c
 and each central velocity v_k may neither point backwards against the previous point's heading
 u_{k-1} (v_k . u_{k-1} >= -creep) nor leave the cone of ``heading_step`` around it
 (|v_k x u_{k-1}| <= tan(heading_step) v_k . u_{k-1} + creep): no reversing, no sideways creep, no
-turn on the spot. The rows are linear around the linearisation path's headings.
+turn on the spot. The heading itself turns per step by at most the yaw-rate limit and, with
+``max_curvature``, at most (1 - margin) max_curvature |v_k| dt: the car turns no sharper than it
+steers, so a plan that turns sharper is held to a wider turn. The rows are linear around the
+linearisation path's headings.
 
 Clearance rows (``clearance``, not in the paper: the obstacle constraints its section VI leaves
 to future work): the plan stays behind what is on its way -- the discs that cover the other road
@@ -116,6 +119,9 @@ class QPConfig:
     w_lim: float = VEHICLE_LIMITS["default"].w_lim
     accel_lim: float | None = VEHICLE_LIMITS["default"].accel_lim
     lat_lim: float | None = VEHICLE_LIMITS["default"].lat_lim
+    #: 1/m: with the non-holonomic rows, the heading turns per step at most this curvature over
+    #: the distance the step moves (as well as the yaw-rate limit): no sharp turn from a stand
+    max_curvature: float | None = VEHICLE_LIMITS["default"].max_curvature
     #: the share of each limit above kept free: the QP holds a plan to (1 - margin) x the limits,
     #: because the comfort metric judges Savitzky-Golay-smoothed signals, which overshoot the
     #: QP's central differences by a few per cent at a bound (2.45 for a 2.40 m/s^2 row)
@@ -157,6 +163,7 @@ QP_PRESETS = {
     "fast": QPConfig(passes=1),  # one pass around the filtered plan: ~half the time, a little less exact
     # the paper's single linearisation around the raw plan, its limits, no comfort term
     "paper": QPConfig(passes=1, smooth_start=0.0, unconstrained_first=False, nonholonomic=False, margin=0.0,
+                      max_curvature=None,
                       a_lim=PAPER_LIMITS.a_lim, w_lim=PAPER_LIMITS.w_lim, accel_lim=None, lat_lim=None, w_jerk=0.0),
 }
 
@@ -260,6 +267,7 @@ class _Scalars(NamedTuple):
     nonholonomic: bool
     heading_step: float
     tan_step: float
+    curvature_dt: float  # rad per m/s of speed: the curvature bound (less the margin) x dt; < 0: none
     creep: float
     goal_radius: float
     w_track: float
@@ -344,7 +352,8 @@ class QPRefiner:
         self._prm = _Scalars(
             cfg.dt, (1 - cfg.margin) * up, (1 - cfg.margin) * cfg.a_lim, (1 - cfg.margin) * cfg.w_lim,
             -1.0 if cfg.lat_lim is None else (1 - cfg.margin) * cfg.lat_lim, cfg.min_speed, cfg.nonholonomic,
-            heading_step, float(np.tan(heading_step)), cfg.creep, cfg.goal_radius, cfg.w_track, cfg.w_terminal,
+            heading_step, float(np.tan(heading_step)), -1.0 if cfg.max_curvature is None else (1 - cfg.margin) * cfg.max_curvature * cfg.dt,
+            cfg.creep, cfg.goal_radius, cfg.w_track, cfg.w_terminal,
             cfg.w_smooth, cfg.w_jerk, cfg.w_acc, cfg.w_omega, cfg.w_goal, cfg.unconstrained_first, cfg.passes,
             NONHOLONOMIC_FIRST, -1.0 if cfg.clearance is None else float(cfg.clearance), cfg.w_clear)
         G, slot_csc, csc_const, clear_csc = _row_pattern(T, self.n, self.clear)
@@ -1109,7 +1118,7 @@ def _path_excess(path, gx, gy, fx, fy, prm, u):
         v[k, 1] = (path[k + 2, 1] - path[k, 1]) / (2 * dt)
         moving[k] = math.sqrt(v[k, 0] * v[k, 0] + v[k, 1] * v[k, 1]) >= min_speed
     if nonholonomic:
-        _car_directions(v, moving, fx, fy, prm.heading_step, u)
+        _car_directions(v, moving, fx, fy, prm.heading_step, prm.curvature_dt, u)
     else:
         _fill_directions(v, moving, fx, fy, u)
     viol_a = 0.0

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flowplan.core.constants import DT
+from flowplan.core.constants import DT, VEHICLE_LIMITS
 from flowplan.core.geometry import wrap_angle
 
 
@@ -23,7 +23,7 @@ class VehicleModel:
     """Limits and lags of the simulated ego."""
 
     max_accel: float = 6.0  # |a| bound of an action, m/s^2 (Waymax)
-    max_curvature: float = 0.3  # |kappa| bound, 1/m (Waymax)
+    max_curvature: float = VEHICLE_LIMITS["default"].max_curvature  # |kappa| bound, 1/m (Waymax's 0.3)
     max_speed: float = 40.0
     accel_lag: float = 0.2  # s (nuPlan)
     steer_lag: float = 0.05  # s (nuPlan)

@@ -184,16 +184,24 @@ def test_one_pass_is_as_optimal_as_piqp_on_all_rows():
 def test_one_pass_refinement_is_the_referees_step():
     """A one-pass refinement around the raw plan (the paper's QP) whose full step the line search
     takes: the plan is the reference plus PIQP's answer of that pass, to 1e-3 m (the two solvers agree on
-    the objective to 1e-8; on x to what the weakly convex cost leaves, above)."""
+    the objective to 1e-8; on x to what the weakly convex cost leaves, above: up to 2e-3 m on
+    one of these plans, where ours has the lower objective; the working set and the all-rows
+    solve agree to 1e-4 m)."""
     pytest.importorskip("piqp", reason="PIQP is the referee of the dev extras (pip install -e .[dev])")
     q = QPRefiner(QPConfig(unconstrained_first=False, passes=1, smooth_start=0.0))
+    P = referee.quadratic(q)
+    P = (P + P.T).toarray() - np.diag(P.diagonal())
     checked = 0
     for ref in _plans(8, seed=4):
         r = q.refine(ref, np.zeros(2), goal=ref[-1])
-        x = referee.piqp_solve(q, *referee.first_pass(q, ref, goal=ref[-1]))
+        c, G, h_l, h_u = referee.first_pass(q, ref, goal=ref[-1])
+        x = referee.piqp_solve(q, c, G, h_l, h_u)
         step = np.stack([x[:q.T], x[q.T:2 * q.T]], 1)
         if r.status == "solved" and np.abs(r.positions - (ref + step)).max() < 1e-2:  # the full step taken
-            assert np.abs(r.positions - (ref + step)).max() < 1e-3
+            ours = referee.ours_solve(q, c, G, h_l, h_u)
+            assert np.abs(r.positions - (ref + np.stack([ours[:q.T], ours[q.T:2 * q.T]], 1))).max() < 1e-4
+            f_ours, f_piqp = (0.5 * z @ (P @ z) + c @ z for z in (ours, x))
+            assert f_ours <= f_piqp + 1e-8 * abs(f_piqp)
             checked += 1
     assert checked >= 4
 

@@ -318,16 +318,16 @@ def test_margin_keeps_the_smoothed_acceleration_inside_the_comfort_bound():
 
 
 def test_golden_seeded_plans():
-    """Three seeded noisy plans (one brakes into reverse, which the non-holonomic rows refuse):
-    statuses, passes, three refined points and the final working set's size, as computed when
-    the passes became one compiled call (the same values as the Python passes before it)."""
+    """Three seeded noisy plans (two brake into reverse, towards goals 83 and 40 m behind, which
+    the non-holonomic rows refuse: with the curvature bound they stop instead of turning round
+    on the spot): statuses, passes, three refined points and the final working set's size."""
     t = np.arange(1, T + 1) * DT
     rng = np.random.default_rng(4)
     refs = [np.stack([v * t - a * t**2, 0.3 * t**2], 1) + rng.normal(0, 0.05, (T, 2))
             for v, a in ((12.0, 3.0), (8.0, 0.5), (3.0, 1.0))]
-    golden = [([[3.538864105, -0.220790672], [0.829139199, 8.690381951], [-83.346035184, 19.072360048]], 307),
+    golden = [([[0.851284886, 0.140052933], [0.681765395, 0.25129633], [0.455739406, 0.399620859]], 435),
               ([[6.087628634, 0.23662917], [24.109553882, 4.802426658], [32.018277025, 19.140523762]], 15),
-              ([[2.90988652, 0.360363327], [-1.663339295, 5.825708647], [-39.933286984, 19.290663471]], 162)]
+              ([[1.45570055, 0.320606022], [1.274400341, 0.411392505], [1.032666729, 0.532441149]], 338)]
     q = QPRefiner(QPConfig(), T)
     for ref, (points, n_rows) in zip(refs, golden):
         r = q.refine(ref, np.zeros(2), goal=ref[-1], velocity=np.array([5.0, 0.0]))
@@ -427,3 +427,30 @@ def test_shift_rows_moves_the_clearance_rows_on():
     rows = np.zeros(q.m, bool)
     rows[[g + 1, g + 4, g + 4 + 2, q.m - 1]] = True  # a goal row, clearance rows of points 1, 3 and T
     assert set(np.flatnonzero(q.shift_rows(rows, 2))) == {g + 1, g + 4, q.m - 3}
+
+
+def _curvatures(path: np.ndarray, min_speed: float = 0.5) -> np.ndarray:
+    """|heading change| / distance between consecutive central velocities faster than min_speed."""
+    v = (path[2:] - path[:-2]) / (2 * DT)
+    speed = np.linalg.norm(v, axis=1)
+    h = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
+    moving = (speed[1:] >= min_speed) & (speed[:-1] >= min_speed)
+    return (np.abs(np.diff(h)) / (0.5 * (speed[1:] + speed[:-1]) * DT))[moving]
+
+
+def test_the_plan_turns_no_sharper_than_the_car_steers():
+    """From a stand, a reference that turns 90 degrees to the right on a 1-m radius within its
+    first 3 s (curvature 1 1/m, beyond the 0.3 the car steers): the refined plan's curvature
+    stays near the bound, so it turns wider; without the bound it keeps the sharp turn."""
+    t = np.arange(1, T + 1) * DT
+    s = 0.25 * t**2  # 0.5 m/s^2 from a stand
+    arc = np.minimum(s, np.pi / 2)  # 1-m radius: arc length = angle
+    ref = np.stack([np.sin(arc), -(1 - np.cos(arc)) - np.maximum(s - np.pi / 2, 0)], 1)
+    assert _curvatures(np.vstack([np.zeros(2), ref])).max() > 0.9
+    cfg = QPConfig()
+    res = QPRefiner(cfg, T).refine(ref, np.zeros(2), goal=ref[-1], velocity=np.zeros(2))
+    path = np.vstack([np.zeros(2), res.positions])
+    assert res.ok
+    assert _curvatures(path).max() < 1.2 * cfg.max_curvature  # the rows hold around each pass's linearisation
+    free = QPRefiner(QPConfig(max_curvature=None), T).refine(ref, np.zeros(2), goal=ref[-1], velocity=np.zeros(2))
+    assert _curvatures(np.vstack([np.zeros(2), free.positions])).max() > 2 * cfg.max_curvature
