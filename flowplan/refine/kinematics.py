@@ -118,17 +118,18 @@ def _car_directions(v, moving, fx, fy, max_turn, curvature_dt, out):
     """:func:`car_directions` into ``out``, row by row (compiled: it runs inside the QP's merit)."""
     norm = max(math.sqrt(fx * fx + fy * fy), 1e-12)
     hx, hy = fx / norm, fy / norm
-    for k in range(v.shape[0]):
+    c_max, s_max = math.cos(max_turn), math.sin(max_turn)  # the trigonometry only where the curvature binds:
+    for k in range(v.shape[0]):                             # this runs in every merit evaluation of the QP
         if moving[k]:
             sp = max(math.sqrt(v[k, 0] * v[k, 0] + v[k, 1] * v[k, 1]), 1e-12)
             turn = turn_limit(max_turn, curvature_dt, sp)
-            c = max(math.cos(turn), 0.0)
-            ct, st = math.cos(turn), math.sin(turn)
+            ct = c_max if turn == max_turn else math.cos(turn)
             ox, oy = v[k, 0] / sp, v[k, 1] / sp
             ahead = ox * hx + oy * hy
-            if ahead > c:  # within max_turn of the heading: the car points where it goes
+            if ahead > max(ct, 0.0):  # within the turn's limit of the heading: the car points where it goes
                 hx, hy = ox, oy
-            elif ahead > 0.0:  # ahead, but turning faster than it can: turn by max_turn towards it
+            elif ahead > 0.0:  # ahead, but turning faster than it can: turn by the limit towards it
+                st = s_max if turn == max_turn else math.sin(turn)
                 sn = st if hx * oy - hy * ox > 0.0 else -st
                 hx, hy = ct * hx - sn * hy, sn * hx + ct * hy
         out[k, 0], out[k, 1] = hx, hy
